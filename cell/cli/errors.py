@@ -1,0 +1,37 @@
+"""Turn expected errors (bad config, bad input files, hardware faults) into one clear line."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+
+class UserError(Exception):
+    """Bad input from the user: a missing file, an unknown name, an impossible request."""
+
+
+def run_cli(app: typer.Typer) -> int:
+    from cell.config import ConfigError
+    from robots.errors import HardwareError
+
+    try:
+        app(standalone_mode=False)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    except (UserError, ConfigError, HardwareError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # click's own usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 1
+        raise
+    return 0

@@ -1,0 +1,74 @@
+"""Config of the simulated cell: robot placement, gripper, camera(s), scene and physics."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, field_validator
+
+from cell.config.base import Section
+
+Vec3 = tuple[float, float, float]
+
+
+class RobotConfig(Section):
+    base_position: Vec3 = (0.0, 0.0, 0.0)
+    base_yaw: float = 0.0
+    pedestal_height: float = Field(0.0, ge=0.0, description="extra height of the robot pedestal (m)")
+    home: tuple[float, float, float, float, float, float] = (0.0, -1.7, 1.7, -1.57, -1.57, 0.0)
+    acceleration_limits: tuple[float, float, float, float, float, float] = (
+        Field(default=(5.0, 5.0, 5.0, 8.0, 8.0, 8.0), description="rad/s^2; chosen, the URDF has none")
+    )
+    velocity_scale: float = Field(0.5, gt=0.0, le=1.0, description="fraction of the URDF velocity limits used")
+
+
+class GripperConfig(Section):
+    model: Literal["robotiq_2f_85"] = "robotiq_2f_85"
+    close_speed: float = Field(0.1, gt=0.0, le=0.15, description="m/s")
+    close_force: float = Field(60.0, gt=0.0, le=235.0, description="N")
+    pad_friction: float = Field(1.5, gt=0.0)
+
+
+class CameraConfig(Section):
+    name: str = "main"
+    model: Literal["kinect_v2", "realsense_d435"] = "realsense_d435"
+    width: int = Field(640, ge=16, le=4096)
+    height: int = Field(480, ge=16, le=4096)
+    fov_y_deg: float = Field(42.5, gt=1.0, lt=170.0)
+    near: float = Field(0.1, gt=0.0)
+    far: float = Field(3.0, gt=0.0)
+    eye: Vec3 = (0.95, 0.0, 0.75)
+    target: Vec3 = (0.5, 0.0, 0.0)
+    depth_noise: bool = False
+    depth_noise_std: float = Field(0.001, ge=0.0, description="m, per-pixel Gaussian at 1 m, grows with z^2")
+    depth_quantisation: float = Field(0.001, ge=0.0, description="m, depth step; 0 disables")
+
+    @field_validator("far")
+    @classmethod
+    def _far_after_near(cls, v: float, info):  # type: ignore[no-untyped-def]
+        near = info.data.get("near", 0.0)
+        if v <= near:
+            raise ValueError(f"far ({v}) must be greater than near ({near})")
+        return v
+
+
+class SceneConfig(Section):
+    protocol: Literal["pile", "packed", "single"] = "pile"
+    objects: int = Field(5, ge=1, le=30)
+    object_set: Literal["procedural", "primitives", "ycb"] = "procedural"
+    objects_dir: str | None = None
+    object_names: list[str] | None = None
+    seed: int = 0
+    work_area_center: tuple[float, float] = (0.5, 0.0)
+    work_area_size: float = Field(0.30, gt=0.05, le=1.0)
+    object_friction: float = Field(1.0, gt=0.0)
+    object_mass: float | None = Field(None, gt=0.0, description="kg; None keeps each URDF's mass")
+    object_scale: float = Field(1.0, gt=0.0)
+
+
+class SimConfig(Section):
+    gui: bool = False
+    renderer: Literal["tiny", "egl", "auto"] = "tiny"
+    time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.02)
+    solver_iterations: int = Field(150, ge=10)
+    settle_time: float = Field(1.5, ge=0.0, description="s of sim time to let a scene settle")

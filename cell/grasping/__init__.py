@@ -1,0 +1,1 @@
+"""Grasp geometry: the hand model, the closing-area crop, candidate sampling, collision checks."""

@@ -1,0 +1,1 @@
+"""Hardware abstraction layer of the cell, its backends and robot/gripper descriptions."""

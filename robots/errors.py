@@ -1,0 +1,35 @@
+"""Typed errors raised by HAL devices. The supervisor maps them to FAULT / RECOVER outcomes."""
+
+from __future__ import annotations
+
+
+class HardwareError(Exception):
+    """Base class of every error a HAL device raises."""
+
+
+class NotConnectedError(HardwareError):
+    """The device was used before ``connect()`` or after its connection dropped."""
+
+
+class DeviceTimeoutError(HardwareError):
+    """The device did not answer or finish within the allowed time."""
+
+
+class SafetyStopError(HardwareError):
+    """The arm is in a protective or emergency stop (or the sim detected an unexpected contact)."""
+
+    def __init__(self, message: str, *, kind: str = "protective") -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+class InvalidTrajectoryError(HardwareError):
+    """A trajectory was refused before motion: wrong joint count, limits exceeded, bad timing."""
+
+
+class TrackingError(HardwareError):
+    """The arm deviated from the commanded trajectory beyond the allowed tolerance."""
+
+
+class BackendNotFoundError(HardwareError):
+    """No backend of that name is installed (the message lists the installed ones)."""
