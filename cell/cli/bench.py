@@ -1,0 +1,32 @@
+"""`cell bench NAME`: benchmarks that print a table (speed is measured here, never in tests)."""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+from cell.cli.errors import UserError
+
+BENCHES = {
+    "sim": "scene build + settle, camera frames (TinyRenderer / EGL), physics steps per second",
+    "detect": "frame -> grasp candidates: cloud processing, sampling, collision filtering",
+    "score": "candidates per second: naive PyTorch vs the optimised inference path",
+    "plan": "IK + path + TOPP-RA time per grasp and the share of plannable candidates",
+    "dataset": "grasps scored per second per core, clouds rendered per second",
+}
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("bench")
+    def bench(name: str = typer.Argument(..., help="one of: " + ", ".join(BENCHES))) -> None:
+        """Run a benchmark and print its table."""
+        if name not in BENCHES:
+            raise UserError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHES)}")
+        try:
+            module = importlib.import_module(f"cell.bench.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"cell.bench.{name}":
+                raise UserError(f"benchmark {name!r} is not implemented yet") from None
+            raise
+        typer.echo(module.run())

@@ -1,0 +1,29 @@
+"""Shared fixtures. Tests use real PyBullet (DIRECT), open3d, fcl, pinocchio, toppra, torch, rerun."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def ycb_dir() -> Path | None:
+    """The YCB objects for development tests: $CELL_YCB_DIR or <repo>/../shared/ycb."""
+    env = os.environ.get("CELL_YCB_DIR")
+    candidates = [Path(env)] if env else []
+    candidates.append(REPO.parent / "shared" / "ycb")
+    for c in candidates:
+        if c.is_dir() and any(c.glob("*.urdf")):
+            return c
+    return None
+
+
+@pytest.fixture(scope="session")
+def ycb_path() -> Path:
+    p = ycb_dir()
+    if p is None:
+        pytest.skip("YCB objects not found (set CELL_YCB_DIR or provide ../shared/ycb)")
+    return p

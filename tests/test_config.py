@@ -1,0 +1,63 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cell.config import CellConfig, ConfigError, config_to_toml, load_config, write_atomic
+
+
+def test_defaults_validate_and_round_trip(tmp_path: Path) -> None:
+    cfg = load_config()
+    assert isinstance(cfg, CellConfig)
+    p = tmp_path / "c.toml"
+    write_atomic(p, config_to_toml(cfg))
+    assert load_config(p) == cfg
+
+
+def test_overrides_apply_with_types() -> None:
+    cfg = load_config(overrides=["scene.objects=7", "camera.depth_noise=true", "scene.object_set=ycb"])
+    assert cfg.scene.objects == 7 and cfg.camera.depth_noise is True and cfg.scene.object_set == "ycb"
+
+
+@pytest.mark.parametrize(
+    ("override", "needle"),
+    [
+        ("camera.width=-3", "camera.width = -3"),
+        ("scene.object_set=lego", "scene.object_set = 'lego'"),
+        ("scene.nonsense=1", "scene.nonsense"),
+        ("camera.far=0.05", "camera.far"),
+    ],
+)
+def test_bad_values_name_field_and_value(override: str, needle: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=[override])
+    assert needle in str(err.value)
+
+
+def test_bad_file_is_named(tmp_path: Path) -> None:
+    p = tmp_path / "broken.toml"
+    p.write_text("[scene\nobjects = 3")
+    with pytest.raises(ConfigError, match="broken.toml"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_override_without_equals() -> None:
+    with pytest.raises(ConfigError, match="section.field=value"):
+        load_config(overrides=["scene.objects"])
+
+
+def test_atomic_write_keeps_old_file_on_failure(tmp_path: Path) -> None:
+    p = tmp_path / "out.txt"
+    write_atomic(p, "first")
+
+    class Boom:
+        def __str__(self) -> str:
+            raise RuntimeError("boom")
+
+    with pytest.raises(TypeError):
+        write_atomic(p, Boom())  # type: ignore[arg-type]
+    assert p.read_text() == "first"
+    assert [f.name for f in tmp_path.iterdir()] == ["out.txt"]
