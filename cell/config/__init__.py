@@ -17,6 +17,7 @@ from pydantic import Field, ValidationError
 
 from cell.config.base import Section
 from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
+from cell.config.supervisor import SupervisorConfig
 
 
 class ConfigError(ValueError):
@@ -31,6 +32,7 @@ class CellConfig(Section):
     extra_cameras: list[CameraConfig] = []
     scene: SceneConfig = SceneConfig()
     sim: SimConfig = SimConfig()
+    supervisor: SupervisorConfig = SupervisorConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:
@@ -120,6 +122,7 @@ __all__ = [
     "RobotConfig",
     "SceneConfig",
     "SimConfig",
+    "SupervisorConfig",
     "apply_overrides",
     "config_to_toml",
     "load_config",

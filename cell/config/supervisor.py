@@ -1,0 +1,45 @@
+"""Config of the supervisor: per-state timeouts, retries, termination limits, logging budget."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from cell.config.base import Section
+
+
+class StateTimeouts(Section):
+    """Seconds on the backend's clock (sim time in simulation) each state may take."""
+
+    perceive: float = Field(10.0, gt=0.0)
+    sample: float = Field(30.0, gt=0.0)
+    score: float = Field(30.0, gt=0.0)
+    plan: float = Field(30.0, gt=0.0)
+    grasp: float = Field(40.0, gt=0.0)
+    verify: float = Field(10.0, gt=0.0)
+    drop: float = Field(30.0, gt=0.0)
+    recover: float = Field(30.0, gt=0.0)
+
+
+class RerunLogConfig(Section):
+    enabled: bool = True
+    max_cloud_points: int = Field(4000, ge=100, description="the perceived cloud is downsampled to this")
+    image_stride: int = Field(4, ge=1, description="camera frames are logged every Nth pixel")
+    log_images: bool = True
+    joint_state_stride: int = Field(8, ge=1, description="log every Nth sample of an executed trajectory")
+
+
+class SupervisorConfig(Section):
+    scorer: str = Field("antipodal", description="pointnetgpd | gpd | antipodal | random")
+    classes: Literal[2, 3] = 2
+    hand: Literal["arm", "floating"] = "arm"
+    rounds: int = Field(1, ge=1)
+    max_attempts: int = Field(10, ge=1, description="grasp attempts per round before it ends")
+    max_consecutive_failures: int = Field(2, ge=1, description="failed grasps in a row that end a round")
+    max_plan_candidates: int = Field(10, ge=1, description="candidates tried by PLAN before giving up")
+    min_score: float = Field(0.0, ge=0.0, le=1.0, description="candidates scoring below are dropped")
+    max_recover_failures: int = Field(1, ge=0, description="RECOVER failures tolerated before FAULT")
+    max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
+    timeouts: StateTimeouts = StateTimeouts()
+    rerun: RerunLogConfig = RerunLogConfig()
