@@ -1,0 +1,125 @@
+"""Executor interface, work units and the thread budget shared by both implementations."""
+
+from __future__ import annotations
+
+import abc
+import importlib
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class ExecutorError(RuntimeError):
+    """A unit failed for a reason other than its worker dying, or ran out of retries."""
+
+
+@dataclass(frozen=True)
+class WorkUnit:
+    """One independent piece of work: ``fn`` ("module:function") called with ``kwargs``.
+
+    ``key`` is derived from the unit's content (e.g. ``round-0007`` or a shard hash), never from
+    the worker that runs it, so reruns and retries are recognised."""
+
+    key: str
+    fn: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    key: str
+    value: Any
+    attempts: int  # 1 when the first try succeeded
+    worker: str  # pid or Ray node/worker id, for the run log only
+
+
+RetryCallback = Callable[[str, int, str], None]  # (unit key, attempt that failed, reason)
+ResultCallback = Callable[[UnitResult], None]
+
+
+def derive_seed(run_seed: int, index: int) -> int:
+    """The seed of unit ``index`` of a run: independent of executor and worker count."""
+    return int(np.random.SeedSequence([int(run_seed), int(index)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def resolve(fn: str) -> Callable[..., Any]:
+    module, _, name = fn.partition(":")
+    if not module or not name:
+        raise ExecutorError(f"work function {fn!r} is not of the form module:function")
+    return getattr(importlib.import_module(module), name)
+
+
+def limit_threads(threads: int) -> None:
+    """Give this worker process its own small thread budget (no oversubscription)."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:  # torch is optional for some units
+        pass
+
+
+def thread_budget(workers: int, threads_per_worker: int | None, *, allow_oversubscribe: bool = False) -> int:
+    cores = os.cpu_count() or 1
+    if threads_per_worker is None:
+        threads_per_worker = max(1, cores // max(1, workers))
+    if not allow_oversubscribe and workers * threads_per_worker > cores:
+        raise ExecutorError(
+            f"{workers} workers x {threads_per_worker} threads exceeds {cores} cores; "
+            "lower --workers or threads, or allow oversubscription explicitly"
+        )
+    return threads_per_worker
+
+
+class Executor(abc.ABC):
+    """Maps units to results; ``on_result`` is called as each unit finishes (in finish order)."""
+
+    name: str = "?"
+
+    @abc.abstractmethod
+    def map(
+        self,
+        units: Sequence[WorkUnit],
+        *,
+        on_result: ResultCallback | None = None,
+        on_retry: RetryCallback | None = None,
+    ) -> list[UnitResult]:
+        """Run every unit exactly once to success; return results in the order of ``units``."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        pass
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_executor(
+    kind: str = "local",
+    *,
+    workers: int = 1,
+    threads_per_worker: int | None = None,
+    address: str | None = None,
+    max_retries: int = 2,
+    allow_oversubscribe: bool = False,
+) -> Executor:
+    if workers < 1:
+        raise ExecutorError(f"workers must be >= 1, got {workers}")
+    if kind == "local":
+        from cell.executor.local import LocalExecutor
+
+        threads = thread_budget(workers, threads_per_worker, allow_oversubscribe=allow_oversubscribe)
+        return LocalExecutor(workers=workers, threads_per_worker=threads, max_retries=max_retries)
+    if kind == "ray":
+        from cell.executor.ray_executor import RayExecutor
+
+        threads = threads_per_worker or 1
+        return RayExecutor(workers=workers, threads_per_worker=threads, address=address, max_retries=max_retries)
+    raise ExecutorError(f"unknown executor {kind!r}; choose 'local' or 'ray'")

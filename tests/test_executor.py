@@ -1,0 +1,83 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cell.executor import ExecutorError, WorkUnit, derive_seed, make_executor
+
+
+def _units(n: int, run_seed: int = 11) -> list[WorkUnit]:
+    return [
+        WorkUnit(f"round-{r:04d}", "cell.executor.probe:seeded_value", {"seed": derive_seed(run_seed, r)})
+        for r in range(n)
+    ]
+
+
+def test_seed_derivation_is_stable_and_distinct() -> None:
+    assert derive_seed(3, 0) == derive_seed(3, 0)
+    assert len({derive_seed(3, r) for r in range(100)}) == 100
+    assert derive_seed(3, 1) != derive_seed(4, 1)
+
+
+def test_results_do_not_depend_on_worker_count() -> None:
+    with make_executor("local", workers=1, threads_per_worker=1) as ex1:
+        one = ex1.map(_units(6))
+    with make_executor("local", workers=2, threads_per_worker=1) as ex2:
+        two = ex2.map(_units(6))
+    assert [r.key for r in one] == [r.key for r in two]
+    assert [r.value for r in one] == [r.value for r in two]
+
+
+def test_killed_worker_is_retried_once_and_counted_once(tmp_path: Path) -> None:
+    units = [
+        WorkUnit(f"u{i}", "cell.executor.probe:die_once", {"marker_dir": str(tmp_path), "key": f"u{i}", "seed": i})
+        if i == 1
+        else WorkUnit(f"u{i}", "cell.executor.probe:seeded_value", {"seed": i})
+        for i in range(4)
+    ]
+    retries: list[tuple[str, int, str]] = []
+    seen: list[str] = []
+    with make_executor("local", workers=2, threads_per_worker=1) as ex:
+        res = ex.map(
+            units, on_retry=lambda k, a, why: retries.append((k, a, why)), on_result=lambda r: seen.append(r.key)
+        )
+    assert [r.key for r in res] == ["u0", "u1", "u2", "u3"]
+    assert sorted(seen) == ["u0", "u1", "u2", "u3"]  # each result delivered exactly once
+    assert ("u1", 1, "worker process died") in retries
+    assert res[1].attempts >= 2
+    from cell.executor.probe import seeded_value
+
+    assert res[1].value == seeded_value(1)
+
+
+def test_unit_error_is_reported_with_its_key() -> None:
+    with make_executor("local", workers=1, threads_per_worker=1) as ex, pytest.raises(ExecutorError, match="bad-unit"):
+        ex.map([WorkUnit("bad-unit", "cell.executor.probe:fail", {"message": "nope"})])
+
+
+def test_oversubscription_is_refused() -> None:
+    import os
+
+    with pytest.raises(ExecutorError, match="exceeds"):
+        make_executor("local", workers=(os.cpu_count() or 1) + 1, threads_per_worker=1)
+
+
+def test_unknown_executor() -> None:
+    with pytest.raises(ExecutorError, match="unknown executor"):
+        make_executor("slurm")
+
+
+@pytest.mark.slow
+def test_ray_gives_the_same_results_and_survives_a_killed_worker(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    with make_executor("local", workers=1, threads_per_worker=1) as ex:
+        local = ex.map(_units(4))
+    units = _units(4) + [
+        WorkUnit("dies", "cell.executor.probe:die_once", {"marker_dir": str(tmp_path), "key": "dies", "seed": 5})
+    ]
+    retries: list[str] = []
+    with make_executor("ray", workers=2, threads_per_worker=1) as ex:
+        res = ex.map(units, on_retry=lambda k, a, why: retries.append(k))
+    assert [r.value for r in res[:4]] == [r.value for r in local]
+    assert retries == ["dies"] and res[4].attempts == 2
