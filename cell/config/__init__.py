@@ -16,6 +16,8 @@ import tomli_w
 from pydantic import Field, ValidationError
 
 from cell.config.base import Section
+from cell.config.hardware import HardwareConfig
+from cell.config.planning import PlanningConfig
 from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
 from cell.config.supervisor import SupervisorConfig
 
@@ -32,7 +34,9 @@ class CellConfig(Section):
     extra_cameras: list[CameraConfig] = []
     scene: SceneConfig = SceneConfig()
     sim: SimConfig = SimConfig()
+    hardware: HardwareConfig = HardwareConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    planning: PlanningConfig = PlanningConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

@@ -1,0 +1,44 @@
+"""Config of motion planning: IK, planning scene, path planner, timing and the grasp motion."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from cell.config.base import Section
+
+Vec3 = tuple[float, float, float]
+
+
+class PlanningConfig(Section):
+    # inverse kinematics
+    ik_position_tolerance: float = Field(1e-4, gt=0.0, description="m; a solution's TCP position error")
+    ik_rotation_tolerance: float = Field(1e-3, gt=0.0, description="rad; a solution's TCP rotation error")
+    ik_dls_seeds: int = Field(4, ge=0, le=64, description="extra seeds for damped least squares (fallback)")
+    ik_dls_iterations: int = Field(100, ge=1)
+    # planning scene
+    octree_resolution: float = Field(0.01, gt=0.001, le=0.1, description="m; voxel size of the observed scene")
+    table_clearance: float = Field(0.005, ge=0.0, description="m; robot links must stay this far above the table")
+    # paths
+    planner: Literal["rrtconnect", "rrt", "prm"] = "rrtconnect"
+    planner_timeout: float = Field(1.0, gt=0.0, description="s of wall time per joint-space query")
+    simplify_time: float = Field(0.05, ge=0.0, description="s of wall time for OMPL path simplification")
+    edge_resolution: float = Field(0.02, gt=0.0, description="rad; max joint step between checked states")
+    cartesian_step: float = Field(0.005, gt=0.0, description="m; step of straight-line approach/retreat")
+    cartesian_max_joint_jump: float = Field(0.3, gt=0.0, description="rad; bigger IK jumps break a line")
+    planner_seed: int = 0
+    # grasp motion
+    approach_offset: float = Field(0.10, gt=0.0, description="m behind the grasp along its approach axis")
+    finger_contact_distance: float = Field(0.03, ge=0.0, description="m of the approach where fingers may touch")
+    lift_height: float = Field(0.15, gt=0.0, description="m straight up after closing")
+    drop_position: Vec3 = Field((0.0, -0.5, 0.45), description="m, world; TCP above the bin for the drop")
+    grasp_width_margin: float = Field(0.01, ge=0.0, description="m; pre-grasp opening over the grasp width")
+    # timing
+    control_rate_hz: float = Field(240.0, gt=0.0, description="sample rate of the planned trajectories")
+    gridpoints_per_segment: int = Field(20, ge=2, description="TOPP-RA grid density")
+    # verify (what a real robot knows)
+    verify_closed_margin: float = Field(0.004, ge=0.0, description="m over fully closed that still means empty")
+    verify_open_margin: float = Field(0.003, ge=0.0, description="m under the commanded opening that still means empty")
+    verify_hold_time: float = Field(0.5, ge=0.0, description="s to hold before re-checking the width")
+    verify_slip_tolerance: float = Field(0.003, ge=0.0, description="m of width change during the hold that means slip")

@@ -1,0 +1,1 @@
+"""Motion planning of the cell: kinematics, planning scene, paths, timing, the grasp motion, verify."""
