@@ -1,0 +1,1 @@
+"""Stand-ins for real hardware that speak the real protocols (loopback sockets, ur_rtde's API)."""
