@@ -1,0 +1,26 @@
+"""DROP: carry the held object to the bin, release it and go home; losing it on the way is a fault."""
+
+from __future__ import annotations
+
+from cell.supervisor.context import Context
+from cell.supervisor.fsm import Outcome
+
+
+def run(ctx: Context) -> Outcome:
+    sup = ctx.config.supervisor
+    gripper = ctx.hw.gripper
+    moved = ctx.stages.move_to_drop(ctx)
+    width = float(gripper.width())
+    if width <= gripper.specs.min_width + sup.verify_min_width:
+        ctx.reason = f"jaws at {width * 1000:.1f} mm on the way to the bin: object lost"
+        return Outcome.OBJECT_LOST
+    if not moved.completed:
+        ctx.reason = f"move to the bin stopped: {moved.stop_reason}"
+        return Outcome.EXECUTION_FAILED
+    gripper.open()
+    home = ctx.stages.move_home(ctx)
+    if not home.completed:
+        ctx.reason = f"released over the bin, but the move home stopped: {home.stop_reason}"
+        return Outcome.EXECUTION_FAILED
+    ctx.reason = "released over the bin and back home"
+    return Outcome.OK

@@ -1,0 +1,103 @@
+"""What the behaviours share during a round: the hardware, the config, the stages, the blackboard
+of the current perceive -> grasp cycle, and the counters behind the termination guards."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cell.logging.base import EpisodeLog, NullLog
+from cell.types import AttemptRecord, CameraFrame, Grasp
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
+    from cell.supervisor.fsm import State
+    from robots.hal import CellHardware
+
+# Stages whose sum is the decision latency (perceive + sample + score + plan).
+DECISION_STAGES = ("perceive", "sample", "score", "plan")
+
+
+@dataclass
+class Context:
+    hw: CellHardware
+    config: CellConfig
+    stages: Any  # cell.supervisor.stages.Stages (or a test's own object with the same methods)
+    rng: np.random.Generator
+    round_index: int = 0
+    scene_seed: int = 0
+    log: EpisodeLog = field(default_factory=NullLog)
+    oracle: Any = None  # ground truth for experiments (sim only); never read by VERIFY
+
+    # set by the runner
+    state: State | None = None
+    reason: str = ""  # a behaviour writes why it returned its outcome
+    deadline: float | None = None  # clock time the current state must finish by
+    record: AttemptRecord | None = None
+
+    # counters (per round)
+    attempts: int = 0
+    successes: int = 0
+    consecutive_failures: int = 0
+    perceive_failures: int = 0
+    recover_count: int = 0
+
+    # blackboard of the current cycle
+    frame: CameraFrame | None = None
+    perception: Any = None
+    candidates: list[Grasp] = field(default_factory=list)
+    scores: np.ndarray | None = None
+    order: list[int] = field(default_factory=list)  # candidate indices best first
+    cursor: int = 0  # next position in ``order`` PLAN tries
+    chosen: Grasp | None = None
+    chosen_index: int | None = None
+    plan: Any = None
+    plan_rejections: list[str] = field(default_factory=list)
+    execution: Any = None
+    verify: dict[str, Any] = field(default_factory=dict)
+    _stage_clock: dict[str, float] = field(default_factory=dict)
+    _stage_wall: dict[str, float] = field(default_factory=dict)
+    _cycle_t0: tuple[float, float] = (0.0, 0.0)
+
+    def time_left(self) -> float:
+        """Clock seconds the current state has left (inf outside a state)."""
+        if self.deadline is None:
+            return float("inf")
+        return self.deadline - self.hw.clock.now()
+
+    def reset_round_counters(self) -> None:
+        self.attempts = self.successes = self.consecutive_failures = 0
+        self.perceive_failures = self.recover_count = 0
+
+    def begin_cycle(self) -> None:
+        self.frame = self.perception = self.scores = self.chosen = self.chosen_index = None
+        self.plan = self.execution = None
+        self.candidates, self.order, self.plan_rejections = [], [], []
+        self.cursor = 0
+        self.verify = {}
+        self._stage_clock, self._stage_wall = {}, {}
+        self._cycle_t0 = (self.hw.clock.now(), time.perf_counter())
+        self.record = AttemptRecord(
+            round_index=self.round_index, attempt_index=self.attempts + 1, scene_seed=self.scene_seed
+        )
+        self.record.extra["clock_start"] = self._cycle_t0[0]
+
+    def add_stage_time(self, state: State, clock_s: float, wall_s: float) -> None:
+        key = state.value.lower()
+        self._stage_clock[key] = self._stage_clock.get(key, 0.0) + clock_s
+        self._stage_wall[key] = self._stage_wall.get(key, 0.0) + wall_s
+
+    def cycle_timings(self) -> dict[str, float]:
+        """Clock ("sim") and wall seconds per stage and for the whole attempt."""
+        out: dict[str, float] = {}
+        for k, v in self._stage_wall.items():
+            out[f"{k}_wall_s"] = round(v, 6)
+        for k, v in self._stage_clock.items():
+            out[f"{k}_sim_s"] = round(v, 6)
+        out["decision_wall_s"] = round(sum(self._stage_wall.get(k, 0.0) for k in DECISION_STAGES), 6)
+        out["attempt_sim_s"] = round(self.hw.clock.now() - self._cycle_t0[0], 6)
+        out["attempt_wall_s"] = round(time.perf_counter() - self._cycle_t0[1], 6)
+        return out

@@ -1,0 +1,132 @@
+"""Clutter-removal metrics computed from a run folder's rows (never from in-memory state, so that
+summary.json can always be recomputed from attempts.jsonl and rounds.csv).
+
+GSR (grasp success rate) = successful attempts / attempts. DR (declutter rate, the paper's
+completion rate) = objects removed / objects placed. A success is the ground-truth label where the
+backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from cell.supervisor.runfolder import SUMMARY, load_run
+
+
+def attempt_success(row: dict[str, Any]) -> bool:
+    gt = row.get("ground_truth_success")
+    if gt is not None:
+        return bool(gt)
+    return bool(row.get("extra", {}).get("success"))
+
+
+def verify_success(row: dict[str, Any]) -> bool:
+    return bool(row.get("extra", {}).get("success"))
+
+
+def _rate(num: int, den: int) -> float | None:
+    return None if den == 0 else num / den
+
+
+def _stats(values: list[float]) -> dict[str, float] | None:
+    if not values:
+        return None
+    return {
+        "mean": statistics.fmean(values),
+        "median": statistics.median(values),
+        "max": max(values),
+        "n": len(values),
+    }
+
+
+def round_rows_from_attempts(attempts: list[dict[str, Any]]) -> dict[int, dict[str, int]]:
+    out: dict[int, dict[str, int]] = defaultdict(lambda: {"attempts": 0, "successes": 0, "verify_successes": 0})
+    for a in attempts:
+        r = out[int(a["round_index"])]
+        r["attempts"] += 1
+        r["successes"] += attempt_success(a)
+        r["verify_successes"] += verify_success(a)
+    return out
+
+
+def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
+    by_round = round_rows_from_attempts(attempts)
+    per_round = []
+    placed_total = removed_total = 0
+    for r in rounds:
+        ri = int(r["round_index"])
+        counts = by_round.get(ri, {"attempts": 0, "successes": 0, "verify_successes": 0})
+        placed = int(r.get("objects_placed") or 0)
+        removed = r.get("objects_removed")
+        removed = counts["successes"] if removed is None else int(removed)
+        placed_total += placed
+        removed_total += removed
+        per_round.append(
+            {
+                "round_index": ri,
+                "scene_seed": r.get("scene_seed"),
+                "attempts": counts["attempts"],
+                "successes": counts["successes"],
+                "gsr": _rate(counts["successes"], counts["attempts"]),
+                "objects_placed": placed,
+                "objects_removed": removed,
+                "dr": _rate(removed, placed),
+                "end_state": r.get("end_state"),
+                "end_reason": r.get("end_reason"),
+            }
+        )
+    n_att = len(attempts)
+    n_succ = sum(attempt_success(a) for a in attempts)
+    n_ver = sum(verify_success(a) for a in attempts)
+    labelled = [a for a in attempts if a.get("ground_truth_success") is not None]
+    agree = sum(bool(a["ground_truth_success"]) == verify_success(a) for a in labelled)
+
+    per_object: dict[str, dict[str, Any]] = {}
+    for a in attempts:
+        name = a.get("extra", {}).get("object") or "unknown"
+        o = per_object.setdefault(name, {"attempts": 0, "successes": 0})
+        o["attempts"] += 1
+        o["successes"] += attempt_success(a)
+    for o in per_object.values():
+        o["gsr"] = _rate(o["successes"], o["attempts"])
+
+    stage_keys = sorted({k for a in attempts for k in a.get("timings", {})})
+    stage_times = {k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})])
+                   for k in stage_keys}
+    dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
+    return {
+        "rounds": len(rounds),
+        "attempts": n_att,
+        "successes": n_succ,
+        "gsr": _rate(n_succ, n_att),
+        "gsr_verify": _rate(n_ver, n_att),
+        "verify_agrees_with_ground_truth": _rate(agree, len(labelled)),
+        "objects_placed": placed_total,
+        "objects_removed": removed_total,
+        "dr": _rate(removed_total, placed_total),
+        "dr_mean_over_rounds": statistics.fmean(dr_rounds) if dr_rounds else None,
+        "per_round": per_round,
+        "per_object": dict(sorted(per_object.items())),
+        "timings": stage_times,
+    }
+
+
+def summarize_run(path: str | Path) -> dict[str, Any]:
+    attempts, rounds, warnings = load_run(path)
+    summary = compute_summary(attempts, rounds)
+    if warnings:
+        summary["warnings"] = warnings
+    return summary
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    import json
+
+    return json.loads((Path(path) / SUMMARY).read_text())
+
+
+def format_pct(x: float | None) -> str:
+    return "   -  " if x is None else f"{100.0 * x:5.1f}%"

@@ -1,0 +1,53 @@
+"""Plain-data summaries of grasps and plans for attempts.jsonl (JSON-safe, short)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cell.types import Grasp, GripperResult, JointTrajectory, pos_quat_from_pose
+
+
+@dataclass
+class PlanResult:
+    ok: bool
+    plan: Any = None
+    reason: str = ""
+    trajectory: JointTrajectory | None = None  # the whole planned path, for the log
+
+
+@dataclass
+class GraspExecution:
+    completed: bool
+    reason: str = ""
+    gripper: GripperResult | None = None
+    trajectories: dict[str, JointTrajectory] = field(default_factory=dict)  # executed, per stage
+
+
+def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:
+    pos, quat = pos_quat_from_pose(np.asarray(grasp.T_world_grasp, dtype=float))
+    out: dict[str, Any] = {
+        "position": [round(float(v), 6) for v in pos],
+        "quaternion_xyzw": [round(float(v), 6) for v in quat],
+        "width": round(float(grasp.width), 6),
+        "score": None if grasp.score is None else round(float(grasp.score), 6),
+    }
+    out.update(extra)
+    return out
+
+
+def jsonable(value: Any) -> Any:
+    """numpy scalars/arrays and tuples to plain JSON types (for records written by any stage)."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value

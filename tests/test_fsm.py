@@ -1,0 +1,285 @@
+"""The FSM with fake (scripted) behaviours: every outcome path, the guards, timeouts, faults."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.config import CellConfig
+from cell.supervisor.clock import ManualClock
+from cell.supervisor.context import Context
+from cell.supervisor.fsm import TABLE, FsmError, Outcome, Runner, State, check_table, to_dot
+from cell.types import CameraFrame, CameraIntrinsics, ExecutionResult, GripperResult, JointTrajectory
+from robots.errors import DeviceTimeoutError, SafetyStopError
+from robots.hal import (
+    Arm,
+    ArmSpecs,
+    CameraSpecs,
+    CellHardware,
+    DepthCamera,
+    Gripper,
+    GripperSpecs,
+    SafetyState,
+)
+
+S, O = State, Outcome
+
+
+class StillArm(Arm):
+    """An arm that never moves; counts stop() calls (the thing a fault must do)."""
+
+    def __init__(self) -> None:
+        z = np.zeros(6)
+        self.specs = ArmSpecs(tuple(f"j{i}" for i in range(6)), z - 6, z + 6, z + 3, z + 5, 125.0)
+        self.stops = 0
+
+    def joint_positions(self):
+        return np.zeros(6)
+
+    def joint_velocities(self):
+        return np.zeros(6)
+
+    def tcp_pose(self):
+        return np.eye(4)
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        return ExecutionResult(True, 0.0, trajectory.positions[-1], trajectory.duration)
+
+    def stop(self) -> None:
+        self.stops += 1
+
+    def safety_state(self) -> SafetyState:
+        return SafetyState.NORMAL
+
+
+class StillGripper(Gripper):
+    specs = GripperSpecs(min_width=0.0, max_width=0.085, max_force=235.0, max_speed=0.15)
+
+    def open(self, width=None, speed=None):
+        return GripperResult(0.085, False)
+
+    def close(self, speed=None, force=None):
+        return GripperResult(0.0, False)
+
+    def width(self) -> float:
+        return 0.085
+
+
+class BlankCamera(DepthCamera):
+    specs = CameraSpecs("main", CameraIntrinsics(8, 6, 5.0, 5.0, 4.0, 3.0), 0.1, 3.0)
+
+    def capture(self) -> CameraFrame:
+        return CameraFrame(np.zeros((6, 8, 3), np.uint8), np.ones((6, 8), np.float32), self.specs.intrinsics,
+                           np.eye(4), 0.0)
+
+
+def make_ctx(**sup: object) -> Context:
+    cfg = CellConfig()
+    for k, v in sup.items():
+        setattr(cfg.supervisor, k, v)
+    hw = CellHardware(StillArm(), StillGripper(), BlankCamera(), ManualClock())
+    return Context(hw=hw, config=cfg, stages=None, rng=np.random.default_rng(0))
+
+
+class Script:
+    """Behaviours that return outcomes from per-state queues (the last one repeats) and may spend
+    clock time or raise."""
+
+    def __init__(self, **queues: list) -> None:
+        self.queues = {S[k.upper()]: list(v) for k, v in queues.items()}
+        self.calls: list[State] = []
+
+    def behaviours(self):
+        def make(state: State):
+            def run(ctx: Context):
+                self.calls.append(state)
+                q = self.queues.get(state, [O.OK])
+                item = q.pop(0) if len(q) > 1 else q[0]
+                if isinstance(item, BaseException):
+                    raise item
+                if isinstance(item, tuple):  # (outcome, clock seconds to spend)
+                    ctx.hw.clock.sleep(item[1])
+                    item = item[0]
+                ctx.reason = f"scripted {item.value}"
+                return item
+
+            return run
+
+        return {s: make(s) for s in State if not s.terminal}
+
+
+def path(result) -> list[tuple[str, str, str]]:
+    return [(t.source, t.outcome, t.target) for t in result.transitions]
+
+
+def test_table_is_consistent_and_dot_names_every_edge():
+    check_table()
+    dot = to_dot()
+    for s, row in TABLE.items():
+        for o, n in row.items():
+            assert f'{s.value} -> {n.value} [label="{o.value}"]' in dot
+
+
+def test_check_table_rejects_a_dead_end():
+    bad = {s: dict(r) for s, r in TABLE.items()}
+    del bad[S.RECOVER][O.FAULT]
+    with pytest.raises(FsmError, match="RECOVER"):
+        check_table(bad)
+
+
+def test_success_then_area_clear():
+    script = Script(perceive=[O.OK, O.AREA_CLEAR], verify=[O.HOLDING])
+    ctx = make_ctx()
+    res = Runner(script.behaviours()).run_round(ctx)
+    assert path(res) == [
+        ("PERCEIVE", "ok", "SAMPLE"), ("SAMPLE", "ok", "SCORE"), ("SCORE", "ok", "PLAN"),
+        ("PLAN", "ok", "GRASP"), ("GRASP", "ok", "VERIFY"), ("VERIFY", "holding", "DROP"),
+        ("DROP", "ok", "PERCEIVE"), ("PERCEIVE", "area_clear", "DONE"),
+    ]
+    assert res.end_state is S.DONE and res.end_reason.startswith("area_clear")
+    assert len(res.attempts) == 1
+    rec = res.attempts[0]
+    assert rec.attempt_index == 1 and rec.extra["success"] is True and rec.verify_outcome == "holding"
+    assert [t["source"] for t in rec.transitions] == ["PERCEIVE", "SAMPLE", "SCORE", "PLAN", "GRASP", "VERIFY", "DROP"]
+    assert all(t["reason"] for t in rec.transitions)
+    assert "decision_wall_s" in rec.timings and "grasp_sim_s" in rec.timings
+
+
+def test_plan_failure_tries_next_candidate_then_exhausts():
+    script = Script(plan=[O.PLAN_FAILED, O.PLAN_FAILED, O.OK], verify=[O.HOLDING],
+                    perceive=[O.OK, O.OK, O.AREA_CLEAR])
+    # second cycle: every plan fails until the candidates run out
+    script.queues[S.PLAN] = [O.PLAN_FAILED, O.PLAN_FAILED, O.OK, O.PLAN_FAILED, O.CANDIDATES_EXHAUSTED]
+    res = Runner(script.behaviours()).run_round(make_ctx())
+    p = path(res)
+    assert p[3:6] == [("PLAN", "plan_failed", "PLAN")] * 2 + [("PLAN", "ok", "GRASP")]
+    assert p[-2:] == [("PLAN", "plan_failed", "PLAN"), ("PLAN", "candidates_exhausted", "DONE")]
+    assert len(res.attempts) == 1  # planning failures are not grasp attempts
+    assert res.end_state is S.DONE
+
+
+def test_verify_failure_reperceives_and_two_failures_end_the_round():
+    script = Script(verify=[O.MISSED])
+    ctx = make_ctx(max_consecutive_failures=2)
+    res = Runner(script.behaviours()).run_round(ctx)
+    p = path(res)
+    assert ("VERIFY", "missed", "RECOVER") in p and ("RECOVER", "ok", "PERCEIVE") in p
+    assert p[-1] == ("PERCEIVE", "max_consecutive_failures", "DONE")
+    assert len(res.attempts) == 2 and all(r.extra["success"] is False for r in res.attempts)
+    assert ctx.consecutive_failures == 2
+
+
+def test_success_resets_consecutive_failures():
+    script = Script(verify=[O.MISSED, O.HOLDING, O.MISSED, O.MISSED])
+    res = Runner(script.behaviours()).run_round(make_ctx(max_consecutive_failures=2))
+    assert [r.extra["success"] for r in res.attempts] == [False, True, False, False]
+    assert res.end_reason.startswith("max_consecutive_failures")
+
+
+def test_max_attempts_ends_the_round():
+    script = Script(verify=[O.HOLDING])
+    res = Runner(script.behaviours()).run_round(make_ctx(max_attempts=3))
+    assert len(res.attempts) == 3 and path(res)[-1] == ("PERCEIVE", "max_attempts", "DONE")
+
+
+def test_no_candidate_ends_the_round():
+    res = Runner(Script(sample=[O.NO_CANDIDATE]).behaviours()).run_round(make_ctx())
+    assert path(res)[-1] == ("SAMPLE", "no_candidate", "DONE") and res.attempts == []
+
+
+def test_fault_stops_the_arm_and_ends_the_round():
+    flushed = []
+
+    class Log:
+        def state(self, ctx, name):
+            pass
+
+        def flush(self):
+            flushed.append(True)
+
+    script = Script(grasp=[SafetyStopError("unexpected contact with body 7")])
+    ctx = make_ctx()
+    ctx.log = Log()  # type: ignore[assignment]
+    res = Runner(script.behaviours()).run_round(ctx)
+    last = res.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT")
+    assert "unexpected contact" in last.reason and "arm stopped" in last.reason
+    assert ctx.hw.arm.stops == 1 and flushed
+    assert res.end_state is S.FAULT
+    assert len(res.attempts) == 1 and res.attempts[0].extra["success"] is False
+    assert res.attempts[0].verify_outcome == "fault in GRASP"
+
+
+def test_crashing_stage_is_a_fault_with_traceback():
+    script = Script(score=[ZeroDivisionError("bad scorer")])
+    ctx = make_ctx()
+    res = Runner(script.behaviours()).run_round(ctx)
+    assert res.end_state is S.FAULT and "ZeroDivisionError: bad scorer" in res.end_reason
+    assert ctx.hw.arm.stops == 1
+
+
+def test_timeout_measured_on_the_clock():
+    # PLAN spends 45 s of clock time (limit 30 s): its OK becomes TIMEOUT -> RECOVER
+    script = Script(plan=[(O.OK, 45.0), O.OK], perceive=[O.OK, O.AREA_CLEAR], verify=[O.HOLDING])
+    ctx = make_ctx()
+    res = Runner(script.behaviours()).run_round(ctx)
+    tr = res.transitions[3]
+    assert (tr.source, tr.outcome, tr.target) == ("PLAN", "timeout", "RECOVER")
+    assert "45.00 s > 30.00 s" in tr.reason and tr.state_clock_s == pytest.approx(45.0)
+    assert ctx.hw.clock.now() == pytest.approx(45.0)
+    assert res.attempts == []  # no grasp was started in that cycle
+
+
+def test_device_timeout_in_grasp_counts_as_failed_attempt():
+    script = Script(grasp=[DeviceTimeoutError("gripper did not answer"), O.OK], verify=[O.HOLDING],
+                    perceive=[O.OK, O.OK, O.AREA_CLEAR])
+    res = Runner(script.behaviours()).run_round(make_ctx())
+    assert [r.extra["success"] for r in res.attempts] == [False, True]
+    assert res.attempts[0].verify_outcome == "timeout"
+
+
+def test_timeout_in_recover_is_a_fault():
+    script = Script(verify=[O.MISSED], recover=[(O.OK, 31.0)])
+    ctx = make_ctx()
+    res = Runner(script.behaviours()).run_round(ctx)
+    assert path(res)[-1] == ("RECOVER", "timeout", "FAULT") and ctx.hw.arm.stops == 1
+
+
+def test_repeated_perception_failure_ends_the_round():
+    script = Script(perceive=[O.PERCEPTION_FAILED])
+    res = Runner(script.behaviours()).run_round(make_ctx(max_perceive_failures=2))
+    assert path(res)[-1] == ("PERCEIVE", "max_perception_failures", "DONE")
+    assert [t.source for t in res.transitions].count("RECOVER") == 2
+
+
+def test_undeclared_outcome_is_a_machine_error():
+    with pytest.raises(FsmError, match="undeclared outcome 'holding'"):
+        Runner(Script(sample=[O.HOLDING]).behaviours()).run_round(make_ctx())
+
+
+def test_missing_behaviour_is_refused():
+    b = Script().behaviours()
+    del b[S.DROP]
+    with pytest.raises(FsmError, match="DROP"):
+        Runner(b)
+
+
+def test_step_limit_turns_a_loop_into_a_fault():
+    script = Script(plan=[O.PLAN_FAILED])  # a plan stage that never runs out of candidates
+    res = Runner(script.behaviours(), max_steps=50).run_round(make_ctx())
+    assert res.end_state is S.FAULT and "step limit 50" in res.end_reason
+
+
+def test_observers_see_every_transition_and_attempt():
+    seen: dict[str, list] = {"t": [], "a": []}
+
+    class Obs:
+        def on_transition(self, ctx, t):
+            seen["t"].append(t)
+
+        def on_attempt(self, ctx, rec):
+            seen["a"].append(rec)
+
+    script = Script(verify=[O.HOLDING, O.MISSED, O.MISSED])
+    res = Runner(script.behaviours(), observers=[Obs()]).run_round(make_ctx())
+    assert seen["t"] == res.transitions and seen["a"] == res.attempts and len(seen["a"]) == 3
