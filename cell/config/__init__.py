@@ -18,6 +18,7 @@ from pydantic import Field, ValidationError
 from cell.config.base import Section
 from cell.config.hardware import HardwareConfig
 from cell.config.planning import PlanningConfig
+from cell.config.scoring import ScoringConfig
 from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
 from cell.config.supervisor import SupervisorConfig
 
@@ -37,6 +38,7 @@ class CellConfig(Section):
     hardware: HardwareConfig = HardwareConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     planning: PlanningConfig = PlanningConfig()
+    scoring: ScoringConfig = ScoringConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

@@ -1,0 +1,22 @@
+"""Config of grasp scoring: which scorer, the network's input, CPU inference settings."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from cell.config.base import Section
+
+
+class ScoringConfig(Section):
+    scorer: Literal["pointnetgpd", "gpd", "antipodal", "random"] = "pointnetgpd"
+    classes: Literal[2, 3] = Field(3, description="which shipped pointnetgpd model (2- or 3-class)")
+    points: int = Field(0, ge=0, le=4096, description="points per crop fed to the network; 0 = the model's own count")
+    weights: str | None = Field(None, description="weights file; None = the weights shipped in the package")
+    threads: int = Field(2, ge=1, le=256, description="torch CPU threads for inference")
+    batch_size: int = Field(64, ge=1, le=4096, description="candidates per forward pass (bounds memory)")
+    min_points: int = Field(
+        1, ge=1, description="a crop with fewer points gets quality 0 (nothing between the fingers)"
+    )
+    seed: int = Field(0, description="seed for resampling crops and for the random scorer")
