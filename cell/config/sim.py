@@ -15,9 +15,12 @@ class RobotConfig(Section):
     base_position: Vec3 = (0.0, 0.0, 0.0)
     base_yaw: float = 0.0
     pedestal_height: float = Field(0.0, ge=0.0, description="extra height of the robot pedestal (m)")
-    home: tuple[float, float, float, float, float, float] = (0.0, -1.7, 1.7, -1.57, -1.57, 0.0)
-    acceleration_limits: tuple[float, float, float, float, float, float] = (
-        Field(default=(5.0, 5.0, 5.0, 8.0, 8.0, 8.0), description="rad/s^2; chosen, the URDF has none")
+    home: tuple[float, float, float, float, float, float] = Field(
+        default=(0.525, -1.744, 1.604, -1.431, -1.571, 0.0),
+        description="rad; TCP about (0.30, 0.30, 0.35) pointing down, beside the camera's view",
+    )
+    acceleration_limits: tuple[float, float, float, float, float, float] = Field(
+        default=(5.0, 5.0, 5.0, 8.0, 8.0, 8.0), description="rad/s^2; chosen, the URDF has none"
     )
     velocity_scale: float = Field(0.5, gt=0.0, le=1.0, description="fraction of the URDF velocity limits used")
 
@@ -42,6 +45,7 @@ class CameraConfig(Section):
     depth_noise: bool = False
     depth_noise_std: float = Field(0.001, ge=0.0, description="m, per-pixel Gaussian at 1 m, grows with z^2")
     depth_quantisation: float = Field(0.001, ge=0.0, description="m, depth step; 0 disables")
+    noise_seed: int = Field(0, description="seed of the depth-noise stream (each capture draws the next)")
 
     @field_validator("far")
     @classmethod
@@ -72,3 +76,9 @@ class SimConfig(Section):
     time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.02)
     solver_iterations: int = Field(150, ge=10)
     settle_time: float = Field(1.5, ge=0.0, description="s of sim time to let a scene settle")
+    contact_force_limit: float = Field(
+        30.0, gt=0.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
+    )
+    gripper_torque_per_newton: float = Field(
+        0.05, gt=0.0, description="N m of finger_joint torque per N of requested grip (3 N m ~ 60 N)"
+    )

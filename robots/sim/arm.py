@@ -1,0 +1,179 @@
+"""Simulated UR5 arm: joint position control at the sim rate along a time-parameterised trajectory.
+
+Each physics step commands the trajectory interpolated to that instant (cubic Hermite on the
+samples' positions and velocities), measures tracking error, and checks contacts: a robot link
+pressing on the table, bin, pedestal or an object not named by ``allow_contact`` harder than
+``sim.contact_force_limit`` triggers a protective stop (``SafetyStopError``), as a real UR's force
+monitoring would. Contacts between the fingers and allowed bodies (the object being grasped) pass.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+import pybullet as p
+
+from cell.config import CellConfig
+from cell.types import ExecutionResult, FloatArray, JointTrajectory
+from robots import description as D
+from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
+from robots.hal import Arm, ArmSpecs, SafetyState
+from robots.sim.world import ARM_EFFORTS, ARM_KD, ARM_KP, SimWorld
+
+SETTLE_TOLERANCE = 1e-3  # rad; after the last sample the arm settles to within this (at most SETTLE_MAX_S)
+SETTLE_MAX_S = 0.25
+
+
+def hermite(times: FloatArray, q: FloatArray, qd: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Cubic Hermite interpolation of (q, qd) samples at times ``t`` (clipped to the range)."""
+    t = np.clip(t, times[0], times[-1])
+    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    h = (times[k + 1] - times[k])[:, None]
+    s = ((t - times[k])[:, None]) / h
+    s2, s3 = s * s, s * s * s
+    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    pos = h00 * q[k] + h10 * h * qd[k] + h01 * q[k + 1] + h11 * h * qd[k + 1]
+    d00, d10, d01, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s
+    vel = (d00 * q[k] + d10 * h * qd[k] + d01 * q[k + 1] + d11 * h * qd[k + 1]) / h
+    return pos, vel
+
+
+class SimArm(Arm):
+    def __init__(self, world: SimWorld, config: CellConfig) -> None:
+        self.world = world
+        self.config = config
+        scale = float(config.robot.velocity_scale)
+        self.specs = ArmSpecs(
+            joint_names=D.ARM_JOINTS,
+            lower_limits=np.array(D.ARM_LOWER_LIMITS),
+            upper_limits=np.array(D.ARM_UPPER_LIMITS),
+            velocity_limits=np.array(D.ARM_VELOCITY_LIMITS) * scale,
+            acceleration_limits=np.array(config.robot.acceleration_limits, dtype=float),
+            control_rate_hz=1.0 / world.time_step,
+        )
+        self.contact_force_limit = float(config.sim.contact_force_limit)
+        self._allowed: set[int] = set()
+        self._state = SafetyState.NORMAL
+        self._hold = world.arm_state()[0]
+        world.add_restore_hook(self._rearm)
+
+    # ------------------------------------------------------------------ state
+    def _rearm(self) -> None:
+        self._hold = self.world.arm_state()[0]
+        self.world.hold_arm(self._hold)
+
+    def joint_positions(self) -> FloatArray:
+        return self.world.arm_state()[0]
+
+    def joint_velocities(self) -> FloatArray:
+        return self.world.arm_state()[1]
+
+    def tcp_pose(self) -> FloatArray:
+        return self.world.link_pose(D.TCP_LINK)
+
+    def safety_state(self) -> SafetyState:
+        return self._state
+
+    def reset_safety(self) -> None:
+        """Unlock a protective stop (the operator's 'unlock' on the teach pendant)."""
+        self._state = SafetyState.NORMAL
+
+    def allow_contact(self, body_ids: Iterable[int]) -> None:
+        """Bodies the fingers may touch (e.g. the object being grasped) without a protective stop."""
+        self._allowed.update(int(b) for b in body_ids)
+
+    def clear_allowed_contacts(self) -> None:
+        self._allowed.clear()
+
+    @property
+    def allowed_contacts(self) -> frozenset[int]:
+        return frozenset(self._allowed)
+
+    def stop(self) -> None:
+        self._hold = self.joint_positions()
+        self.world.hold_arm(self._hold)
+
+    def move_to(self, q: FloatArray) -> None:
+        """Teleport (tests and scene set-up only: no dynamics, no checks)."""
+        self.world.set_arm_positions(np.asarray(q, dtype=float))
+        self._hold = np.asarray(q, dtype=float).copy()
+
+    # ------------------------------------------------------------------ contacts
+    def unexpected_contact(self) -> str | None:
+        """Describe the first robot contact that should stop the arm, or None."""
+        w = self.world
+        forces: dict[tuple[int, int], float] = {}
+        for cp in p.getContactPoints(bodyA=w.robot, physicsClientId=w.client):
+            other, link = cp[2], cp[3]
+            if other == w.robot or other == w.pedestal_id and link in (-1, 0):
+                continue
+            if other in self._allowed and link in w.gripper_links:
+                continue
+            forces[(other, link)] = forces.get((other, link), 0.0) + cp[9]
+        for (other, link), f in sorted(forces.items()):
+            if f > self.contact_force_limit:
+                names = {i: n for n, i in w.link_index.items()}
+                what = {w.table_id: "table", w.bin_id: "bin", w.pedestal_id: "pedestal", w.floor_id: "floor"}.get(other)
+                if what is None:
+                    obj = next((o.name for o in w.objects if o.body_id == other), f"body {other}")
+                    what = f"object {obj!r} (not allowed)"
+                return f"robot link {names.get(link, link)!r} pressed on {what} with {f:.1f} N"
+        return None
+
+    # ------------------------------------------------------------------ execution
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        if self._state is not SafetyState.NORMAL:
+            raise SafetyStopError(f"arm is in {self._state.value}; reset_safety() first")
+        if trajectory.joint_names and tuple(trajectory.joint_names) != D.ARM_JOINTS:
+            raise InvalidTrajectoryError(f"joint names {trajectory.joint_names} do not match {D.ARM_JOINTS}")
+        self.validate(trajectory)
+        w = self.world
+        times = np.asarray(trajectory.times, dtype=float)
+        q_s = np.asarray(trajectory.positions, dtype=float)
+        qd_s = np.asarray(trajectory.velocities, dtype=float)
+        n = max(1, math.ceil(times[-1] / w.time_step - 1e-9))
+        q_ref, qd_ref = hermite(times, q_s, qd_s, np.arange(1, n + 1) * w.time_step)
+        t0 = w.time
+        max_err = 0.0
+        joints, efforts = w.arm_joints, list(ARM_EFFORTS)
+        for k in range(n):
+            p.setJointMotorControlArray(
+                w.robot,
+                joints,
+                p.POSITION_CONTROL,
+                targetPositions=q_ref[k].tolist(),
+                targetVelocities=qd_ref[k].tolist(),
+                forces=efforts,
+                positionGains=[ARM_KP] * 6,
+                velocityGains=[ARM_KD] * 6,
+                physicsClientId=w.client,
+            )
+            w.step(1)
+            q = w.arm_state()[0]
+            err = float(np.max(np.abs(q - q_ref[k])))
+            max_err = max(max_err, err)
+            reason = self.unexpected_contact()
+            if reason is not None:
+                self.stop()
+                self._state = SafetyState.PROTECTIVE_STOP
+                raise SafetyStopError(f"protective stop at t={w.time - t0:.3f}s: {reason}")
+            if err > self.specs.max_tracking_error:
+                self.stop()
+                raise TrackingError(
+                    f"tracking error {err:.4f} rad exceeds {self.specs.max_tracking_error} rad at t={w.time - t0:.3f}s"
+                )
+        self._hold = q_s[-1].copy()
+        w.hold_arm(self._hold)
+        for _ in range(round(SETTLE_MAX_S / w.time_step)):
+            if np.max(np.abs(w.arm_state()[0] - self._hold)) < SETTLE_TOLERANCE:
+                break
+            w.step(1)
+        q_end = w.arm_state()[0]
+        return ExecutionResult(
+            completed=True,
+            max_tracking_error=max_err,
+            final_positions=q_end,
+            duration=w.time - t0,
+        )

@@ -1,0 +1,401 @@
+"""The simulated cell: a PyBullet client owned by one ``SimWorld`` (never the global client).
+
+World frame: z up, origin on the table top (``table_height`` = 0), the floor ``FLOOR_DEPTH`` below.
+The UR5 stands on a pedestal beside the table (base at ``robot.base_position`` + pedestal height,
+yawed by ``robot.base_yaw``); the table extends along +x, the ~30 x 30 cm work area is a marked
+region on it, and a drop-off bin sits on the table within reach.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from cell.config import CellConfig
+from cell.types import FloatArray, pose_from_pos_quat
+from robots import description as D
+from robots.errors import HardwareError
+from robots.sim.objects import ObjectSpec
+
+FLOOR_DEPTH = 0.72  # m, table top above the floor
+TABLE_X = (0.15, 1.05)  # m, table extent along x (robot side first)
+TABLE_Y = (-0.6, 0.6)
+BIN_CENTER = (0.32, -0.40)  # m, on the table, within the UR5's reach
+BIN_SIZE = (0.22, 0.22, 0.10)  # outer x, y, height
+BIN_WALL = 0.01
+PAD_LATERAL_FRICTION_DEFAULT = 1.5
+GRIPPER_DRIVER_TORQUE = 3.0  # N m on finger_joint: field notes, about 55-60 N grip
+
+
+class SimStateError(HardwareError):
+    """A snapshot no longer matches the world (bodies were added or removed since)."""
+
+
+@dataclass
+class SimObject:
+    name: str
+    body_id: int
+    spec: ObjectSpec
+
+
+class SimWorld:
+    """One PyBullet simulation of the cell. DIRECT by default, GUI with ``config.sim.gui``."""
+
+    def __init__(self, config: CellConfig, *, gui: bool | None = None) -> None:
+        self.config = config
+        self.gui = config.sim.gui if gui is None else gui
+        self.client = p.connect(p.GUI if self.gui else p.DIRECT)
+        if self.client < 0:
+            raise HardwareError("could not connect to PyBullet" + (" (GUI needs a display)" if self.gui else ""))
+        self.time_step = float(config.sim.time_step)
+        self._steps = 0
+        self._generation = 0  # bumped when bodies are added/removed (snapshots keep it)
+        self._snapshots: dict[int, int] = {}
+        self._restore_hooks: list[Callable[[], None]] = []
+        self._egl_plugin: int | None = None
+        self._egl_tried = False
+        self.objects: list[SimObject] = []
+        c = self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self.time_step,
+            numSolverIterations=int(config.sim.solver_iterations),
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+        self.table_height = 0.0
+        self._build_static()
+        self._build_robot()
+
+    # ------------------------------------------------------------------ construction
+    def _box(
+        self,
+        half: tuple[float, float, float],
+        pos: tuple[float, float, float],
+        rgba: tuple[float, float, float, float],
+        *,
+        collide: bool = True,
+    ) -> int:
+        c = self.client
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c) if collide else -1
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
+        return p.createMultiBody(0.0, col, vis, basePosition=pos, physicsClientId=c)
+
+    def _build_static(self) -> None:
+        c, cfg = self.client, self.config
+        self.floor_id = self._box((3.0, 3.0, 0.01), (0.0, 0.0, -FLOOR_DEPTH - 0.01), (0.55, 0.55, 0.55, 1))
+        tx, ty = TABLE_X, TABLE_Y
+        self.table_id = self._box(
+            ((tx[1] - tx[0]) / 2, (ty[1] - ty[0]) / 2, FLOOR_DEPTH / 2),
+            ((tx[0] + tx[1]) / 2, (ty[0] + ty[1]) / 2, -FLOOR_DEPTH / 2),
+            (0.72, 0.6, 0.45, 1),
+        )
+        bx, by, bz = cfg.robot.base_position
+        top = bz + cfg.robot.pedestal_height
+        ped_h = top + FLOOR_DEPTH
+        if ped_h <= 0.01:
+            raise HardwareError(f"robot base z {top} is at or below the floor (-{FLOOR_DEPTH} m)")
+        self.pedestal_id = self._box((0.1, 0.1, ped_h / 2), (bx, by, top - ped_h / 2), (0.3, 0.3, 0.32, 1))
+        # work area: a marked square outline, visual only (no collision), flush with the table
+        cx, cy = cfg.scene.work_area_center
+        s, w, h = cfg.scene.work_area_size, 0.006, 0.0005
+        self.work_area_ids = [
+            self._box((s / 2 + w, w / 2, h), (cx, cy + sgn * (s / 2 + w / 2), h), (0.1, 0.1, 0.1, 1), collide=False)
+            for sgn in (-1, 1)
+        ] + [
+            self._box((w / 2, s / 2 + w, h), (cx + sgn * (s / 2 + w / 2), cy, h), (0.1, 0.1, 0.1, 1), collide=False)
+            for sgn in (-1, 1)
+        ]
+        # bin: floor + 4 walls in one static body
+        ox, oy, oz = BIN_SIZE
+        t = BIN_WALL
+        parts = [
+            ((ox / 2, oy / 2, t / 2), (0, 0, t / 2)),
+            ((t / 2, oy / 2, oz / 2), (ox / 2 - t / 2, 0, oz / 2)),
+            ((t / 2, oy / 2, oz / 2), (-ox / 2 + t / 2, 0, oz / 2)),
+            ((ox / 2, t / 2, oz / 2), (0, oy / 2 - t / 2, oz / 2)),
+            ((ox / 2, t / 2, oz / 2), (0, -oy / 2 + t / 2, oz / 2)),
+        ]
+        halves = [list(hh) for hh, _ in parts]
+        offs = [list(o) for _, o in parts]
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * 5, halfExtents=halves, collisionFramePositions=offs, physicsClientId=c
+        )
+        vis = p.createVisualShapeArray(
+            [p.GEOM_BOX] * 5,
+            halfExtents=halves,
+            visualFramePositions=offs,
+            rgbaColors=[[0.2, 0.35, 0.7, 1]] * 5,
+            physicsClientId=c,
+        )
+        self.bin_id = p.createMultiBody(
+            0.0, col, vis, basePosition=(BIN_CENTER[0], BIN_CENTER[1], self.table_height), physicsClientId=c
+        )
+        self.bin_pose = np.eye(4)
+        self.bin_pose[:3, 3] = (BIN_CENTER[0], BIN_CENTER[1], self.table_height)
+
+    def _build_robot(self) -> None:
+        c, cfg = self.client, self.config
+        bx, by, bz = cfg.robot.base_position
+        yaw = float(cfg.robot.base_yaw)
+        self.T_world_base = np.eye(4)
+        self.T_world_base[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
+        self.T_world_base[:3, 3] = (bx, by, bz + cfg.robot.pedestal_height)
+        self.robot = p.loadURDF(
+            str(D.ur5_2f85_urdf()),
+            basePosition=self.T_world_base[:3, 3].tolist(),
+            baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+            useFixedBase=True,
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=c,
+        )
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {D.BASE_LINK: -1}
+        for i in range(p.getNumJoints(self.robot, physicsClientId=c)):
+            info = p.getJointInfo(self.robot, i, physicsClientId=c)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        self.arm_joints = [self.joint_index[n] for n in D.ARM_JOINTS]
+        self.arm_links = set(range(-1, self.joint_index[D.GRIPPER_DRIVE_JOINT]))
+        # every movable joint starts without its default velocity motor (which would brake it)
+        for i in self.joint_index.values():
+            p.setJointMotorControl2(self.robot, i, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
+        self.drive_joint = self.joint_index[D.GRIPPER_DRIVE_JOINT]
+        # PyBullet ignores <mimic>: couple each mimic joint to finger_joint by a gear constraint
+        # (field notes: gearRatio = -multiplier, erp 1.0, mimic motors off keeps the pads parallel)
+        self.gear_constraints: list[int] = []
+        for name, mult in D.GRIPPER_MIMIC_JOINTS:
+            j = self.joint_index[name]
+            cid = p.createConstraint(
+                self.robot,
+                self.drive_joint,
+                self.robot,
+                j,
+                p.JOINT_GEAR,
+                [1, 0, 0],
+                [0, 0, 0],
+                [0, 0, 0],
+                physicsClientId=c,
+            )
+            p.changeConstraint(cid, gearRatio=-mult, maxForce=10000, erp=1.0, physicsClientId=c)
+            self.gear_constraints.append(cid)
+        pad_mu = float(cfg.gripper.pad_friction)
+        for pad in (D.LEFT_PAD_LINK, D.RIGHT_PAD_LINK):
+            p.changeDynamics(
+                self.robot,
+                self.link_index[pad],
+                lateralFriction=pad_mu,
+                spinningFriction=0.005,
+                rollingFriction=0.0,
+                frictionAnchor=True,
+                physicsClientId=c,
+            )
+        self.pad_links = (self.link_index[D.LEFT_PAD_LINK], self.link_index[D.RIGHT_PAD_LINK])
+        self.gripper_links = set(self.link_index.values()) - self.arm_links
+        self.set_arm_positions(np.asarray(cfg.robot.home, dtype=float))
+        self.set_gripper_angle(0.0)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the world was built (monotonic; not rewound by restore)."""
+        return self._steps * self.time_step
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(int(n)):
+            p.stepSimulation(physicsClientId=self.client)
+        self._steps += int(n)
+
+    def set_arm_positions(self, q: FloatArray) -> None:
+        """Teleport the arm (no dynamics) and hold it there."""
+        for j, v in zip(self.arm_joints, q, strict=True):
+            p.resetJointState(self.robot, j, float(v), 0.0, physicsClientId=self.client)
+        self.hold_arm(q)
+
+    def hold_arm(self, q: FloatArray) -> None:
+        p.setJointMotorControlArray(
+            self.robot,
+            self.arm_joints,
+            p.POSITION_CONTROL,
+            targetPositions=[float(v) for v in q],
+            targetVelocities=[0.0] * 6,
+            forces=list(ARM_EFFORTS),
+            positionGains=[ARM_KP] * 6,
+            velocityGains=[ARM_KD] * 6,
+            physicsClientId=self.client,
+        )
+
+    def arm_state(self) -> tuple[FloatArray, FloatArray]:
+        states = p.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def set_gripper_angle(self, angle: float) -> None:
+        """Teleport the fingers to ``finger_joint`` = angle (mimic joints follow) and hold."""
+        c = self.client
+        p.resetJointState(self.robot, self.drive_joint, angle, 0.0, physicsClientId=c)
+        for name, mult in D.GRIPPER_MIMIC_JOINTS:
+            p.resetJointState(self.robot, self.joint_index[name], mult * angle, 0.0, physicsClientId=c)
+        self.drive_gripper(angle, GRIPPER_DRIVER_TORQUE, 2.0)
+
+    def drive_gripper(self, target: float, torque: float, max_velocity: float) -> None:
+        p.setJointMotorControl2(
+            self.robot,
+            self.drive_joint,
+            p.POSITION_CONTROL,
+            targetPosition=float(target),
+            force=float(torque),
+            maxVelocity=float(max_velocity),
+            positionGain=1.0,
+            velocityGain=1.0,
+            physicsClientId=self.client,
+        )
+
+    def gripper_angle(self) -> float:
+        return float(p.getJointState(self.robot, self.drive_joint, physicsClientId=self.client)[0])
+
+    def link_pose(self, link: str) -> FloatArray:
+        idx = self.link_index[link]
+        c = self.client
+        if idx < 0:
+            pos, quat = p.getBasePositionAndOrientation(self.robot, physicsClientId=c)
+        else:
+            s = p.getLinkState(self.robot, idx, computeForwardKinematics=True, physicsClientId=c)
+            pos, quat = s[4], s[5]
+        return pose_from_pos_quat(pos, quat)
+
+    def pad_positions(self) -> tuple[FloatArray, FloatArray]:
+        return self.link_pose(D.LEFT_PAD_LINK)[:3, 3], self.link_pose(D.RIGHT_PAD_LINK)[:3, 3]
+
+    def jaw_width(self) -> float:
+        """Gap between the pads' inner faces (what the gripper's encoder reports)."""
+        left, right = self.pad_positions()
+        return max(0.0, float(np.linalg.norm(right - left)) - D.PAD_SIZE[1])
+
+    # ------------------------------------------------------------------ objects
+    def add_object(
+        self,
+        spec: ObjectSpec,
+        position: FloatArray | tuple[float, float, float],
+        quat_xyzw: FloatArray | tuple[float, float, float, float] = (0, 0, 0, 1),
+    ) -> SimObject:
+        c = self.client
+        try:
+            body = p.loadURDF(
+                str(spec.urdf),
+                basePosition=[float(v) for v in position],
+                baseOrientation=[float(v) for v in quat_xyzw],
+                globalScaling=float(spec.scale),
+                physicsClientId=c,
+            )
+        except p.error as exc:
+            from robots.sim.objects import ObjectLibraryError
+
+            raise ObjectLibraryError(f"PyBullet could not load object URDF {spec.urdf}: {exc}") from None
+        kw: dict[str, float] = {"lateralFriction": float(spec.friction)}
+        if spec.mass is not None:
+            kw["mass"] = float(spec.mass)
+        p.changeDynamics(body, -1, frictionAnchor=True, physicsClientId=c, **kw)
+        names = {o.name for o in self.objects}
+        name, k = spec.name, 1
+        while name in names:  # two copies of one model get distinct names
+            k += 1
+            name = f"{spec.name}#{k}"
+        obj = SimObject(name=name, body_id=body, spec=spec)
+        self.objects.append(obj)
+        self._generation += 1
+        return obj
+
+    def remove_object(self, body_id: int) -> None:
+        for o in self.objects:
+            if o.body_id == body_id:
+                p.removeBody(body_id, physicsClientId=self.client)
+                self.objects.remove(o)
+                self._generation += 1
+                return
+        raise KeyError(f"no object with body id {body_id} (objects: {[o.body_id for o in self.objects]})")
+
+    def clear_objects(self) -> None:
+        for o in list(self.objects):
+            self.remove_object(o.body_id)
+
+    def object_pose(self, body_id: int) -> FloatArray:
+        pos, quat = p.getBasePositionAndOrientation(body_id, physicsClientId=self.client)
+        return pose_from_pos_quat(pos, quat)
+
+    def object_poses(self) -> dict[str, FloatArray]:
+        """Ground-truth poses by object name (for scoring experiments only, never for the pipeline)."""
+        return {o.name: self.object_pose(o.body_id) for o in self.objects}
+
+    def aabb(self, body_id: int) -> tuple[FloatArray, FloatArray]:
+        lo, hi = p.getAABB(body_id, -1, physicsClientId=self.client)
+        return np.array(lo), np.array(hi)
+
+    def static_bodies(self) -> set[int]:
+        return {self.table_id, self.bin_id, self.floor_id, self.pedestal_id}
+
+    # ------------------------------------------------------------------ snapshot / restore
+    def snapshot(self) -> int:
+        sid = p.saveState(physicsClientId=self.client)
+        self._snapshots[sid] = self._generation
+        return sid
+
+    def restore(self, state_id: int) -> None:
+        gen = self._snapshots.get(state_id)
+        if gen is None:
+            raise SimStateError(f"unknown snapshot id {state_id}")
+        if gen != self._generation:
+            raise SimStateError(f"snapshot {state_id} was taken with other bodies in the world (objects changed since)")
+        p.restoreState(stateId=state_id, physicsClientId=self.client)
+        for hook in self._restore_hooks:
+            hook()
+
+    def add_restore_hook(self, hook: Callable[[], None]) -> None:
+        """Called after every restore (devices re-arm their motor targets to the restored state)."""
+        self._restore_hooks.append(hook)
+
+    # ------------------------------------------------------------------ rendering
+    def egl_renderer(self) -> bool:
+        """Load the EGL plugin once (headless hardware OpenGL); True when it is active."""
+        if self.gui:
+            return True  # the GUI's own OpenGL context renders
+        if not self._egl_tried:
+            self._egl_tried = True
+            try:
+                import pkgutil
+
+                egl = pkgutil.get_loader("eglRenderer")
+                if egl is not None:
+                    pid = p.loadPlugin(egl.get_filename(), "_eglRendererPlugin", physicsClientId=self.client)
+                else:
+                    pid = p.loadPlugin("eglRendererPlugin", physicsClientId=self.client)
+                self._egl_plugin = pid if pid >= 0 else None
+            except Exception:
+                self._egl_plugin = None
+        return self._egl_plugin is not None
+
+    def close(self) -> None:
+        if self.client >= 0 and p.isConnected(self.client):
+            if self._egl_plugin is not None:
+                p.unloadPlugin(self._egl_plugin, physicsClientId=self.client)
+            p.disconnect(self.client)
+        self.client = -1
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# Position control of the arm: efforts from the UR5 URDF, gains that track a 240 Hz reference
+# within a few mrad on planned trajectories.
+ARM_EFFORTS = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
+ARM_KP = 0.6
+ARM_KD = 1.0
