@@ -69,8 +69,9 @@ class BlankCamera(DepthCamera):
     specs = CameraSpecs("main", CameraIntrinsics(8, 6, 5.0, 5.0, 4.0, 3.0), 0.1, 3.0)
 
     def capture(self) -> CameraFrame:
-        return CameraFrame(np.zeros((6, 8, 3), np.uint8), np.ones((6, 8), np.float32), self.specs.intrinsics,
-                           np.eye(4), 0.0)
+        return CameraFrame(
+            np.zeros((6, 8, 3), np.uint8), np.ones((6, 8), np.float32), self.specs.intrinsics, np.eye(4), 0.0
+        )
 
 
 def make_ctx(**sup: object) -> Context:
@@ -132,9 +133,14 @@ def test_success_then_area_clear():
     ctx = make_ctx()
     res = Runner(script.behaviours()).run_round(ctx)
     assert path(res) == [
-        ("PERCEIVE", "ok", "SAMPLE"), ("SAMPLE", "ok", "SCORE"), ("SCORE", "ok", "PLAN"),
-        ("PLAN", "ok", "GRASP"), ("GRASP", "ok", "VERIFY"), ("VERIFY", "holding", "DROP"),
-        ("DROP", "ok", "PERCEIVE"), ("PERCEIVE", "area_clear", "DONE"),
+        ("PERCEIVE", "ok", "SAMPLE"),
+        ("SAMPLE", "ok", "SCORE"),
+        ("SCORE", "ok", "PLAN"),
+        ("PLAN", "ok", "GRASP"),
+        ("GRASP", "ok", "VERIFY"),
+        ("VERIFY", "holding", "DROP"),
+        ("DROP", "ok", "PERCEIVE"),
+        ("PERCEIVE", "area_clear", "DONE"),
     ]
     assert res.end_state is S.DONE and res.end_reason.startswith("area_clear")
     assert len(res.attempts) == 1
@@ -146,8 +152,7 @@ def test_success_then_area_clear():
 
 
 def test_plan_failure_tries_next_candidate_then_exhausts():
-    script = Script(plan=[O.PLAN_FAILED, O.PLAN_FAILED, O.OK], verify=[O.HOLDING],
-                    perceive=[O.OK, O.OK, O.AREA_CLEAR])
+    script = Script(plan=[O.PLAN_FAILED, O.PLAN_FAILED, O.OK], verify=[O.HOLDING], perceive=[O.OK, O.OK, O.AREA_CLEAR])
     # second cycle: every plan fails until the candidates run out
     script.queues[S.PLAN] = [O.PLAN_FAILED, O.PLAN_FAILED, O.OK, O.PLAN_FAILED, O.CANDIDATES_EXHAUSTED]
     res = Runner(script.behaviours()).run_round(make_ctx())
@@ -231,8 +236,11 @@ def test_timeout_measured_on_the_clock():
 
 
 def test_device_timeout_in_grasp_counts_as_failed_attempt():
-    script = Script(grasp=[DeviceTimeoutError("gripper did not answer"), O.OK], verify=[O.HOLDING],
-                    perceive=[O.OK, O.OK, O.AREA_CLEAR])
+    script = Script(
+        grasp=[DeviceTimeoutError("gripper did not answer"), O.OK],
+        verify=[O.HOLDING],
+        perceive=[O.OK, O.OK, O.AREA_CLEAR],
+    )
     res = Runner(script.behaviours()).run_round(make_ctx())
     assert [r.extra["success"] for r in res.attempts] == [False, True]
     assert res.attempts[0].verify_outcome == "timeout"

@@ -71,8 +71,16 @@ def test_summary_is_derived_from_the_rows(tmp_path):
         rf.append_attempt(_rec(0, 1, True, True, "a"))
         rf.append_attempt(_rec(0, 2, True, False, "b"))
         rf.append_attempt(_rec(0, 3, True, True, "b"))
-        rf.append_round({"round_index": 0, "scene_seed": 100, "objects_placed": 5, "objects_removed": 2,
-                         "end_state": "DONE", "end_reason": "max_consecutive_failures"})
+        rf.append_round(
+            {
+                "round_index": 0,
+                "scene_seed": 100,
+                "objects_placed": 5,
+                "objects_removed": 2,
+                "end_state": "DONE",
+                "end_reason": "max_consecutive_failures",
+            }
+        )
         # round 1: no ground truth -> verify outcome counts; removed not given -> successes
         rf.append_attempt(_rec(1, 1, False, None, "a"))
         rf.append_attempt(_rec(1, 2, True, None, "c"))

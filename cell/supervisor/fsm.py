@@ -196,7 +196,7 @@ def format_table(table: Mapping[State, Mapping[Outcome, State]] = TABLE) -> str:
 
 def to_dot(table: Mapping[State, Mapping[Outcome, State]] = TABLE) -> str:
     lines = ["digraph cell_fsm {", "  rankdir=LR;", '  node [shape=box, style=rounded, fontname="Helvetica"];']
-    lines.append(f'  start [shape=point]; start -> {START.value};')
+    lines.append(f"  start [shape=point]; start -> {START.value};")
     for s in State:
         if s.terminal:
             lines.append(f"  {s.value} [shape=doublecircle];")

@@ -94,8 +94,9 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         o["gsr"] = _rate(o["successes"], o["attempts"])
 
     stage_keys = sorted({k for a in attempts for k in a.get("timings", {})})
-    stage_times = {k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})])
-                   for k in stage_keys}
+    stage_times = {
+        k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})]) for k in stage_keys
+    }
     dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
     return {
         "rounds": len(rounds),

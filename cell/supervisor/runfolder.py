@@ -131,8 +131,15 @@ def read_rounds(path: Path) -> list[dict[str, Any]]:
         return []
     with open(path, encoding="utf-8", newline="") as f:
         rows = list(csv.DictReader(f))
-    ints = ("round_index", "scene_seed", "objects_placed", "objects_removed", "attempts", "successes",
-            "verify_successes")
+    ints = (
+        "round_index",
+        "scene_seed",
+        "objects_placed",
+        "objects_removed",
+        "attempts",
+        "successes",
+        "verify_successes",
+    )
     out = []
     for r in rows:
         if None in r.values():  # torn last row

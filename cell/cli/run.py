@@ -1,0 +1,56 @@
+"""`cell fsm` (the supervisor's state table) and `cell run` (clutter-removal episodes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cell.cli.options import ConfigOpt, SetOpt
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("fsm")
+    def fsm(dot: Annotated[bool, typer.Option("--dot", help="print Graphviz dot instead")] = False) -> None:
+        """Print the supervisor's table: state -> outcome -> next state."""
+        from cell.supervisor.fsm import format_table, to_dot
+
+        typer.echo(to_dot() if dot else format_table())
+
+    @app.command("run")
+    def run(
+        protocol: Annotated[str, typer.Option(help="pile | packed | single")] = "pile",
+        objects: Annotated[int | None, typer.Option(help="objects per round")] = None,
+        rounds: Annotated[int | None, typer.Option(help="rounds (scenes)")] = None,
+        seed: Annotated[int | None, typer.Option(help="seed of the first scene")] = None,
+        scorer: Annotated[str | None, typer.Option(help="scorer name, or a comma list to compare")] = None,
+        classes: Annotated[int | None, typer.Option(help="2 or 3 (pointnetgpd)")] = None,
+        hand: Annotated[str | None, typer.Option(help="arm | floating")] = None,
+        objects_dir: Annotated[Path | None, typer.Option(help="object folder (e.g. YCB)")] = None,
+        out: Annotated[Path | None, typer.Option(help="run folder (default logs/<timestamp>)")] = None,
+        gui: Annotated[bool, typer.Option(help="PyBullet GUI")] = False,
+        max_attempts: Annotated[int | None, typer.Option(help="attempts per round")] = None,
+        no_rerun: Annotated[bool, typer.Option("--no-rerun", help="do not write run.rrd")] = False,
+        config: ConfigOpt = None,
+        set_: SetOpt = None,
+    ) -> None:
+        """Run clutter-removal rounds and write a run folder (attempts, rounds, summary, Rerun log)."""
+        from cell.supervisor.cli_run import run_command
+
+        run_command(
+            protocol=protocol,
+            objects=objects,
+            rounds=rounds,
+            seed=seed,
+            scorer=scorer,
+            classes=classes,
+            hand=hand,
+            objects_dir=objects_dir,
+            out=out,
+            gui=gui,
+            max_attempts=max_attempts,
+            rerun=not no_rerun,
+            config=config,
+            overrides=set_,
+        )

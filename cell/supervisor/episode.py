@@ -1,0 +1,154 @@
+"""Rounds of clutter removal: set a scene, run the FSM until DONE/FAULT, write the run folder and
+the recording, recompute the summary from the rows after every round."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from cell.config import CellConfig
+from cell.logging.base import EpisodeLog, NullLog
+from cell.supervisor.context import Context
+from cell.supervisor.fsm import Behaviour, Runner, State, Transition
+from cell.supervisor.metrics import summarize_run
+from cell.supervisor.runfolder import RunFolder
+from cell.types import AttemptRecord
+from robots.hal import CellHardware
+
+
+class GroundTruth(Protocol):
+    """The simulator's view of an attempt (experiment labels only; VERIFY never sees it)."""
+
+    def label_held(self, ctx: Context) -> tuple[bool, str | None]:
+        """After VERIFY: is an object lifted clear of the table and the work area, and which."""
+
+    def target_object(self, ctx: Context) -> str | None:
+        """Name of the object nearest the chosen grasp (attributes failures to objects)."""
+
+    def after_attempt(self, ctx: Context) -> None:
+        """Tidy the scene between attempts (remove objects in the bin or off the table)."""
+
+    def objects_in_area(self) -> int: ...
+
+
+class SceneProvider(Protocol):
+    oracle: GroundTruth | None
+
+    def reset(self, seed: int) -> int:
+        """Build the scene of one round; return the number of objects placed."""
+
+
+@dataclass
+class FixedScene:
+    """A scene provider for dry runs and tests: a fixed object count, no ground truth."""
+
+    objects: int = 0
+    oracle: GroundTruth | None = None
+
+    def reset(self, seed: int) -> int:
+        return self.objects
+
+
+class EpisodeObserver:
+    def __init__(self, folder: RunFolder | None, on_attempt: Callable[[AttemptRecord], None] | None = None) -> None:
+        self.folder = folder
+        self.callback = on_attempt
+
+    def on_transition(self, ctx: Context, transition: Transition) -> None:
+        if self.folder is not None:
+            self.folder.append_transition(transition.as_dict())
+        ctx.log.transition(ctx, transition)
+        rec = ctx.record
+        if transition.source == State.VERIFY.value and ctx.oracle is not None and rec is not None:
+            held, name = ctx.oracle.label_held(ctx)
+            rec.ground_truth_success = bool(held)
+            if name:
+                rec.extra["object"] = name
+
+    def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
+        if ctx.oracle is not None:
+            if "object" not in record.extra and ctx.chosen is not None:
+                record.extra["object"] = ctx.oracle.target_object(ctx)
+            if record.ground_truth_success is None:
+                record.ground_truth_success = False  # the grasp never got as far as VERIFY
+        ctx.log.attempt(ctx, record)
+        if self.folder is not None:
+            self.folder.append_attempt(record)
+        if self.callback is not None:
+            self.callback(record)
+
+
+def run_rounds(
+    config: CellConfig,
+    hw: CellHardware,
+    stages: Any,
+    scene: SceneProvider,
+    *,
+    folder: RunFolder | None,
+    log: EpisodeLog | None = None,
+    behaviours: Mapping[State, Behaviour] | None = None,
+    rounds: int | None = None,
+    seed: int | None = None,
+    on_attempt: Callable[[AttemptRecord], None] | None = None,
+    on_round: Callable[[dict[str, Any]], None] | None = None,
+    scorer_name: str | None = None,
+) -> dict[str, Any]:
+    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
+    if behaviours is None:
+        from behaviours import default_behaviours
+
+        behaviours = default_behaviours()
+    log = log or NullLog()
+    runner = Runner(behaviours, observers=[EpisodeObserver(folder, on_attempt)])
+    n_rounds = rounds if rounds is not None else config.supervisor.rounds
+    base_seed = config.scene.seed if seed is None else seed
+    summary: dict[str, Any] = {}
+    try:
+        for r in range(n_rounds):
+            scene_seed = base_seed + r
+            placed = scene.reset(scene_seed)
+            ctx = Context(
+                hw=hw,
+                config=config,
+                stages=stages,
+                rng=np.random.default_rng(scene_seed),
+                round_index=r,
+                scene_seed=scene_seed,
+                log=log,
+                oracle=scene.oracle,
+            )
+            t_clock, t_wall = hw.clock.now(), time.perf_counter()
+            result = runner.run_round(ctx)
+            remaining = scene.oracle.objects_in_area() if scene.oracle is not None else None
+            row = {
+                "round_index": r,
+                "scene_seed": scene_seed,
+                "scorer": scorer_name or config.supervisor.scorer,
+                "objects_placed": placed,
+                "objects_removed": None if remaining is None else max(0, placed - remaining),
+                "attempts": len(result.attempts),
+                "successes": sum(
+                    bool(a.ground_truth_success if a.ground_truth_success is not None else a.extra.get("success"))
+                    for a in result.attempts
+                ),
+                "verify_successes": sum(bool(a.extra.get("success")) for a in result.attempts),
+                "end_state": result.end_state.value,
+                "end_reason": result.end_reason,
+                "sim_s": round(hw.clock.now() - t_clock, 6),
+                "wall_s": round(time.perf_counter() - t_wall, 6),
+            }
+            log.round_end(ctx, row)
+            if folder is not None:
+                folder.append_round(row)
+                summary = summarize_run(folder.path)
+                summary["scorer"] = row["scorer"]
+                folder.write_summary(summary)
+            if on_round is not None:
+                on_round(row)
+    finally:
+        log.flush()
+    return summary
