@@ -1,0 +1,292 @@
+"""``robots.hal.Arm`` for a Universal Robots arm over RTDE (ur-rtde), streaming servoJ.
+
+Before anything is sent, a trajectory is checked (``robots.trajectory_check.check_trajectory``
+against the specs and the current position), resampled at the control rate, and the resampled
+targets are checked again: joint limits, the velocity between consecutive targets, and the TCP and
+flange against the workspace box. Only then does the loop stream one servoJ target per period
+(``initPeriod`` / ``waitPeriod``), reading the safety state every period.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from cell.config.hardware import URConfig
+from cell.config.sim import RobotConfig
+from cell.types import ExecutionResult, FloatArray, JointTrajectory
+from robots.errors import (
+    DeviceTimeoutError,
+    HardwareError,
+    NotConnectedError,
+    SafetyStopError,
+    TrackingError,
+)
+from robots.hal import Arm, ArmSpecs, SafetyState
+from robots.trajectory_check import check_trajectory
+from robots.ur.kinematics import tcp_poses
+from robots.ur.rtde_loader import RTDEFactory, rtde_interfaces
+from robots.ur.safety import (
+    ROBOT_MODE_RUNNING,
+    robot_mode_name,
+    safety_mode_name,
+    safety_state_of,
+)
+from robots.ur.streaming import ServoStream, check_stream, resample
+from robots.ur.watchdog import ServoWatchdog
+
+JOINT_NAMES: tuple[str, ...] = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+
+
+def world_T_base(robot: RobotConfig) -> FloatArray:
+    """Pose of the controller's ``base`` frame in the world. The URDF's ``base_link`` (placed by
+    robot.base_position / base_yaw, as in the simulator) is ``base`` turned by pi about z."""
+    x, y, z = robot.base_position
+    c, s = np.cos(robot.base_yaw + np.pi), np.sin(robot.base_yaw + np.pi)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = (x, y, z + robot.pedestal_height)
+    return T
+
+
+class URArm(Arm):
+    def __init__(
+        self,
+        cfg: URConfig,
+        robot: RobotConfig | None = None,
+        *,
+        rtde_factory: RTDEFactory | None = None,
+        connect: bool = True,
+    ) -> None:
+        self.cfg = cfg
+        self.robot = robot or RobotConfig()
+        self._factory = rtde_factory or rtde_interfaces
+        vel = np.asarray(cfg.velocity_limits, dtype=float) * self.robot.velocity_scale
+        self.specs = ArmSpecs(
+            joint_names=JOINT_NAMES,
+            lower_limits=np.asarray(cfg.lower_limits, dtype=float),
+            upper_limits=np.asarray(cfg.upper_limits, dtype=float),
+            velocity_limits=vel,
+            acceleration_limits=np.asarray(self.robot.acceleration_limits, dtype=float),
+            control_rate_hz=cfg.control_rate_hz,
+            max_tracking_error=cfg.max_tracking_error,
+        )
+        self.T_world_base = world_T_base(self.robot)
+        self.control: Any = None
+        self.receive: Any = None
+        self._lock = threading.Lock()  # serialises this process's calls on the control interface
+        self._watchdog: ServoWatchdog | None = None
+        self.last_stream: ServoStream | None = None
+        if connect:
+            self.connect()
+
+    # --- connection -----------------------------------------------------------------------------
+    def connect(self) -> None:
+        last: Exception | None = None
+        for attempt in range(self.cfg.connect_attempts):
+            try:
+                self.control, self.receive = self._factory(self.cfg.host, self.cfg.control_rate_hz)
+                break
+            except NotConnectedError as exc:
+                last = exc
+                if attempt + 1 < self.cfg.connect_attempts:
+                    time.sleep(self.cfg.reconnect_wait_s)
+        else:
+            raise NotConnectedError(f"{last} (after {self.cfg.connect_attempts} attempts)")
+        self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
+        self._watchdog = ServoWatchdog(
+            self.control,
+            timeout=self.cfg.watchdog_timeout_s,
+            robot_min_hz=self.cfg.robot_watchdog_min_hz,
+            stop=self._emergency_servo_stop,
+            lock=self._lock,
+        )
+
+    def reconnect(self) -> None:
+        """Re-open dropped RTDE connections (never in the middle of a trajectory)."""
+        self._require()
+        for attempt in range(self.cfg.connect_attempts):
+            ok_r = self.receive.isConnected() or self.receive.reconnect()
+            ok_c = self.control.isConnected() or self.control.reconnect()
+            if ok_r and ok_c:
+                self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
+                return
+            if attempt + 1 < self.cfg.connect_attempts:
+                time.sleep(self.cfg.reconnect_wait_s)
+        raise NotConnectedError(f"UR controller at {self.cfg.host}: reconnect failed {self.cfg.connect_attempts} times")
+
+    def disconnect(self) -> None:
+        if self._watchdog is not None:
+            self._watchdog.close()
+            self._watchdog = None
+        for iface in (self.control, self.receive):
+            if iface is not None:
+                with contextlib.suppress(Exception):  # closing a dead link is not worth an error
+                    iface.disconnect()
+        self.control = self.receive = None
+
+    def _require(self) -> None:
+        if self.control is None or self.receive is None:
+            raise NotConnectedError(f"UR arm at {self.cfg.host} is not connected (call connect())")
+
+    def _call(self, fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except RuntimeError as exc:  # ur-rtde raises RuntimeError when the link or script is gone
+            raise NotConnectedError(f"UR controller at {self.cfg.host}: {exc}") from None
+
+    # --- state ------------------------------------------------------------------------------------
+    def joint_positions(self) -> FloatArray:
+        self._require()
+        return np.asarray(self._call(self.receive.getActualQ), dtype=float)
+
+    def joint_velocities(self) -> FloatArray:
+        self._require()
+        return np.asarray(self._call(self.receive.getActualQd), dtype=float)
+
+    def tcp_pose(self) -> FloatArray:
+        """TCP in the world from the measured joints and the nominal kinematics (the same model
+        the workspace check uses, so what is reported is what was checked)."""
+        return self.T_world_base @ tcp_poses(self.joint_positions(), self.cfg.model, self.cfg.tcp_offset)
+
+    def safety_state(self) -> SafetyState:
+        self._require()
+        r = self.receive
+        return safety_state_of(
+            int(self._call(r.getSafetyMode)),
+            bool(self._call(r.isProtectiveStopped)),
+            bool(self._call(r.isEmergencyStopped)),
+        )
+
+    def _raise_if_stopped(self, when: str) -> None:
+        state = self.safety_state()
+        if state is SafetyState.NORMAL:
+            return
+        mode = safety_mode_name(int(self.receive.getSafetyMode()))
+        kind = "emergency" if state is SafetyState.EMERGENCY_STOP else "protective"
+        raise SafetyStopError(f"UR arm at {self.cfg.host}: {mode} {when}", kind=kind)
+
+    # --- motion -----------------------------------------------------------------------------------
+    def prepare(self, trajectory: JointTrajectory) -> ServoStream:
+        """Every check, no command: the servo targets that ``execute`` would send."""
+        check_trajectory(
+            trajectory, self.specs, current=self.joint_positions(), start_tolerance=self.cfg.start_tolerance
+        )
+        stream = resample(trajectory, self.cfg.control_rate_hz)
+        check_stream(
+            stream,
+            joint_names=self.specs.joint_names,
+            lower=self.specs.lower_limits,
+            upper=self.specs.upper_limits,
+            velocity_limits=self.specs.velocity_limits,
+            workspace_min=np.asarray(self.cfg.workspace_min),
+            workspace_max=np.asarray(self.cfg.workspace_max),
+            model=self.cfg.model,
+            tcp_offset=self.cfg.tcp_offset,
+        )
+        return stream
+
+    def _ensure_connected(self) -> None:
+        self._require()
+        if not (self.receive.isConnected() and self.control.isConnected()):
+            self.reconnect()
+
+    def _ensure_ready(self) -> None:
+        self._raise_if_stopped("before motion")
+        mode = int(self._call(self.receive.getRobotMode))
+        if mode != ROBOT_MODE_RUNNING:
+            raise NotConnectedError(f"UR arm at {self.cfg.host} is {robot_mode_name(mode)}, not RUNNING")
+        if not self._call(self.control.isProgramRunning):
+            # the controller-side watchdog (or a stop) ended the control script while the arm was
+            # idle; re-uploading it is safe here: nothing moves until the next servoJ
+            with self._lock:
+                if self._call(self.control.reuploadScript):
+                    self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
+        if not self._call(self.control.isProgramRunning):
+            raise NotConnectedError(
+                f"UR arm at {self.cfg.host}: the RTDE control script is not running (remote control on?)"
+            )
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        self._ensure_connected()
+        stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
+        self._ensure_ready()
+        self.last_stream = stream
+        c, cfg, dt = self.control, self.cfg, stream.dt
+        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
+        wd = self._watchdog
+        assert wd is not None
+        max_err = 0.0
+        t_start = time.monotonic()
+        stopped = False
+        wd.start_stream()
+        try:
+            with self._lock:
+                for k, q in enumerate(stream.positions):
+                    if wd.tripped:
+                        break
+                    t_cycle = c.initPeriod()
+                    ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
+                    self._call(c.kickWatchdog)
+                    if not ok or self.safety_state() is not SafetyState.NORMAL:
+                        self._raise_if_stopped(f"during the trajectory (servo target {k} of {len(stream)})")
+                        if wd.tripped:
+                            break
+                        raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} of {len(stream)}")
+                    actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
+                    recent = stream.positions[max(0, k - lag) : k + 1]
+                    err = float(np.min(np.max(np.abs(recent - actual), axis=1)))
+                    max_err = max(max_err, err)
+                    if err > cfg.max_tracking_error:
+                        raise TrackingError(
+                            f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
+                            f"exceeds {cfg.max_tracking_error} rad"
+                        )
+                    wd.kick()
+                    c.waitPeriod(t_cycle)
+                if wd.tripped:
+                    stopped = True
+                    raise DeviceTimeoutError(
+                        f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
+                        f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
+                    )
+                self._call(c.servoStop, cfg.servo_stop_deceleration)
+                stopped = True
+        finally:
+            wd.end_stream()
+            if not stopped:
+                self._quiet_servo_stop()
+        final = self.joint_positions()
+        return ExecutionResult(
+            completed=True,
+            max_tracking_error=max_err,
+            final_positions=final,
+            duration=time.monotonic() - t_start,
+        )
+
+    def stop(self) -> None:
+        self._require()
+        with self._lock:
+            self._call(self.control.stopJ, self.cfg.stop_deceleration, False)
+
+    def close(self) -> None:
+        self.disconnect()
+
+    def _quiet_servo_stop(self) -> None:
+        # in a protective stop the script is gone and the arm already stopped: errors are expected
+        with contextlib.suppress(Exception):
+            self.control.servoStop(self.cfg.servo_stop_deceleration)
+
+    def _emergency_servo_stop(self) -> None:
+        self._quiet_servo_stop()
