@@ -17,6 +17,7 @@ from pydantic import Field, ValidationError
 
 from cell.config.base import Section
 from cell.config.hardware import HardwareConfig
+from cell.config.perception import PerceptionConfig, SamplingConfig
 from cell.config.planning import PlanningConfig
 from cell.config.scoring import ScoringConfig
 from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
@@ -39,6 +40,8 @@ class CellConfig(Section):
     supervisor: SupervisorConfig = SupervisorConfig()
     planning: PlanningConfig = PlanningConfig()
     scoring: ScoringConfig = ScoringConfig()
+    perception: PerceptionConfig = PerceptionConfig()
+    sampling: SamplingConfig = SamplingConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

@@ -1,0 +1,69 @@
+"""Config of perception (depth -> cloud, support plane) and GPG candidate sampling."""
+
+from __future__ import annotations
+
+from pydantic import Field, model_validator
+
+from cell.config.base import Section
+
+Vec3 = tuple[float, float, float]
+
+
+class PerceptionConfig(Section):
+    crop_min: Vec3 = Field((0.25, -0.25, -0.05), description="work-area box, world frame (m), lower corner")
+    crop_max: Vec3 = Field((0.75, 0.25, 0.40), description="work-area box, world frame (m), upper corner")
+    max_depth: float = Field(3.0, gt=0.0, description="depth readings beyond this (m) are dropped")
+    voxel_size: float = Field(0.003, ge=0.0, description="voxel downsampling (m); 0 keeps every point")
+    normal_radius: float = Field(0.012, gt=0.0, description="normal estimation radius (m)")
+    normal_max_nn: int = Field(30, ge=3)
+    plane_distance: float = Field(0.004, gt=0.0, description="RANSAC inlier distance (m)")
+    plane_iterations: int = Field(200, ge=10)
+    plane_max_tilt_deg: float = Field(
+        20.0, ge=0.0, le=90.0, description="the support plane's normal must be this close to world +z"
+    )
+    plane_min_fraction: float = Field(0.05, ge=0.0, le=1.0, description="min share of points on the plane")
+    plane_min_points: int = Field(200, ge=3)
+    expected_plane_height: float | None = Field(
+        None, description="if set, a plane more than plane_height_tolerance away from z = this is rejected"
+    )
+    plane_height_tolerance: float = Field(0.03, gt=0.0)
+    remove_margin: float = Field(
+        0.006, ge=0.0, description="points closer than this above the plane (or below it) are table"
+    )
+    min_points: int = Field(30, ge=1, description="fewer object points than this -> not ok (empty scene)")
+    seed: int = Field(0, description="seed of open3d's RANSAC")
+
+    @model_validator(mode="after")
+    def _box_ordered(self) -> PerceptionConfig:
+        for i, (lo, hi) in enumerate(zip(self.crop_min, self.crop_max, strict=True)):
+            if lo >= hi:
+                raise ValueError(f"crop_min[{i}] = {lo} must be below crop_max[{i}] = {hi}")
+        return self
+
+
+class SamplingConfig(Section):
+    num_samples: int = Field(200, ge=1, le=100000, description="sample points drawn from the cloud")
+    frame_radius: float = Field(0.012, gt=0.0, description="neighbourhood for the local frame (m)")
+    frame_max_nn: int = Field(40, ge=3)
+    num_orientations: int = Field(8, ge=1, le=64, description="hand rotations about the curvature axis")
+    num_slides: int = Field(9, ge=1, le=64, description="finger placements along the closing axis")
+    start_back: float = Field(
+        0.02, ge=0.0, description="the approach starts with the fingertips this far before the point (m)"
+    )
+    palm_clearance: float = Field(0.002, ge=0.0, description="gap left between palm and object (m)")
+    min_points_in_hand: int = Field(10, ge=1, description="cloud points needed in the closing area")
+    # the paper's three support-surface changes
+    discard_near_support: bool = Field(True, description="change 1: no sample points near the support")
+    support_distance: float = Field(0.015, ge=0.0, description="change 1 distance (m)")
+    reject_from_below: bool = Field(True, description="change 2: drop grasps approaching from below")
+    max_approach_up: float = Field(
+        0.0, ge=-1.0, le=1.0, description="change 2: largest allowed approach . plane normal"
+    )
+    pull_back: bool = Field(True, description="change 3: pull a colliding grasp back along -approach")
+    max_pull_back: float = Field(0.03, ge=0.0, description="change 3: farthest pull-back (m)")
+    plane_margin: float = Field(0.002, ge=0.0, description="the hand must stay this far above the plane (m)")
+    # scoring crop
+    crop_points: int = Field(500, ge=1, le=8192, description="points per candidate crop (N)")
+    crop_min_points: int = Field(50, ge=1, description="candidates with a smaller crop are dropped")
+    max_candidates: int = Field(0, ge=0, description="keep at most this many (0 = all)")
+    seed: int = Field(0)

@@ -1,0 +1,251 @@
+"""GPG grasp candidates (ten Pas & Platt) with the PointNetGPD paper's support-surface changes.
+
+For each sample point: a local frame from its neighbourhood (normal = dominant eigenvector of the
+normals' covariance, curvature axis = the least one), hands rotated over a grid of angles about
+the curvature axis and slid along the closing axis; each hand is pushed forward along the approach
+until it touches the cloud; placements that start free and hold enough points between the fingers
+are kept (the middle one of the longest free run per angle, as GPG does).
+
+The paper's changes (each a switch in ``SamplingConfig``):
+1. sample points within ``support_distance`` of the support plane are discarded;
+2. grasps approaching from below the support surface (approach . n > ``max_approach_up``) are removed;
+3. a grasp that collides (with the support plane) is pulled back along -approach until it is free,
+   and kept only if the closing area still holds points.
+Every kept grasp passes the exact ``HandCollisionChecker`` and carries the scoring crop.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cell.config.perception import SamplingConfig
+from cell.grasping.collision import HandCollisionChecker
+from cell.grasping.crop import grasp_crop
+from cell.grasping.frames import rotation_from_axes
+from cell.grasping.hand import HandGeometry
+from cell.types import FloatArray, Grasp, PlaneModel, PointCloud
+
+
+def local_frames(
+    points: FloatArray, normals: FloatArray, sample_idx: np.ndarray, radius: float, max_nn: int,
+    tree: cKDTree | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """(normal, curvature axis) per sample from the eigen-decomposition of the neighbourhood's
+    normal covariance. The normal keeps the sign of the point's own (camera-facing) normal."""
+    tree = cKDTree(points) if tree is None else tree
+    k = min(max_nn, len(points))
+    dist, nn = tree.query(points[sample_idx], k=k, distance_upper_bound=radius)
+    nn = np.atleast_2d(nn)
+    dist = np.atleast_2d(dist)
+    padded = np.vstack([normals, np.zeros((1, 3))])  # missing neighbours index len(points)
+    nbr = padded[np.where(np.isfinite(dist), nn, len(points))]  # S x k x 3
+    cov = np.einsum("ski,skj->sij", nbr, nbr)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    normal = vecs[:, :, 2]
+    axis = vecs[:, :, 0]
+    flip = np.sum(normal * normals[sample_idx], axis=1) < 0.0
+    normal[flip] *= -1.0
+    return normal, axis
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product (np.cross is slow on small inputs)."""
+    return np.stack(
+        [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _longest_run_middle(valid: np.ndarray) -> np.ndarray:
+    """Per row of a boolean (O x K) array: index of the middle of the longest True run, -1 if none."""
+    O, K = valid.shape
+    out = np.full(O, -1)
+    for o in range(O):
+        best_len, best_mid, run = 0, -1, 0
+        for k in range(K + 1):
+            if k < K and valid[o, k]:
+                run += 1
+                continue
+            if run > best_len:
+                best_len, best_mid = run, k - run + (run - 1) // 2
+            run = 0
+        out[o] = best_mid
+    return out
+
+
+def sample_grasps(
+    cloud: PointCloud,
+    plane: PlaneModel | None,
+    hand: HandGeometry,
+    cfg: SamplingConfig,
+    rng: np.random.Generator,
+    *,
+    crop_cloud: PointCloud | None = None,
+    timings: dict[str, float] | None = None,
+    stats: dict[str, int] | None = None,
+) -> list[Grasp]:
+    """Collision-free grasp candidates on ``cloud`` (objects only, normals toward the camera).
+
+    ``plane`` is the support surface (None: no support changes, no plane collision).
+    ``crop_cloud`` supplies the scoring crop (default: ``cloud``). ``timings`` / ``stats``
+    (optional dicts) receive seconds per stage and counts."""
+    t_start = time.perf_counter()
+    timings = {} if timings is None else timings
+    stats = {} if stats is None else stats
+    pts = np.asarray(cloud.points, dtype=float)
+    if len(pts) == 0:
+        return []
+    if cloud.normals is None:
+        raise ValueError("sample_grasps needs a cloud with normals (cell.perception gives them)")
+    normals = np.asarray(cloud.normals, dtype=float)
+    tree = cKDTree(pts)
+
+    # --- sample points (change 1) ---------------------------------------------------------
+    eligible = np.arange(len(pts))
+    if plane is not None and cfg.discard_near_support:
+        eligible = eligible[plane.signed_distance(pts) >= cfg.support_distance]
+    stats["eligible_points"] = len(eligible)
+    if len(eligible) == 0:
+        return []
+    n_s = min(cfg.num_samples, len(eligible))
+    sample_idx = np.sort(rng.choice(eligible, size=n_s, replace=False))
+    normal, axis = local_frames(pts, normals, sample_idx, cfg.frame_radius, cfg.frame_max_nn, tree)
+
+    # --- hand search ----------------------------------------------------------------------
+    w, L, t, fw = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width
+    D, PW, PH = hand.palm_depth, hand.palm_width, hand.palm_height
+    b0 = -(L + cfg.start_back)  # hand bottom at the start of the push
+    angles = np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False) if cfg.num_orientations > 1 \
+        else np.zeros(1)
+    ca, sa = np.cos(angles), np.sin(angles)
+    half_slide = max(w / 2 - 0.25 * w / 2, 0.0)
+    slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
+    r_xy2 = max(abs(b0 - D), L) ** 2 + (half_slide + max(PW / 2, w / 2 + t)) ** 2
+    half_z = max(PH, fw) / 2
+
+    hyps: list[tuple[int, float, float, float, int]] = []  # (sample, angle, slide, bottom, n_in)
+    n_tried = n_below = 0
+    for si in range(n_s):
+        p = pts[sample_idx[si]]
+        x0 = -normal[si]
+        z0 = axis[si]
+        y0 = _cross(z0, x0)  # = n x a: closing axis of the unrotated hand
+        if cfg.reject_from_below and plane is not None:
+            # approach of each rotated hand: c x0 + s y0 (change 2, before any work)
+            up = ca * (x0 @ plane.normal) + sa * (y0 @ plane.normal)
+            ok_angle = up <= cfg.max_approach_up
+            n_below += int(np.count_nonzero(~ok_angle))
+        else:
+            ok_angle = np.ones(len(angles), dtype=bool)
+        if not ok_angle.any():
+            continue
+        d = pts - p
+        wz = d @ z0
+        u, v = d @ x0, d @ y0
+        near = (np.abs(wz) <= half_z) & (u * u + v * v <= r_xy2)
+        u, v, wz = u[near], v[near], wz[near]
+        a_ok = np.flatnonzero(ok_angle)
+        X = ca[a_ok, None] * u + sa[a_ok, None] * v  # O x M
+        Y = -sa[a_ok, None] * u + ca[a_ok, None] * v
+        zf = np.abs(wz) <= fw / 2
+        zp = np.abs(wz) <= PH / 2
+        Yr = np.abs(Y[:, None, :] - slides[None, :, None])  # O x K x M
+        Xb = np.broadcast_to(X[:, None, :], Yr.shape)
+        closing = (Yr <= w / 2) & zf
+        finger = (Yr > w / 2) & (Yr <= w / 2 + t) & zf
+        palm = (Yr <= PW / 2) & zp
+        other = palm & ~closing & ~finger
+        ahead = Xb >= b0
+        start_hit = np.any(palm & (Xb >= b0 - D) & (Xb < b0), axis=2) | np.any(
+            finger & ahead & (Xb <= b0 + L), axis=2
+        )
+        inf = np.inf
+        A = np.where(closing & ahead, Xb, inf).min(axis=2)
+        B = np.where(finger & ahead, Xb, inf).min(axis=2)
+        C = np.where(other & ahead, Xb, inf).min(axis=2)
+        bottom = np.minimum(np.minimum(A - cfg.palm_clearance, B - L - 1e-6), C - 1e-6)
+        n_in = np.count_nonzero(closing & (Xb >= bottom[:, :, None]) & (Xb <= bottom[:, :, None] + L), axis=2)
+        valid = ~start_hit & (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
+        n_tried += valid.size
+        pick = _longest_run_middle(valid)
+        for j, k in enumerate(pick):
+            if k >= 0:
+                hyps.append((si, float(angles[a_ok[j]]), float(slides[k]), float(bottom[j, k]), int(n_in[j, k])))
+    stats["hypotheses"] = n_tried
+    stats["from_below_removed"] = n_below
+    stats["pushed"] = len(hyps)
+    timings["sampling"] = time.perf_counter() - t_start
+
+    # --- poses, support plane (change 3) and the exact check ------------------------------
+    t_col = time.perf_counter()
+    checker = HandCollisionChecker(pts, hand, plane, plane_margin=cfg.plane_margin)
+    n_plane_hit = n_rescued = n_exact_hit = 0
+    kept: list[tuple[FloatArray, dict[str, Any]]] = []
+    if hyps:
+        H = np.array(hyps, dtype=float)
+        si = H[:, 0].astype(np.int64)
+        ang, slide, bottom, n_in_all = H[:, 1], H[:, 2], H[:, 3], H[:, 4].astype(np.int64)
+        x0 = -normal[si]
+        y0 = _cross(axis[si], x0)
+        c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
+        R = rotation_from_axes(c * x0 + s * y0, -s * x0 + c * y0)
+        Ts = np.zeros((len(H), 4, 4))
+        Ts[:, :3, :3] = R
+        Ts[:, :3, 3] = pts[sample_idx[si]] + np.einsum("mij,mj->mi", R, np.stack([bottom, slide, 0 * slide], 1))
+        Ts[:, 3, 3] = 1.0
+        pulled = np.zeros(len(H))
+        keep = np.ones(len(H), dtype=bool)
+        if plane is not None:
+            clearance = checker.plane_clearances(Ts)
+            hit = clearance < cfg.plane_margin
+            n_plane_hit = int(np.count_nonzero(hit))
+            if cfg.pull_back:
+                rate = -(R[:, :, 0] @ plane.normal)  # height gained per metre of pull-back
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    need = np.where(rate > 1e-9, (cfg.plane_margin - clearance) / rate + 1e-6, np.inf)
+                # the cloud was checked free for bottoms down to b0: no deeper pull-back than that
+                can = hit & (need <= cfg.max_pull_back) & (bottom - need >= b0)
+                pulled[can] = need[can]
+                Ts[can, :3, 3] -= need[can, None] * R[can, :, 0]
+                if np.any(can):
+                    n_in_all[can] = checker.closing_counts(Ts[can])
+                keep = ~hit | (can & (n_in_all >= cfg.min_points_in_hand))
+                n_rescued = int(np.count_nonzero(keep & hit))
+            else:
+                keep = ~hit
+        idx = np.flatnonzero(keep)
+        free = ~checker.collisions(Ts[idx])
+        n_exact_hit = int(np.count_nonzero(~free))
+        for i in idx[free]:
+            kept.append((Ts[i], {"sample": int(sample_idx[si[i]]), "angle": float(ang[i]), "slide": float(slide[i]),
+                                 "pulled_back": float(pulled[i]), "points_in_closing_area": int(n_in_all[i])}))
+    stats["plane_collisions"] = n_plane_hit
+    stats["rescued_by_pull_back"] = n_rescued
+    stats["exact_check_rejected"] = n_exact_hit
+    timings["collision"] = time.perf_counter() - t_col
+
+    # --- scoring crop -----------------------------------------------------------------------
+    t_crop = time.perf_counter()
+    crop_pts = pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
+    crop_tree = tree if crop_cloud is None else cKDTree(crop_pts)
+    r_crop = float(np.linalg.norm([L / 2, w / 2, fw / 2])) + 1e-6
+    grasps: list[Grasp] = []
+    if kept:
+        centres = np.stack([T[:3, 3] + T[:3, 0] * (L / 2) for T, _ in kept])
+        near_lists = crop_tree.query_ball_point(centres, r_crop)
+        for (T, info), near in zip(kept, near_lists, strict=True):
+            crop = grasp_crop(crop_pts[near], T, hand, cfg.crop_points, rng, min_points=cfg.crop_min_points)
+            if crop is None:
+                continue
+            grasps.append(Grasp(T_world_grasp=T, width=w, points_in_hand=crop, info=info))
+    stats["too_few_crop_points"] = len(kept) - len(grasps)
+    if cfg.max_candidates and len(grasps) > cfg.max_candidates:
+        keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
+        grasps = [grasps[i] for i in keep]
+    stats["candidates"] = len(grasps)
+    timings["crop"] = time.perf_counter() - t_crop
+    return grasps

@@ -1,0 +1,48 @@
+"""Depth image -> world-frame points (pinhole back-projection, vectorised)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.types import CameraFrame, FloatArray
+
+
+def depth_to_camera_points(
+    depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, max_depth: float = np.inf
+) -> tuple[FloatArray, np.ndarray]:
+    """Points in the optical frame (x right, y down, z forward) for every valid pixel.
+
+    Returns (N x 3 points, N flat pixel indices). NaN, inf, <= 0 and > max_depth are dropped."""
+    d = np.asarray(depth, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be an H x W image, got shape {d.shape}")
+    h, w = d.shape
+    flat = d.reshape(-1)
+    valid = np.isfinite(flat) & (flat > 0.0) & (flat <= max_depth)
+    idx = np.flatnonzero(valid)
+    z = flat[idx]
+    u = (idx % w).astype(np.float64)
+    v = (idx // w).astype(np.float64)
+    pts = np.empty((len(idx), 3))
+    pts[:, 0] = (u - cx) * z / fx
+    pts[:, 1] = (v - cy) * z / fy
+    pts[:, 2] = z
+    return pts, idx
+
+
+def frame_to_world_points(frame: CameraFrame, max_depth: float = np.inf) -> tuple[FloatArray, np.ndarray]:
+    """World-frame points of a frame's valid pixels and their flat pixel indices."""
+    k = frame.intrinsics
+    if frame.depth.shape != (k.height, k.width):
+        raise ValueError(
+            f"depth image is {frame.depth.shape[1]}x{frame.depth.shape[0]} but the intrinsics say "
+            f"{k.width}x{k.height}"
+        )
+    pc, idx = depth_to_camera_points(frame.depth, k.fx, k.fy, k.cx, k.cy, max_depth)
+    T = np.asarray(frame.T_world_camera, dtype=float)
+    return pc @ T[:3, :3].T + T[:3, 3], idx
+
+
+def crop_box(points: FloatArray, lo: FloatArray, hi: FloatArray) -> np.ndarray:
+    """Mask of the points inside the axis-aligned box [lo, hi]."""
+    return np.all((points >= np.asarray(lo)) & (points <= np.asarray(hi)), axis=1)
