@@ -1,0 +1,79 @@
+"""`cell train` and `cell evaluate`: the grasp quality networks (paper Sec. IV-B, Table I)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train")
+    def train_cmd(
+        dataset: Annotated[Path, typer.Option(help="dataset folder (docs/dataset-format.md)")],
+        out: Annotated[Path, typer.Option(help="output folder: checkpoint, best.pt, history.csv, accuracy.png")],
+        classes: Annotated[int, typer.Option(help="2 or 3")] = 2,
+        points: Annotated[int, typer.Option(help="points per crop")] = 1000,
+        epochs: Annotated[int, typer.Option()] = 200,
+        model: Annotated[str, typer.Option(help="pointnetgpd | pointnet-notnet | gpd3 | gpd12")] = "pointnetgpd",
+        dropout: Annotated[bool, typer.Option("--dropout/--no-dropout", help="GPD models only")] = False,
+        views: Annotated[str, typer.Option(help="train on single | full | all views")] = "all",
+        batch_size: Annotated[int, typer.Option()] = 64,
+        lr: Annotated[float, typer.Option(help="Adam learning rate")] = 0.005,
+        lr_step: Annotated[int, typer.Option(help="epochs per x0.5 decay; 0 = 15% of the run")] = 0,
+        seed: Annotated[int, typer.Option()] = 0,
+        threads: Annotated[int, typer.Option(help="torch CPU threads")] = 1,
+        max_train: Annotated[int | None, typer.Option(help="cap on training rows")] = None,
+        no_augment: Annotated[bool, typer.Option("--no-augment")] = False,
+        restart: Annotated[bool, typer.Option("--restart", help="ignore an existing checkpoint")] = False,
+        quiet: Annotated[bool, typer.Option("--quiet")] = False,
+    ) -> None:
+        """Train a grasp quality classifier; resumes from OUT/checkpoint.pt when present."""
+        from cell.training.train import TrainOptions, train
+
+        opts = TrainOptions(
+            dataset=str(dataset),
+            out=str(out),
+            classes=classes,
+            points=points,
+            epochs=epochs,
+            model=model,
+            dropout=dropout,
+            views=views,
+            batch_size=batch_size,
+            lr=lr,
+            lr_step=lr_step,
+            seed=seed,
+            threads=threads,
+            max_train=max_train,
+            augment=not no_augment,
+            progress=not quiet,
+        )
+        s = train(opts, resume=not restart)
+        b = s["best"]
+        typer.echo(
+            f"best epoch {b['epoch']}: test accuracy {100 * b['test_acc']:.2f}% "
+            f"({s['train_rows']} train / {s['test_rows']} test rows, {s['parameters']:,} parameters) -> {s['weights']}"
+        )
+
+    @app.command("evaluate")
+    def evaluate_cmd(
+        dataset: Annotated[Path, typer.Option(help="dataset folder")],
+        weights: Annotated[list[Path], typer.Option(help="weights file (repeat for several models)")],
+        views: Annotated[str, typer.Option(help="single | full | both")] = "both",
+        out: Annotated[
+            Path | None, typer.Option(help="folder for table1.json/.md (default: next to the first weights)")
+        ] = None,
+    ) -> None:
+        """Table I: accuracy and best-class precision on the test split, single-view and full."""
+        from cell.cli.errors import UserError
+        from cell.training.evaluate import evaluate, table_markdown, write_results
+
+        if views not in ("single", "full", "both"):
+            raise UserError(f"--views must be single, full or both, got {views!r}")
+        vs = ["single", "full"] if views == "both" else [views]
+        res = evaluate(dataset, list(weights), vs)
+        typer.echo(table_markdown(res))
+        j, md = write_results(res, out or Path(weights[0]).parent)
+        typer.echo(f"written {j} and {md}")

@@ -1,0 +1,274 @@
+"""Training of PointNetGPD and the GPD baselines (paper Sec. IV-B, Fig. 4).
+
+Adam + cross-entropy, zero-mean Gaussian initialisation, the paper's random-offset augmentation,
+a StepLR schedule built once (so the rate really decays; the official script rebuilds its
+optimizer every epoch). Every epoch writes a checkpoint (resume continues from it), the best
+test-accuracy epoch as a weights file, ``history.csv`` and ``accuracy.png``.
+Randomness per epoch derives from (seed, epoch), so a resumed run equals an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from cell.cli.errors import UserError
+from cell.config import write_atomic
+from cell.scoring.pointnet import count_parameters, gaussian_init
+from cell.scoring.weights import MODEL_KINDS, build_model, save_weights
+from cell.training.data import load_split, point_indices, random_offsets, select_points, to_input
+from cell.training.metrics import accuracy_metrics, predict
+
+CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"
+HISTORY = "history.csv"
+PLOT = "accuracy.png"
+
+
+@dataclass
+class TrainOptions:
+    dataset: str
+    out: str
+    classes: int = 2
+    points: int = 1000
+    epochs: int = 200
+    model: str = "pointnetgpd"
+    dropout: bool = False
+    views: str = "all"
+    batch_size: int = 64
+    lr: float = 0.005
+    lr_step: int = 0  # epochs between decays; 0 = 30/200 of the run, as in the paper's schedule
+    lr_gamma: float = 0.5
+    augment: bool = True
+    max_offset: float = 0.01
+    seed: int = 0
+    threads: int = 1
+    max_train: int | None = None  # cap on training rows (quick runs)
+    progress: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def check(self) -> None:
+        if self.classes not in (2, 3):
+            raise UserError(f"--classes must be 2 or 3, got {self.classes}")
+        if self.model not in MODEL_KINDS:
+            raise UserError(f"--model must be one of {', '.join(MODEL_KINDS)}, got {self.model!r}")
+        if self.points < 8:
+            raise UserError(f"--points must be at least 8, got {self.points}")
+        if self.epochs < 1:
+            raise UserError(f"--epochs must be at least 1, got {self.epochs}")
+        if self.batch_size < 2:
+            raise UserError("--batch-size must be at least 2 (BatchNorm)")
+        if self.views not in ("single", "full", "all"):
+            raise UserError(f"--views must be single, full or all, got {self.views!r}")
+
+    @property
+    def step(self) -> int:
+        return self.lr_step if self.lr_step > 0 else max(1, round(self.epochs * 30 / 200))
+
+
+# Options that must match for a resume to continue the same run.
+_RESUME_KEYS = ("classes", "points", "model", "dropout", "views", "batch_size", "lr", "seed", "augment")
+
+
+def _torch_save_atomic(obj: Any, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_history(out: Path, history: list[dict[str, float]]) -> None:
+    buf = io.StringIO()
+    cols = ["epoch", "lr", "train_loss", "train_acc", "test_acc", "test_best_precision", "seconds"]
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
+    w.writeheader()
+    for row in history:
+        w.writerow(row)
+    write_atomic(out / HISTORY, buf.getvalue())
+
+
+def write_plot(out: Path, history: list[dict[str, float]], title: str) -> None:
+    """Train/test accuracy per epoch (the paper's Fig. 4), PNG via matplotlib's Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    ax.plot(ep, [100 * h["train_acc"] for h in history], label="train")
+    ax.plot(ep, [100 * h["test_acc"] for h in history], label="test")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("accuracy (%)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(prefix=f".{PLOT}.", suffix=".png", dir=out)
+    os.close(fd)
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, out / PLOT)
+
+
+def _epoch_rng(seed: int, epoch: int) -> tuple[np.random.Generator, torch.Generator]:
+    return np.random.default_rng([seed, epoch]), torch.Generator().manual_seed(seed * 100003 + epoch)
+
+
+def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
+    """Run (or continue) a training; returns a summary (best epoch, accuracies, paths)."""
+    from tqdm import tqdm
+
+    opts.check()
+    out = Path(opts.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(opts.threads)
+    torch.manual_seed(opts.seed)
+
+    train_set = load_split(opts.dataset, "train", opts.views, opts.classes)
+    test_set = load_split(opts.dataset, "test", opts.views, opts.classes)
+    if len(train_set) < opts.batch_size:
+        raise UserError(f"dataset {opts.dataset}: {len(train_set)} training rows, fewer than one batch")
+    if opts.max_train is not None and len(train_set) > opts.max_train:
+        keep = np.random.default_rng(opts.seed).choice(len(train_set), opts.max_train, replace=False)
+        train_set.crops, train_set.labels = train_set.crops[keep], train_set.labels[keep]
+    test_crops = select_points(test_set.crops, opts.points, opts.seed + 1)
+
+    model = build_model(opts.model, opts.classes, opts.dropout)
+    gaussian_init(model, opts.seed)
+    optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=opts.step, gamma=opts.lr_gamma)
+    loss_fn = nn.CrossEntropyLoss()
+    history: list[dict[str, float]] = []
+    best: dict[str, Any] = {"epoch": 0, "test_acc": -1.0}
+    start = 0
+
+    ckpt_path = out / CHECKPOINT
+    if resume and ckpt_path.is_file():
+        try:
+            ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise UserError(f"checkpoint {ckpt_path} is corrupt ({type(exc).__name__}); delete it to restart") from None
+        saved = ck["options"]
+        diff = [k for k in _RESUME_KEYS if saved.get(k) != getattr(opts, k)]
+        if diff:
+            raise UserError(
+                f"checkpoint {ckpt_path} was written with other options ({', '.join(diff)}); "
+                "use another --out folder or the same options"
+            )
+        model.load_state_dict(ck["model"])
+        optimizer.load_state_dict(ck["optimizer"])
+        scheduler.load_state_dict(ck["scheduler"])
+        history, best, start = list(ck["history"]), dict(ck["best"]), int(ck["epoch"])
+
+    n_params = count_parameters(model)
+    meta_base = {
+        "model": opts.model,
+        "classes": opts.classes,
+        "points": opts.points,
+        "dropout": opts.dropout,
+        "parameters": n_params,
+        "views": opts.views,
+        "thresholds": load_thresholds(opts.dataset),
+        "dataset": str(opts.dataset),
+        "seed": opts.seed,
+    }
+    n_train = len(train_set)
+    for epoch in range(start + 1, opts.epochs + 1):
+        t0 = time.time()
+        rng, tgen = _epoch_rng(opts.seed, epoch)
+        model.train()
+        order = torch.randperm(n_train, generator=tgen).numpy()
+        n_batches = n_train // opts.batch_size  # drop the last partial batch (BatchNorm wants > 1)
+        loss_sum, correct, seen = 0.0, 0, 0
+        bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{opts.epochs}", leave=False, disable=not opts.progress)
+        for b in bar:
+            idx = order[b * opts.batch_size : (b + 1) * opts.batch_size]
+            crops = train_set.crops[idx]
+            crops = crops[:, point_indices(crops.shape[1], opts.points, rng)]
+            if opts.augment:
+                crops = random_offsets(crops, rng, max_offset=opts.max_offset)
+            x = to_input(crops, opts.model)
+            y = torch.from_numpy(train_set.labels[idx])
+            optimizer.zero_grad(set_to_none=True)
+            logits = model(x)
+            loss = loss_fn(logits, y)
+            loss.backward()
+            optimizer.step()
+            loss_sum += float(loss.detach()) * len(idx)
+            correct += int((logits.argmax(1) == y).sum())
+            seen += len(idx)
+            bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+        lr = optimizer.param_groups[0]["lr"]
+        scheduler.step()
+        probs = predict(model, test_crops, opts.model)
+        m = (
+            accuracy_metrics(probs.argmax(1), test_set.labels, opts.classes)
+            if len(test_set)
+            else {"accuracy": float("nan"), "best_class_precision": float("nan")}
+        )
+        row = {
+            "epoch": epoch,
+            "lr": lr,
+            "train_loss": loss_sum / max(seen, 1),
+            "train_acc": correct / max(seen, 1),
+            "test_acc": float(m["accuracy"]),
+            "test_best_precision": float(m["best_class_precision"]),
+            "seconds": time.time() - t0,
+        }
+        history.append(row)
+        if not (row["test_acc"] <= best["test_acc"]):  # also true for NaN with no test split
+            best = {"epoch": epoch, "test_acc": row["test_acc"], "test_best_precision": row["test_best_precision"]}
+            save_weights(out / BEST, model, {**meta_base, "epoch": epoch, "test_acc": row["test_acc"]})
+        _torch_save_atomic(
+            {
+                "options": {k: getattr(opts, k) for k in _RESUME_KEYS},
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "history": history,
+                "best": best,
+                "epoch": epoch,
+            },
+            ckpt_path,
+        )
+        write_history(out, history)
+        write_plot(out, history, f"{opts.model} {opts.classes}-class, {opts.points} points")
+        if opts.progress:
+            print(
+                f"epoch {epoch}: lr {lr:.2e} loss {row['train_loss']:.4f} train {row['train_acc']:.4f} "
+                f"test {row['test_acc']:.4f} ({row['seconds']:.1f} s)",
+                flush=True,
+            )
+    summary = {
+        "options": asdict(opts),
+        "parameters": n_params,
+        "train_rows": n_train,
+        "test_rows": len(test_set),
+        "best": best,
+        "epochs_done": len(history),
+        "weights": str(out / BEST),
+    }
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def load_thresholds(dataset: str | Path) -> dict[str, Any]:
+    from cell.dataset.store import read_manifest
+
+    return dict(read_manifest(dataset).get("thresholds", {}))

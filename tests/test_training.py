@@ -1,0 +1,144 @@
+"""Training and Table-I evaluation on a small generated dataset (docs/dataset-format.md)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cell.grasping.hand import ROBOTIQ_2F85
+from cell.scoring.weights import load_weights
+from cell.training.data import load_split, random_offsets, select_points
+from cell.training.evaluate import evaluate, table_markdown, write_results
+from cell.training.metrics import accuracy_metrics, predict
+from cell.training.synthetic import write_synthetic_dataset
+from cell.training.train import TrainOptions, train
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_synthetic_dataset(tmp_path_factory.mktemp("ds"), grasps_per_object=50, objects=6, points=128)
+
+
+def _opts(dataset: Path, out: Path, **kw: object) -> TrainOptions:
+    base = dict(
+        dataset=str(dataset),
+        out=str(out),
+        classes=2,
+        points=64,
+        epochs=4,
+        batch_size=16,
+        lr=0.001,
+        lr_step=2,
+        progress=False,
+        threads=1,
+    )
+    base.update(kw)
+    return TrainOptions(**base)  # type: ignore[arg-type]
+
+
+def test_augmentation_keeps_points_in_closing_area() -> None:
+    rng = np.random.default_rng(0)
+    crops = rng.uniform([0.0, -0.02, -0.005], [0.03, 0.02, 0.005], size=(50, 100, 3)).astype(np.float32)
+    out = random_offsets(crops, rng)
+    h = ROBOTIQ_2F85
+    assert out.min(axis=(0, 1))[0] >= -1e-7 and out.max(axis=(0, 1))[0] <= h.finger_length + 1e-7
+    assert np.abs(out[..., 1]).max() <= 0.5 * h.max_width + 1e-7
+    assert np.abs(out[..., 2]).max() <= 0.5 * h.finger_width + 1e-7
+    shift = (out - crops)[:, 0, :]
+    assert np.abs(shift).max() > 1e-3  # it does move the crops
+    np.testing.assert_allclose(out - crops, np.broadcast_to(shift[:, None], out.shape), atol=1e-6)  # rigid
+
+
+def test_metrics_best_class_precision() -> None:
+    m = accuracy_metrics(np.array([2, 2, 1, 0, 2]), np.array([2, 1, 1, 0, 0]), 3)
+    assert m["accuracy"] == pytest.approx(3 / 5)
+    assert m["best_class_precision"] == pytest.approx(1 / 3)
+    assert m["confusion"][0] == [1, 0, 1]
+
+
+@pytest.mark.slow
+def test_tiny_training_lowers_loss_beats_chance_and_resumes(dataset: Path, tmp_path: Path) -> None:
+    s = train(_opts(dataset, tmp_path / "a"))
+    out = tmp_path / "a"
+    rows = list(csv.DictReader((out / "history.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4]
+    lrs = [float(r["lr"]) for r in rows]
+    assert lrs[0] == lrs[1] > lrs[2] == lrs[3]  # the schedule decays (built once)
+    assert (out / "accuracy.png").read_bytes()[:4] == b"\x89PNG"
+
+    # loss on the training crops before (fresh init) and after training
+    model, meta = load_weights(out / "best.pt", classes=2, points=64)
+    test = load_split(dataset, "test", "all", 2)
+    crops = select_points(test.crops, 64, 1)
+    chance = max(np.mean(test.labels), 1 - np.mean(test.labels))
+    acc = float((predict(model, crops, "pointnetgpd").argmax(1) == test.labels).mean())
+    assert acc > chance + 0.05, (acc, chance)
+    assert s["best"]["test_acc"] == pytest.approx(acc)
+    assert float(rows[-1]["train_loss"]) < float(rows[0]["train_loss"])
+    from cell.scoring.pointnet import PointNetGPD, gaussian_init
+
+    init = PointNetGPD(2)
+    gaussian_init(init, 0)
+    train_split = load_split(dataset, "train", "all", 2)
+    x = torch.from_numpy(select_points(train_split.crops, 64, 0))
+    y = torch.from_numpy(train_split.labels)
+    ce = torch.nn.CrossEntropyLoss()
+    with torch.inference_mode():
+        assert float(ce(model(x), y)) < float(ce(init.eval()(x), y))
+
+
+@pytest.mark.slow
+def test_resumed_training_equals_uninterrupted(dataset: Path, tmp_path: Path) -> None:
+    quick = dict(epochs=2, lr_step=1, max_train=64)
+    train(_opts(dataset, tmp_path / "a", **quick))
+    train(_opts(dataset, tmp_path / "b", **{**quick, "epochs": 1}))
+    train(_opts(dataset, tmp_path / "b", **quick))  # continues from b's checkpoint
+    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
+    assert a["epoch"] == b["epoch"] == 2
+    for k in a["model"]:
+        torch.testing.assert_close(a["model"][k], b["model"][k])
+    rows_a = list(csv.DictReader((tmp_path / "a" / "history.csv").open()))
+    rows_b = list(csv.DictReader((tmp_path / "b" / "history.csv").open()))
+    assert [r["train_loss"] for r in rows_b] == [r["train_loss"] for r in rows_a]
+
+    # a resume with other options is refused, naming the checkpoint
+    from cell.cli.errors import UserError
+
+    with pytest.raises(UserError, match="checkpoint .* other options .*classes"):
+        train(_opts(dataset, tmp_path / "b", classes=3, **quick))
+
+
+@pytest.mark.slow
+def test_gpd_training_and_table_i(dataset: Path, tmp_path: Path) -> None:
+    train(_opts(dataset, tmp_path / "g", model="gpd3", epochs=1, dropout=True, max_train=96))
+    train(_opts(dataset, tmp_path / "p3", classes=3, epochs=1, model="pointnet-notnet"))
+    res = evaluate(dataset, [tmp_path / "g" / "best.pt", tmp_path / "p3" / "best.pt"], ["single", "full"])
+    table = res["table"]
+    assert set(table) == {"GPD 3ch w/ dropout", "Ours w/o T-Net 3-class all", "Ours w/o T-Net 3-class best"}
+    for name, col in table.items():
+        for view in ("single", "full"):  # best-class precision is NaN when no crop is predicted best
+            assert 0.0 <= col[view] <= 100.0 or (name.endswith("best") and np.isnan(col[view]))
+    assert table["GPD 3ch w/ dropout"]["params"] == 3_628_072
+    md = table_markdown(res)
+    assert "1-view (paper)" in md and "84.75%" in md
+    j, m = write_results(res, tmp_path / "eval")
+    saved = json.loads(j.read_text())["table"]
+    assert saved["GPD 3ch w/ dropout"]["single"] == pytest.approx(table["GPD 3ch w/ dropout"]["single"])
+    assert m.read_text().startswith("# Table I")
+
+
+def test_cli_train_rejects_bad_options(dataset: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cell.cli import app
+
+    r = CliRunner().invoke(app, ["train", "--dataset", str(dataset), "--out", str(tmp_path), "--classes", "4"])
+    assert isinstance(r.exception, Exception) and "--classes must be 2 or 3" in str(r.exception)
+    r = CliRunner().invoke(app, ["evaluate", "--dataset", str(dataset), "--weights", str(tmp_path / "x.pt")])
+    assert "x.pt does not exist" in str(r.exception)
