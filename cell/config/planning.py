@@ -19,7 +19,16 @@ class PlanningConfig(Section):
     ik_dls_iterations: int = Field(100, ge=1)
     # planning scene
     octree_resolution: float = Field(0.01, gt=0.001, le=0.1, description="m; voxel size of the observed scene")
-    table_clearance: float = Field(0.005, ge=0.0, description="m; robot links must stay this far above the table")
+    table_clearance: float = Field(0.005, ge=0.0, description="m; observed points this close to the table are table")
+    table_top_z: float = Field(0.0, description="m, world; the table surface the robot and objects stand on")
+    table_extent: tuple[float, float, float, float] = Field(
+        (0.15, 1.05, -0.6, 0.6), description="m, world; xmin, xmax, ymin, ymax of the table top"
+    )
+    bin_center: Vec3 = Field((0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside)")
+    bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin")
+    pedestal_size: float = Field(0.2, ge=0.0, description="m; square pedestal under the robot base (0: none)")
+    floor_depth: float = Field(0.72, gt=0.0, description="m; the floor lies this far below the table top")
+    bin_wall: float = Field(0.01, gt=0.0, description="m; thickness of the bin's floor and walls")
     # paths
     planner: Literal["rrtconnect", "rrt", "prm"] = "rrtconnect"
     planner_timeout: float = Field(1.0, gt=0.0, description="s of wall time per joint-space query")
@@ -32,8 +41,10 @@ class PlanningConfig(Section):
     approach_offset: float = Field(0.10, gt=0.0, description="m behind the grasp along its approach axis")
     finger_contact_distance: float = Field(0.03, ge=0.0, description="m of the approach where fingers may touch")
     lift_height: float = Field(0.15, gt=0.0, description="m straight up after closing")
-    drop_position: Vec3 = Field((0.0, -0.5, 0.45), description="m, world; TCP above the bin for the drop")
-    grasp_width_margin: float = Field(0.01, ge=0.0, description="m; pre-grasp opening over the grasp width")
+    drop_height: float = Field(0.25, gt=0.0, description="m above the bin's rim for the TCP at the drop")
+    attach_depth: float = Field(0.08, ge=0.0, description="m past the fingertips still counted as the object")
+    attach_half_height: float = Field(0.05, gt=0.0, description="m; half size of the object box across the jaws")
+    ik_candidates: int = Field(2, ge=1, le=16, description="IK solutions of the grasp pose tried before rejecting")
     # timing
     control_rate_hz: float = Field(240.0, gt=0.0, description="sample rate of the planned trajectories")
     gridpoints_per_segment: int = Field(20, ge=2, description="TOPP-RA grid density")

@@ -143,9 +143,7 @@ class Kinematics:
         if T_frame_tcp is not None:
             frame = self.model.frames[fid]
             placement = frame.placement * pin.SE3(np.asarray(T_frame_tcp, float))
-            fid = self.model.addFrame(
-                pin.Frame("cell_tcp", frame.parentJoint, placement, pin.FrameType.OP_FRAME)
-            )
+            fid = self.model.addFrame(pin.Frame("cell_tcp", frame.parentJoint, placement, pin.FrameType.OP_FRAME))
             self.data = self.model.createData()
         self.tcp_id = fid
         self._init_analytic()
@@ -259,8 +257,10 @@ class Kinematics:
                 add(np.asarray(q, float))
         if numeric and not sols:
             rng = np.random.default_rng(0)
-            seeds = [q_seed] + [rng.uniform(np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi))
-                                for _ in range(self.options.dls_seeds)]
+            seeds = [q_seed] + [
+                rng.uniform(np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi))
+                for _ in range(self.options.dls_seeds)
+            ]
             for s in seeds:
                 add(self._dls(T_base_tcp, s, self.options.dls_iterations))
         sols.sort(key=lambda q: float(np.linalg.norm(q - q_seed)))

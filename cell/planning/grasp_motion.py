@@ -1,0 +1,388 @@
+"""The staged grasp motion: a scored grasp -> IK, collision-free paths, TOPP-RA trajectories.
+
+Stages (each arm stage a JointTrajectory that starts where the previous one ends):
+
+    open      gripper  open fully (the planning scene models open fingers)
+    pre_grasp arm      current -> pre-grasp (``approach_offset`` behind the grasp), joint space
+    approach  arm      straight TCP line to the grasp; the fingers may touch the target voxels
+                       in the last ``finger_contact_distance`` (``scene.allow_finger_contact``)
+    close     gripper  close; then ``scene.attach_object`` (the target's voxels move with the TCP)
+    lift      arm      straight up by ``lift_height``, object attached
+    transit   arm      joint space to the drop pose above the bin, object attached
+    release   gripper  open; then ``scene.detach_object``
+    home      arm      joint space back to the home configuration
+
+Frames: a Grasp's T_world_grasp is the paper's hand frame (x approach, y closing, origin at the
+hand bottom). The composed URDF's ``tcp`` link has the same axes with its origin between the pads,
+so T_world_tcp = T_world_grasp @ translate(hand.tcp_offset, 0, 0). A grasp turned half a turn
+about its approach axis is the same grasp; both are tried and the IK nearest the arm wins.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
+from cell.planning.kinematics import Kinematics
+from cell.planning.paths import PathError, PathOptions, cartesian_line, plan_joint_path
+from cell.planning.scene import Box, PlanningScene, box_from_points
+from cell.planning.timing import Limits, TimingError, check_limits, time_path
+from cell.types import FloatArray, Grasp, JointTrajectory
+
+REASONS = ("no_ik", "in_collision", "planning_timeout", "limit_violation", "ik_discontinuity")
+STAGES = ("open", "pre_grasp", "approach", "close", "lift", "transit", "release", "home")
+
+
+@dataclass
+class Stage:
+    name: str
+    kind: Literal["arm", "gripper"]
+    trajectory: JointTrajectory | None = None
+    gripper_command: Literal["open", "close"] | None = None
+    gripper_width: float | None = None  # target opening for "open"
+
+
+@dataclass
+class GraspPlan:
+    grasp: Grasp
+    stages: list[Stage]
+    q_grasp: FloatArray
+    T_world_tcp: FloatArray
+    object_box: Box | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def stage(self, name: str) -> Stage:
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    @property
+    def arm_duration(self) -> float:
+        return sum(s.trajectory.duration for s in self.stages if s.trajectory is not None)
+
+
+@dataclass
+class Rejection:
+    grasp: Grasp
+    reason: str  # one of REASONS
+    stage: str
+    detail: str
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return f"{self.reason} ({self.stage}): {self.detail}"
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """What the planner plans against: position, velocity and acceleration limits, control rate."""
+
+    joint_names: tuple[str, ...]
+    lower_limits: FloatArray
+    upper_limits: FloatArray
+    velocity_limits: FloatArray
+    acceleration_limits: FloatArray
+    control_rate_hz: float
+
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+
+def arm_limits_from_config(kin: Kinematics, cfg: object) -> ArmLimits:
+    """UR5 velocity limits (URDF) times ``robot.velocity_scale``; acceleration limits from
+    ``robot.acceleration_limits`` (chosen: the URDF has none); rate from ``planning``."""
+    r = cfg.robot  # type: ignore[attr-defined]
+    return ArmLimits(
+        kin.joint_names,
+        kin.lower.copy(),
+        kin.upper.copy(),
+        kin.velocity_limits * float(r.velocity_scale),
+        np.asarray(r.acceleration_limits, float),
+        float(cfg.planning.control_rate_hz),  # type: ignore[attr-defined]
+    )
+
+
+def grasp_tcp_pose(grasp: Grasp, hand: HandGeometry = ROBOTIQ_2F85) -> FloatArray:
+    """T_world_tcp for a grasp in the paper's hand frame (shift by tcp_offset along approach)."""
+    T = np.eye(4)
+    T[0, 3] = hand.tcp_offset
+    return np.asarray(grasp.T_world_grasp, float) @ T
+
+
+def _flip_about_x(T: FloatArray) -> FloatArray:
+    F = np.diag([1.0, -1.0, -1.0, 1.0])
+    return T @ F
+
+
+def contact_region(grasp: Grasp, hand: HandGeometry, contact_distance: float) -> Box:
+    """Where the gripper sweeps in the last ``contact_distance`` of the approach (grasp frame:
+    from the palm's start position to the fingertips, the full opening wide, the body high)."""
+    x0, x1 = -contact_distance - 0.005, hand.finger_length + 0.005
+    half_y = hand.max_width / 2 + hand.finger_thickness + 0.005
+    half_z = hand.palm_height / 2
+    T = np.asarray(grasp.T_world_grasp, float).copy()
+    T[:3, 3] = T[:3, :3] @ np.array([(x0 + x1) / 2, 0.0, 0.0]) + T[:3, 3]
+    return Box(T, (x1 - x0, 2 * half_y, 2 * half_z))
+
+
+def target_points(scene: PlanningScene, grasp: Grasp, hand: HandGeometry, cfg: object) -> FloatArray:
+    """Observed points that belong to the grasped object: between the jaws (the grasp width plus
+    a voxel), from the hand bottom to ``attach_depth`` past the fingertips."""
+    p = cfg  # PlanningConfig
+    pts = scene.observed_points
+    if len(pts) == 0:
+        return pts
+    T = np.asarray(grasp.T_world_grasp, float)
+    local = (pts - T[:3, 3]) @ T[:3, :3]
+    half_y = min(grasp.width, hand.max_width) / 2 + scene.resolution
+    m = (
+        (local[:, 0] >= 0.0)
+        & (local[:, 0] <= hand.finger_length + p.attach_depth)  # type: ignore[attr-defined]
+        & (np.abs(local[:, 1]) <= half_y)
+        & (np.abs(local[:, 2]) <= p.attach_half_height)  # type: ignore[attr-defined]
+    )
+    return pts[m]
+
+
+class _Fail(Exception):
+    def __init__(self, reason: str, stage: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason, self.stage, self.detail = reason, stage, detail
+
+
+def _time(stage: str, path: list[FloatArray], lim: ArmLimits, smooth: bool, pcfg: object) -> JointTrajectory:
+    limits = Limits(lim.velocity_limits, lim.acceleration_limits, lim.control_rate_hz)
+    try:
+        traj = time_path(
+            np.stack(path),
+            limits,
+            smooth=smooth,
+            gridpoints=pcfg.gridpoints_per_segment,
+            joint_names=lim.joint_names,  # type: ignore[attr-defined]
+        )
+        check_limits(traj, lim, current=path[0])
+    except TimingError as exc:
+        raise _Fail("limit_violation", stage, str(exc)) from exc
+    return traj
+
+
+def _path(stage: str, fn, *args, **kw) -> list[FloatArray]:  # type: ignore[no-untyped-def]
+    try:
+        return fn(*args, **kw)
+    except PathError as exc:
+        reason = exc.reason if exc.reason in REASONS else "in_collision"
+        raise _Fail(reason, stage, exc.detail) from exc
+
+
+def drop_pose_candidates(cfg: object, n_yaw: int = 8) -> list[FloatArray]:
+    """TCP poses above the bin pointing down (approach = -z), at several yaws."""
+    p = cfg.planning  # type: ignore[attr-defined]
+    cx, cy, cz = p.bin_center
+    z = cz + p.bin_size[2] + p.drop_height
+    out = []
+    for k in range(n_yaw):
+        a = 2 * np.pi * k / n_yaw
+        y_axis = np.array([np.cos(a), np.sin(a), 0.0])
+        x_axis = np.array([0.0, 0.0, -1.0])
+        T = np.eye(4)
+        T[:3, :3] = np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=1)
+        T[:3, 3] = [cx, cy, z]
+        out.append(T)
+    return out
+
+
+def plan_grasp(
+    grasp: Grasp,
+    q_current: FloatArray,
+    scene: PlanningScene,
+    cfg: object,
+    *,
+    hand: HandGeometry = ROBOTIQ_2F85,
+    limits: ArmLimits | None = None,
+) -> GraspPlan | Rejection:
+    """Plan every stage of one grasp, or say why not. The scene is left as it was found."""
+    kin = scene.kin
+    pcfg = cfg.planning  # type: ignore[attr-defined]
+    lim = limits or arm_limits_from_config(kin, cfg)
+    home = np.asarray(cfg.robot.home, float)  # type: ignore[attr-defined]
+    q_current = np.asarray(q_current, float)
+    opts = PathOptions(
+        edge_resolution=pcfg.edge_resolution,
+        timeout=pcfg.planner_timeout,
+        seed=pcfg.planner_seed,
+        planner=pcfg.planner,
+    )
+    timings: dict[str, float] = {}
+    state = scene.snapshot()
+    t_all = time.perf_counter()
+    try:
+        return _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings)
+    except _Fail as f:
+        timings["total"] = time.perf_counter() - t_all
+        return Rejection(grasp, f.reason, f.stage, f.detail, timings)
+    finally:
+        scene.restore(state)
+        timings.setdefault("total", time.perf_counter() - t_all)
+
+
+def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings) -> GraspPlan:  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    T_tcp = grasp_tcp_pose(grasp, hand)
+    approach = T_tcp[:3, 0]
+    # IK of the grasp pose (both jaw orders), nearest to the current configuration first
+    cands: list[tuple[float, FloatArray, FloatArray]] = []
+    for T in (T_tcp, _flip_about_x(T_tcp)):
+        for q in kin.ik(T, q_current):
+            cands.append((float(np.linalg.norm(q - q_current)), q, T))
+    cands.sort(key=lambda c: c[0])
+    timings["ik"] = time.perf_counter() - t0
+    if not cands:
+        raise _Fail("no_ik", "approach", f"grasp pose has no IK within the joint limits ({kin.reachable_hint(T_tcp)})")
+
+    region = contact_region(grasp, hand, pcfg.finger_contact_distance)
+    last: _Fail | None = None
+    for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
+        try:
+            return _plan_from(
+                grasp,
+                q_grasp,
+                T_goal,
+                approach,
+                region,
+                q_current,
+                home,
+                scene,
+                kin,
+                pcfg,
+                cfg,
+                hand,
+                lim,
+                opts,
+                timings,
+            )
+        except _Fail as f:
+            last = f
+            scene.clear_finger_contact()
+            scene.detach_object()
+    assert last is not None
+    raise last
+
+
+def _plan_from(
+    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings
+) -> GraspPlan:  # type: ignore[no-untyped-def]
+    stages: list[Stage] = [Stage("open", "gripper", gripper_command="open", gripper_width=hand.max_width)]
+    # --- approach, planned backwards from the grasp so the line ends exactly on it
+    t = time.perf_counter()
+    T_pre = T_goal.copy()
+    T_pre[:3, 3] -= approach * pcfg.approach_offset
+    back = _path(
+        "approach",
+        cartesian_line,
+        kin,
+        None,
+        q_grasp,
+        T_pre,
+        step=pcfg.cartesian_step,
+        max_joint_jump=pcfg.cartesian_max_joint_jump,
+    )
+    n_contact = int(np.floor(pcfg.finger_contact_distance / pcfg.cartesian_step + 1e-9))
+    scene.allow_finger_contact(region)
+    for k, q in enumerate(back):
+        if k == n_contact + 1:
+            scene.clear_finger_contact()
+        hits = scene.collisions(q, first_only=True)
+        if hits:
+            d = k * pcfg.cartesian_step
+            raise _Fail(
+                "in_collision", "approach", f"{hits[0][0]} vs {hits[0][1]} at {d * 100:.1f} cm before the grasp"
+            )
+    scene.clear_finger_contact()
+    q_pre = back[-1]
+    approach_path = back[::-1]
+    timings["approach_path"] = time.perf_counter() - t
+    # --- pre-grasp: joint space from the current configuration
+    t = time.perf_counter()
+    pre_path = _path("pre_grasp", plan_joint_path, scene, q_current, q_pre, opts)
+    timings["pre_grasp_path"] = time.perf_counter() - t
+    # --- close + attach: the target's voxels move with the hand from now on
+    pts = target_points(scene, grasp, hand, pcfg)
+    if len(pts):
+        obj_box = box_from_points(pts, T_goal, margin=0.005)
+    else:  # nothing observed between the jaws: assume an object as wide as the grasp
+        T = T_goal.copy()
+        T[:3, 3] = T_goal[:3, 3]
+        obj_box = Box(T, (hand.finger_length, max(grasp.width, 0.01), 2 * pcfg.attach_half_height))
+    scene.attach_object(T_goal, box=obj_box)
+    # --- lift: straight up
+    t = time.perf_counter()
+    T_lift = T_goal.copy()
+    T_lift[2, 3] += pcfg.lift_height
+    lift_path = _path(
+        "lift",
+        cartesian_line,
+        kin,
+        scene,
+        q_grasp,
+        T_lift,
+        step=pcfg.cartesian_step,
+        max_joint_jump=pcfg.cartesian_max_joint_jump,
+        check_from=1e-9,
+    )
+    q_lift = lift_path[-1]
+    timings["lift_path"] = time.perf_counter() - t
+    # --- transit to the drop pose (nearest IK over several yaws that is free with the object)
+    t = time.perf_counter()
+    drops = []
+    for T_drop in drop_pose_candidates(cfg):
+        for q in kin.ik(T_drop, q_lift, max_solutions=2):
+            drops.append((float(np.linalg.norm(q - q_lift)), q))
+    drops.sort(key=lambda d: d[0])
+    q_drop = next((q for _, q in drops if scene.is_valid(q)), None)
+    if q_drop is None:
+        raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
+    transit_path = _path("transit", plan_joint_path, scene, q_lift, q_drop, opts)
+    timings["transit_path"] = time.perf_counter() - t
+    scene.detach_object()
+    # --- home
+    t = time.perf_counter()
+    home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
+    timings["home_path"] = time.perf_counter() - t
+    # --- timing (TOPP-RA), each checked against the limits
+    t = time.perf_counter()
+    stages.append(Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)))
+    stages.append(Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg)))
+    stages.append(Stage("close", "gripper", gripper_command="close"))
+    stages.append(Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg)))
+    stages.append(Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg)))
+    stages.append(Stage("release", "gripper", gripper_command="open", gripper_width=hand.max_width))
+    stages.append(Stage("home", "arm", _time("home", home_path, lim, False, pcfg)))
+    timings["timing"] = time.perf_counter() - t
+    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings)
+
+
+def plan_first_feasible(
+    ranked_grasps: list[Grasp],
+    q_current: FloatArray,
+    scene: PlanningScene,
+    cfg: object,
+    *,
+    hand: HandGeometry = ROBOTIQ_2F85,
+    max_candidates: int | None = None,
+) -> tuple[GraspPlan | None, list[Rejection]]:
+    """The first grasp (in the given order) with IK, a collision-free plan and valid
+    trajectories; every grasp tried before it comes back with the reason it was rejected."""
+    lim = arm_limits_from_config(scene.kin, cfg)
+    rejections: list[Rejection] = []
+    for g in ranked_grasps[:max_candidates]:
+        res = plan_grasp(g, q_current, scene, cfg, hand=hand, limits=lim)
+        if isinstance(res, GraspPlan):
+            return res, rejections
+        rejections.append(res)
+    return None, rejections

@@ -1,0 +1,136 @@
+"""Time parameterisation with TOPP-RA (ParametrizeConstAccel), sampled at the control rate.
+
+Joint-space paths are piecewise linear and every vertex is a stop: each segment is timed on its
+own (a spline through sparse vertices would leave the collision-checked lines at the corners).
+Dense paths (Cartesian lines by IK, 5 mm apart) are timed as one cubic spline, whose deviation
+from the checked points is negligible. The stretched, sampled output is checked against the arm's
+limits with ``robots.trajectory_check.check_trajectory`` and refused when it violates them.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from cell.types import FloatArray, JointTrajectory
+from robots.errors import InvalidTrajectoryError
+
+logging.getLogger("toppra").setLevel(logging.WARNING)
+
+
+class TimingError(RuntimeError):
+    """TOPP-RA found no parameterisation, or its output violates the limits."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    velocity: FloatArray  # rad/s, per joint
+    acceleration: FloatArray  # rad/s^2, per joint
+    rate_hz: float = 240.0
+    safety: float = 0.98  # plan under the limits; TOPP-RA's output is known to overshoot slightly
+
+
+def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int):  # type: ignore[no-untyped-def]
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    d = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    ss = np.concatenate([[0.0], np.cumsum(d)])
+    ss /= ss[-1]
+    path = ta.SplineInterpolator(ss, waypoints)
+    v = lim.velocity * lim.safety
+    a = lim.acceleration * lim.safety
+    pc_v = constraint.JointVelocityConstraint(np.stack([-v, v], axis=1))
+    pc_a = constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))
+    n_grid = max(gridpoints, 2 * len(waypoints) + 1)
+    inst = algo.TOPPRA(
+        [pc_v, pc_a], path, gridpoints=np.linspace(0.0, 1.0, n_grid), parametrizer="ParametrizeConstAccel"
+    )
+    traj = inst.compute_trajectory(0.0, 0.0)
+    if traj is None:
+        raise TimingError("TOPP-RA found no feasible parameterisation")
+    return traj
+
+
+def _sample(traj, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:  # type: ignore[no-untyped-def]
+    """Sample at a fixed step, stretching time so the duration is a whole number of steps
+    (slower by at most one step: velocities and accelerations only shrink)."""
+    T = float(traj.duration)
+    n = max(int(np.ceil(T / dt - 1e-9)), 1)
+    k = T / (n * dt)  # <= 1
+    t = np.arange(n + 1) * dt
+    s = np.minimum(t * k, T)
+    return traj(s), traj(s, 1) * k, traj(s, 2) * k * k
+
+
+def _timed_segment(seg: FloatArray, lim: Limits, gridpoints: int, dt: float) -> tuple[FloatArray, ...]:
+    """TOPP-RA enforces the limits at its grid points only: densify the grid, then lower the
+    limits by the measured overshoot, until the samples are within the limits."""
+    cur = lim
+    grid = gridpoints
+    for _ in range(4):
+        q, v, a = _sample(_toppra_segment(seg, cur, grid), dt)
+        q[0], q[-1] = seg[0], seg[-1]  # exact ends: the next segment starts where this one stops
+        v[0] = v[-1] = 0.0
+        over = max(float(np.max(np.abs(v) / lim.velocity)), float(np.max(np.abs(a) / lim.acceleration)))
+        if over <= 1.0:
+            return q, v, a
+        grid *= 3
+        cur = Limits(cur.velocity, cur.acceleration, cur.rate_hz, cur.safety / (over * 1.02))
+    raise TimingError(f"TOPP-RA output exceeds the limits by {100 * (over - 1):.1f}% after retries")
+
+
+def time_path(
+    waypoints: FloatArray,
+    lim: Limits,
+    *,
+    smooth: bool = False,
+    gridpoints: int = 20,
+    joint_names: tuple[str, ...] = (),
+) -> JointTrajectory:
+    """Time a joint path: stop at every vertex (``smooth=False``) or one spline through all."""
+    W = np.asarray(waypoints, float)
+    # drop repeated points (zero-length segments have no parameterisation)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(W, axis=0), axis=1) > 1e-9])
+    W = W[keep]
+    dt = 1.0 / lim.rate_hz
+    if len(W) < 2:
+        q = W[:1].repeat(2, axis=0)
+        z = np.zeros_like(q)
+        return JointTrajectory(np.array([0.0, dt]), q, z, z.copy(), joint_names)
+    pieces = [W] if smooth else [W[i : i + 2] for i in range(len(W) - 1)]
+    Q, V, A = [], [], []
+    for seg in pieces:
+        q, v, a = _timed_segment(seg, lim, gridpoints, dt)
+        sl = slice(0 if not Q else 1, None)
+        Q.append(q[sl])
+        V.append(v[sl])
+        A.append(a[sl])
+    q, v, a = np.concatenate(Q), np.concatenate(V), np.concatenate(A)
+    return JointTrajectory(np.arange(len(q)) * dt, q, v, a, joint_names)
+
+
+def check_limits(traj: JointTrajectory, specs: object, current: FloatArray | None = None) -> None:
+    """Refuse a trajectory that violates ``specs`` (raises TimingError with the check's message)."""
+    from robots.trajectory_check import check_trajectory
+
+    try:
+        check_trajectory(traj, specs, current=current)  # type: ignore[arg-type]
+    except InvalidTrajectoryError as exc:
+        raise TimingError(f"limit violation: {exc}") from exc
+
+
+def concatenate(trajs: list[JointTrajectory]) -> JointTrajectory:
+    """Join trajectories that meet at rest (the end of one is the start of the next)."""
+    trajs = [t for t in trajs if len(t)]
+    if not trajs:
+        raise ValueError("nothing to concatenate")
+    dt = float(trajs[0].times[1] - trajs[0].times[0])
+    Q = [trajs[0].positions] + [t.positions[1:] for t in trajs[1:]]
+    V = [trajs[0].velocities] + [t.velocities[1:] for t in trajs[1:]]
+    A = [trajs[0].accelerations] + [t.accelerations[1:] for t in trajs[1:]]  # type: ignore[list-item]
+    q = np.concatenate(Q)
+    return JointTrajectory(np.arange(len(q)) * dt, q, np.concatenate(V), np.concatenate(A), trajs[0].joint_names)
