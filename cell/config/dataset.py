@@ -52,10 +52,19 @@ class DatasetConfig(Section):
     grasps_per_object: int = Field(100, ge=1, description="kept per object, balanced over Q_fc levels")
     candidates_per_grasp: int = Field(20, ge=1, description="candidate budget per kept grasp")
     approach_angles_per_pair: int = Field(4, ge=1, description="approach angles tried per contact pair")
+    contact_cone_deg: float = Field(
+        75.0, ge=0.0, lt=90.0, description="ray from p1 tilted off its normal by up to this (deg)"
+    )
+    contact_depth: tuple[float, float] = Field(
+        (0.008, 0.032), description="m; depth of the contacts along the pads (grasp-frame x)"
+    )
     approach_distance: float = Field(0.05, ge=0.0, description="m; approach path checked for collision")
     approach_steps: int = Field(5, ge=1)
     closing_clearance: float = Field(
-        0.005, ge=0.0, description="m; a pad may meet the object this much before the sampled contact"
+        0.002, ge=0.0, description="m; a jaw may meet the object this much before the sampled contact"
+    )
+    closing_sweep: Literal["line", "pad"] = Field(
+        "line", description="closing check: the jaws' line of action (dex-net) or the whole pads"
     )
     balance: bool = Field(True, description="equal numbers of grasps per Q_fc level (round robin)")
 

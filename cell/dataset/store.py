@@ -250,7 +250,8 @@ def clean_partial_files(dataset_dir: Path, keep_shards: set[str]) -> list[str]:
         if not d.is_dir():
             continue
         for p in d.iterdir():
-            if p.name.startswith(TMP_PREFIX) or p.name.startswith("." + MANIFEST + ".") or (
+            # every temporary file here starts with a dot (TMP_PREFIX, write_atomic's ".name.")
+            if p.name.startswith(".") or (
                 sub == SHARDS and f"{SHARDS}/{p.name}" not in keep_shards
             ):
                 p.unlink()

@@ -1,0 +1,446 @@
+"""Dataset generation: objects -> balanced, scored grasps -> rendered clouds -> crops -> shards.
+
+One unit of work = one object (one shard, one record). Deterministic for a seed: each object
+draws from its own generator seeded by (seed, library/name), so results do not depend on the
+worker count or on which objects were done before an interruption. Resume: the folder's
+header (format version, config, seed, hand, object list) must match; finished units (record +
+intact shard) are kept, temporary and orphan files are removed, the rest is redone.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.config.dataset import DatasetConfig
+from cell.dataset.labels import labels
+from cell.dataset.store import (
+    FORMAT_VERSION,
+    HEADER,
+    MANIFEST,
+    VIEW_FULL,
+    VIEW_SINGLE,
+    DatasetError,
+    clean_partial_files,
+    read_header,
+    read_unit_records,
+    write_json_atomic,
+    write_shard,
+    write_unit_record,
+)
+from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
+
+log = logging.getLogger(__name__)
+
+GWS_MODEL = (
+    "Ferrari-Canny epsilon in R^3 of friction-less unit normal forces over two contact patches "
+    "(contact point + ring of gws_patch_points at gws_patch_radius projected on the mesh)"
+)
+
+
+@dataclass(frozen=True)
+class ObjectEntry:
+    name: str
+    library: str
+    urdf: str
+    scale: float
+    split: str  # "train" | "test"
+
+
+def _object_key(library: str, name: str) -> int:
+    return zlib.crc32(f"{library}/{name}".encode())
+
+
+def list_dataset_objects(cfg: DatasetConfig, seed: int) -> list[ObjectEntry]:
+    """The configured objects (sorted per set), each assigned to the train or test split."""
+    from robots.sim.objects import list_objects
+
+    found: list[tuple[str, str, str, float]] = []
+    for lib in cfg.object_sets:
+        specs = list_objects(lib, cfg.objects_dir if lib == "ycb" else None)
+        if lib == "procedural":
+            specs = specs[: cfg.procedural_count]
+        if cfg.object_names is not None:
+            specs = [s for s in specs if s.name in set(cfg.object_names)]
+        if cfg.max_objects is not None:
+            specs = specs[: cfg.max_objects]
+        found += [(s.name, s.library, str(s.urdf), float(s.scale)) for s in specs]
+    if cfg.object_names is not None:
+        missing = set(cfg.object_names) - {f[0] for f in found}
+        if missing:
+            raise DatasetError(f"object_names not found in {cfg.object_sets}: {sorted(missing)}")
+    if not found:
+        raise DatasetError(f"no objects selected from {cfg.object_sets}")
+    names = [f"{lib}/{n}" for n, lib, _, _ in found]
+    if len(set(names)) != len(names):
+        raise DatasetError("duplicate object names across the selected sets")
+    if cfg.test_objects is not None:
+        test = {n for n, lib, _, _ in found if n in cfg.test_objects or f"{lib}/{n}" in cfg.test_objects}
+    else:
+        n_test = int(round(cfg.test_fraction * len(found)))
+        if cfg.test_fraction > 0 and len(found) >= 2:
+            n_test = max(n_test, 1)
+        order = np.random.default_rng(seed).permutation(len(found))
+        test = {found[i][0] for i in order[:n_test]}
+    return [ObjectEntry(n, lib, u, sc, "test" if n in test else "train") for n, lib, u, sc in found]
+
+
+# ---------------------------------------------------------------- one object
+
+
+def level_names(cfg: DatasetConfig) -> list[str]:
+    return [f"{g:g}" for g in cfg.gammas] + ["none"]
+
+
+def process_object(
+    entry: ObjectEntry, index: int, cfg: DatasetConfig, seed: int, hand: HandGeometry, renderer: Any
+) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
+    """Arrays of one object's shard (None when nothing usable) and its record."""
+    from cell.dataset.mesh import MeshQuery, MeshRejected, load_object_mesh, prepare_mesh
+    from cell.dataset.quality import q_fc_level, score_contacts
+    from cell.dataset.render import fuse
+    from cell.dataset.sampling import HandCollision, sample_candidates, select_balanced
+    from cell.grasping.crop import grasp_crop
+
+    t0 = time.perf_counter()
+    rec: dict[str, Any] = {"unit": index, "name": entry.name, "library": entry.library, "split": entry.split}
+    rng = np.random.default_rng([seed, _object_key(entry.library, entry.name)])
+    try:
+        mesh = prepare_mesh(
+            load_object_mesh(Path(entry.urdf), entry.scale),
+            hand,
+            require_watertight=cfg.require_watertight,
+            max_extent=cfg.max_object_extent,
+            min_extent=cfg.min_object_extent,
+        )
+    except (MeshRejected, ValueError, OSError) as exc:
+        log.warning("skipping %s/%s: %s", entry.library, entry.name, exc)
+        return None, {**rec, "status": "skipped", "reason": str(exc)}
+
+    query = MeshQuery.build(mesh, cfg.normal_smoothing_radius)
+    coll = HandCollision(query, hand)
+    k = cfg.grasps_per_object
+    n_pairs = int(np.ceil(k * cfg.candidates_per_grasp / cfg.approach_angles_per_pair))
+    cand = sample_candidates(
+        query,
+        n_pairs,
+        cfg.approach_angles_per_pair,
+        rng,
+        hand,
+        cone_deg=cfg.contact_cone_deg,
+        contact_depth=cfg.contact_depth,
+        gammas=cfg.gammas if cfg.balance else None,
+    )
+    from cell.dataset.quality import antipodal_gamma
+
+    gamma_all = np.atleast_1d(antipodal_gamma(cand.p1, cand.p2, cand.n1, cand.n2, cfg.gammas))
+    n_levels = len(cfg.gammas) + 1
+    levels = q_fc_level(gamma_all, cfg.gammas)
+    tried = [0]
+
+    def accept(i: int) -> bool:
+        tried[0] += 1
+        centre = 0.5 * (cand.p1[i] + cand.p2[i])
+        depth = float((centre - cand.T[i, :3, 3]) @ cand.T[i, :3, 0])
+        return not coll.collides(
+            cand.T[i],
+            float(cand.width[i]),
+            cfg.approach_distance,
+            cfg.approach_steps,
+            cfg.closing_clearance,
+            depth=depth,
+            line_radius=0.001 if cfg.closing_sweep == "line" else None,
+        )
+
+    if cfg.balance:
+        chosen = select_balanced(levels, n_levels, k, accept, rng)
+    else:
+        chosen = [int(i) for i in rng.permutation(len(cand)) if accept(int(i))][:k]
+    rec.update(candidates=len(cand), collision_checked=tried[0], collision_free=len(chosen))
+    t_grasps = time.perf_counter() - t0
+    if not chosen:
+        return None, {**rec, "status": "no_grasps", "reason": "no collision-free grasp found", "rows": 0}
+    sel = cand.take(np.array(chosen))
+    score = score_contacts(
+        query,
+        sel.p1,
+        sel.p2,
+        sel.n1,
+        sel.n2,
+        gammas=cfg.gammas,
+        gws_weight=cfg.gws_weight,
+        patch_radius=cfg.gws_patch_radius,
+        patch_points=cfg.gws_patch_points,
+    )
+
+    t1 = time.perf_counter()
+    views = renderer.views(mesh, cfg.views, rng, cfg.view_distance, cfg.view_elevation_deg)
+    clouds: list[tuple[int, int, np.ndarray]] = [(VIEW_SINGLE, i, v.points) for i, v in enumerate(views)]
+    if cfg.full_cloud:
+        clouds.append((VIEW_FULL, -1, fuse(views, cfg.full_cloud_voxel)))
+    t_render = time.perf_counter() - t1
+
+    rows: dict[str, list[Any]] = {k_: [] for k_ in ("crops", "g", "view_index", "view_kind")}
+    for gi in range(len(sel)):
+        for kind, vi, pts in clouds:
+            crop = grasp_crop(pts, sel.T[gi], hand, cfg.n_points, rng, min_points=cfg.min_points)
+            if crop is None:
+                continue
+            rows["crops"].append(crop)
+            rows["g"].append(gi)
+            rows["view_index"].append(vi)
+            rows["view_kind"].append(kind)
+    rec.update(
+        grasps=len(sel),
+        grasp_levels=np.bincount(q_fc_level(score.gamma, cfg.gammas), minlength=n_levels).tolist(),
+        seconds_grasps=round(t_grasps, 3),
+        seconds_render=round(t_render, 3),
+        points_per_view=[len(c[2]) for c in clouds],
+    )
+    if not rows["g"]:
+        return None, {**rec, "status": "no_rows", "reason": f"no crop reached {cfg.min_points} points", "rows": 0}
+    g = np.asarray(rows["g"], np.int64)
+    arrays = {
+        "crops": np.stack(rows["crops"]).astype(np.float32),
+        "q_fc": score.q_fc[g].astype(np.float32),
+        "q_gws": score.q_gws[g].astype(np.float32),
+        "quality": score.quality[g].astype(np.float32),
+        "gamma": score.gamma[g].astype(np.float32),
+        "object_index": np.full(len(g), index, np.int32),
+        "grasp_index": g.astype(np.int32),
+        "view_index": np.asarray(rows["view_index"], np.int16),
+        "view_kind": np.asarray(rows["view_kind"], np.uint8),
+        "grasp_pose": sel.T[g].astype(np.float32),
+        "width": sel.width[g].astype(np.float32),
+    }
+    rec.update(status="ok", reason=None, rows=len(g), row_counts=_row_counts(arrays, cfg))
+    rec["seconds"] = round(time.perf_counter() - t0, 3)
+    return arrays, rec
+
+
+def _row_counts(a: dict[str, np.ndarray], cfg: DatasetConfig) -> dict[str, dict[str, list[int]]]:
+    """Per view kind: rows per Q_fc level, per 2-class and per 3-class label."""
+    n_levels = len(cfg.gammas) + 1
+    from cell.dataset.quality import q_fc_level
+
+    out = {}
+    for kind_name, kind in (("single", VIEW_SINGLE), ("full", VIEW_FULL)):
+        m = a["view_kind"] == kind
+        out[kind_name] = {
+            "q_fc_level": np.bincount(q_fc_level(a["gamma"][m], cfg.gammas), minlength=n_levels).tolist(),
+            "class2": np.bincount(labels(a["quality"][m], 2, cfg.thresholds), minlength=2).tolist(),
+            "class3": np.bincount(labels(a["quality"][m], 3, cfg.thresholds), minlength=3).tolist(),
+        }
+    return out
+
+
+# ---------------------------------------------------------------- workers
+
+_WORKER: dict[str, Any] = {}
+
+
+def _limit_threads() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _worker_init(cfg_json: str, seed: int, hand: dict[str, float], out: str) -> None:
+    _limit_threads()
+    from cell.dataset.render import ObjectRenderer
+
+    cfg = DatasetConfig.model_validate_json(cfg_json)
+    _WORKER.update(cfg=cfg, seed=seed, hand=HandGeometry(**hand), out=Path(out), renderer=ObjectRenderer(cfg.camera))
+
+
+def _run_unit(job: tuple[int, ObjectEntry]) -> dict[str, Any]:
+    index, entry = job
+    w = _WORKER
+    arrays, rec = process_object(entry, index, w["cfg"], w["seed"], w["hand"], w["renderer"])
+    rec["shard"] = write_shard(w["out"], arrays).as_dict() if arrays is not None else None
+    write_unit_record(w["out"], index, rec)
+    return rec
+
+
+# ---------------------------------------------------------------- the run
+
+
+def _header(cfg: DatasetConfig, seed: int, hand: HandGeometry, objects: list[ObjectEntry]) -> dict[str, Any]:
+    return {
+        "format_version": FORMAT_VERSION,
+        "seed": seed,
+        "config": cfg.model_dump(mode="json"),
+        "hand": asdict(hand),
+        "objects": [asdict(o) for o in objects],
+    }
+
+
+def _software() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("cell", "numpy", "scipy", "trimesh", "open3d", "pybullet", "python-fcl", "pydantic"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+def _diff_keys(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    keys = []
+    for k in sorted(set(a) | set(b)):
+        if a.get(k) != b.get(k):
+            if isinstance(a.get(k), dict) and isinstance(b.get(k), dict):
+                keys += [f"{k}.{s}" for s in _diff_keys(a[k], b[k])]
+            else:
+                keys.append(k)
+    return keys
+
+
+def prepare_output(out: Path, header: dict[str, Any]) -> None:
+    """Create the folder or check that it is a resumable run of the same generation."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"output {out} exists and is not a folder")
+    old = read_header(out) if out.is_dir() else None
+    if old is None:
+        if out.is_dir() and any(out.iterdir()):
+            raise DatasetError(f"output folder {out} is not empty and holds no {HEADER}: not a cell dataset")
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out / HEADER, header)
+        return
+    diff = _diff_keys(old, header)
+    if diff:
+        raise DatasetError(
+            f"{out} was generated with other settings ({', '.join(diff[:6])} differ): "
+            "resume with the same options or write to a new --out"
+        )
+
+
+def build_manifest(
+    header: dict[str, Any], records: dict[int, dict[str, Any]], cfg: DatasetConfig
+) -> dict[str, Any]:
+    objects, shards, skipped = [], [], []
+    names = level_names(cfg)
+    counts: dict[str, Any] = {}
+    for split in ("train", "test"):
+        counts[split] = {
+            "objects": 0,
+            "grasps": 0,
+            "rows": 0,
+            **{
+                kind: {"q_fc_level": dict.fromkeys(names, 0), "class2": [0, 0], "class3": [0, 0, 0]}
+                for kind in ("single", "full")
+            },
+        }
+    for i, o in enumerate(header["objects"]):
+        r = records[i]
+        objects.append(
+            {
+                "name": o["name"],
+                "library": o["library"],
+                "split": o["split"],
+                "status": r["status"],
+                "reason": r.get("reason"),
+                "grasps": r.get("grasps", 0),
+                "rows": r.get("rows", 0),
+            }
+        )
+        if r["status"] != "ok":
+            skipped.append(
+                {"name": o["name"], "library": o["library"], "status": r["status"], "reason": r.get("reason")}
+            )
+            continue
+        shards.append({**r["shard"], "split": o["split"], "object_index": i})
+        c = counts[o["split"]]
+        c["objects"] += 1
+        c["grasps"] += r["grasps"]
+        c["rows"] += r["rows"]
+        for kind, rc in r["row_counts"].items():
+            for name, v in zip(names, rc["q_fc_level"], strict=True):
+                c[kind]["q_fc_level"][name] += v
+            c[kind]["class2"] = [a + b for a, b in zip(c[kind]["class2"], rc["class2"], strict=True)]
+            c[kind]["class3"] = [a + b for a, b in zip(c[kind]["class3"], rc["class3"], strict=True)]
+    return {
+        "format_version": FORMAT_VERSION,
+        "seed": header["seed"],
+        "config": header["config"],
+        "hand": header["hand"],
+        "objects": objects,
+        "shards": shards,
+        "counts": counts,
+        "thresholds": cfg.thresholds.model_dump(mode="json"),
+        "q_fc_levels": names,
+        "gws_model": GWS_MODEL,
+        "skipped": skipped,
+        "software": _software(),
+    }
+
+
+def generate(
+    cfg: DatasetConfig,
+    out: Path | str,
+    seed: int = 0,
+    workers: int = 1,
+    *,
+    hand: HandGeometry = ROBOTIQ_2F85,
+    progress: bool = True,
+    on_unit: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Generate (or resume) a dataset in ``out``; return its manifest."""
+    out = Path(out)
+    objects = list_dataset_objects(cfg, seed)
+    header = _header(cfg, seed, hand, objects)
+    prepare_output(out, header)
+    records = read_unit_records(out)
+    keep = {r["shard"]["file"] for r in records.values() if r.get("shard")}
+    removed = clean_partial_files(out, keep)
+    if removed:
+        log.info("removed %d partial files from an interrupted run", len(removed))
+    todo = [(i, o) for i, o in enumerate(objects) if i not in records]
+    if todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc="objects", disable=not progress)
+        args = (cfg.model_dump_json(), seed, asdict(hand), str(out))
+        try:
+            if workers <= 1:
+                _worker_init(*args)
+                try:
+                    for job in todo:
+                        rec = _run_unit(job)
+                        records[rec["unit"]] = rec
+                        bar.update(1)
+                        if on_unit:
+                            on_unit(rec)
+                finally:
+                    _WORKER["renderer"].close()
+                    _WORKER.clear()
+            else:
+                import multiprocessing as mp
+
+                ctx = mp.get_context("spawn")
+                with ctx.Pool(workers, initializer=_worker_init, initargs=args) as pool:
+                    for rec in pool.imap_unordered(_run_unit, todo):
+                        records[rec["unit"]] = rec
+                        bar.update(1)
+                        if on_unit:
+                            on_unit(rec)
+        finally:
+            bar.close()
+    manifest = build_manifest(header, records, cfg)
+    write_json_atomic(out / MANIFEST, manifest)
+    return manifest
