@@ -1,0 +1,128 @@
+"""A kinematic dummy cell implementing the cell HAL (robots.hal): the smallest complete backend."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cell.types import CameraFrame, CameraIntrinsics, ExecutionResult, GripperResult, JointTrajectory
+from robots.hal import (
+    Arm,
+    ArmSpecs,
+    CameraSpecs,
+    CellHardware,
+    Clock,
+    DepthCamera,
+    Gripper,
+    GripperSpecs,
+    SafetyState,
+)
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
+
+__version__ = "0.1.0"
+
+
+class StepClock(Clock):
+    """Simulated time: sleep() advances it (a dummy cell needs no real waiting)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.t += max(0.0, seconds)
+
+
+class DummyArm(Arm):
+    def __init__(self, home: np.ndarray, clock: StepClock) -> None:
+        n = len(home)
+        self.specs = ArmSpecs(
+            joint_names=tuple(f"joint_{i + 1}" for i in range(n)),
+            lower_limits=np.full(n, -2 * np.pi),
+            upper_limits=np.full(n, 2 * np.pi),
+            velocity_limits=np.full(n, np.pi),
+            acceleration_limits=np.full(n, 10.0),
+            control_rate_hz=100.0,
+        )
+        self.q = np.asarray(home, dtype=float).copy()
+        self.clock = clock
+
+    def joint_positions(self) -> np.ndarray:
+        return self.q.copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        return np.zeros_like(self.q)
+
+    def tcp_pose(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = (0.5, 0.0, 0.3)  # a dummy has no kinematics; a fixed pose keeps callers working
+        return T
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        self.validate(trajectory)  # the shared pre-motion check every backend should run
+        self.clock.sleep(trajectory.duration)
+        self.q = np.asarray(trajectory.positions[-1], dtype=float).copy()
+        return ExecutionResult(True, 0.0, self.q.copy(), trajectory.duration)
+
+    def stop(self) -> None:
+        pass
+
+    def safety_state(self) -> SafetyState:
+        return SafetyState.NORMAL
+
+
+class DummyGripper(Gripper):
+    def __init__(self, object_width: float | None = None) -> None:
+        self.specs = GripperSpecs(min_width=0.0, max_width=0.085, max_force=235.0, max_speed=0.15)
+        self.object_width = object_width
+        self._w = self.specs.max_width
+
+    def open(self, width: float | None = None, speed: float | None = None) -> GripperResult:
+        self._w = self.specs.max_width if width is None else float(width)
+        return GripperResult(self._w, False)
+
+    def close(self, speed: float | None = None, force: float | None = None) -> GripperResult:
+        held = self.object_width is not None and self.object_width < self._w
+        self._w = float(self.object_width) if held else self.specs.min_width
+        return GripperResult(self._w, held)
+
+    def width(self) -> float:
+        return self._w
+
+
+class TableCamera(DepthCamera):
+    """Looks straight down from 0.8 m onto an empty table at z = 0."""
+
+    def __init__(self, clock: Clock, width: int = 64, height: int = 48) -> None:
+        self.clock = clock
+        K = CameraIntrinsics(width, height, fx=60.0, fy=60.0, cx=width / 2, cy=height / 2)
+        self.specs = CameraSpecs(name="main", intrinsics=K, min_depth=0.1, max_depth=2.0)
+        self.T = np.eye(4)
+        self.T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # optical z down
+        self.T[:3, 3] = (0.5, 0.0, 0.8)
+
+    def capture(self) -> CameraFrame:
+        K = self.specs.intrinsics
+        return CameraFrame(
+            rgb=np.full((K.height, K.width, 3), 128, np.uint8),
+            depth=np.full((K.height, K.width), 0.8, np.float32),
+            intrinsics=K,
+            T_world_camera=self.T.copy(),
+            timestamp=self.clock.now(),
+        )
+
+
+def make_backend(config: CellConfig) -> CellHardware:
+    clock = StepClock()
+    return CellHardware(
+        arm=DummyArm(np.asarray(config.robot.home, dtype=float), clock),
+        gripper=DummyGripper(object_width=0.04),
+        camera=TableCamera(clock),
+        clock=clock,
+        backend_name="dummy_cell",
+    )

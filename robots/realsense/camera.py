@@ -1,0 +1,91 @@
+"""``robots.hal.DepthCamera`` for an Intel RealSense (D400 series) through pyrealsense2.
+
+Depth and colour streams at the configured size, depth aligned to the colour camera
+(``rs.align``) so one pinhole model (the colour intrinsics) covers both images, as in the
+simulator's frames; depth converted to metres with the device's depth scale.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from cell.config.hardware import RealSenseConfig
+from cell.types import CameraFrame
+from robots.errors import DeviceTimeoutError, NotConnectedError
+from robots.hal import CameraSpecs, Clock, DepthCamera
+from robots.realsense.frames import camera_pose, depth_to_metres, intrinsics_of
+from robots.ur.rtde_loader import MissingDriverError
+
+
+def import_realsense() -> ModuleType:
+    try:
+        import pyrealsense2 as rs
+    except ImportError as exc:
+        raise MissingDriverError(
+            f"the RealSense camera needs pyrealsense2 ({exc}); install it with: pip install 'cell[realsense]'"
+        ) from None
+    return rs
+
+
+class RealSenseCamera(DepthCamera):
+    def __init__(self, cfg: RealSenseConfig, clock: Clock, *, name: str = "main") -> None:
+        self.cfg, self.clock, self.name = cfg, clock, name
+        self.T_world_camera = camera_pose(cfg)  # fail on a bad pose before opening the device
+        self._rs = import_realsense()
+        rs = self._rs
+        self._pipeline: Any = rs.pipeline()
+        rs_cfg = rs.config()
+        if cfg.serial:
+            rs_cfg.enable_device(cfg.serial)
+        rs_cfg.enable_stream(rs.stream.depth, cfg.width, cfg.height, rs.format.z16, cfg.fps)
+        rs_cfg.enable_stream(rs.stream.color, cfg.width, cfg.height, rs.format.rgb8, cfg.fps)
+        try:
+            profile = self._pipeline.start(rs_cfg)
+        except RuntimeError as exc:
+            which = f"serial {cfg.serial}" if cfg.serial else "any serial"
+            raise NotConnectedError(
+                f"cannot start the RealSense ({which}, {cfg.width}x{cfg.height}@{cfg.fps}): {exc}"
+            ) from None
+        self.depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        self._align = rs.align(rs.stream.color)
+        colour = profile.get_stream(rs.stream.color).as_video_stream_profile()
+        self.specs = CameraSpecs(
+            name=name,
+            intrinsics=intrinsics_of(colour.get_intrinsics()),
+            min_depth=cfg.min_depth,
+            max_depth=cfg.max_depth,
+        )
+        for _ in range(cfg.warmup_frames):  # let auto exposure settle
+            self._wait()
+
+    def _wait(self) -> Any:
+        try:
+            return self._pipeline.wait_for_frames(int(self.cfg.frame_timeout_s * 1000))
+        except RuntimeError as exc:
+            raise DeviceTimeoutError(
+                f"RealSense {self.name}: no frame within {self.cfg.frame_timeout_s} s ({exc})"
+            ) from None
+
+    def capture(self) -> CameraFrame:
+        frames = self._align.process(self._wait())
+        depth, colour = frames.get_depth_frame(), frames.get_color_frame()
+        if not depth or not colour:
+            raise DeviceTimeoutError(f"RealSense {self.name}: incomplete frame set (depth or colour missing)")
+        raw = np.asanyarray(depth.get_data())
+        rgb = np.ascontiguousarray(np.asanyarray(colour.get_data()), dtype=np.uint8)
+        return CameraFrame(
+            rgb=rgb,
+            depth=depth_to_metres(raw, self.depth_scale, self.cfg.min_depth, self.cfg.max_depth),
+            intrinsics=self.specs.intrinsics,
+            T_world_camera=self.T_world_camera.copy(),
+            timestamp=self.clock.now(),
+            camera_name=self.name,
+        )
+
+    def close(self) -> None:
+        with contextlib.suppress(RuntimeError):  # already stopped
+            self._pipeline.stop()

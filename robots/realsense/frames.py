@@ -1,0 +1,71 @@
+"""Turning RealSense output into the project's CameraFrame pieces (no pyrealsense2 needed here)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cell.config.hardware import RealSenseConfig
+from cell.types import CameraIntrinsics, FloatArray, pose_from_pos_quat
+from robots.errors import HardwareError
+
+
+def depth_to_metres(
+    raw: NDArray[np.uint16], depth_scale: float, min_depth: float, max_depth: float
+) -> NDArray[np.float32]:
+    """z16 depth units -> metres (float32); 0 (no return) and values outside the range become 0."""
+    d = raw.astype(np.float32) * np.float32(depth_scale)
+    d[(d < min_depth) | (d > max_depth)] = 0.0
+    return d
+
+
+def intrinsics_of(rs_intrinsics: Any) -> CameraIntrinsics:
+    """From an ``rs.intrinsics`` (width, height, fx, fy, ppx, ppy) of the colour stream. The depth is
+    aligned to colour, so both images share these; the colour lens distortion is left out
+    (D400 colour streams report Brown-Conrady coefficients close to zero)."""
+    return CameraIntrinsics(
+        width=int(rs_intrinsics.width),
+        height=int(rs_intrinsics.height),
+        fx=float(rs_intrinsics.fx),
+        fy=float(rs_intrinsics.fy),
+        cx=float(rs_intrinsics.ppx),
+        cy=float(rs_intrinsics.ppy),
+    )
+
+
+def camera_pose(cfg: RealSenseConfig) -> FloatArray:
+    """T_world_camera (optical frame) from ``extrinsics_file`` (JSON: a 4x4 list, or an object with
+    key ``T_world_camera``) or else from ``position`` + ``quat_xyzw``; errors name the source."""
+    if cfg.extrinsics_file is not None:
+        p = Path(cfg.extrinsics_file)
+        where = f"hardware.realsense.extrinsics_file {p}"
+        if not p.is_file():
+            raise HardwareError(f"{where} does not exist")
+        try:
+            data = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise HardwareError(f"{where} is not valid JSON: {exc}") from None
+        if isinstance(data, dict):
+            data = data.get("T_world_camera")
+        T = np.asarray(data, dtype=float) if data is not None else np.zeros(0)
+        if T.shape != (4, 4):
+            raise HardwareError(f"{where}: expected a 4x4 matrix (or {{'T_world_camera': 4x4}}), got shape {T.shape}")
+    elif cfg.position is not None and cfg.quat_xyzw is not None:
+        where = "hardware.realsense.position/quat_xyzw"
+        q = np.asarray(cfg.quat_xyzw, dtype=float)
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise HardwareError(f"{where}: quaternion {tuple(q)} is not unit length")
+        T = pose_from_pos_quat(cfg.position, q)
+    else:
+        raise HardwareError(
+            "the camera pose is unknown: set hardware.realsense.extrinsics_file (hand-eye calibration) "
+            "or hardware.realsense.position and quat_xyzw"
+        )
+    R = T[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-4) and np.linalg.det(R) > 0) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise HardwareError(f"{where}: not a rigid transform (rotation must be orthonormal, last row 0 0 0 1)")
+    return T

@@ -1,0 +1,156 @@
+"""The ur_robotiq cell factory wired to the loopback Robotiq server and the fake RTDE controller,
+plus the RealSense frame conversions (no camera here)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
+from fakes.rtde import FakeController, fake_rtde_factory
+
+from cell.config import CellConfig, load_config
+from cell.config.hardware import RealSenseConfig
+from cell.types import JointTrajectory
+from robots.errors import HardwareError, NotConnectedError, SafetyStopError
+from robots.hal import CellHardware
+from robots.hardware_backend import WallClock, make_backend
+from robots.realsense import camera_pose, depth_to_metres, intrinsics_of
+from robots.realsense.camera import import_realsense
+from robots.ur.rtde_loader import MissingDriverError
+
+HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])
+
+
+def _config(server: FakeRobotiqServer) -> CellConfig:
+    return load_config(
+        None,
+        [
+            "backend=ur_robotiq",
+            "hardware.camera=none",
+            f'hardware.robotiq.host="{server.host}"',
+            f"hardware.robotiq.port={server.port}",
+            f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
+            "hardware.robotiq.reply_timeout_s=0.5",
+            'hardware.ur.host="ur-fake"',
+        ],
+    )
+
+
+@pytest.fixture
+def server() -> Iterator[FakeRobotiqServer]:
+    with FakeRobotiqServer(object_at=100, activation_time=0.05) as srv:
+        yield srv
+
+
+@pytest.fixture
+def robot() -> FakeController:
+    return FakeController(q=HOME.copy())
+
+
+@pytest.fixture
+def cell(server: FakeRobotiqServer, robot: FakeController) -> Iterator[CellHardware]:
+    c = make_backend(_config(server), rtde_factory=fake_rtde_factory(robot))
+    yield c
+    c.close()
+
+
+def _traj(q0: np.ndarray, dq: np.ndarray, duration: float) -> JointTrajectory:
+    t = np.linspace(0, duration, 30)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / duration)
+    sd = 0.5 * np.pi / duration * np.sin(np.pi * t / duration)
+    return JointTrajectory(t, q0 + s[:, None] * dq, sd[:, None] * dq)
+
+
+def test_pick_sequence_on_the_fake_cell(cell: CellHardware, robot: FakeController, server: FakeRobotiqServer) -> None:
+    assert cell.backend_name == "ur_robotiq" and isinstance(cell.clock, WallClock)
+    assert cell.gripper.open().width == pytest.approx(0.085)
+    down = cell.arm.execute(_traj(HOME, np.array([0, 0.1, -0.1, 0, 0, 0]), 0.3))
+    grip = cell.gripper.close()
+    up = cell.arm.execute(_traj(down.final_positions, np.array([0, -0.1, 0.1, 0, 0, 0]), 0.3))
+    assert grip.object_detected and 0.045 < grip.width < 0.05  # object_at 100 counts ~ 47 mm
+    assert down.completed and up.completed
+    np.testing.assert_allclose(up.final_positions, HOME, atol=1e-9)
+    assert robot.servo_count == 2 * (int(np.ceil(0.3 * 500 - 1e-9)) + 1)
+    # the world TCP pose comes from the measured joints
+    assert cell.arm.tcp_pose()[0, 3] > 0.25
+    with pytest.raises(HardwareError, match="no camera"):
+        cell.camera.capture()
+
+
+def test_protective_stop_mid_pick_surfaces_and_nothing_more_is_sent(cell: CellHardware, robot: FakeController) -> None:
+    robot.protective_stop_at = 10
+    with pytest.raises(SafetyStopError):
+        cell.arm.execute(_traj(HOME, np.array([0, 0.1, -0.1, 0, 0, 0]), 0.3))
+    assert robot.servo_count == 11
+
+
+def test_close_disconnects_every_device(server: FakeRobotiqServer, robot: FakeController) -> None:
+    c = make_backend(_config(server), rtde_factory=fake_rtde_factory(robot))
+    c.close()
+    assert robot.named("disconnect")
+    with pytest.raises(NotConnectedError):
+        c.arm.joint_positions()
+
+
+def test_failed_gripper_connection_releases_the_arm(robot: FakeController) -> None:
+    with FakeRobotiqServer() as srv:
+        cfg = _config(srv)
+    with pytest.raises(NotConnectedError, match="Robotiq"):
+        make_backend(cfg, rtde_factory=fake_rtde_factory(robot))
+    assert robot.named("disconnect")  # the arm opened first was closed again
+
+
+def test_hardware_config_errors_name_the_field() -> None:
+    from cell.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"hardware.ur.control_rate_hz = 5000"):
+        load_config(None, ["hardware.ur.control_rate_hz=5000"])
+    with pytest.raises(ConfigError, match="workspace_min/workspace_max"):
+        load_config(None, ["hardware.ur.workspace_min=[0.0, 0.0, 1.5]"])
+
+
+# --- RealSense pieces -------------------------------------------------------------------------------
+
+
+def test_depth_units_to_metres() -> None:
+    raw = np.array([[0, 1000, 65535], [50, 2999, 3001]], dtype=np.uint16)
+    d = depth_to_metres(raw, 0.001, 0.1, 3.0)
+    assert d.dtype == np.float32
+    np.testing.assert_allclose(d, [[0.0, 1.0, 0.0], [0.0, 2.999, 0.0]], atol=1e-6)
+
+
+def test_intrinsics_from_rs_fields() -> None:
+    class RsIntrinsics:  # the attribute names of pyrealsense2.intrinsics
+        width, height, fx, fy, ppx, ppy = 640, 480, 615.0, 615.5, 320.5, 240.25
+
+    K = intrinsics_of(RsIntrinsics())
+    assert (K.width, K.height, K.fx, K.fy, K.cx, K.cy) == (640, 480, 615.0, 615.5, 320.5, 240.25)
+
+
+def test_camera_pose_from_fields_and_file(tmp_path: Path) -> None:
+    T = camera_pose(RealSenseConfig(position=(1.0, 0.0, 0.5), quat_xyzw=(1.0, 0.0, 0.0, 0.0)))
+    np.testing.assert_allclose(T[:3, :3], np.diag([1.0, -1.0, -1.0]), atol=1e-12)
+    f = tmp_path / "extrinsics.json"
+    M = np.eye(4)
+    M[:3, 3] = (0.2, 0.3, 0.9)
+    f.write_text(json.dumps({"T_world_camera": M.tolist()}))
+    np.testing.assert_allclose(camera_pose(RealSenseConfig(extrinsics_file=str(f))), M)
+    f.write_text(json.dumps((2 * np.eye(4)).tolist()))
+    with pytest.raises(HardwareError, match="not a rigid transform"):
+        camera_pose(RealSenseConfig(extrinsics_file=str(f)))
+    with pytest.raises(HardwareError, match="camera pose is unknown"):
+        camera_pose(RealSenseConfig())
+
+
+def test_missing_pyrealsense2_is_a_clear_error() -> None:
+    try:
+        import pyrealsense2  # noqa: F401
+    except ImportError:
+        with pytest.raises(MissingDriverError, match=r"pip install 'cell\[realsense\]'"):
+            import_realsense()
+    else:
+        pytest.skip("pyrealsense2 is installed here")
