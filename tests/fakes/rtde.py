@@ -139,11 +139,12 @@ class FakeRTDEControl:
 
     def waitPeriod(self, t_start: datetime.timedelta) -> None:
         end = t_start.total_seconds() + self._dt
-        while True:  # sleeps at most one period
+        while True:  # like ur-rtde: sleep most of the rest, spin the last half millisecond
             left = end - time.monotonic()
             if left <= 0:
                 return
-            time.sleep(min(left, 0.001))
+            if left > 0.0005:
+                time.sleep(left - 0.0005)
 
     def setWatchdog(self, min_frequency: float = 10.0) -> bool:
         self._live()
