@@ -53,9 +53,7 @@ def test_45_degree_normals_need_gamma_at_least_one() -> None:
 def test_no_force_closure_beyond_the_sweep() -> None:
     # normals 70 degrees off the line (tan = 2.75 > 2.0), and a normal pointing away
     a = np.deg2rad(70)
-    g = antipodal_gamma(
-        np.zeros((2, 3)), [[0.05, 0, 0]] * 2, [[-np.cos(a), np.sin(a), 0], [1, 0, 0]], [[1, 0, 0]] * 2
-    )
+    g = antipodal_gamma(np.zeros((2, 3)), [[0.05, 0, 0]] * 2, [[-np.cos(a), np.sin(a), 0], [1, 0, 0]], [[1, 0, 0]] * 2)
     assert np.all(np.isinf(g))
     np.testing.assert_array_equal(q_fc_from_gamma(g), [0.0, 0.0])
     np.testing.assert_array_equal(q_fc_level([0.4, 2.0, np.inf]), [0, 6, 7])

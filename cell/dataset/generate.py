@@ -330,9 +330,7 @@ def prepare_output(out: Path, header: dict[str, Any]) -> None:
         )
 
 
-def build_manifest(
-    header: dict[str, Any], records: dict[int, dict[str, Any]], cfg: DatasetConfig
-) -> dict[str, Any]:
+def build_manifest(header: dict[str, Any], records: dict[int, dict[str, Any]], cfg: DatasetConfig) -> dict[str, Any]:
     objects, shards, skipped = [], [], []
     names = level_names(cfg)
     counts: dict[str, Any] = {}

@@ -131,9 +131,7 @@ class ObjectRenderer:
         fx = fy  # square pixels (pybullet's projection uses the aspect ratio)
         v, u = np.nonzero(z > 0)
         zz = z[v, u]
-        pc = np.stack(
-            [(u + 0.5 - 0.5 * cam.width) / fx * zz, (v + 0.5 - 0.5 * cam.height) / fy * zz, zz], axis=1
-        )
+        pc = np.stack([(u + 0.5 - 0.5 * cam.width) / fx * zz, (v + 0.5 - 0.5 * cam.height) / fy * zz, zz], axis=1)
         return pc @ T[:3, :3].T + T[:3, 3]
 
     def views(

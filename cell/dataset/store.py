@@ -251,9 +251,7 @@ def clean_partial_files(dataset_dir: Path, keep_shards: set[str]) -> list[str]:
             continue
         for p in d.iterdir():
             # every temporary file here starts with a dot (TMP_PREFIX, write_atomic's ".name.")
-            if p.name.startswith(".") or (
-                sub == SHARDS and f"{SHARDS}/{p.name}" not in keep_shards
-            ):
+            if p.name.startswith(".") or (sub == SHARDS and f"{SHARDS}/{p.name}" not in keep_shards):
                 p.unlink()
                 removed.append(str(p.relative_to(root)))
     return removed
@@ -265,9 +263,11 @@ def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
         raise DatasetError(f"dataset folder {root} does not exist")
     p = root / MANIFEST
     if not p.is_file():
-        hint = " (generation unfinished: rerun the same `cell dataset generate` to resume)" if (
-            root / HEADER
-        ).is_file() else ""
+        hint = (
+            " (generation unfinished: rerun the same `cell dataset generate` to resume)"
+            if (root / HEADER).is_file()
+            else ""
+        )
         raise DatasetError(f"{root} has no {MANIFEST}: not a finished grasp dataset{hint}")
     m = _read_json(p)
     check_version(m, p)

@@ -1,0 +1,193 @@
+"""Dataset generation end to end on tiny meshes: manifest, skips with reasons, determinism,
+resume after an interruption, refusal to mix settings or versions, workers, CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from cell.config.dataset import DatasetConfig
+from cell.config.sim import CameraConfig
+from cell.dataset.generate import generate
+from cell.dataset.store import DatasetError, load_crops
+from cell.grasping.crop import closing_area_mask
+from cell.grasping.hand import ROBOTIQ_2F85
+
+URDF = """<?xml version="1.0"?>
+<robot name="{name}"><link name="base_link">
+<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+<visual><geometry><mesh filename="{name}/mesh.obj"/></geometry></visual>
+<collision><geometry><mesh filename="{name}/mesh.obj"/></geometry></collision>
+</link></robot>
+"""
+
+
+def _library(root: Path) -> Path:
+    """A YCB-layout folder: two good objects, an open bowl and a box too big for the hand."""
+    bowl = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+    bowl.update_faces(bowl.triangles_center[:, 2] < 0)
+    meshes = {
+        "box_a": trimesh.creation.box(extents=[0.04, 0.05, 0.03]),
+        "can_b": trimesh.creation.cylinder(radius=0.02, height=0.06, sections=48),
+        "bowl_c": bowl,
+        "crate_d": trimesh.creation.box(extents=[0.2, 0.2, 0.2]),
+    }
+    for name, m in meshes.items():
+        (root / name).mkdir(parents=True)
+        m.export(root / name / "mesh.obj")
+        (root / f"{name}.urdf").write_text(URDF.format(name=name))
+    return root
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _library(tmp_path_factory.mktemp("objects"))
+
+
+def _cfg(lib: Path, **kw: object) -> DatasetConfig:
+    base = dict(
+        object_sets=["ycb"],
+        objects_dir=str(lib),
+        grasps_per_object=16,
+        views=2,
+        view_distance=(0.25, 0.3),
+        camera=CameraConfig(width=200, height=150, depth_noise=True),
+        n_points=128,
+        min_points=20,
+        test_fraction=0.4,
+    )
+    base.update(kw)
+    return DatasetConfig(**base)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def first(lib: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("ds") / "a"
+    return out, generate(_cfg(lib), out, seed=3, progress=False)
+
+
+def test_manifest_counts_skips_and_rows(first: tuple[Path, dict]) -> None:
+    out, man = first
+    status = {o["name"]: o for o in man["objects"]}
+    assert status["box_a"]["status"] == "ok" and status["can_b"]["status"] == "ok"
+    assert "watertight" in status["bowl_c"]["reason"]
+    assert "too large" in status["crate_d"]["reason"]
+    assert {s["name"] for s in man["skipped"]} == {"bowl_c", "crate_d"}
+    assert {o["split"] for o in man["objects"]} == {"train", "test"}  # split by object
+    rows = load_crops(out, "all", "all")
+    assert len(rows) == sum(man["counts"][s]["rows"] for s in ("train", "test")) > 0
+    np.testing.assert_allclose(rows.quality, rows.q_fc + 0.01 * rows.q_gws, rtol=1e-6)
+    assert set(np.unique(rows.view_kind)) == {0, 1}
+    assert rows.crops.shape[1:] == (128, 3)
+    for c in rows.crops[:50]:
+        assert closing_area_mask(c.astype(float), ROBOTIQ_2F85).all()
+    assert len(np.unique(rows.gamma)) >= 4  # balanced over friction levels, not all perfect
+    # per-split rows land in their split only
+    for split in ("train", "test"):
+        part = load_crops(out, split, "all")
+        names = {part.objects[i] for i in np.unique(part.object_index)}
+        assert all(status[n]["split"] == split for n in names)
+    assert man["software"]["numpy"] == np.__version__
+
+
+def test_same_seed_same_shards_and_resume_after_interruption(
+    lib: Path, first: tuple[Path, dict], tmp_path: Path
+) -> None:
+    _, man = first
+    out = tmp_path / "b"
+    generate(_cfg(lib), out, seed=3, progress=False)
+    again = json.loads((out / "manifest.json").read_text())
+    assert [s["file"] for s in again["shards"]] == [s["file"] for s in man["shards"]]
+    # simulate a crash: manifest not yet written, one unit unrecorded, a half-written shard,
+    # an orphan shard (renamed before its record)
+    (out / "manifest.json").unlink()
+    rec = next(p for p in sorted((out / "units").glob("*.json")) if json.loads(p.read_text())["shard"])
+    done = json.loads(rec.read_text())
+    rec.unlink()
+    (out / "shards" / ".tmp-half.npz").write_bytes(b"PK\x03\x04 truncated")
+    shutil.copy(out / done["shard"]["file"], out / "shards" / "0123456789abcdef01234567.npz")
+    with pytest.raises(DatasetError, match="resume"):
+        load_crops(out)
+    resumed = generate(_cfg(lib), out, seed=3, progress=False)
+    assert [s["file"] for s in resumed["shards"]] == [s["file"] for s in man["shards"]]
+    assert sorted(p.name for p in (out / "shards").iterdir()) == sorted(Path(s["file"]).name for s in man["shards"])
+    # a damaged shard is noticed and its object redone
+    shard = out / man["shards"][0]["file"]
+    shard.write_bytes(b"garbage")
+    fixed = generate(_cfg(lib), out, seed=3, progress=False)
+    assert fixed["shards"] == resumed["shards"]
+    load_crops(out, "all", "all")
+    # another seed gives other shards
+    other = generate(_cfg(lib), tmp_path / "c", seed=4, progress=False)
+    assert [s["file"] for s in other["shards"]] != [s["file"] for s in man["shards"]]
+
+
+def test_refuses_to_mix_settings_or_versions(lib: Path, first: tuple[Path, dict], tmp_path: Path) -> None:
+    out, _ = first
+    with pytest.raises(DatasetError, match="other settings.*views"):
+        generate(_cfg(lib, views=3), out, seed=3, progress=False)
+    with pytest.raises(DatasetError, match="other settings.*seed"):
+        generate(_cfg(lib), out, seed=4, progress=False)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("hello")
+    with pytest.raises(DatasetError, match="not a cell dataset"):
+        generate(_cfg(lib), foreign, seed=3, progress=False)
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "dataset.json").write_text(json.dumps({"format_version": 0}))
+    with pytest.raises(DatasetError, match="format version 0"):
+        generate(_cfg(lib), old, seed=3, progress=False)
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_shards(lib: Path, first: tuple[Path, dict], tmp_path: Path) -> None:
+    _, man = first
+    m2 = generate(_cfg(lib), tmp_path / "w2", seed=3, workers=2, progress=False)
+    assert m2["shards"] == man["shards"]
+
+
+def test_cli_generate_and_stats(lib: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cell.cli import app
+
+    out = tmp_path / "cli"
+    runner = CliRunner()
+    args = [
+        "dataset",
+        "generate",
+        "--objects-dir",
+        str(lib),
+        "--grasps-per-object",
+        "6",
+        "--views",
+        "1",
+        "--out",
+        str(out),
+        "--seed",
+        "1",
+        "--quiet",
+        "--set",
+        "camera.width=160",
+        "--set",
+        "camera.height=120",
+        "--set",
+        "min_points=10",
+        "--set",
+        "view_distance=[0.25, 0.3]",
+    ]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "train rows" in r.output
+    r = runner.invoke(app, ["dataset", "stats", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    stats = json.loads(r.output)
+    assert stats["format_version"] == 1 and len(stats["skipped"]) == 2
+    r = runner.invoke(app, ["dataset", "stats", str(out)])
+    assert "skipped ycb/bowl_c" in r.output
