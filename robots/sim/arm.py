@@ -24,6 +24,7 @@ from robots.sim.world import ARM_EFFORTS, ARM_KD, ARM_KP, SimWorld
 
 SETTLE_TOLERANCE = 1e-3  # rad; after the last sample the arm settles to within this (at most SETTLE_MAX_S)
 SETTLE_MAX_S = 0.25
+STOP_BACKOFF_S = 0.1
 
 
 def hermite(times: FloatArray, q: FloatArray, qd: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -156,7 +157,12 @@ class SimArm(Arm):
             max_err = max(max_err, err)
             reason = self.unexpected_contact()
             if reason is not None:
-                self.stop()
+                # like a UR protective stop: halt, and relax the contact by backing off along the
+                # path (to where the reference was STOP_BACKOFF_S earlier) so that it can be unlocked
+                back = q_ref[max(0, k - round(STOP_BACKOFF_S / w.time_step))] if k else q_s[0]
+                self._hold = np.asarray(back, dtype=float).copy()
+                w.hold_arm(self._hold)
+                w.step(round(STOP_BACKOFF_S / w.time_step))
                 self._state = SafetyState.PROTECTIVE_STOP
                 raise SafetyStopError(f"protective stop at t={w.time - t0:.3f}s: {reason}")
             if err > self.specs.max_tracking_error:

@@ -64,17 +64,16 @@ class SimCamera(DepthCamera):
 
     def _select_renderer(self) -> int:
         name = self.renderer_name
-        if name == "tiny" and not self.world.gui:
-            return p.ER_TINY_RENDERER
-        if name in ("egl", "auto") or self.world.gui:
-            if self.world.egl_renderer():
-                return p.ER_BULLET_HARDWARE_OPENGL
-            if name == "egl":
-                raise HardwareError(
-                    "sim.renderer = 'egl' but the PyBullet EGL plugin did not load; use 'tiny' or 'auto'"
-                )
-            return p.ER_TINY_RENDERER
-        raise HardwareError(f"unknown renderer {name!r} (tiny, egl, auto)")
+        if name not in ("tiny", "egl", "auto"):
+            raise HardwareError(f"unknown renderer {name!r} (tiny, egl, auto)")
+        if self.world.egl_active:
+            # once the EGL plugin is loaded it serves every getCameraImage call of that client
+            return p.ER_BULLET_HARDWARE_OPENGL
+        if name == "egl":
+            raise HardwareError(
+                "renderer 'egl' needs the EGL plugin loaded when the world is built: set sim.renderer = 'egl'"
+            )
+        return p.ER_TINY_RENDERER
 
     @property
     def uses_egl(self) -> bool:

@@ -57,7 +57,6 @@ class SimWorld:
         self._snapshots: dict[int, int] = {}
         self._restore_hooks: list[Callable[[], None]] = []
         self._egl_plugin: int | None = None
-        self._egl_tried = False
         self.objects: list[SimObject] = []
         c = self.client
         p.resetSimulation(physicsClientId=c)
@@ -70,6 +69,9 @@ class SimWorld:
         )
         if self.gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+        elif config.sim.renderer in ("egl", "auto") and not self._load_egl() and config.sim.renderer == "egl":
+            p.disconnect(c)
+            raise HardwareError("sim.renderer = 'egl' but the PyBullet EGL plugin did not load; use 'tiny' or 'auto'")
         self.table_height = 0.0
         self._build_static()
         self._build_robot()
@@ -361,24 +363,26 @@ class SimWorld:
         self._restore_hooks.append(hook)
 
     # ------------------------------------------------------------------ rendering
-    def egl_renderer(self) -> bool:
-        """Load the EGL plugin once (headless hardware OpenGL); True when it is active."""
-        if self.gui:
-            return True  # the GUI's own OpenGL context renders
-        if not self._egl_tried:
-            self._egl_tried = True
-            try:
-                import pkgutil
+    def _load_egl(self) -> bool:
+        """Load the EGL plugin (headless hardware OpenGL). It must come before any body exists:
+        the plugin only renders visual shapes created after it loaded."""
+        try:
+            import pkgutil
 
-                egl = pkgutil.get_loader("eglRenderer")
-                if egl is not None:
-                    pid = p.loadPlugin(egl.get_filename(), "_eglRendererPlugin", physicsClientId=self.client)
-                else:
-                    pid = p.loadPlugin("eglRendererPlugin", physicsClientId=self.client)
-                self._egl_plugin = pid if pid >= 0 else None
-            except Exception:
-                self._egl_plugin = None
+            egl = pkgutil.get_loader("eglRenderer")
+            if egl is not None:
+                pid = p.loadPlugin(egl.get_filename(), "_eglRendererPlugin", physicsClientId=self.client)
+            else:
+                pid = p.loadPlugin("eglRendererPlugin", physicsClientId=self.client)
+        except Exception:
+            pid = -1
+        self._egl_plugin = pid if pid >= 0 else None
         return self._egl_plugin is not None
+
+    @property
+    def egl_active(self) -> bool:
+        """True when getCameraImage renders through OpenGL (EGL plugin, or the GUI's context)."""
+        return self.gui or self._egl_plugin is not None
 
     def close(self) -> None:
         if self.client >= 0 and p.isConnected(self.client):

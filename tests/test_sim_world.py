@@ -1,0 +1,131 @@
+"""The simulated cell's world and gripper (real PyBullet, DIRECT)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from cell.config import CellConfig
+from cell.planning.kinematics import Kinematics
+from cell.types import pos_quat_from_pose
+from robots import description as D
+from robots.sim.backend import SimCell, make_backend
+from robots.sim.objects import find_object, list_objects
+from robots.sim.scripted import top_down_pose
+from robots.sim.world import SimStateError
+
+
+@pytest.fixture(scope="module")
+def cell() -> SimCell:
+    c = make_backend(CellConfig())
+    yield c
+    c.close()
+
+
+def test_world_owns_its_client(cell: SimCell) -> None:
+    other = make_backend(CellConfig())
+    try:
+        assert other.world.client != cell.world.client
+        assert p.isConnected(cell.world.client) and p.isConnected(other.world.client)
+    finally:
+        other.close()
+    assert p.isConnected(cell.world.client)
+
+
+def test_layout_table_work_area_bin_reachable(cell: SimCell) -> None:
+    w = cell.world
+    lo, hi = p.getAABB(w.table_id, physicsClientId=w.client)
+    assert abs(hi[2] - w.table_height) < 1e-6
+    cx, cy = w.config.scene.work_area_center
+    half = w.config.scene.work_area_size / 2
+    assert lo[0] <= cx - half and hi[0] >= cx + half and lo[1] <= cy - half and hi[1] >= cy + half
+    kin = Kinematics(T_world_base=w.T_world_base)
+    seed = np.asarray(w.config.robot.home)
+    above_bin = w.bin_pose[:3, 3] + [0, 0, 0.25]
+    assert kin.ik(top_down_pose(above_bin), seed), "bin not reachable top-down"
+    for dx in (-half, half):
+        for dy in (-half, half):
+            assert kin.ik(top_down_pose([cx + dx, cy + dy, 0.05]), seed), "work-area corner not reachable"
+
+
+def test_snapshot_restore_exact_and_guarded(cell: SimCell) -> None:
+    w = cell.world
+    cube = find_object(list_objects("primitives"), "cube_50")
+    o = w.add_object(cube, (0.5, 0.1, 0.1))
+    try:
+        sid = w.snapshot()
+        q0 = cell.arm.joint_positions()
+        before = w.object_pose(o.body_id)
+        w.step(120)
+        assert not np.allclose(w.object_pose(o.body_id), before)
+        w.restore(sid)
+        np.testing.assert_array_equal(w.object_pose(o.body_id), before)
+        np.testing.assert_allclose(cell.arm.joint_positions(), q0, atol=1e-12)
+        w.step(10)  # the arm holds where it was restored
+        np.testing.assert_allclose(cell.arm.joint_positions(), q0, atol=2e-3)
+    finally:
+        w.remove_object(o.body_id)
+    with pytest.raises(SimStateError, match="objects changed"):
+        w.restore(sid)
+    with pytest.raises(SimStateError, match="unknown snapshot"):
+        w.restore(987654)
+
+
+def test_gripper_stroke_and_empty_close(cell: SimCell) -> None:
+    g = cell.gripper
+    assert g.specs.max_width == pytest.approx(0.085, abs=1e-3)
+    r = g.close()
+    assert r.width < 0.004 and not r.object_detected
+    r = g.open()
+    assert r.width == pytest.approx(g.specs.max_width, abs=2e-3)
+    r = g.open(width=0.04)
+    assert r.width == pytest.approx(0.04, abs=2e-3)
+    g.open()
+    with pytest.raises(ValueError, match="width"):
+        g.open(width=0.2)
+    with pytest.raises(ValueError, match="force"):
+        g.close(force=-1.0)
+
+
+def test_fingers_symmetric_and_parallel_while_closing(cell: SimCell) -> None:
+    w, g = cell.world, cell.gripper
+    g.open()
+    w.drive_gripper(D.GRIPPER_DRIVE_RANGE[1], 3.0, 0.1 / 0.106)
+    worst_sym, worst_tilt = 0.0, 0.0
+    for _ in range(200):
+        w.step(1)
+        T_tcp = w.link_pose(D.TCP_LINK)
+        inv = np.linalg.inv(T_tcp)
+        left = (inv @ np.append(w.pad_positions()[0], 1))[:3]
+        right = (inv @ np.append(w.pad_positions()[1], 1))[:3]
+        # mirror images across the TCP's x-z plane: same x, z and opposite y
+        worst_sym = max(worst_sym, abs(left[1] + right[1]), abs(left[0] - right[0]), abs(left[2] - right[2]))
+        for pad in (D.LEFT_PAD_LINK, D.RIGHT_PAD_LINK):
+            R = inv[:3, :3] @ w.link_pose(pad)[:3, :3]
+            # pad length axis (its z) stays along the approach (TCP x)
+            worst_tilt = max(worst_tilt, float(np.arccos(np.clip(abs(R[0, 2]), -1, 1))))
+    assert w.jaw_width() < 0.01  # it did close
+    assert worst_sym < 1e-3
+    assert worst_tilt < 0.05
+    g.open()
+
+
+def test_close_on_cube_detects_object(cell: SimCell) -> None:
+    """The gripper reports an object only because the fingers stalled short of closed."""
+    w = cell.world
+    cube = find_object(list_objects("primitives"), "cube_50")
+    tcp = w.link_pose(D.TCP_LINK)
+    # hold a cube between the open pads (kinematic placement, gravity off for the check)
+    p.setGravity(0, 0, 0, physicsClientId=w.client)
+    # faces square to the closing axis; 12 mm deeper than the TCP so that the cube stays clear of the
+    # inner knuckles, which reach about 24 mm behind the TCP (see docs/sim.md)
+    o = w.add_object(cube, tcp[:3, 3] + 0.012 * tcp[:3, 0], pos_quat_from_pose(tcp)[1])
+    try:
+        r = cell.gripper.close()
+        assert r.object_detected
+        assert r.width == pytest.approx(0.05, abs=2e-3)
+    finally:
+        p.setGravity(0, 0, -9.81, physicsClientId=w.client)
+        w.remove_object(o.body_id)
+        cell.gripper.open()
