@@ -17,8 +17,7 @@ def run(ctx: Context) -> Outcome:
     if not moved.completed:
         ctx.reason = f"move to the bin stopped: {moved.stop_reason}"
         return Outcome.EXECUTION_FAILED
-    gripper.open()
-    home = ctx.stages.move_home(ctx)
+    home = ctx.stages.release_and_home(ctx)
     if not home.completed:
         ctx.reason = f"released over the bin, but the move home stopped: {home.stop_reason}"
         return Outcome.EXECUTION_FAILED

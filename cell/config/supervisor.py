@@ -31,8 +31,6 @@ class RerunLogConfig(Section):
 
 
 class SupervisorConfig(Section):
-    scorer: str = Field("antipodal", description="pointnetgpd | gpd | antipodal | random")
-    classes: Literal[2, 3] = 2
     hand: Literal["arm", "floating"] = "arm"
     rounds: int = Field(1, ge=1)
     max_attempts: int = Field(10, ge=1, description="grasp attempts per round before it ends")

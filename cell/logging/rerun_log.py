@@ -88,6 +88,8 @@ class RerunLog(EpisodeLog):
         self._rng = np.random.default_rng(0)  # cloud downsampling; fixed so that logs are reproducible
         if urdf is not None:
             self._log_robot(Path(urdf), arm_joints)
+        self.static_bytes = self.size_bytes()  # the robot model: paid once per run, not per attempt
+        self._last_size = self.static_bytes
 
     # --- set-up --------------------------------------------------------------------------------
     def _log_robot(self, urdf: Path, arm_joints: Sequence[str]) -> None:

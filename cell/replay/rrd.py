@@ -51,13 +51,18 @@ def _text_rows(chunk: Any, component: str) -> list[tuple[int | None, float | Non
         return []
     texts = batch.column(names.index(component)).to_pylist()
     att = batch.column(names.index("attempt")).to_pylist() if "attempt" in names else [None] * len(texts)
-    sim = batch.column(names.index("sim_time")).to_pylist() if "sim_time" in names else [None] * len(texts)
+    sim: list[Any] = [None] * len(texts)
+    if "sim_time" in names:  # duration[ns]: read as integers (timedelta would refuse nanoseconds)
+        import pyarrow as pa
+
+        ns = batch.column(names.index("sim_time")).cast(pa.int64()).to_pylist()
+        sim = [None if v is None else v / 1e9 for v in ns]
     out = []
     for a, s, t in zip(att, sim, texts, strict=True):
         if t is None:
             continue
         for item in t if isinstance(t, list) else [t]:
-            out.append((a, None if s is None else s.total_seconds(), item))
+            out.append((a, s, item))
     return out
 
 

@@ -23,13 +23,18 @@ from robots.hal import CellHardware
 class GroundTruth(Protocol):
     """The simulator's view of an attempt (experiment labels only; VERIFY never sees it)."""
 
+    def mark(self, ctx: Context) -> None:
+        """An attempt begins (after PERCEIVE): remember the scene to compare against."""
+
+    def object_body_ids(self) -> list[int]: ...
+
     def label_held(self, ctx: Context) -> tuple[bool, str | None]:
         """After VERIFY: is an object lifted clear of the table and the work area, and which."""
 
     def target_object(self, ctx: Context) -> str | None:
         """Name of the object nearest the chosen grasp (attributes failures to objects)."""
 
-    def after_attempt(self, ctx: Context) -> None:
+    def after_attempt(self, ctx: Context) -> list[str]:
         """Tidy the scene between attempts (remove objects in the bin or off the table)."""
 
     def objects_in_area(self) -> int: ...
@@ -63,6 +68,8 @@ class EpisodeObserver:
             self.folder.append_transition(transition.as_dict())
         ctx.log.transition(ctx, transition)
         rec = ctx.record
+        if transition.source == State.PERCEIVE.value and ctx.oracle is not None:
+            ctx.oracle.mark(ctx)
         if transition.source == State.VERIFY.value and ctx.oracle is not None and rec is not None:
             held, name = ctx.oracle.label_held(ctx)
             rec.ground_truth_success = bool(held)
@@ -75,6 +82,9 @@ class EpisodeObserver:
                 record.extra["object"] = ctx.oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
+            removed = ctx.oracle.after_attempt(ctx)
+            if removed:
+                record.extra["removed_from_table"] = removed
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
             self.folder.append_attempt(record)
@@ -99,7 +109,7 @@ def run_rounds(
 ) -> dict[str, Any]:
     """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
     if behaviours is None:
-        from behaviours import default_behaviours
+        from cell.supervisor.fsm import default_behaviours
 
         behaviours = default_behaviours()
     log = log or NullLog()
@@ -127,7 +137,7 @@ def run_rounds(
             row = {
                 "round_index": r,
                 "scene_seed": scene_seed,
-                "scorer": scorer_name or config.supervisor.scorer,
+                "scorer": scorer_name or config.scoring.scorer,
                 "objects_placed": placed,
                 "objects_removed": None if remaining is None else max(0, placed - remaining),
                 "attempts": len(result.attempts),

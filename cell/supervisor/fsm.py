@@ -387,3 +387,10 @@ class Runner:
             rec.extra["success"] = False
         elif state is S.DROP and outcome is not O.OK:
             rec.extra["drop_outcome"] = outcome.value
+
+
+def default_behaviours() -> dict[State, Behaviour]:
+    """The real behaviours: ``behaviours.<state>.run`` for every non-terminal state."""
+    import importlib
+
+    return {s: importlib.import_module(f"behaviours.{s.value.lower()}").run for s in State if not s.terminal}

@@ -1,0 +1,220 @@
+"""What `cell run` does: resolve the config, build the cell and the scene, run the rounds with a
+progress bar into a run folder (one per scorer when several are compared), print the results."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+from typing import Any
+
+from cell.cli.errors import UserError
+from cell.config import CellConfig
+from cell.supervisor.metrics import format_pct
+
+DEFAULT_EPISODE = {"objects": 3, "rounds": 1, "max_attempts": 5}
+
+
+def default_out_dir(root: Path = Path("logs")) -> Path:
+    return root / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+def _shipped_scorer(classes: int) -> str:
+    """pointnetgpd when its shipped weights exist, else antipodal (said so on the console)."""
+    try:
+        from cell.scoring.weights import shipped_weights
+
+        shipped_weights(classes)
+        return "pointnetgpd"
+    except Exception as exc:
+        import typer
+
+        typer.echo(f"note: {exc}; using the antipodal scorer", err=True)
+        return "antipodal"
+
+
+def resolve_config(
+    *,
+    protocol: str,
+    objects: int | None,
+    rounds: int | None,
+    seed: int | None,
+    scorer: str,
+    classes: int | None,
+    hand: str | None,
+    objects_dir: Path | None,
+    gui: bool,
+    max_attempts: int | None,
+    config: Path | None,
+    overrides: list[str] | None,
+) -> CellConfig:
+    from cell.cli.options import build_config
+
+    fields: dict[str, Any] = {
+        "scene.protocol": protocol,
+        "scene.objects": objects,
+        "scene.seed": seed,
+        "scoring.scorer": scorer,
+        "scoring.classes": classes,
+        "supervisor.hand": hand,
+        "supervisor.rounds": rounds,
+        "supervisor.max_attempts": max_attempts,
+        "sim.gui": True if gui else None,
+    }
+    if objects_dir is not None:
+        if not objects_dir.is_dir():
+            raise UserError(f"--objects-dir {objects_dir} is not a folder")
+        fields["scene.objects_dir"] = str(objects_dir.resolve())
+        fields["scene.object_set"] = "ycb"
+    return build_config(config, overrides, **fields)
+
+
+def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
+    from cell.logging.rerun_log import RerunLog
+
+    urdf, joints, gripper_joint, fk = None, (), None, None
+    try:
+        from robots import description as D
+
+        urdf, joints, gripper_joint = D.ur5_2f85_urdf(), D.ARM_JOINTS, D.GRIPPER_DRIVE_JOINT
+    except Exception:  # no robot model installed: the recording goes without the robot
+        pass
+    try:
+        from cell.planning.kinematics import kinematics_from_config
+
+        fk = kinematics_from_config(config).fk
+    except Exception:
+        pass
+    return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
+
+
+def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool = True) -> dict[str, Any]:
+    """All rounds of one config into run folder ``out``; returns the summary."""
+    from tqdm import tqdm
+
+    from cell.logging.base import NullLog
+    from cell.supervisor.episode import run_rounds
+    from cell.supervisor.runfolder import RunFolder
+    from cell.supervisor.sim_scene import SimScene
+    from cell.supervisor.stages import RealStages
+    from robots.registry import make_cell
+
+    if config.supervisor.hand == "floating":
+        raise UserError(
+            "--hand floating (the gripper without the arm) is not available: the pybullet backend has no "
+            "floating-hand mode yet; use --hand arm"
+        )
+    folder = RunFolder(out, config)
+    hw = make_cell(config)
+    log = None
+    try:
+        if getattr(hw, "world", None) is None:
+            raise UserError(f"backend {config.backend!r} has no simulated world; `cell run` builds scenes in sim")
+        scene = SimScene(hw, config)
+        stages = RealStages(config, hw)
+        log = (
+            _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
+        )
+        rounds = config.supervisor.rounds
+        bar = tqdm(total=rounds, desc=f"{config.scoring.scorer}", unit="round", disable=not progress, leave=False)
+        tally = {"attempts": 0, "successes": 0}
+
+        def on_attempt(rec: Any) -> None:
+            tally["attempts"] += 1
+            tally["successes"] += bool(rec.ground_truth_success)
+            bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
+
+        summary = run_rounds(
+            config,
+            hw,
+            stages,
+            scene,
+            folder=folder,
+            log=log,
+            on_attempt=on_attempt,
+            on_round=lambda row: bar.update(1),
+            scorer_name=config.scoring.scorer,
+        )
+        bar.close()
+        size = log.size_bytes()
+        static = getattr(log, "static_bytes", 0)
+        summary["rrd_bytes"] = size
+        summary["rrd_bytes_static"] = static  # robot model, logged once
+        summary["rrd_bytes_per_attempt"] = (size - static) / summary["attempts"] if summary.get("attempts") else None
+        summary["run_folder"] = str(out)
+        folder.write_summary(summary)
+        return summary
+    finally:
+        if log is not None:
+            log.close()
+        folder.close()
+        hw.close()
+
+
+def results_table(summaries: dict[str, dict[str, Any]]) -> str:
+    head = f"{'scorer':12s} {'rounds':>6} {'attempts':>8} {'GSR':>7} {'DR':>7} {'GSR(verify)':>11} {'decision s':>10}"
+    lines = [head, "-" * len(head)]
+    for name, s in summaries.items():
+        dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("mean")
+        lines.append(
+            f"{name:12s} {s.get('rounds', 0):>6} {s.get('attempts', 0):>8} {format_pct(s.get('gsr')):>7} "
+            f"{format_pct(s.get('dr')):>7} {format_pct(s.get('gsr_verify')):>11} "
+            f"{'-' if dec is None else f'{dec:.2f}':>10}"
+        )
+    return "\n".join(lines)
+
+
+def run_command(
+    *,
+    protocol: str,
+    objects: int | None,
+    rounds: int | None,
+    seed: int | None,
+    scorer: str | None,
+    classes: int | None,
+    hand: str | None,
+    objects_dir: Path | None,
+    out: Path | None,
+    gui: bool,
+    max_attempts: int | None,
+    rerun: bool,
+    config: Path | None,
+    overrides: list[str] | None,
+) -> None:
+    import typer
+
+    default_episode = all(v is None for v in (objects, rounds, scorer, max_attempts, config)) and not overrides
+    if default_episode:
+        objects, rounds, max_attempts = (DEFAULT_EPISODE[k] for k in ("objects", "rounds", "max_attempts"))
+    names = [s.strip() for s in (scorer or "").split(",") if s.strip()] or [_shipped_scorer(classes or 3)]
+    from cell.scoring.scorers import SCORER_NAMES
+
+    for n in names:
+        if n not in SCORER_NAMES:
+            raise UserError(f"unknown scorer {n!r} (expected one of {', '.join(SCORER_NAMES)})")
+    out = out or default_out_dir()
+    summaries: dict[str, dict[str, Any]] = {}
+    for n in names:
+        cfg = resolve_config(
+            protocol=protocol,
+            objects=objects,
+            rounds=rounds,
+            seed=seed,
+            scorer=n,
+            classes=classes,
+            hand=hand,
+            objects_dir=objects_dir,
+            gui=gui,
+            max_attempts=max_attempts,
+            config=config,
+            overrides=overrides,
+        )
+        folder = out / n if len(names) > 1 else out
+        summaries[n] = run_one(cfg, folder, rerun=rerun)
+    typer.echo(results_table(summaries))
+    for n, s in summaries.items():
+        size = s.get("rrd_bytes_per_attempt")
+        static = s.get("rrd_bytes_static") or 0
+        typer.echo(
+            f"{n}: run folder {s['run_folder']}"
+            + (f"; recording {size / 1e6:.2f} MB per attempt + {static / 1e6:.2f} MB robot model" if size else "")
+        )

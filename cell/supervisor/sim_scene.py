@@ -1,0 +1,161 @@
+"""Scenes and ground truth in the PyBullet cell (experiment labels; the supervisor never decides
+with them).
+
+Ground-truth success (the label): after VERIFY, an object has risen more than ``lift_threshold``
+since the attempt began and is out of the work area's volume above the table (held in the hand),
+and it sits near the TCP. Between attempts, objects in the bin or off the table are removed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
+    from cell.supervisor.context import Context
+
+
+class SimGroundTruth:
+    def __init__(
+        self,
+        cell: Any,
+        config: CellConfig,
+        *,
+        lift_threshold: float = 0.05,
+        area_height: float = 0.10,
+        near_tcp: float = 0.15,
+    ) -> None:
+        self.cell = cell
+        self.world = cell.world
+        self.config = config
+        self.lift_threshold = lift_threshold
+        self.area_height = area_height
+        self.near_tcp = near_tcp
+        self._start_z: dict[str, float] = {}
+
+    def object_body_ids(self) -> list[int]:
+        return [o.body_id for o in self.world.objects]
+
+    def mark(self, ctx: Context | None = None) -> None:
+        """Remember every object's height at the start of an attempt."""
+        self._start_z = {o.name: float(self.world.aabb(o.body_id)[0][2]) for o in self.world.objects}
+
+    def _in_area_xy(self, p: np.ndarray) -> bool:
+        cx, cy = self.config.scene.work_area_center
+        h = self.config.scene.work_area_size / 2.0
+        return abs(p[0] - cx) <= h and abs(p[1] - cy) <= h
+
+    def label_held(self, ctx: Context) -> tuple[bool, str | None]:
+        tcp = np.asarray(self.cell.arm.tcp_pose(), dtype=float)[:3, 3]
+        table = float(self.world.table_height)
+        best: tuple[float, str] | None = None
+        for o in self.world.objects:
+            lo, hi = self.world.aabb(o.body_id)
+            risen = lo[2] - self._start_z.get(o.name, lo[2])
+            centre = (lo + hi) / 2.0
+            out_of_area = lo[2] > table + self.area_height or not self._in_area_xy(centre)
+            d = float(np.linalg.norm(centre - tcp))
+            held = risen > self.lift_threshold and out_of_area and lo[2] > table and d < self.near_tcp
+            if held and (best is None or d < best[0]):
+                best = (d, o.name)
+        return (best is not None), (None if best is None else best[1])
+
+    def target_object(self, ctx: Context) -> str | None:
+        if ctx.chosen is None or not self.world.objects:
+            return None
+        g = np.asarray(ctx.chosen.T_world_grasp, dtype=float)[:3, 3]
+        d = []
+        for o in self.world.objects:
+            lo, hi = self.world.aabb(o.body_id)
+            d.append((float(np.linalg.norm(np.clip(g, lo, hi) - g)), o.name))
+        return min(d)[1]
+
+    def after_attempt(self, ctx: Context | None = None) -> list[str]:
+        """Remove objects that left the table top (in the bin, on the floor, off the edge)."""
+        from robots.sim import world as W
+
+        removed = []
+        table = float(self.world.table_height)
+        bx, by = W.BIN_CENTER
+        for o in list(self.world.objects):
+            lo, hi = self.world.aabb(o.body_id)
+            c = (lo + hi) / 2.0
+            in_bin = abs(c[0] - bx) < W.BIN_SIZE[0] / 2 and abs(c[1] - by) < W.BIN_SIZE[1] / 2 and hi[2] < table + 0.3
+            off_table = (
+                c[2] < table - 0.02
+                or not (W.TABLE_X[0] <= c[0] <= W.TABLE_X[1])
+                or not (W.TABLE_Y[0] <= c[1] <= W.TABLE_Y[1])
+            )
+            if in_bin or off_table:
+                self.world.remove_object(o.body_id)
+                removed.append(o.name)
+        return removed
+
+    def objects_in_area(self) -> int:
+        table = float(self.world.table_height)
+        n = 0
+        for o in self.world.objects:
+            lo, hi = self.world.aabb(o.body_id)
+            if self._in_area_xy((lo + hi) / 2.0) and lo[2] > table - 0.02 and lo[2] < table + self.area_height:
+                n += 1
+        return n
+
+
+class SimScene:
+    """Builds the round's scene in the backend's world: ``robots.sim.scenes.build_scene`` when it
+    exists, else a simple pile dropped over the work area."""
+
+    def __init__(self, cell: Any, config: CellConfig) -> None:
+        self.cell = cell
+        self.config = config
+        self.oracle = SimGroundTruth(cell, config)
+        from robots.sim.objects import list_objects
+
+        scfg = config.scene
+        objects_dir = None if scfg.objects_dir is None else Path(scfg.objects_dir)
+        specs = list_objects(scfg.object_set, objects_dir)
+        if scfg.object_names:
+            from robots.sim.objects import find_object
+
+            specs = [find_object(specs, n) for n in scfg.object_names]
+        self.specs = specs
+
+    def reset(self, seed: int) -> int:
+        world, arm = self.cell.world, self.cell.arm
+        world.clear_objects()
+        if hasattr(arm, "reset_safety"):
+            arm.reset_safety()
+        if hasattr(arm, "clear_allowed_contacts"):
+            arm.clear_allowed_contacts()
+        arm.move_to(np.asarray(self.config.robot.home, dtype=float))
+        self.cell.gripper.open()
+        rng = np.random.default_rng(seed)
+        try:
+            from robots.sim.scenes import build_scene
+        except ModuleNotFoundError:
+            build_scene = None
+        if build_scene is not None:
+            scfg = self.config.scene.model_copy(update={"seed": seed})
+            build_scene(world, scfg, rng)
+        else:
+            self._drop_pile(rng)
+        self.oracle.after_attempt()  # anything that fell off while settling does not count
+        return len(world.objects)
+
+    def _drop_pile(self, rng: np.random.Generator) -> None:
+        from scipy.spatial.transform import Rotation
+
+        scfg = self.config.scene
+        world = self.cell.world
+        picks = rng.choice(len(self.specs), size=scfg.objects, replace=len(self.specs) < scfg.objects)
+        cx, cy = scfg.work_area_center
+        h = scfg.work_area_size / 2.0 * 0.6
+        for k, i in enumerate(picks):
+            pos = (cx + rng.uniform(-h, h), cy + rng.uniform(-h, h), world.table_height + 0.05 + 0.06 * k)
+            quat = Rotation.random(random_state=int(rng.integers(1 << 31))).as_quat()
+            world.add_object(self.specs[int(i)], pos, quat)
+            world.step(int(0.15 / world.time_step))
+        world.step(int(self.config.sim.settle_time / world.time_step))

@@ -1,0 +1,67 @@
+"""End to end: a 3-object pile with the antipodal scorer, through `cell run` and `cell replay`."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from cell.cli import app
+from cell.replay.rrd import format_attempt_table, read_recording
+from cell.supervisor.metrics import summarize_run
+from cell.supervisor.runfolder import read_jsonl
+
+
+@pytest.mark.slow
+def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
+    out = tmp_path / "run"
+    runner = CliRunner()
+    res = runner.invoke(
+        app,
+        [
+            "run",
+            "--protocol",
+            "pile",
+            "--objects",
+            "3",
+            "--rounds",
+            "1",
+            "--seed",
+            "0",
+            "--scorer",
+            "antipodal",
+            "--max-attempts",
+            "3",
+            "--out",
+            str(out),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "antipodal" in res.output and "GSR" in res.output
+    for name in ("config.toml", "attempts.jsonl", "transitions.jsonl", "rounds.csv", "summary.json", "run.rrd"):
+        assert (out / name).is_file(), name
+    rows, warnings = read_jsonl(out / "attempts.jsonl")
+    assert not warnings and 1 <= len(rows) <= 3
+    for r in rows:
+        assert r["scene_seed"] == 0 and r["grasp"]["score"] is not None
+        assert r["ground_truth_success"] in (True, False)
+        assert r["transitions"][0]["source"] == "PERCEIVE" and all(t["reason"] for t in r["transitions"])
+        assert "decision_wall_s" in r["timings"] and "attempt_sim_s" in r["timings"]
+    with open(out / "rounds.csv") as f:
+        rounds = list(csv.DictReader(f))
+    assert len(rounds) == 1 and rounds[0]["end_state"] in ("DONE", "FAULT") and rounds[0]["objects_placed"] == "3"
+    summary = json.loads((out / "summary.json").read_text())
+    recomputed = summarize_run(out)
+    for key in ("attempts", "successes", "gsr", "dr", "objects_placed", "objects_removed"):
+        assert summary[key] == recomputed[key], key
+    assert summary["rrd_bytes_per_attempt"] > 0
+
+    # the recording holds the same attempts, and `cell replay --summary` prints them
+    rec = read_recording(out / "run.rrd")
+    assert "robot/joint_transforms" in rec.entities and "perception/cloud" in rec.entities
+    assert format_attempt_table(rec.attempts) == format_attempt_table(rows)
+    res = runner.invoke(app, ["replay", str(out / "run.rrd"), "--summary"])
+    assert res.exit_code == 0, res.output
+    assert format_attempt_table(rows) in res.output
