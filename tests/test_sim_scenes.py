@@ -1,0 +1,125 @@
+"""Scenes: seeded and bit-identical, inside the work area, capacity errors, snapshot/restore."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell.cli.errors import UserError
+from cell.config import CellConfig, SceneConfig
+from robots.sim.scenes import SceneCapacityError, build_scene, describe_scene, scene_rng
+from robots.sim.world import SimWorld
+
+
+@pytest.fixture(scope="module")
+def world() -> SimWorld:
+    w = SimWorld(CellConfig())
+    yield w
+    w.close()
+
+
+def _build(world: SimWorld, **scene: object) -> np.ndarray:
+    world.clear_objects()
+    cfg = SceneConfig.model_validate(scene)
+    build_scene(world, cfg, scene_rng(cfg.seed))
+    objs = describe_scene(world)["objects"]
+    return np.array([o["position"] + o["quaternion_xyzw"] for o in objs])  # type: ignore[index]
+
+
+def _in_area(world: SimWorld, margin: float) -> bool:
+    cx, cy = world.config.scene.work_area_center
+    half = world.config.scene.work_area_size / 2 + margin
+    pos = np.array([T[:3, 3] for T in world.object_poses().values()])
+    return bool(np.all(np.abs(pos[:, 0] - cx) < half) and np.all(np.abs(pos[:, 1] - cy) < half))
+
+
+@pytest.mark.parametrize(
+    "scene",
+    [
+        {"protocol": "pile", "object_set": "procedural", "objects": 5},
+        {"protocol": "packed", "object_set": "primitives", "objects": 5},
+        {"protocol": "single", "object_set": "primitives", "objects": 1},
+    ],
+    ids=["pile", "packed", "single"],
+)
+def test_same_seed_identical_other_seed_differs(world: SimWorld, scene: dict[str, object]) -> None:
+    a = _build(world, seed=7, **scene)
+    assert len(a) == scene["objects"]
+    assert _in_area(world, margin=0.05)
+    assert np.all(np.abs(a[:, 2]) < 0.2)  # settled on the table, not falling or flying
+    b = _build(world, seed=7, **scene)
+    np.testing.assert_array_equal(a, b)  # bit-identical
+    c = _build(world, seed=8, **scene)
+    assert a.shape != c.shape or not np.allclose(a, c)
+
+
+def test_fresh_world_gives_identical_pile() -> None:
+    poses = []
+    for _ in range(2):
+        with SimWorld(CellConfig()) as w:
+            build_scene(w, SceneConfig(protocol="pile", objects=4, seed=11), scene_rng(11))
+            poses.append(np.stack(list(w.object_poses().values())))
+    np.testing.assert_array_equal(poses[0], poses[1])
+
+
+def test_packed_upright_and_apart(world: SimWorld) -> None:
+    _build(
+        world,
+        protocol="packed",
+        object_set="primitives",
+        object_names=["cube_50", "cylinder_60x80", "box_30x50x80"],
+        objects=6,
+        seed=3,
+    )
+    poses = world.object_poses()
+    for name, T in poses.items():
+        assert T[2, 2] > 0.99, f"{name} is not upright"
+    lo_hi = [world.aabb(o.body_id) for o in world.objects]
+    for i in range(len(lo_hi)):
+        for j in range(i + 1, len(lo_hi)):
+            (a0, a1), (b0, b1) = lo_hi[i], lo_hi[j]
+            overlap = np.minimum(a1[:2], b1[:2]) - np.maximum(a0[:2], b0[:2])
+            assert not np.all(overlap > 0.002), "packed objects overlap"
+
+
+def test_too_many_objects_is_a_clear_error(world: SimWorld) -> None:
+    world.clear_objects()
+    with pytest.raises(SceneCapacityError, match="packed: placed"):
+        build_scene(world, SceneConfig(protocol="packed", object_set="primitives", objects=30), scene_rng(0))
+    assert not world.objects  # nothing left behind
+    small = SceneConfig(protocol="pile", object_set="primitives", objects=12, work_area_size=0.1)
+    with pytest.raises(SceneCapacityError, match="exceed"):
+        build_scene(world, small, scene_rng(0))
+    assert isinstance(SceneCapacityError("x"), UserError)
+
+
+def test_build_into_a_full_world_refused(world: SimWorld) -> None:
+    _build(world, protocol="single", object_set="primitives", objects=1)
+    with pytest.raises(UserError, match="clear_objects"):
+        build_scene(world, SceneConfig(protocol="single"), scene_rng(0))
+
+
+def test_snapshot_restore_scene(world: SimWorld) -> None:
+    a = _build(world, protocol="pile", object_set="primitives", objects=4, seed=5)
+    sid = world.snapshot()
+    before = world.object_poses()
+    victim = world.objects[0]
+    import pybullet as p
+
+    p.applyExternalForce(victim.body_id, -1, [30, 0, 30], [0, 0, 0], p.WORLD_FRAME, physicsClientId=world.client)
+    world.step(60)
+    assert not np.allclose(world.object_pose(victim.body_id), before[victim.name])
+    world.restore(sid)
+    for name, T in world.object_poses().items():
+        np.testing.assert_array_equal(T, before[name])
+    assert len(a) == 4
+
+
+@pytest.mark.ycb
+def test_ycb_pile(world: SimWorld, ycb_path: Path) -> None:
+    a = _build(world, protocol="pile", object_set="ycb", objects_dir=str(ycb_path), objects=5, seed=7)
+    assert len(a) == 5 and _in_area(world, margin=0.08)
+    names = [o.spec.library for o in world.objects]
+    assert names == ["ycb"] * 5
