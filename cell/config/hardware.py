@@ -115,3 +115,5 @@ class HardwareConfig(Section):
     ur: URConfig = URConfig()
     robotiq: RobotiqConfig = RobotiqConfig()
     realsense: RealSenseConfig = RealSenseConfig()
+    shadow_print: bool = Field(True, description="shadow backend: print each command it would send (stderr)")
+    shadow_log: str | None = Field(None, description="shadow backend: also append the commands to this JSONL file")

@@ -69,25 +69,23 @@ class RobotiqGripper(Gripper):
 
     # --- HAL ----------------------------------------------------------------------------------
     def open(self, width: float | None = None, speed: float | None = None) -> GripperResult:
-        target = self.calibration.count(self.specs.max_width if width is None else width)
-        pos, status = self.move_counts(
-            target,
-            self.calibration.speed_count(speed or self.default_speed),
-            self.calibration.force_count(self.default_force),
-        )
+        pos, status = self.move_counts(*self.open_registers(width, speed))
         return GripperResult(width=self.calibration.width(pos), object_detected=status == ObjectStatus.STOPPED_OUTER)
 
     def close(self, speed: float | None = None, force: float | None = None) -> GripperResult:
         # the HAL's close() closes the jaws; disconnect() closes the connection
-        pos, status = self.move_counts(
-            255,
-            self.calibration.speed_count(speed or self.default_speed),
-            self.calibration.force_count(force or self.default_force),
-        )
+        pos, status = self.move_counts(*self.close_registers(speed, force))
         return GripperResult(width=self.calibration.width(pos), object_detected=status == ObjectStatus.STOPPED_INNER)
 
     def width(self) -> float:
         return self.calibration.width(self.socket.get("POS"))
+
+    def open_registers(self, width: float | None = None, speed: float | None = None) -> tuple[int, int, int]:
+        """(POS, SPE, FOR) that open() sends; ValueError when out of range (nothing sent)."""
+        return registers_for_open(self.calibration, width, speed or self.default_speed, self.default_force)
+
+    def close_registers(self, speed: float | None = None, force: float | None = None) -> tuple[int, int, int]:
+        return registers_for_close(self.calibration, speed or self.default_speed, force or self.default_force)
 
     def object_status(self) -> ObjectStatus:
         return ObjectStatus(self.socket.get("OBJ"))
@@ -127,3 +125,18 @@ class RobotiqGripper(Gripper):
             if time.monotonic() > deadline:
                 raise DeviceTimeoutError(f"Robotiq gripper at {self.socket.address}: {what} not done in {timeout} s")
             time.sleep(self.cfg.poll_interval_s)
+
+
+def registers_for_open(
+    cal: RobotiqCalibration, width: float | None, speed: float, force: float
+) -> tuple[int, int, int]:
+    return (
+        cal.count(cal.open_width if width is None else width),
+        cal.speed_count(speed),
+        cal.force_count(force),
+    )
+
+
+def registers_for_close(cal: RobotiqCalibration, speed: float, force: float) -> tuple[int, int, int]:
+    # 255 closes as far as the jaws go; the gripper stops on an object before that (OBJ 2)
+    return 255, cal.speed_count(speed), cal.force_count(force)

@@ -26,8 +26,8 @@ from robots.errors import (
     SafetyStopError,
     TrackingError,
 )
-from robots.hal import Arm, ArmSpecs, SafetyState
-from robots.trajectory_check import check_trajectory
+from robots.hal import Arm, SafetyState
+from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
 from robots.ur.rtde_loader import RTDEFactory, rtde_interfaces
 from robots.ur.safety import (
@@ -36,17 +36,8 @@ from robots.ur.safety import (
     safety_mode_name,
     safety_state_of,
 )
-from robots.ur.streaming import ServoStream, check_stream, resample
+from robots.ur.streaming import ServoStream
 from robots.ur.watchdog import ServoWatchdog
-
-JOINT_NAMES: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
 
 
 def world_T_base(robot: RobotConfig) -> FloatArray:
@@ -72,16 +63,7 @@ class URArm(Arm):
         self.cfg = cfg
         self.robot = robot or RobotConfig()
         self._factory = rtde_factory or rtde_interfaces
-        vel = np.asarray(cfg.velocity_limits, dtype=float) * self.robot.velocity_scale
-        self.specs = ArmSpecs(
-            joint_names=JOINT_NAMES,
-            lower_limits=np.asarray(cfg.lower_limits, dtype=float),
-            upper_limits=np.asarray(cfg.upper_limits, dtype=float),
-            velocity_limits=vel,
-            acceleration_limits=np.asarray(self.robot.acceleration_limits, dtype=float),
-            control_rate_hz=cfg.control_rate_hz,
-            max_tracking_error=cfg.max_tracking_error,
-        )
+        self.specs = ur_specs(cfg, self.robot)
         self.T_world_base = world_T_base(self.robot)
         self.control: Any = None
         self.receive: Any = None
@@ -180,22 +162,7 @@ class URArm(Arm):
     # --- motion -----------------------------------------------------------------------------------
     def prepare(self, trajectory: JointTrajectory) -> ServoStream:
         """Every check, no command: the servo targets that ``execute`` would send."""
-        check_trajectory(
-            trajectory, self.specs, current=self.joint_positions(), start_tolerance=self.cfg.start_tolerance
-        )
-        stream = resample(trajectory, self.cfg.control_rate_hz)
-        check_stream(
-            stream,
-            joint_names=self.specs.joint_names,
-            lower=self.specs.lower_limits,
-            upper=self.specs.upper_limits,
-            velocity_limits=self.specs.velocity_limits,
-            workspace_min=np.asarray(self.cfg.workspace_min),
-            workspace_max=np.asarray(self.cfg.workspace_max),
-            model=self.cfg.model,
-            tcp_offset=self.cfg.tcp_offset,
-        )
-        return stream
+        return prepare_stream(trajectory, self.joint_positions(), self.cfg, self.specs)
 
     def _ensure_connected(self) -> None:
         self._require()

@@ -1,0 +1,136 @@
+"""The ``ur_robotiq_shadow`` backend: the simulated cell, seen through the real drivers' checks.
+
+Every arm trajectory first goes through exactly what ``URArm.execute`` checks before motion
+(limits, the servo stream at the hardware control rate, the workspace box) with the
+``[hardware]`` settings; every gripper command is turned into the Robotiq registers it would set.
+What would be sent is printed (and optionally appended to a JSONL file); then the simulator
+executes it. Nothing connects to hardware. A trajectory the real arm would refuse is refused
+here too, before the simulator moves.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.config import CellConfig
+from cell.types import ExecutionResult, FloatArray, GripperResult, JointTrajectory
+from robots.hal import Arm, CellHardware, Gripper, GripperSpecs, SafetyState
+from robots.robotiq.calibration import RobotiqCalibration
+from robots.robotiq.gripper import registers_for_close, registers_for_open
+from robots.ur.checks import prepare_stream, ur_specs
+from robots.ur.kinematics import tcp_poses
+
+BACKEND_NAME = "ur_robotiq_shadow"
+
+
+class ShadowLog:
+    """What the hardware would have received, in order."""
+
+    def __init__(self, *, echo: bool = True, path: str | None = None) -> None:
+        self.records: list[dict[str, Any]] = []
+        self.echo = echo
+        self.path = Path(path) if path else None
+
+    def add(self, device: str, command: str, **fields: Any) -> None:
+        rec = {"device": device, "command": command, **fields}
+        self.records.append(rec)
+        if self.echo:
+            extra = " ".join(f"{k}={v}" for k, v in fields.items())
+            print(f"[shadow] {device}: {command} {extra}".rstrip(), file=sys.stderr)
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with self.path.open("a") as f:  # an append-only log, like attempts.jsonl
+                f.write(json.dumps(rec) + "\n")
+
+
+class ShadowArm(Arm):
+    def __init__(self, inner: Arm, config: CellConfig, log: ShadowLog) -> None:
+        self.inner, self.log = inner, log
+        self.cfg = config.hardware.ur
+        self.specs = ur_specs(self.cfg, config.robot)  # what the real arm would enforce
+
+    def __getattr__(self, name: str) -> Any:  # sim extras (allow_contact, ...) pass through
+        return getattr(self.inner, name)
+
+    def joint_positions(self) -> FloatArray:
+        return self.inner.joint_positions()
+
+    def joint_velocities(self) -> FloatArray:
+        return self.inner.joint_velocities()
+
+    def tcp_pose(self) -> FloatArray:
+        return self.inner.tcp_pose()
+
+    def safety_state(self) -> SafetyState:
+        return self.inner.safety_state()
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        stream = prepare_stream(trajectory, self.inner.joint_positions(), self.cfg, self.specs)
+        q = stream.positions
+        speed = np.abs(np.diff(q, axis=0)).max(axis=0) / stream.dt if len(q) > 1 else np.zeros(q.shape[1])
+        z = tcp_poses(q, self.cfg.model, self.cfg.tcp_offset)[:, 2, 3]
+        self.log.add(
+            "ur",
+            "servoJ stream",
+            targets=len(stream),
+            rate_hz=self.cfg.control_rate_hz,
+            duration_s=round(trajectory.duration, 4),
+            lookahead_s=self.cfg.servo_lookahead_s,
+            gain=self.cfg.servo_gain,
+            q_start=np.round(q[0], 4).tolist(),
+            q_end=np.round(q[-1], 4).tolist(),
+            peak_speed_frac=round(float((speed / self.specs.velocity_limits).max()), 3),
+            tcp_z_min_base=round(float(z.min()), 4),
+        )
+        self.log.add("ur", "servoStop", a=self.cfg.servo_stop_deceleration)
+        return self.inner.execute(trajectory)
+
+    def stop(self) -> None:
+        self.log.add("ur", "stopJ", a=self.cfg.stop_deceleration)
+        self.inner.stop()
+
+
+class ShadowGripper(Gripper):
+    def __init__(self, inner: Gripper, config: CellConfig, log: ShadowLog) -> None:
+        self.inner, self.log = inner, log
+        rq = config.hardware.robotiq
+        self.cal = RobotiqCalibration.from_config(rq)
+        self.default_speed, self.default_force = config.gripper.close_speed, config.gripper.close_force
+        self.specs = GripperSpecs(
+            min_width=rq.closed_width, max_width=rq.open_width, max_force=rq.max_force, max_speed=rq.max_speed
+        )
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def _send(self, regs: tuple[int, int, int]) -> None:
+        pos, spe, force = regs
+        self.log.add("robotiq", f"SET POS {pos} SPE {spe} FOR {force} GTO 1")
+
+    def open(self, width: float | None = None, speed: float | None = None) -> GripperResult:
+        self._send(registers_for_open(self.cal, width, speed or self.default_speed, self.default_force))
+        return self.inner.open(width, speed)
+
+    def close(self, speed: float | None = None, force: float | None = None) -> GripperResult:
+        self._send(registers_for_close(self.cal, speed or self.default_speed, force or self.default_force))
+        return self.inner.close(speed, force)
+
+    def width(self) -> float:
+        return self.inner.width()
+
+
+def make_backend(config: CellConfig) -> CellHardware:
+    from robots.sim.backend import make_backend as make_sim
+
+    cell = make_sim(config)
+    log = ShadowLog(echo=config.hardware.shadow_print, path=config.hardware.shadow_log)
+    cell.arm = ShadowArm(cell.arm, config, log)
+    cell.gripper = ShadowGripper(cell.gripper, config, log)
+    cell.backend_name = BACKEND_NAME
+    cell.shadow_log = log  # type: ignore[attr-defined]
+    return cell

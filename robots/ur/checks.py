@@ -1,0 +1,55 @@
+"""Everything the UR driver checks before motion, usable without a robot (the shadow backend runs
+the same checks on trajectories that the simulator then executes)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.config.hardware import URConfig
+from cell.config.sim import RobotConfig
+from cell.types import FloatArray, JointTrajectory
+from robots.hal import ArmSpecs
+from robots.trajectory_check import check_trajectory
+from robots.ur.streaming import ServoStream, check_stream, resample
+
+JOINT_NAMES: tuple[str, ...] = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+
+
+def ur_specs(cfg: URConfig, robot: RobotConfig) -> ArmSpecs:
+    """The arm's specs as this project uses it: velocity limits scaled by robot.velocity_scale."""
+    return ArmSpecs(
+        joint_names=JOINT_NAMES,
+        lower_limits=np.asarray(cfg.lower_limits, dtype=float),
+        upper_limits=np.asarray(cfg.upper_limits, dtype=float),
+        velocity_limits=np.asarray(cfg.velocity_limits, dtype=float) * robot.velocity_scale,
+        acceleration_limits=np.asarray(robot.acceleration_limits, dtype=float),
+        control_rate_hz=cfg.control_rate_hz,
+        max_tracking_error=cfg.max_tracking_error,
+    )
+
+
+def prepare_stream(trajectory: JointTrajectory, current: FloatArray, cfg: URConfig, specs: ArmSpecs) -> ServoStream:
+    """Check the trajectory (specs, start vs ``current``), resample it at the control rate and check
+    the servo targets (limits, velocity between targets, TCP and flange in the workspace box).
+    Raises InvalidTrajectoryError; returns the targets ``execute`` would send."""
+    check_trajectory(trajectory, specs, current=current, start_tolerance=cfg.start_tolerance)
+    stream = resample(trajectory, cfg.control_rate_hz)
+    check_stream(
+        stream,
+        joint_names=specs.joint_names,
+        lower=specs.lower_limits,
+        upper=specs.upper_limits,
+        velocity_limits=specs.velocity_limits,
+        workspace_min=np.asarray(cfg.workspace_min),
+        workspace_max=np.asarray(cfg.workspace_max),
+        model=cfg.model,
+        tcp_offset=cfg.tcp_offset,
+    )
+    return stream
