@@ -46,6 +46,9 @@ class PlanningConfig(Section):
     attach_half_height: float = Field(0.05, gt=0.0, description="m; half size of the object box across the jaws")
     ik_candidates: int = Field(2, ge=1, le=16, description="IK solutions of the grasp pose tried before rejecting")
     # timing
+    approach_speed_scale: float = Field(
+        0.25, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits for approach and lift"
+    )
     control_rate_hz: float = Field(240.0, gt=0.0, description="sample rate of the planned trajectories")
     gridpoints_per_segment: int = Field(20, ge=2, description="TOPP-RA grid density")
     # verify (what a real robot knows)

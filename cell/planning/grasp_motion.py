@@ -31,7 +31,8 @@ from cell.planning.kinematics import Kinematics
 from cell.planning.paths import PathError, PathOptions, cartesian_line, plan_joint_path
 from cell.planning.scene import Box, PlanningScene, box_from_points
 from cell.planning.timing import Limits, TimingError, check_limits, time_path
-from cell.types import FloatArray, Grasp, JointTrajectory
+from cell.planning.verify import VerifyResult, verify_hold
+from cell.types import FloatArray, Grasp, GripperResult, JointTrajectory
 
 REASONS = ("no_ik", "in_collision", "planning_timeout", "limit_violation", "ik_discontinuity")
 STAGES = ("open", "pre_grasp", "approach", "close", "lift", "transit", "release", "home")
@@ -43,7 +44,7 @@ class Stage:
     kind: Literal["arm", "gripper"]
     trajectory: JointTrajectory | None = None
     gripper_command: Literal["open", "close"] | None = None
-    gripper_width: float | None = None  # target opening for "open"
+    gripper_width: float | None = None  # target opening for "open" (None: fully open)
 
 
 @dataclass
@@ -156,8 +157,10 @@ class _Fail(Exception):
         self.reason, self.stage, self.detail = reason, stage, detail
 
 
-def _time(stage: str, path: list[FloatArray], lim: ArmLimits, smooth: bool, pcfg: object) -> JointTrajectory:
-    limits = Limits(lim.velocity_limits, lim.acceleration_limits, lim.control_rate_hz)
+def _time(
+    stage: str, path: list[FloatArray], lim: ArmLimits, smooth: bool, pcfg: object, scale: float = 1.0
+) -> JointTrajectory:
+    limits = Limits(lim.velocity_limits * scale, lim.acceleration_limits * scale, lim.control_rate_hz)
     try:
         traj = time_path(
             np.stack(path),
@@ -277,7 +280,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 def _plan_from(
     grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
-    stages: list[Stage] = [Stage("open", "gripper", gripper_command="open", gripper_width=hand.max_width)]
+    stages: list[Stage] = [Stage("open", "gripper", gripper_command="open")]
     # --- approach, planned backwards from the grasp so the line ends exactly on it
     t = time.perf_counter()
     T_pre = T_goal.copy()
@@ -357,11 +360,13 @@ def _plan_from(
     # --- timing (TOPP-RA), each checked against the limits
     t = time.perf_counter()
     stages.append(Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)))
-    stages.append(Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg)))
+    stages.append(
+        Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg, pcfg.approach_speed_scale))
+    )
     stages.append(Stage("close", "gripper", gripper_command="close"))
-    stages.append(Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg)))
+    stages.append(Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg, pcfg.approach_speed_scale)))
     stages.append(Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg)))
-    stages.append(Stage("release", "gripper", gripper_command="open", gripper_width=hand.max_width))
+    stages.append(Stage("release", "gripper", gripper_command="open"))
     stages.append(Stage("home", "arm", _time("home", home_path, lim, False, pcfg)))
     timings["timing"] = time.perf_counter() - t
     return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings)
@@ -386,3 +391,113 @@ def plan_first_feasible(
             return res, rejections
         rejections.append(res)
     return None, rejections
+
+
+# ---------------------------------------------------------------------- execution
+GRASP_STAGES = ("open", "pre_grasp", "approach", "close", "lift")
+DROP_STAGES = ("transit", "release", "home")
+
+
+@dataclass
+class StageExecution:
+    """What running (some of) a plan's stages gave. Field names follow the supervisor's record."""
+
+    completed: bool
+    reason: str = ""
+    gripper: GripperResult | None = None  # the close command's result (width, object detected)
+    trajectories: dict[str, JointTrajectory] = field(default_factory=dict)  # executed arm stages
+    results: dict[str, object] = field(default_factory=dict)  # stage -> ExecutionResult / GripperResult
+    failed_stage: str | None = None
+    verify: VerifyResult | None = None
+    error: Exception | None = None
+
+
+def execute_grasp_plan(
+    plan: GraspPlan,
+    cell: object,
+    cfg: object | None = None,
+    *,
+    stages: tuple[str, ...] | None = None,
+    verify: bool = True,
+    allowed_contact_bodies: list[int] | None = None,
+    raise_errors: bool = False,
+    bridge_tolerance: float = 0.005,
+) -> StageExecution:
+    """Run the plan's stages (all, or the named ones in plan order) on a ``CellHardware``: arm
+    stages through ``arm.execute`` (which validates each trajectory first), gripper stages through
+    ``gripper.open/close``. After ``lift``, when ``verify`` and ``cfg`` are given, the grasp is
+    checked with ``verify_hold``; a failed check stops before the transit. In simulation,
+    ``allowed_contact_bodies`` are passed to ``arm.allow_contact`` for the approach and cleared
+    after the release. Hardware errors stop the run and are returned (or raised)."""
+    from robots.errors import HardwareError
+
+    arm, gripper = cell.arm, cell.gripper  # type: ignore[attr-defined]
+    wanted = set(stages) if stages is not None else None
+    out = StageExecution(completed=False)
+    allow = getattr(arm, "allow_contact", None)
+    clear = getattr(arm, "clear_allowed_contacts", None)
+    for st in plan.stages:
+        if wanted is not None and st.name not in wanted:
+            continue
+        try:
+            if st.name == "approach" and allowed_contact_bodies and allow is not None:
+                allow(allowed_contact_bodies)
+            if st.kind == "arm":
+                assert st.trajectory is not None
+                bridge = _bridge(arm, st.trajectory, bridge_tolerance)
+                if bridge is not None:  # the arm was pushed off the plan (contact, grip): rejoin it
+                    out.results[f"{st.name}_bridge"] = arm.execute(bridge)
+                    out.trajectories[f"{st.name}_bridge"] = bridge
+                out.results[st.name] = arm.execute(st.trajectory)
+                out.trajectories[st.name] = st.trajectory
+            elif st.gripper_command == "close":
+                out.gripper = gripper.close()
+                out.results[st.name] = out.gripper
+            else:
+                out.results[st.name] = gripper.open(st.gripper_width if st.gripper_width is not None else None)
+                if st.name == "release" and clear is not None:
+                    clear()
+        except (HardwareError, ValueError) as exc:
+            out.failed_stage, out.error = st.name, exc
+            out.reason = f"{st.name}: {type(exc).__name__}: {exc}"
+            if raise_errors:
+                raise
+            return out
+        if st.name == "lift" and verify and cfg is not None:
+            out.verify = verify_hold(gripper, cell.clock, out.gripper, cfg.planning)  # type: ignore[attr-defined]
+            if not out.verify.holding:
+                out.failed_stage = "verify"
+                out.reason = f"verify: {out.verify.reason}"
+                return out
+    out.completed = True
+    out.reason = "all stages ran"
+    return out
+
+
+def _bridge(arm: object, traj: JointTrajectory, tolerance: float) -> JointTrajectory | None:
+    """A short, slow straight joint move from where the arm is to where ``traj`` starts, when they
+    differ by more than ``tolerance`` rad (e.g. after the close pulled the wrist), else None. Only
+    small gaps are bridged (the move is not collision-checked): a big one is left to the arm's
+    own start check."""
+    q_now = np.asarray(arm.joint_positions(), float)  # type: ignore[attr-defined]
+    q0 = np.asarray(traj.positions[0], float)
+    gap = float(np.max(np.abs(q_now - q0)))
+    if gap <= tolerance or gap > 0.1:
+        return None
+    specs = arm.specs  # type: ignore[attr-defined]
+    rate = 1.0 / float(traj.times[1] - traj.times[0])
+    lim = Limits(np.asarray(specs.velocity_limits) * 0.1, np.asarray(specs.acceleration_limits) * 0.1, rate)
+    return time_path(np.stack([q_now, q0]), lim, joint_names=traj.joint_names)
+
+
+def plan_joint_motion(scene: PlanningScene, q_start: FloatArray, q_goal: FloatArray, cfg: object) -> JointTrajectory:
+    """A collision-free, TOPP-RA-timed joint motion (e.g. back home after a failed verify).
+    Raises PathError or TimingError."""
+    pcfg = cfg.planning  # type: ignore[attr-defined]
+    lim = arm_limits_from_config(scene.kin, cfg)
+    opts = PathOptions(pcfg.edge_resolution, pcfg.planner_timeout, seed=pcfg.planner_seed, planner=pcfg.planner)
+    path = plan_joint_path(scene, q_start, q_goal, opts)
+    limits = Limits(lim.velocity_limits, lim.acceleration_limits, lim.control_rate_hz)
+    traj = time_path(np.stack(path), limits, gridpoints=pcfg.gridpoints_per_segment, joint_names=lim.joint_names)
+    check_limits(traj, lim, current=np.asarray(q_start, float))
+    return traj

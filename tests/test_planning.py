@@ -1,0 +1,304 @@
+"""Planning: scene, joint/Cartesian paths, TOPP-RA timing, the staged grasp motion, verify.
+
+All real: pinocchio, python-fcl, octomap, OMPL, toppra. No simulator here (see test_pick_e2e.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.config import CellConfig
+from cell.grasping.hand import ROBOTIQ_2F85
+from cell.planning.grasp_motion import (
+    REASONS,
+    ArmLimits,
+    GraspPlan,
+    Rejection,
+    arm_limits_from_config,
+    grasp_tcp_pose,
+    plan_first_feasible,
+    plan_grasp,
+)
+from cell.planning.kinematics import Kinematics, kinematics_from_config
+from cell.planning.paths import PathError, PathOptions, cartesian_line, edge_free, plan_joint_path
+from cell.planning.scene import Box, PlanningScene, scene_from_config
+from cell.planning.timing import Limits, TimingError, check_limits, time_path
+from cell.types import Grasp
+from robots.errors import InvalidTrajectoryError
+from robots.hal import ArmSpecs
+from robots.trajectory_check import check_trajectory
+
+
+@pytest.fixture(scope="module")
+def cfg() -> CellConfig:
+    return CellConfig()
+
+
+@pytest.fixture(scope="module")
+def kin(cfg: CellConfig) -> Kinematics:
+    return kinematics_from_config(cfg)
+
+
+def cube_points(center: np.ndarray, size: float, n: int = 3000, seed: int = 0) -> np.ndarray:
+    """Points on the faces of a cube (what a cloud of an observed box looks like, all sides)."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-size / 2, size / 2, (n, 3))
+    ax = rng.integers(0, 3, n)
+    p[np.arange(n), ax] = np.where(rng.uniform(size=n) < 0.5, -size / 2, size / 2)
+    return p + center
+
+
+def top_down_grasp(x: float, y: float, tcp_z: float, yaw: float = 0.0, width: float = 0.06) -> Grasp:
+    """A grasp whose TCP (pad centre) is at (x, y, tcp_z), approaching straight down."""
+    T = np.eye(4)
+    T[:3, 0] = (0.0, 0.0, -1.0)
+    T[:3, 1] = (np.cos(yaw), np.sin(yaw), 0.0)
+    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
+    T[:3, 3] = (x, y, tcp_z + ROBOTIQ_2F85.tcp_offset)
+    return Grasp(T, width)
+
+
+@pytest.fixture(scope="module")
+def cube_scene(kin: Kinematics, cfg: CellConfig) -> PlanningScene:
+    return scene_from_config(kin, cfg, cube_points(np.array([0.5, 0.0, 0.025]), 0.05))
+
+
+# ---------------------------------------------------------------------- timing
+def test_toppra_random_paths_within_limits(cfg: CellConfig, kin: Kinematics) -> None:
+    lim = arm_limits_from_config(kin, cfg)
+    specs = ArmSpecs(
+        lim.joint_names,
+        lim.lower_limits,
+        lim.upper_limits,
+        lim.velocity_limits,
+        lim.acceleration_limits,
+        lim.control_rate_hz,
+    )
+    limits = Limits(lim.velocity_limits, lim.acceleration_limits, lim.control_rate_hz)
+    rng = np.random.default_rng(5)
+    dt = 1.0 / lim.control_rate_hz
+    for smooth in (False, True):
+        for _ in range(6):
+            n = int(rng.integers(2, 6)) if not smooth else 25
+            step = 0.6 if not smooth else 0.03
+            W = np.asarray(cfg.robot.home) + np.cumsum(rng.normal(0.0, step, (n, 6)), axis=0)
+            W = np.clip(W, lim.lower_limits + 0.1, lim.upper_limits - 0.1)
+            traj = time_path(W, limits, smooth=smooth, joint_names=lim.joint_names)
+            check_trajectory(traj, specs)  # raises on any violation
+            assert np.all(np.abs(traj.velocities) <= lim.velocity_limits * (1 + 1e-6))
+            assert np.all(np.abs(traj.accelerations) <= lim.acceleration_limits * (1 + 1e-6))
+            assert np.allclose(np.diff(traj.times), dt)
+            assert np.allclose(traj.positions[0], W[0]) and np.allclose(traj.positions[-1], W[-1])
+            assert np.allclose(traj.velocities[[0, -1]], 0.0)
+            if not smooth:  # stops exactly on every vertex of the checked path
+                for w in W:
+                    assert np.min(np.max(np.abs(traj.positions - w), axis=1)) < 1e-9
+
+
+def test_limit_check_refuses_violations(cfg: CellConfig, kin: Kinematics) -> None:
+    lim = arm_limits_from_config(kin, cfg)
+    traj = time_path(
+        np.stack([np.zeros(6), np.full(6, 2.0)]),
+        Limits(lim.velocity_limits * 3, lim.acceleration_limits * 3, lim.control_rate_hz),
+    )
+    with pytest.raises(TimingError, match="velocity limit"):
+        check_limits(traj, lim)
+
+
+# ---------------------------------------------------------------------- scene
+def test_scene_table_self_and_octree(kin: Kinematics, cfg: CellConfig, cube_scene: PlanningScene) -> None:
+    home = np.asarray(cfg.robot.home)
+    assert cube_scene.collisions(home) == []
+    # TCP 2 cm under the table top: the gripper hits the table
+    q = kin.ik_nearest(grasp_tcp_pose(top_down_grasp(0.7, 0.3, -0.02)), home)
+    assert q is not None
+    assert any(other == "table" for _, other in cube_scene.collisions(q))
+    # the arm folded onto itself: a self-collision between two robot links
+    folded = np.array([0.0, -1.57, 3.0, -1.57, 0.0, 0.0])
+    hits = cube_scene.collisions(folded)
+    names = {g.name for g in cube_scene.geoms}
+    assert any(a in names and b in names for a, b in hits), hits
+    # the observed cube (octree voxels): one open finger through the middle of the cube
+    q = kin.ik_nearest(grasp_tcp_pose(top_down_grasp(0.5, 0.043, 0.03, yaw=np.pi / 2)), home)
+    assert q is not None and any(o == "observed" for _, o in cube_scene.collisions(q))
+
+
+def test_finger_contact_and_attach_are_explicit(kin: Kinematics, cfg: CellConfig) -> None:
+    scene = scene_from_config(kin, cfg, cube_points(np.array([0.5, 0.0, 0.025]), 0.05))
+    home = np.asarray(cfg.robot.home)
+    g = top_down_grasp(0.5, 0.025, 0.03, yaw=np.pi / 2, width=0.05)  # off centre: a finger in the cube
+    q = kin.ik_nearest(grasp_tcp_pose(g), home)
+    assert scene.in_collision(q)
+    from cell.planning.grasp_motion import contact_region
+
+    scene.allow_finger_contact(contact_region(g, ROBOTIQ_2F85, 0.03))
+    assert not scene.in_collision(q)
+    scene.clear_finger_contact()
+    assert scene.in_collision(q)
+    # attach: the cube's points leave the octree and move with the TCP
+    n_before = len(scene.observed_points)
+    box = scene.attach_object(kin.fk(q), points=scene.observed_points.copy())
+    assert len(scene.observed_points) < n_before // 10
+    assert not scene.in_collision(q)
+    assert max(box.size) < 0.08
+    # a long attached object reaches an obstacle that the gripper itself is far from
+    scene.detach_object()
+    T_tcp = kin.fk(q)
+    Tb = np.eye(4)
+    Tb[:3, 3] = T_tcp[:3, 3] + (0.2, 0.0, 0.0)
+    scene.attach_object(T_tcp, box=Box(Tb, (0.3, 0.04, 0.04)))
+    To = np.eye(4)
+    To[:3, 3] = T_tcp[:3, 3] + (0.32, 0.0, 0.0)
+    scene.add_box("post", (0.05, 0.05, 0.05), To)
+    hits = scene.collisions(q)
+    assert hits == [("attached_object", "post")]
+    scene.detach_object()
+    assert scene.collisions(q) == []
+
+
+def test_scene_matches_sim_world(cfg: CellConfig) -> None:
+    """The planner's table and bin (config) are where the simulator builds them."""
+    world = pytest.importorskip("robots.sim.world")
+    p = cfg.planning
+    assert tuple(p.table_extent) == (*world.TABLE_X, *world.TABLE_Y)
+    assert tuple(p.bin_center[:2]) == tuple(world.BIN_CENTER)
+    assert tuple(p.bin_size) == tuple(world.BIN_SIZE)
+    assert p.bin_wall == world.BIN_WALL
+    assert p.floor_depth == world.FLOOR_DEPTH
+
+
+# ---------------------------------------------------------------------- paths
+def test_path_around_box_obstacle(kin: Kinematics, cfg: CellConfig) -> None:
+    scene = scene_from_config(kin, cfg)
+    home = np.asarray(cfg.robot.home)
+    T = kin.fk(home)
+    T[:3, 3] = (0.45, -0.35, 0.15)
+    q_goal = kin.ik_nearest(T, home)
+    assert q_goal is not None and edge_free(scene, home, q_goal, 0.02)
+    # a box where the straight joint-space line passes
+    mid = kin.fk((home + q_goal) / 2)[:3, 3]
+    B = np.eye(4)
+    B[:3, 3] = mid
+    scene.add_box("obstacle", (0.15, 0.15, 0.15), B)
+    assert not edge_free(scene, home, q_goal, 0.02)
+    path = plan_joint_path(scene, home, q_goal, PathOptions(timeout=5.0, seed=1))
+    assert len(path) > 2
+    assert np.allclose(path[0], home) and np.allclose(path[-1], q_goal)
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        assert edge_free(scene, a, b, 0.02)
+    # a goal inside the obstacle is refused with the reason
+    T[:3, 3] = mid
+    q_bad = kin.ik_nearest(T, home)
+    if q_bad is not None:
+        with pytest.raises(PathError) as exc:
+            plan_joint_path(scene, home, q_bad, PathOptions(timeout=0.5))
+        assert exc.value.reason == "in_collision"
+
+
+def test_cartesian_line_is_straight(kin: Kinematics, cfg: CellConfig) -> None:
+    home = np.asarray(cfg.robot.home)
+    T0 = kin.fk(home)
+    T1 = T0.copy()
+    T1[:3, 3] += (0.05, -0.08, -0.12)
+    path = cartesian_line(kin, None, home, T1, step=0.005)
+    d = T1[:3, 3] - T0[:3, 3]
+    for q in path:
+        p = kin.fk(q)
+        off = (p[:3, 3] - T0[:3, 3]) - d * ((p[:3, 3] - T0[:3, 3]) @ d) / (d @ d)
+        assert np.linalg.norm(off) < 1e-4
+        assert np.allclose(p[:3, :3], T0[:3, :3], atol=1e-3)
+    assert np.allclose(kin.fk(path[-1])[:3, 3], T1[:3, 3], atol=1e-4)
+
+
+# ---------------------------------------------------------------------- grasp motion
+def test_grasp_plan_stages_and_frames(kin: Kinematics, cfg: CellConfig, cube_scene: PlanningScene) -> None:
+    g = top_down_grasp(0.5, 0.0, 0.03, yaw=0.3, width=0.05)
+    before = cube_scene.snapshot()
+    plan = plan_grasp(g, np.asarray(cfg.robot.home), cube_scene, cfg)
+    assert isinstance(plan, GraspPlan), str(plan)
+    assert cube_scene.snapshot()[0] is before[0]  # the scene is left as found
+    assert [s.name for s in plan.stages] == [
+        "open",
+        "pre_grasp",
+        "approach",
+        "close",
+        "lift",
+        "transit",
+        "release",
+        "home",
+    ]
+    lim = arm_limits_from_config(kin, cfg)
+    q = np.asarray(cfg.robot.home)
+    for st in plan.stages:
+        if st.trajectory is None:
+            continue
+        check_trajectory(st.trajectory, lim, current=q)  # each stage starts where the last ended
+        q = st.trajectory.positions[-1]
+    assert np.allclose(q, cfg.robot.home, atol=1e-6)
+    # the approach ends on the grasp: TCP = grasp frame shifted tcp_offset along approach
+    q_g = plan.stage("approach").trajectory.positions[-1]
+    T = kin.fk(q_g)
+    assert np.allclose(T[:3, 3], g.position + g.approach * ROBOTIQ_2F85.tcp_offset, atol=1e-4)
+    assert np.allclose(T[:3, 0], g.approach, atol=1e-3)
+    assert abs(abs(T[:3, 1] @ g.closing) - 1.0) < 1e-3  # same closing line (either jaw order)
+    # and it is a straight line along the approach axis, from approach_offset behind
+    q_pre = plan.stage("approach").trajectory.positions[0]
+    d = kin.fk(q_pre)[:3, 3] - T[:3, 3]
+    assert np.allclose(d, -g.approach * cfg.planning.approach_offset, atol=1e-3)
+    # the lift goes straight up
+    q_lift = plan.stage("lift").trajectory.positions[-1]
+    assert np.allclose(kin.fk(q_lift)[:3, 3] - T[:3, 3], (0, 0, cfg.planning.lift_height), atol=1e-3)
+    # the drop is above the bin
+    q_drop = plan.stage("transit").trajectory.positions[-1]
+    p = kin.fk(q_drop)[:3, 3]
+    assert np.allclose(p[:2], cfg.planning.bin_center[:2], atol=1e-3) and p[2] > cfg.planning.bin_size[2]
+
+
+def test_rejections_name_their_reason(kin: Kinematics, cfg: CellConfig, cube_scene: PlanningScene) -> None:
+    home = np.asarray(cfg.robot.home)
+    far = top_down_grasp(1.6, 0.0, 0.05)
+    below = top_down_grasp(0.7, 0.3, -0.03)  # into the table
+    good = top_down_grasp(0.5, 0.0, 0.03, width=0.05)
+    r = plan_grasp(far, home, cube_scene, cfg)
+    assert isinstance(r, Rejection) and r.reason == "no_ik" and "reach" in r.detail
+    r = plan_grasp(below, home, cube_scene, cfg)
+    assert isinstance(r, Rejection) and r.reason == "in_collision" and "table" in r.detail
+    plan, rejections = plan_first_feasible([far, below, good], home, cube_scene, cfg)
+    assert isinstance(plan, GraspPlan) and plan.grasp is good
+    assert [x.reason for x in rejections] == ["no_ik", "in_collision"]
+    assert all(x.reason in REASONS for x in rejections)
+    # narrower position limits than the planned motion: a limit violation, refused before motion
+    lim = arm_limits_from_config(kin, cfg)
+    tight = ArmLimits(
+        lim.joint_names,
+        lim.lower_limits,
+        np.minimum(lim.upper_limits, home + 0.01),
+        lim.velocity_limits,
+        lim.acceleration_limits,
+        lim.control_rate_hz,
+    )
+    r = plan_grasp(good, home, cube_scene, cfg, limits=tight)
+    assert isinstance(r, Rejection) and r.reason == "limit_violation" and "position limit" in r.detail
+
+
+def test_planning_is_deterministic(kin: Kinematics, cfg: CellConfig) -> None:
+    pts = cube_points(np.array([0.5, 0.0, 0.025]), 0.05)
+    a = plan_grasp(top_down_grasp(0.5, 0.0, 0.03), np.asarray(cfg.robot.home), scene_from_config(kin, cfg, pts), cfg)
+    b = plan_grasp(top_down_grasp(0.5, 0.0, 0.03), np.asarray(cfg.robot.home), scene_from_config(kin, cfg, pts), cfg)
+    assert isinstance(a, GraspPlan) and isinstance(b, GraspPlan)
+    for sa, sb in zip(a.stages, b.stages, strict=True):
+        if sa.trajectory is not None:
+            assert np.array_equal(sa.trajectory.positions, sb.trajectory.positions)
+
+
+def test_box_helpers() -> None:
+    T = np.eye(4)
+    T[:3, 3] = (1.0, 2.0, 3.0)
+    b = Box(T, (0.2, 0.4, 0.6))
+    pts = np.array([[1.0, 2.0, 3.0], [1.11, 2.0, 3.0], [1.0, 2.19, 3.29]])
+    assert b.contains(pts).tolist() == [True, False, True]
+    with pytest.raises(InvalidTrajectoryError):
+        check_trajectory(
+            time_path(np.stack([np.zeros(6), np.ones(6)]), Limits(np.ones(6), np.ones(6), 100.0)),
+            ArmSpecs(tuple("abcdef"), -np.ones(6) * 0.5, np.ones(6) * 0.5, np.ones(6), np.ones(6), 100.0),
+        )
