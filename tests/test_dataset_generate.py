@@ -191,3 +191,23 @@ def test_cli_generate_and_stats(lib: Path, tmp_path: Path) -> None:
     assert stats["format_version"] == 1 and len(stats["skipped"]) == 2
     r = runner.invoke(app, ["dataset", "stats", str(out)])
     assert "skipped ycb/bowl_c" in r.output
+
+
+@pytest.mark.ycb
+def test_ycb_scan_gives_balanced_scored_rows(ycb_path: Path, tmp_path: Path) -> None:
+    cfg = DatasetConfig(
+        object_sets=["ycb"],
+        objects_dir=str(ycb_path),
+        object_names=["banana"],
+        grasps_per_object=24,
+        views=1,
+        camera=CameraConfig(width=320, height=240, depth_noise=True),
+        n_points=256,
+        test_fraction=0.0,
+    )
+    man = generate(cfg, tmp_path / "ycb", seed=0, progress=False)
+    assert man["objects"][0]["status"] == "ok", man["objects"][0]
+    rows = load_crops(tmp_path / "ycb", "train", "all")
+    levels = man["counts"]["train"]["full"]["q_fc_level"]
+    assert sum(v > 0 for v in levels.values()) >= 6, levels  # the sweep's levels are populated
+    assert len(rows) > 24 and np.all(rows.q_gws >= 0) and np.all(np.isfinite(rows.quality))

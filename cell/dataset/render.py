@@ -1,6 +1,8 @@
 """Point clouds of one object alone, rendered in PyBullet with the cell's camera model
-(pinhole from CameraConfig, depth noise growing with z^2, depth quantisation) from several
-viewpoints around it; single views and a fused full cloud (poses known, no ICP).
+(pinhole from CameraConfig, depth noise growing with z^2, depth quantisation: the same model and
+intrinsics as robots.sim.camera.SimCamera) from several viewpoints around it; single views and
+a fused full cloud (poses known, no ICP). SimCamera needs a whole SimWorld (robot, table) in
+view; here the object must be alone, so a small renderer of its own is used.
 
 The renderer owns its own DIRECT client. The object is drawn from the very mesh the grasps were
 sampled on (uploaded as vertices), placed at the identity, so cloud and grasps share one frame.
@@ -53,6 +55,7 @@ def apply_depth_noise(depth: FloatArray, cam: CameraConfig, rng: np.random.Gener
     if cam.depth_noise and cam.depth_quantisation > 0:
         z[valid] = np.round(z[valid] / cam.depth_quantisation) * cam.depth_quantisation
     z[~valid] = 0.0
+    z[(z < cam.near) | (z > cam.far)] = 0.0  # as robots.sim.camera: out of range = no return
     return z
 
 
