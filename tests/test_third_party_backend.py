@@ -63,7 +63,7 @@ def test_installed_example_is_listed_and_loads_by_name(site_dir: Path) -> None:
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["rows"]["dummy_cell"] == ["cell-dummy-backend", "0.1.0", "cell_dummy_backend:make_backend"]
     assert "pybullet" in got["rows"]  # the project's own backend is still there
-    assert got["name"] == "dummy_cell" and got["held"] is True and got["clock"] == pytest.approx(1.0)
+    assert got["name"] == "dummy_cell" and got["held"] is False and got["clock"] == pytest.approx(1.0)
     assert got["depth"] == [48, 64]
 
 
@@ -72,6 +72,21 @@ def test_cell_backends_lists_the_example(site_dir: Path) -> None:
     assert out.returncode == 0, out.stderr
     line = next(ln for ln in out.stdout.splitlines() if ln.startswith("dummy_cell"))
     assert "cell-dummy-backend 0.1.0" in line and "cell_dummy_backend:make_backend" in line
+
+
+@pytest.mark.slow
+def test_hal_contract_suite_passes_on_the_installed_example(site_dir: Path) -> None:
+    suite = REPO / "tests" / "contract"
+    if not (suite / "test_hal_contract.py").is_file():
+        pytest.skip("the HAL contract suite is not present")
+    env = dict(os.environ, CELL_CONTRACT_BACKENDS="dummy_cell")
+    env["PYTHONPATH"] = os.pathsep.join([str(site_dir), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(suite)],
+        capture_output=True, text=True, timeout=300, env=env, cwd=REPO,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    assert "[dummy_cell]" in out.stdout and " passed" in out.stdout and "failed" not in out.stdout
 
 
 def test_not_visible_without_the_install_dir() -> None:

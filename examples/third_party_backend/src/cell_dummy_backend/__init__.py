@@ -121,7 +121,7 @@ def make_backend(config: CellConfig) -> CellHardware:
     clock = StepClock()
     return CellHardware(
         arm=DummyArm(np.asarray(config.robot.home, dtype=float), clock),
-        gripper=DummyGripper(object_width=0.04),
+        gripper=DummyGripper(object_width=None),  # empty jaws; set a width to pretend to hold something
         camera=TableCamera(clock),
         clock=clock,
         backend_name="dummy_cell",

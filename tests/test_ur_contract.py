@@ -1,0 +1,85 @@
+"""The HAL contract suite (tests/contract/test_hal_contract.py) run on the hardware backends:
+
+- ``ur_robotiq`` wired to the fakes (the loopback Robotiq server, the fake RTDE controller);
+  ``test_camera_frame`` is skipped there (the RealSense needs a device; no fake speaks its USB
+  protocol, and the cell is built with ``hardware.camera = "none"``);
+- ``ur_robotiq_shadow`` (the PyBullet cell behind the real drivers' checks), the whole suite.
+
+The suite's own fixture builds cells by entry-point name from a config file, which cannot inject
+the in-process RTDE fakes (and the hardware entry points are not registered yet), so its test
+functions are collected here with a fixture that builds the cells directly.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
+from fakes.rtde import FakeController, fake_rtde_factory
+
+from cell.config import load_config
+from robots.hal import CellHardware
+
+_SUITE = Path(__file__).resolve().parent / "contract" / "test_hal_contract.py"
+_LEFT_OUT: set[str] = set()
+
+if _SUITE.is_file():
+    _spec = importlib.util.spec_from_file_location("hal_contract_suite", _SUITE)
+    assert _spec is not None and _spec.loader is not None
+    _suite = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(_suite)
+    CONTRACT_TESTS = sorted(n for n in vars(_suite) if n.startswith("test_") and n not in _LEFT_OUT)
+    globals().update({n: getattr(_suite, n) for n in CONTRACT_TESTS})
+else:  # the suite is another helper's; without it there is nothing to run here
+    CONTRACT_TESTS = []
+
+
+@pytest.fixture(scope="module", params=["ur_robotiq", "ur_robotiq_shadow"])
+def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
+    if request.param == "ur_robotiq_shadow":
+        from robots.shadow_backend import make_backend as make_shadow
+
+        cell = make_shadow(load_config(None, ["hardware.shadow_print=false"]))
+        try:
+            yield cell
+        finally:
+            cell.close()
+        return
+    from robots.hardware_backend import make_backend
+
+    robot = FakeController(q=np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0]))
+    with FakeRobotiqServer(activation_time=0.05) as server:
+        cfg = load_config(
+            None,
+            [
+                "backend=ur_robotiq",
+                "hardware.camera=none",
+                f'hardware.robotiq.host="{server.host}"',
+                f"hardware.robotiq.port={server.port}",
+                f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
+                'hardware.ur.host="ur-fake"',
+            ],
+        )
+        cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))
+        try:
+            yield cell
+        finally:
+            cell.close()
+
+
+if "test_camera_frame" in CONTRACT_TESTS:
+
+    def test_camera_frame(hw: CellHardware) -> None:  # type: ignore[no-redef]
+        if hw.backend_name == "ur_robotiq":
+            pytest.skip("no RealSense here (the fake cell has hardware.camera = 'none')")
+        _suite.test_camera_frame(hw)
+
+
+def test_contract_suite_was_found() -> None:
+    if not CONTRACT_TESTS:
+        pytest.skip(f"{_SUITE} not present")
+    assert "test_execute_small_move_and_back" in CONTRACT_TESTS
