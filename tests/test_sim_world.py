@@ -129,3 +129,24 @@ def test_close_on_cube_detects_object(cell: SimCell) -> None:
         p.setGravity(0, 0, -9.81, physicsClientId=w.client)
         w.remove_object(o.body_id)
         cell.gripper.open()
+
+
+@pytest.mark.parametrize("force", [20.0, 40.0])
+def test_close_is_force_limited(cell: SimCell, force: float) -> None:
+    """The pads squeeze with about the requested force (per jaw), not with the driver's maximum."""
+    w = cell.world
+    cube = find_object(list_objects("primitives"), "cube_50")
+    tcp = w.link_pose(D.TCP_LINK)
+    p.setGravity(0, 0, 0, physicsClientId=w.client)
+    o = w.add_object(cube, tcp[:3, 3] + 0.012 * tcp[:3, 0], pos_quat_from_pose(tcp)[1])
+    try:
+        cell.gripper.close(force=force)
+        cell.clock.sleep(0.2)
+        for pad in w.pad_links:
+            contacts = p.getContactPoints(bodyA=w.robot, bodyB=o.body_id, linkIndexA=pad, physicsClientId=w.client)
+            normal = sum(cp[9] for cp in contacts)
+            assert normal == pytest.approx(force, rel=0.3)
+    finally:
+        p.setGravity(0, 0, -9.81, physicsClientId=w.client)
+        w.remove_object(o.body_id)
+        cell.gripper.open()

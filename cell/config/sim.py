@@ -28,7 +28,9 @@ class RobotConfig(Section):
 class GripperConfig(Section):
     model: Literal["robotiq_2f_85"] = "robotiq_2f_85"
     close_speed: float = Field(0.1, gt=0.0, le=0.15, description="m/s")
-    close_force: float = Field(60.0, gt=0.0, le=235.0, description="N")
+    close_force: float = Field(
+        30.0, gt=0.0, le=235.0, description="N, grip force per jaw (sim: 30 N -> 3 N m driver, what held in picks)"
+    )
     pad_friction: float = Field(1.5, gt=0.0)
 
 
@@ -80,5 +82,5 @@ class SimConfig(Section):
         30.0, gt=0.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
     )
     gripper_torque_per_newton: float = Field(
-        0.05, gt=0.0, description="N m of finger_joint torque per N of requested grip (3 N m ~ 60 N)"
+        0.1, gt=0.0, description="N m of finger_joint torque per N of grip; measured: 3 N m gives 26-31 N per pad"
     )
