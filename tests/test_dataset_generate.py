@@ -133,6 +133,12 @@ def test_refuses_to_mix_settings_or_versions(lib: Path, first: tuple[Path, dict]
         generate(_cfg(lib, views=3), out, seed=3, progress=False)
     with pytest.raises(DatasetError, match="other settings.*seed"):
         generate(_cfg(lib), out, seed=4, progress=False)
+    changed = tmp_path / "changed"
+    shutil.copytree(out, changed)
+    head = json.loads((changed / "dataset.json").read_text())
+    (changed / "dataset.json").write_text(json.dumps({**head, "code": "another-generator"}))
+    with pytest.raises(DatasetError, match="other settings.*code"):
+        generate(_cfg(lib), changed, seed=3, progress=False)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("hello")

@@ -280,9 +280,33 @@ def _run_unit(job: tuple[int, ObjectEntry]) -> dict[str, Any]:
 # ---------------------------------------------------------------- the run
 
 
+_CODE_MODULES = (
+    "cell.dataset.generate",
+    "cell.dataset.sampling",
+    "cell.dataset.quality",
+    "cell.dataset.mesh",
+    "cell.dataset.render",
+    "cell.grasping.crop",
+)
+
+
+def code_hash() -> str:
+    """Hash of the generator's source: a resume with changed code would mix two generators."""
+    import hashlib
+    import importlib.util
+
+    h = hashlib.sha256()
+    for name in _CODE_MODULES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.origin:
+            h.update(Path(spec.origin).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _header(cfg: DatasetConfig, seed: int, hand: HandGeometry, objects: list[ObjectEntry]) -> dict[str, Any]:
     return {
         "format_version": FORMAT_VERSION,
+        "code": code_hash(),
         "seed": seed,
         "config": cfg.model_dump(mode="json"),
         "hand": asdict(hand),
@@ -377,6 +401,7 @@ def build_manifest(header: dict[str, Any], records: dict[int, dict[str, Any]], c
         "seed": header["seed"],
         "config": header["config"],
         "hand": header["hand"],
+        "code": header["code"],
         "objects": objects,
         "shards": shards,
         "counts": counts,
