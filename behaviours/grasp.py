@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from cell.supervisor.context import Context
 from cell.supervisor.fsm import Outcome
 
 
-def run(ctx: Context) -> Outcome:
-    result = ctx.stages.execute(ctx.plan, ctx)
-    ctx.execution = result
-    for name, traj in (result.trajectories or {}).items():
+def _log_executed(ctx: Context, execution: Any) -> None:
+    for name, traj in (getattr(execution, "trajectories", None) or {}).items():
         ctx.log.executed(ctx, traj, name=name)
+
+
+def run(ctx: Context) -> Outcome:
+    try:
+        result = ctx.stages.execute(ctx.plan, ctx)
+    except BaseException:
+        _log_executed(ctx, ctx.execution)  # a stage raised: the stages left what ran in ctx.execution
+        raise
+    ctx.execution = result
+    _log_executed(ctx, result)
     if ctx.record is not None:
         ctx.record.extra["execution"] = {
             "completed": result.completed,

@@ -65,3 +65,8 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
     res = runner.invoke(app, ["replay", str(out / "run.rrd"), "--summary"])
     assert res.exit_code == 0, res.output
     assert format_attempt_table(rows) in res.output
+
+    # the first attempt can be re-simulated from the run folder
+    res = runner.invoke(app, ["replay", str(out), "--attempt", str(rows[0]["attempt_index"]), "--resim"])
+    assert res.exit_code == 0, res.output
+    assert "outcome reproduces:" in res.output and "recorded:" in res.output

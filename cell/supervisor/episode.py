@@ -70,6 +70,9 @@ class EpisodeObserver:
         rec = ctx.record
         if transition.source == State.PERCEIVE.value and ctx.oracle is not None:
             ctx.oracle.mark(ctx)
+            state = getattr(ctx.oracle, "scene_state", None)
+            if state is not None and rec is not None:
+                rec.extra["scene_start"] = state()
         if transition.source == State.VERIFY.value and ctx.oracle is not None and rec is not None:
             held, name = ctx.oracle.label_held(ctx)
             rec.ground_truth_success = bool(held)
@@ -87,6 +90,9 @@ class EpisodeObserver:
                 record.extra["removed_from_table"] = removed
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
+            if ctx.execution is not None and getattr(ctx.execution, "trajectories", None):
+                name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
+                record.extra["execution_file"] = name
             self.folder.append_attempt(record)
         if self.callback is not None:
             self.callback(record)
@@ -133,18 +139,21 @@ def run_rounds(
             )
             t_clock, t_wall = hw.clock.now(), time.perf_counter()
             result = runner.run_round(ctx)
-            remaining = scene.oracle.objects_in_area() if scene.oracle is not None else None
+            left = scene.oracle.objects_in_area() if scene.oracle is not None else None
+            successes = sum(
+                bool(a.ground_truth_success if a.ground_truth_success is not None else a.extra.get("success"))
+                for a in result.attempts
+            )
             row = {
                 "round_index": r,
                 "scene_seed": scene_seed,
                 "scorer": scorer_name or config.scoring.scorer,
                 "objects_placed": placed,
-                "objects_removed": None if remaining is None else max(0, placed - remaining),
+                # removed by the robot (successful grasps); objects pushed out of the area do not count
+                "objects_removed": successes,
+                "objects_left": left,
                 "attempts": len(result.attempts),
-                "successes": sum(
-                    bool(a.ground_truth_success if a.ground_truth_success is not None else a.extra.get("success"))
-                    for a in result.attempts
-                ),
+                "successes": successes,
                 "verify_successes": sum(bool(a.extra.get("success")) for a in result.attempts),
                 "end_state": result.end_state.value,
                 "end_reason": result.end_reason,

@@ -24,6 +24,7 @@ class GraspExecution:
     reason: str = ""
     gripper: GripperResult | None = None
     trajectories: dict[str, JointTrajectory] = field(default_factory=dict)  # executed, per stage
+    sequence: list[str] = field(default_factory=list)  # stage names in the order they ran (arm and gripper)
 
 
 def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:

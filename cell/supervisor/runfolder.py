@@ -7,6 +7,7 @@ being written.
     rounds.csv         one row per finished round, appended and flushed
     summary.json       metrics computed from the rows above (atomic, rewritten after each round)
     run.rrd            the Rerun recording (cell.logging.rerun_log)
+    executions/        the executed grasp stages of each attempt (npz, for `cell replay --resim`)
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ ROUNDS = "rounds.csv"
 SUMMARY = "summary.json"
 CONFIG = "config.toml"
 RECORDING = "run.rrd"
+EXECUTIONS = "executions"
 
 ROUND_FIELDS = (
     "round_index",
@@ -36,6 +38,7 @@ ROUND_FIELDS = (
     "scorer",
     "objects_placed",
     "objects_removed",
+    "objects_left",
     "attempts",
     "successes",
     "verify_successes",
@@ -90,6 +93,23 @@ class RunFolder:
         self._round_writer.writerow(jsonable(row))
         self._flush(self._rounds)
 
+    def save_execution(self, round_index: int, attempt_index: int, execution: Any) -> str:
+        """The executed grasp stages of one attempt (for ``cell replay --resim``); returns the name."""
+        import numpy as np
+
+        name = f"{EXECUTIONS}/r{round_index:03d}_a{attempt_index:03d}.npz"
+        arrays: dict[str, Any] = {"sequence": np.array(list(execution.sequence or execution.trajectories))}
+        for stage, traj in execution.trajectories.items():
+            arrays[f"{stage}.times"] = traj.times
+            arrays[f"{stage}.positions"] = traj.positions
+            arrays[f"{stage}.velocities"] = traj.velocities
+        target = self.path / name
+        target.parent.mkdir(exist_ok=True)
+        tmp = target.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, target)
+        return name
+
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_atomic(self.path / SUMMARY, json.dumps(jsonable(summary), indent=2, sort_keys=True) + "\n")
 
@@ -136,6 +156,7 @@ def read_rounds(path: Path) -> list[dict[str, Any]]:
         "scene_seed",
         "objects_placed",
         "objects_removed",
+        "objects_left",
         "attempts",
         "successes",
         "verify_successes",

@@ -43,6 +43,33 @@ class SimGroundTruth:
         """Remember every object's height at the start of an attempt."""
         self._start_z = {o.name: float(self.world.aabb(o.body_id)[0][2]) for o in self.world.objects}
 
+    def scene_state(self) -> dict[str, Any]:
+        """What ``cell replay --resim`` needs to rebuild this moment: objects, arm, gripper."""
+        from cell.types import pos_quat_from_pose
+
+        objects = []
+        for o in self.world.objects:
+            pos, quat = pos_quat_from_pose(self.world.object_pose(o.body_id))
+            sp = o.spec
+            objects.append(
+                {
+                    "name": o.name,
+                    "urdf": str(sp.urdf),
+                    "library": sp.library,
+                    "scale": sp.scale,
+                    "mass": sp.mass,
+                    "friction": sp.friction,
+                    "position": pos.tolist(),
+                    "quaternion_xyzw": quat.tolist(),
+                }
+            )
+        return {
+            "objects": objects,
+            "q": np.asarray(self.cell.arm.joint_positions(), dtype=float).tolist(),
+            "gripper_width": float(self.cell.gripper.width()),
+            "sim_time": float(self.cell.clock.now()),
+        }
+
     def _in_area_xy(self, p: np.ndarray) -> bool:
         cx, cy = self.config.scene.work_area_center
         h = self.config.scene.work_area_size / 2.0

@@ -139,9 +139,19 @@ class RealStages:
             stages=GRASP_STAGES,
             verify=False,
             allowed_contact_bodies=self._contact_bodies(ctx),
-            raise_errors=True,
         )
-        return GraspExecution(ex.completed, ex.reason, ex.gripper, dict(ex.trajectories))
+        seq = list(ex.results)
+        trajectories = dict(ex.trajectories)
+        if ex.failed_stage and ex.failed_stage in {st.name for st in plan.stages}:
+            seq.append(ex.failed_stage)
+            failed = plan.stage(ex.failed_stage)
+            if failed.trajectory is not None:  # what was commanded when it stopped
+                trajectories[ex.failed_stage] = failed.trajectory
+        out = GraspExecution(ex.completed, ex.reason, ex.gripper, trajectories, seq)
+        if ex.error is not None:
+            ctx.execution = out  # what ran before the error, for the record and --resim
+            raise _with_stage(ex.error, ex.failed_stage)
+        return out
 
     def verify(self, ctx: Context) -> dict[str, Any]:
         from cell.planning.verify import verify_hold
@@ -198,6 +208,13 @@ class RealStages:
         ctx.log.executed(ctx, traj, name="recover")
         self._clear_contacts()
         return result
+
+
+def _with_stage(err: Exception, stage: str | None) -> Exception:
+    """The same error, its message prefixed with the plan stage it happened in."""
+    if stage and err.args:
+        err.args = (f"in stage {stage}: {err.args[0]}", *err.args[1:])
+    return err
 
 
 def _planning_matched_to_world(config: CellConfig, hw: CellHardware) -> CellConfig:

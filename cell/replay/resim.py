@@ -1,0 +1,125 @@
+"""`cell replay RUN_DIR --attempt K --resim`: rebuild the scene of attempt K in a fresh simulator
+(object poses, arm and gripper as recorded when the attempt began), re-execute the recorded grasp
+stages, and say whether the outcome (robot-side verify and ground-truth label) reproduces."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.cli.errors import UserError
+from cell.types import JointTrajectory
+
+
+@dataclass
+class ResimResult:
+    round_index: int
+    attempt_index: int
+    recorded_label: bool | None
+    recorded_verify: str | None
+    label: bool
+    verify: str
+    stopped: str | None = None
+
+    @property
+    def reproduced(self) -> bool:
+        return self.label == bool(self.recorded_label) and self.verify == self.recorded_verify
+
+    def __str__(self) -> str:
+        def yn(v: bool | None) -> str:
+            return "-" if v is None else ("yes" if v else "no")
+
+        lines = [
+            f"attempt {self.attempt_index} of round {self.round_index}",
+            f"  recorded:      verify {self.recorded_verify}, ground-truth success {yn(self.recorded_label)}",
+            f"  re-simulated:  verify {self.verify}, ground-truth success {yn(self.label)}"
+            + (f" (stopped: {self.stopped})" if self.stopped else ""),
+            f"  outcome reproduces: {'yes' if self.reproduced else 'NO'}",
+        ]
+        return "\n".join(lines)
+
+
+def _find_attempt(run_dir: Path, round_index: int, attempt: int) -> dict[str, Any]:
+    from cell.supervisor.runfolder import ATTEMPTS, read_jsonl
+
+    rows, _ = read_jsonl(run_dir / ATTEMPTS)
+    for r in rows:
+        if r["round_index"] == round_index and r["attempt_index"] == attempt:
+            return r
+    have = ", ".join(f"{r['round_index']}/{r['attempt_index']}" for r in rows) or "none"
+    raise UserError(f"{run_dir}: no attempt {attempt} in round {round_index} (round/attempt present: {have})")
+
+
+def _load_execution(path: Path) -> tuple[list[str], dict[str, JointTrajectory]]:
+    with np.load(path) as z:
+        seq = [str(s) for s in z["sequence"]]
+        trajs = {}
+        for name in seq:
+            if f"{name}.times" in z:
+                trajs[name] = JointTrajectory(z[f"{name}.times"], z[f"{name}.positions"], z[f"{name}.velocities"])
+    return seq, trajs
+
+
+def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
+    from cell.config import load_config
+    from cell.planning.verify import verify_hold
+    from cell.supervisor.runfolder import CONFIG
+    from cell.supervisor.sim_scene import SimGroundTruth
+    from robots.errors import HardwareError
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import ObjectSpec
+
+    run_dir = Path(target)
+    if not run_dir.is_dir():
+        raise UserError(f"--resim needs a run folder, got {run_dir}")
+    row = _find_attempt(run_dir, round_index, attempt)
+    scene = row.get("extra", {}).get("scene_start")
+    exe = row.get("extra", {}).get("execution_file")
+    if scene is None or exe is None:
+        raise UserError(f"attempt {attempt} of round {round_index} has no recorded scene or execution to re-simulate")
+    seq, trajs = _load_execution(run_dir / exe)
+    config = load_config(run_dir / CONFIG, ["sim.gui=false"])
+    cell = make_backend(config)
+    try:
+        world = cell.world
+        for o in scene["objects"]:
+            spec = ObjectSpec(
+                name=o["name"].split("#")[0],
+                library=o["library"],
+                urdf=Path(o["urdf"]),
+                collision_mesh=None,
+                visual_mesh=None,
+                scale=o["scale"],
+                mass=o["mass"],
+                friction=o["friction"],
+            )
+            world.add_object(spec, o["position"], o["quaternion_xyzw"])
+        cell.arm.move_to(np.asarray(scene["q"], dtype=float))
+        cell.gripper.open()
+        oracle = SimGroundTruth(cell, config)
+        oracle.mark()
+        cell.arm.allow_contact(oracle.object_body_ids())
+        close = None
+        stopped = None
+        try:
+            for name in seq:
+                if name in trajs:
+                    cell.arm.execute(trajs[name])
+                elif name == "close":
+                    close = cell.gripper.close()
+                else:
+                    cell.gripper.open()
+        except HardwareError as exc:
+            stopped = f"{type(exc).__name__}: {exc}"
+        v = None if stopped else verify_hold(cell.gripper, cell.clock, close, config.planning)
+        label, _ = oracle.label_held(None)  # type: ignore[arg-type]
+    finally:
+        cell.close()
+    # the same words as the run's record: a stop during the grasp stages is "fault in GRASP"
+    outcome = "fault in GRASP" if stopped or v is None else ("holding" if v.holding else "missed")
+    return ResimResult(
+        round_index, attempt, row.get("ground_truth_success"), row.get("verify_outcome"), bool(label), outcome, stopped
+    )
