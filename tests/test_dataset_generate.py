@@ -78,6 +78,7 @@ def test_manifest_counts_skips_and_rows(first: tuple[Path, dict]) -> None:
     assert "watertight" in status["bowl_c"]["reason"]
     assert "too large" in status["crate_d"]["reason"]
     assert {s["name"] for s in man["skipped"]} == {"bowl_c", "crate_d"}
+    assert man["skipped_counts"] == {"skipped": 2}
     assert {o["split"] for o in man["objects"]} == {"train", "test"}  # split by object
     rows = load_crops(out, "all", "all")
     assert len(rows) == sum(man["counts"][s]["rows"] for s in ("train", "test")) > 0

@@ -409,6 +409,9 @@ def build_manifest(header: dict[str, Any], records: dict[int, dict[str, Any]], c
         "q_fc_levels": names,
         "gws_model": GWS_MODEL,
         "skipped": skipped,
+        "skipped_counts": {
+            st: sum(1 for x in skipped if x["status"] == st) for st in sorted({x["status"] for x in skipped})
+        },
         "software": _software(),
     }
 
