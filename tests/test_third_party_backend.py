@@ -74,6 +74,15 @@ def test_cell_backends_lists_the_example(site_dir: Path) -> None:
     assert "cell-dummy-backend 0.1.0" in line and "cell_dummy_backend:make_backend" in line
 
 
+def test_cell_run_loads_the_example_by_name(site_dir: Path, tmp_path: Path) -> None:
+    """`cell run` builds its scenes in a simulated world, so on a world-less backend it stops with
+    one clear line, after loading the backend by name (which is what is checked here)."""
+    out = _run(site_dir, "-c", "from cell.cli import main; main()", "run", "--no-rerun", "--rounds", "1",
+               "--out", str(tmp_path / "run"), "--set", "backend=dummy_cell")  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    assert "backend 'dummy_cell' has no simulated world" in out.stderr and "Traceback" not in out.stderr
+
+
 @pytest.mark.slow
 def test_hal_contract_suite_passes_on_the_installed_example(site_dir: Path) -> None:
     suite = REPO / "tests" / "contract"
