@@ -120,6 +120,9 @@ def register(app: typer.Typer) -> None:
         if as_json:
             keys = ("format_version", "seed", "counts", "q_fc_levels", "skipped", "thresholds", "software")
             out = {k: man[k] for k in keys}
+            out["skipped_counts"] = {
+                st: sum(1 for x in man["skipped"] if x["status"] == st) for st in {x["status"] for x in man["skipped"]}
+            }
             out["objects"] = [{k: o[k] for k in ("name", "library", "split", "status", "rows")} for o in man["objects"]]
             typer.echo(json.dumps(out, indent=1))
         else:
