@@ -43,6 +43,9 @@ class PerceptionConfig(Section):
 
 class SamplingConfig(Section):
     num_samples: int = Field(200, ge=1, le=100000, description="sample points drawn from the cloud")
+    search_voxel: float = Field(
+        0.005, ge=0.0, description="the search and collision use the cloud downsampled to this (m); 0 = as given"
+    )
     frame_radius: float = Field(0.012, gt=0.0, description="neighbourhood for the local frame (m)")
     frame_max_nn: int = Field(40, ge=3)
     num_orientations: int = Field(8, ge=1, le=64, description="hand rotations about the curvature axis")

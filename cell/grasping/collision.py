@@ -109,16 +109,33 @@ class HandCollisionChecker:
     def collides(self, T: FloatArray, width: float | None = None) -> bool:
         return self.plane_clearance(T, width) < self.plane_margin or self.collides_with_cloud(T, width)
 
-    def _batch_points(self, Ts: FloatArray, w: float, back: float = 0.0) -> list[FloatArray]:
-        """Per pose, the nearby cloud points in its grasp frame (one batched tree query)."""
-        if self._tree is None:
-            return [np.zeros((0, 3)) for _ in range(len(Ts))]
-        lo, hi = self._extent(w)
-        lo = lo - np.array([back, 0.0, 0.0])
-        centre_w = np.einsum("mij,j->mi", Ts[:, :3, :3], 0.5 * (lo + hi)) + Ts[:, :3, 3]
-        radius = float(np.linalg.norm(0.5 * (hi - lo))) + 1e-9
-        lists = self._tree.query_ball_point(centre_w, radius)
-        return [(self.points[idx] - T[:3, 3]) @ T[:3, :3] for T, idx in zip(Ts, lists, strict=True)]
+    def _gather(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
+                unique: bool = False) -> tuple[np.ndarray, FloatArray]:
+        """(pose index, grasp-frame coordinates) of the cloud points that may lie in ``boxes``.
+
+        Each box is cut into ``splits`` cells and each cell's bounding ball queried (one batched
+        tree query): much fewer points come back than from one ball around the whole hand."""
+        M = len(Ts)
+        if self._tree is None or M == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        centres, radius = [], 0.0
+        for b, n in zip(boxes, splits, strict=True):
+            n_a = np.asarray(n)
+            e = (b.hi - b.lo) / n_a
+            grid = np.array(np.meshgrid(*[np.arange(k) for k in n], indexing="ij")).reshape(3, -1).T
+            centres.append(b.lo + (grid + 0.5) * e)
+            radius = max(radius, 0.5 * float(np.linalg.norm(e)))
+        C = np.vstack(centres)
+        cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], C) + Ts[:, None, :3, 3]
+        lists = self._tree.query_ball_point(cw.reshape(-1, 3), radius + 1e-9)
+        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        idx = np.fromiter((i for lst in lists for i in lst), dtype=np.int64, count=int(lens.sum()))
+        pid = np.repeat(np.repeat(np.arange(M), len(C)), lens)
+        if unique:  # cells overlap at their balls: count each point once per pose
+            key = np.unique(pid * len(self.points) + idx)
+            pid, idx = key // len(self.points), key % len(self.points)
+        pg = np.einsum("nji,nj->ni", Ts[pid, :3, :3], self.points[idx] - Ts[pid, :3, 3])
+        return pid, pg
 
     def plane_clearances(self, Ts: FloatArray, width: float | None = None) -> FloatArray:
         """Lowest hand corner's height above the plane per pose (inf without a plane)."""
@@ -134,17 +151,19 @@ class HandCollisionChecker:
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         hit = self.plane_clearances(Ts, w) < self.plane_margin
-        for i, pg in enumerate(self._batch_points(Ts, w)):
-            if not hit[i] and len(pg):
-                hit[i] = bool(np.any(_point_hits(pg, self.hand, w)))
+        pid, pg = self._gather(Ts, hand_boxes(self.hand, w), [(1, 1, 1), (1, 1, 1), (3, 4, 2)])
+        hit |= np.bincount(pid[_point_hits(pg, self.hand, w)], minlength=len(Ts)) > 0
         return hit
 
     def closing_counts(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
         """Number of cloud points in the closing area per pose."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
-        w = self.hand.max_width if width is None else width
-        return np.array([int(np.count_nonzero(closing_mask(pg, self.hand, w))) for pg in self._batch_points(Ts, w)],
-                        dtype=np.int64)
+        h = self.hand
+        w = h.max_width if width is None else width
+        area = Box("closing", np.array([0.0, -w / 2, -h.finger_width / 2]),
+                   np.array([h.finger_length, w / 2, h.finger_width / 2]))
+        pid, pg = self._gather(Ts, [area], [(1, 3, 1)], unique=True)
+        return np.bincount(pid[closing_mask(pg, h, w)], minlength=len(Ts)).astype(np.int64)
 
     def points_in_closing_area(self, T: FloatArray, width: float | None = None) -> int:
         return int(self.closing_counts(T[None], width)[0])

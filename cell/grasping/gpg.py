@@ -52,6 +52,23 @@ def local_frames(
     return normal, axis
 
 
+def voxel_downsample(points: FloatArray, normals: FloatArray, voxel: float) -> tuple[FloatArray, FloatArray]:
+    """Centroid (and renormalised mean normal) per occupied voxel, in a deterministic order."""
+    if voxel <= 0.0 or len(points) == 0:
+        return points, normals
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    m = len(counts)
+    p = np.zeros((m, 3))
+    n = np.zeros((m, 3))
+    np.add.at(p, inv, points)
+    np.add.at(n, inv, normals)
+    p /= counts[:, None]
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return p, n
+
+
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise cross product (np.cross is slow on small inputs)."""
     return np.stack(
@@ -102,6 +119,8 @@ def sample_grasps(
     if cloud.normals is None:
         raise ValueError("sample_grasps needs a cloud with normals (cell.perception gives them)")
     normals = np.asarray(cloud.normals, dtype=float)
+    fine_pts = pts
+    pts, normals = voxel_downsample(pts, normals, cfg.search_voxel)
     tree = cKDTree(pts)
 
     # --- sample points (change 1) ---------------------------------------------------------
@@ -117,15 +136,18 @@ def sample_grasps(
 
     # --- hand search ----------------------------------------------------------------------
     w, L, t, fw = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width
-    D, PW, PH = hand.palm_depth, hand.palm_width, hand.palm_height
+    PW, PH = hand.palm_width, hand.palm_height
     b0 = -(L + cfg.start_back)  # hand bottom at the start of the push
     angles = np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False) if cfg.num_orientations > 1 \
         else np.zeros(1)
     ca, sa = np.cos(angles), np.sin(angles)
     half_slide = max(w / 2 - 0.25 * w / 2, 0.0)
     slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
-    r_xy2 = max(abs(b0 - D), L) ** 2 + (half_slide + max(PW / 2, w / 2 + t)) ** 2
-    half_z = max(PH, fw) / 2
+    # the search looks at the region the fingers sweep, [b0, L] along the approach; the palm
+    # (behind the hand bottom) is checked at the final pose by the exact checker
+    r_xy2 = max(abs(b0), L) ** 2 + (half_slide + max(PW / 2, w / 2 + t)) ** 2
+    pad = 0.5 * cfg.search_voxel
+    half_z = max(PH, fw) / 2 + pad
 
     hyps: list[tuple[int, float, float, float, int]] = []  # (sample, angle, slide, bottom, n_in)
     n_tried = n_below = 0
@@ -151,25 +173,22 @@ def sample_grasps(
         a_ok = np.flatnonzero(ok_angle)
         X = ca[a_ok, None] * u + sa[a_ok, None] * v  # O x M
         Y = -sa[a_ok, None] * u + ca[a_ok, None] * v
-        zf = np.abs(wz) <= fw / 2
-        zp = np.abs(wz) <= PH / 2
+        zf = np.abs(wz) <= fw / 2  # in the fingers' slab (else only the palm's)
+        Xa = np.where(b0 <= X, X, np.inf)[:, None, :]  # points behind the start never stop the push
         Yr = np.abs(Y[:, None, :] - slides[None, :, None])  # O x K x M
-        Xb = np.broadcast_to(X[:, None, :], Yr.shape)
+        # the boxes grow by ``pad`` (half a search voxel): the coarse points stand for finer ones
+        # up to that far away, so the exact check on the given cloud rejects few candidates
         closing = (Yr <= w / 2) & zf
-        finger = (Yr > w / 2) & (Yr <= w / 2 + t) & zf
-        palm = (Yr <= PW / 2) & zp
-        other = palm & ~closing & ~finger
-        ahead = Xb >= b0
-        start_hit = np.any(palm & (Xb >= b0 - D) & (Xb < b0), axis=2) | np.any(
-            finger & ahead & (Xb <= b0 + L), axis=2
-        )
-        inf = np.inf
-        A = np.where(closing & ahead, Xb, inf).min(axis=2)
-        B = np.where(finger & ahead, Xb, inf).min(axis=2)
-        C = np.where(other & ahead, Xb, inf).min(axis=2)
-        bottom = np.minimum(np.minimum(A - cfg.palm_clearance, B - L - 1e-6), C - 1e-6)
-        n_in = np.count_nonzero(closing & (Xb >= bottom[:, :, None]) & (Xb <= bottom[:, :, None] + L), axis=2)
-        valid = ~start_hit & (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
+        finger = (Yr >= w / 2 - pad) & (Yr <= w / 2 + t + pad) & (np.abs(wz) <= fw / 2 + pad)
+        palm = Yr <= PW / 2 + pad
+        # how far the hand bottom may advance before touching each point: a fingertip may reach a
+        # finger point, the palm a closing-area point (less the clearance) or an outside point.
+        # A finger point already inside the fingers at the start gives bottom < b0 (invalid).
+        limit = np.where(finger, Xa - (L + pad + 1e-6), np.where(closing, Xa - (cfg.palm_clearance + pad), np.where(
+            palm, Xa - (pad + 1e-6), np.inf)))
+        bottom = limit.min(axis=2)
+        n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + L), axis=2)
+        valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
         n_tried += valid.size
         pick = _longest_run_middle(valid)
         for j, k in enumerate(pick):
@@ -182,7 +201,8 @@ def sample_grasps(
 
     # --- poses, support plane (change 3) and the exact check ------------------------------
     t_col = time.perf_counter()
-    checker = HandCollisionChecker(pts, hand, plane, plane_margin=cfg.plane_margin)
+    # the exact check (and the closing-area count after a pull-back) uses the cloud as given
+    checker = HandCollisionChecker(fine_pts, hand, plane, plane_margin=cfg.plane_margin)
     n_plane_hit = n_rescued = n_exact_hit = 0
     kept: list[tuple[FloatArray, dict[str, Any]]] = []
     if hyps:
@@ -230,8 +250,8 @@ def sample_grasps(
 
     # --- scoring crop -----------------------------------------------------------------------
     t_crop = time.perf_counter()
-    crop_pts = pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
-    crop_tree = tree if crop_cloud is None else cKDTree(crop_pts)
+    crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
+    crop_tree = cKDTree(crop_pts)
     r_crop = float(np.linalg.norm([L / 2, w / 2, fw / 2])) + 1e-6
     grasps: list[Grasp] = []
     if kept:

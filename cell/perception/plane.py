@@ -33,6 +33,17 @@ def find_support_plane(
     if norm < 1e-12 or len(inliers) < 3:
         return None, None, "plane fit found no plane"
     normal, d = normal / norm, d / norm
+    # open3d's RANSAC runs in parallel and is not repeatable to the last digit; a least-squares
+    # refit on the inliers (twice) makes the plane a deterministic function of the cloud
+    for _ in range(2):
+        near = np.abs(points @ normal + d) <= cfg.plane_distance
+        if np.count_nonzero(near) < 3:
+            break
+        centroid = points[near].mean(axis=0)
+        _, _, vt = np.linalg.svd(points[near] - centroid, full_matrices=False)
+        refit = vt[2] if vt[2] @ normal >= 0.0 else -vt[2]
+        normal, d = refit, float(-refit @ centroid)
+    inliers = np.flatnonzero(np.abs(points @ normal + d) <= cfg.plane_distance)
     if normal @ up < 0.0:
         normal, d = -normal, -d
     tilt = float(np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0))))

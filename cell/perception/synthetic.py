@@ -78,3 +78,56 @@ def table_scene(objects: Sequence[str] = ("box", "cylinder"), table_z: float = 0
         else:
             raise ValueError(f"unknown synthetic object {name!r} (box, cylinder, lowbox)")
     return out
+
+
+def box_cloud(
+    center: Sequence[float], size: Sequence[float], spacing: float = 0.003,
+    viewpoint: Sequence[float] | None = None, bottom: bool = False,
+) -> tuple[FloatArray, FloatArray]:
+    """Points and outward normals on an axis-aligned box's faces (those facing ``viewpoint``
+    when given; never the bottom face unless ``bottom``), on a grid of ``spacing``."""
+    c, s = np.asarray(center, float), np.asarray(size, float)
+    pts, nrm = [], []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            if axis == 2 and sign < 0 and not bottom:
+                continue
+            n = np.zeros(3)
+            n[axis] = sign
+            face_c = c + n * s / 2
+            if viewpoint is not None and n @ (np.asarray(viewpoint, float) - face_c) <= 0:
+                continue
+            a, b = [i for i in range(3) if i != axis]
+            ga = np.arange(-s[a] / 2, s[a] / 2 + 1e-9, spacing)
+            gb = np.arange(-s[b] / 2, s[b] / 2 + 1e-9, spacing)
+            A, B = np.meshgrid(ga, gb, indexing="ij")
+            P = np.tile(face_c, (A.size, 1))
+            P[:, a] += A.ravel()
+            P[:, b] += B.ravel()
+            pts.append(P)
+            nrm.append(np.tile(n, (A.size, 1)))
+    return np.vstack(pts), np.vstack(nrm)
+
+
+def cylinder_cloud(
+    center_xy: Sequence[float], radius: float, height: float, base_z: float = 0.0, spacing: float = 0.003,
+    viewpoint: Sequence[float] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Points and outward normals on an upright cylinder's side and top (facing ``viewpoint``)."""
+    cx, cy = float(center_xy[0]), float(center_xy[1])
+    n_around = max(int(np.ceil(2 * np.pi * radius / spacing)), 8)
+    th = np.linspace(0.0, 2 * np.pi, n_around, endpoint=False)
+    zs = np.arange(base_z, base_z + height + 1e-9, spacing)
+    TH, Z = np.meshgrid(th, zs, indexing="ij")
+    side_n = np.stack([np.cos(TH).ravel(), np.sin(TH).ravel(), np.zeros(TH.size)], axis=1)
+    side_p = np.stack([cx + radius * side_n[:, 0], cy + radius * side_n[:, 1], Z.ravel()], axis=1)
+    g = np.arange(-radius, radius + 1e-9, spacing)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    inside = np.hypot(X, Y) <= radius
+    top_p = np.stack([cx + X[inside], cy + Y[inside], np.full(inside.sum(), base_z + height)], axis=1)
+    top_n = np.tile([0.0, 0.0, 1.0], (len(top_p), 1))
+    P, N = np.vstack([side_p, top_p]), np.vstack([side_n, top_n])
+    if viewpoint is not None:
+        keep = np.sum(N * (np.asarray(viewpoint, float) - P), axis=1) > 0
+        P, N = P[keep], N[keep]
+    return P, N

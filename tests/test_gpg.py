@@ -1,0 +1,256 @@
+"""GPG candidates on synthetic geometry: frames, contacts, the table, the paper's three changes,
+the exact collision check, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cell.config.perception import SamplingConfig
+from cell.grasping.collision import HandCollisionChecker, closing_mask
+from cell.grasping.frames import is_rotation, rotation_from_axes
+from cell.grasping.gpg import sample_grasps
+from cell.grasping.hand import ROBOTIQ_2F85 as HAND
+from cell.perception.synthetic import box_cloud, cylinder_cloud
+from cell.types import Grasp, PlaneModel, PointCloud
+
+TABLE = PlaneModel(normal=np.array([0.0, 0.0, 1.0]), d=0.0)
+EYE = (0.95, 0.0, 0.75)
+
+
+def table_points(spacing: float = 0.003) -> np.ndarray:
+    g = np.arange(0.3, 0.7, spacing)
+    X, Y = np.meshgrid(g, g - 0.5)
+    return np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+
+
+def grasps_on(points: np.ndarray, normals: np.ndarray, cfg: SamplingConfig | None = None, seed: int = 0,
+              plane: PlaneModel | None = TABLE, stats: dict | None = None) -> list[Grasp]:
+    return sample_grasps(PointCloud(points, normals), plane, HAND, cfg or SamplingConfig(),
+                         np.random.default_rng(seed), stats=stats)
+
+
+def contact_angles(g: Grasp, P: np.ndarray, N: np.ndarray) -> tuple[float, float]:
+    """Angle (deg) between the closing axis and the surface normals at the two contacts (the
+    closing-area points with the extreme closing coordinate; best-aligned within 2 mm)."""
+    pg = (P - g.position) @ g.T_world_grasp[:3, :3]
+    idx = np.flatnonzero(closing_mask(pg, HAND, g.width))
+    y = pg[idx, 1]
+    lo, hi = idx[y <= y.min() + 0.002], idx[y >= y.max() - 0.002]
+    a_lo = np.degrees(np.arccos(np.clip(-(N[lo] @ g.closing), -1, 1))).min()
+    a_hi = np.degrees(np.arccos(np.clip(N[hi] @ g.closing, -1, 1))).min()
+    return float(a_lo), float(a_hi)
+
+
+@pytest.fixture(scope="module")
+def cylinder() -> tuple[np.ndarray, np.ndarray, list[Grasp]]:
+    P, N = cylinder_cloud((0.5, 0.0), 0.03, 0.08)
+    return P, N, grasps_on(P, N)
+
+
+@pytest.fixture(scope="module")
+def box() -> tuple[np.ndarray, np.ndarray, list[Grasp]]:
+    P, N = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06))
+    return P, N, grasps_on(P, N)
+
+
+def test_rotation_from_axes_is_right_handed() -> None:
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(size=(200, 3)), rng.normal(size=(200, 3))
+    R = rotation_from_axes(x, y)
+    assert is_rotation(R)
+    assert np.allclose(R[:, :, 0], x / np.linalg.norm(x, axis=1, keepdims=True))
+    assert np.allclose(np.cross(R[:, :, 0], R[:, :, 1]), R[:, :, 2])
+    # agrees with an independent construction (scipy) of the same frames
+    q = Rotation.from_matrix(R).as_quat()
+    assert np.allclose(Rotation.from_quat(q).as_matrix(), R, atol=1e-9)
+    with pytest.raises(ValueError):
+        rotation_from_axes(np.array([1.0, 0, 0]), np.array([2.0, 0, 0]))
+
+
+def test_candidates_are_proper_frames_holding_the_object(cylinder, box) -> None:
+    for P, _N, grasps in (cylinder, box):
+        assert len(grasps) >= 100
+        checker = HandCollisionChecker(P, HAND, TABLE)
+        for g in grasps:
+            assert is_rotation(g.T_world_grasp[:3, :3])
+            assert np.allclose(g.T_world_grasp[3], [0, 0, 0, 1])
+            assert g.width == pytest.approx(HAND.max_width)
+            # straddles: object points between the fingers, none inside fingers or palm
+            assert checker.points_in_closing_area(g.T_world_grasp) >= SamplingConfig().min_points_in_hand
+        assert not checker.collisions(np.stack([g.T_world_grasp for g in grasps])).any()
+
+
+def test_closing_axis_meets_cylinder_normals(cylinder) -> None:
+    P, N, grasps = cylinder
+    # side grasps with the unrotated GPG frame: approach toward the axis
+    side = [g for g in grasps if abs(g.approach[2]) < 0.2 and g.info["angle"] == 0.0]
+    assert len(side) >= 20
+    worst = max(max(contact_angles(g, P, N)) for g in side)
+    assert worst < 5.0  # the cloud's own angular step around the cylinder is 5.7 deg
+
+
+def test_closing_axis_meets_box_faces(box) -> None:
+    P, N, grasps = box
+    aligned = [g for g in grasps if max(contact_angles(g, P, N)) < 5.0]
+    assert len(aligned) >= 0.15 * len(grasps)
+    closing = np.array([g.closing for g in aligned])
+    # both pairs of opposite side faces are grasped across
+    assert np.sum(np.abs(closing[:, 0]) > 0.99) >= 5
+    assert np.sum(np.abs(closing[:, 1]) > 0.99) >= 5
+
+
+def test_no_candidate_penetrates_the_table(cylinder, box) -> None:
+    table = HandCollisionChecker(table_points(), HAND, None)
+    for _P, _N, grasps in (cylinder, box):
+        Ts = np.stack([g.T_world_grasp for g in grasps])
+        assert not table.collisions(Ts).any()
+        assert HandCollisionChecker(np.zeros((0, 3)), HAND, TABLE).plane_clearances(Ts).min() >= 0.0
+
+
+def test_change1_discards_samples_near_the_support() -> None:
+    P, N = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06))
+    on = grasps_on(P, N, SamplingConfig(support_distance=0.02, num_samples=400))
+    off = grasps_on(P, N, SamplingConfig(discard_near_support=False, num_samples=400))
+    # a sample is where the hand frame was built; its height is recorded through the cloud index
+    from cell.grasping.gpg import voxel_downsample
+
+    coarse, _ = voxel_downsample(P, N, SamplingConfig().search_voxel)
+    h_on = coarse[[g.info["sample"] for g in on], 2]
+    h_off = coarse[[g.info["sample"] for g in off], 2]
+    assert h_on.min() >= 0.02
+    assert h_off.min() < 0.02
+
+
+def test_change2_removes_grasps_from_below() -> None:
+    # an object held 17 cm above the support plane (on a post the camera does not see): from
+    # below is geometrically possible there
+    P, N = box_cloud((0.5, 0.0, 0.2), (0.05, 0.04, 0.06))
+    stats: dict = {}
+    on = grasps_on(P, N, SamplingConfig(), stats=stats)
+    off = grasps_on(P, N, SamplingConfig(reject_from_below=False))
+    assert stats["from_below_removed"] > 0
+    assert max(g.approach @ TABLE.normal for g in on) <= 1e-9
+    assert max(g.approach @ TABLE.normal for g in off) > 0.1
+    assert len(off) > len(on)
+
+
+def test_change3_pull_back_rescues_grasps_near_the_table() -> None:
+    P, N = box_cloud((0.5, 0.0, 0.015), (0.06, 0.06, 0.03))  # a low box: deep grasps hit the table
+    s_on: dict = {}
+    s_off: dict = {}
+    on = grasps_on(P, N, SamplingConfig(pull_back=True), stats=s_on)
+    off = grasps_on(P, N, SamplingConfig(pull_back=False), stats=s_off)
+    pulled = [g for g in on if g.info["pulled_back"] > 0]
+    assert s_on["rescued_by_pull_back"] > 0 and len(pulled) > 0
+    assert all(g.info["pulled_back"] == 0 for g in off)
+    assert len(on) > len(off)
+    table = HandCollisionChecker(table_points(), HAND, None)
+    assert not table.collisions(np.stack([g.T_world_grasp for g in pulled])).any()
+    full = HandCollisionChecker(P, HAND, TABLE)
+    for g in pulled:
+        assert full.points_in_closing_area(g.T_world_grasp) >= SamplingConfig().min_points_in_hand
+
+
+def test_pull_back_rescues_a_known_colliding_grasp() -> None:
+    P, _ = box_cloud((0.5, 0.0, 0.015), (0.06, 0.06, 0.03))
+    checker = HandCollisionChecker(P, HAND, TABLE, plane_margin=0.002)
+    # top-down, hand bottom 5 mm above the box top: fingertips 2.5 mm into the table
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_axes(np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]))
+    T[:3, 3] = [0.5, 0.0, 0.035]
+    assert checker.collides(T)
+    assert checker.plane_clearance(T) == pytest.approx(0.035 - HAND.finger_length)
+    d = checker.pull_back(T, 0.05)
+    assert d == pytest.approx(0.0045, abs=1e-6)  # 2.5 mm out of the table + 2 mm margin
+    T2 = T.copy()
+    T2[:3, 3] -= d * T[:3, 0]
+    assert not checker.collides(T2)
+    assert checker.points_in_closing_area(T2) > 50
+    # pushed 10 mm into the box top instead: the palm holds box points; pull-back clears them
+    T3 = T.copy()
+    T3[:3, 3] = [0.5, 0.0, 0.020]
+    assert checker.collides_with_cloud(T3)
+    d3 = checker.pull_back(T3, 0.05)
+    T4 = T3.copy()
+    T4[:3, 3] -= d3 * T3[:3, 0]
+    assert not checker.collides(T4)
+    assert d3 == pytest.approx(0.0195, abs=1e-6)  # here the table decides: fingertips 17.5 mm in + margin
+    assert checker.pull_back(T3, 0.005) is None
+    # without the table the box top decides: the palm face goes back 10 mm to it
+    assert HandCollisionChecker(P, HAND, None).pull_back(T3, 0.05) == pytest.approx(0.010, abs=1e-6)
+
+
+def test_collision_checker_boxes() -> None:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [0.3, -0.5, 1.1]).as_matrix()
+    T[:3, 3] = [0.4, 0.1, 0.3]
+
+    def world(pg):
+        return np.asarray(pg) @ T[:3, :3].T + T[:3, 3]
+
+    w, L = HAND.max_width, HAND.finger_length
+    inside_finger = world([[L / 2, w / 2 + 0.005, 0.0]])
+    inside_closing = world([[L / 2, 0.0, 0.0], [0.001, w / 2 - 0.001, 0.0]])
+    inside_palm = world([[-0.05, 0.0, 0.03]])
+    beside = world([[L / 2, 0.0, HAND.finger_width / 2 + 0.002]])  # above the fingers, outside
+    for pts, hit in ((inside_finger, True), (inside_closing, False), (inside_palm, True), (beside, False)):
+        c = HandCollisionChecker(pts, HAND, None)
+        assert c.collides(T) is hit
+        assert c.collisions(T[None])[0] == hit
+
+
+def test_crop_puts_known_points_at_known_grasp_coordinates() -> None:
+    from cell.grasping.crop import grasp_crop, to_grasp_frame
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("zyx", [0.7, 0.2, -1.3]).as_matrix()
+    T[:3, 3] = [0.52, -0.03, 0.11]
+    local = np.array([[0.01, -0.02, 0.003], [0.03, 0.04, -0.01]])
+    world = local @ T[:3, :3].T + T[:3, 3]
+    outside = np.array([[-0.001, 0.0, 0.0], [HAND.finger_length + 0.001, 0, 0], [0.01, HAND.max_width / 2 + 0.001, 0],
+                        [0.01, 0.0, HAND.finger_width / 2 + 0.001]]) @ T[:3, :3].T + T[:3, 3]
+    assert np.allclose(to_grasp_frame(world, T), local)
+    crop = grasp_crop(np.vstack([world, outside]), T, HAND, 2, np.random.default_rng(0), min_points=1)
+    assert crop.dtype == np.float32 and crop.shape == (2, 3)
+    assert np.allclose(np.sort(crop, axis=0), np.sort(local, axis=0), atol=1e-6)
+    assert grasp_crop(outside, T, HAND, 2, np.random.default_rng(0), min_points=1) is None
+
+
+def test_candidate_crops_are_cloud_points_in_the_grasp_frame(cylinder) -> None:
+    P, _N, grasps = cylinder
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(P)
+    for g in grasps[:50]:
+        assert g.points_in_hand.shape == (SamplingConfig().crop_points, 3)
+        back = g.points_in_hand.astype(float) @ g.T_world_grasp[:3, :3].T + g.position
+        dist, _ = tree.query(back)
+        assert dist.max() < 1e-6  # float32 rounding only
+        assert g.points_in_hand[:, 0].min() >= 0.0
+        assert g.points_in_hand[:, 0].max() <= HAND.finger_length + 1e-6
+
+
+def test_sampling_is_deterministic(box) -> None:
+    P, N, grasps = box
+    again = grasps_on(P, N)
+    assert len(again) == len(grasps)
+    assert all(np.array_equal(a.T_world_grasp, b.T_world_grasp) for a, b in zip(again, grasps, strict=True))
+    assert all(np.array_equal(a.points_in_hand, b.points_in_hand) for a, b in zip(again, grasps, strict=True))
+    other = grasps_on(P, N, seed=1)
+    assert [g.info["sample"] for g in other] != [g.info["sample"] for g in grasps]
+
+
+def test_crop_minimum_drops_candidates() -> None:
+    P, N = cylinder_cloud((0.5, 0.0), 0.03, 0.08, spacing=0.006)  # sparse: few points per crop
+    few = grasps_on(P, N, SamplingConfig(crop_min_points=50))
+    many = grasps_on(P, N, SamplingConfig(crop_min_points=1))
+    assert len(few) < len(many)
+    assert all(g.info["points_in_closing_area"] >= 1 for g in many)
+
+
+def test_empty_cloud_and_missing_normals() -> None:
+    assert sample_grasps(PointCloud(np.zeros((0, 3))), TABLE, HAND, SamplingConfig(), np.random.default_rng(0)) == []
+    with pytest.raises(ValueError, match="normals"):
+        sample_grasps(PointCloud(np.ones((10, 3))), TABLE, HAND, SamplingConfig(), np.random.default_rng(0))
