@@ -208,6 +208,24 @@ def test_stalled_loop_is_stopped_by_the_watchdog(arm: URArm, robot: FakeControll
     assert any(e == "controller watchdog stop" for _, e in robot.events)
 
 
+def test_stop_from_another_thread_ends_the_stream(arm: URArm, robot: FakeController) -> None:
+    import threading
+
+    out: dict[str, object] = {}
+    t = threading.Thread(target=lambda: out.setdefault("res", arm.execute(line_trajectory(HOME, HOME + 0.3, 1.0))))
+    t.start()
+    while robot.servo_count < 50 and t.is_alive():  # bounded by the 1 s trajectory
+        threading.Event().wait(0.005)
+    arm.stop()
+    t.join(timeout=5.0)
+    res = out["res"]
+    assert not res.completed and res.stop_reason == "stopped by stop()"  # type: ignore[attr-defined]
+    n = robot.servo_count
+    assert 50 <= n < 501  # ended early
+    stop_t = robot.named("servoStop")[0].t
+    assert all(c.t <= stop_t for c in robot.named("servoJ"))  # nothing streamed after the stop
+
+
 def test_dropped_link_reconnects_before_the_next_trajectory(arm: URArm, robot: FakeController) -> None:
     robot.connected = False
     with pytest.raises(NotConnectedError, match="ur-fake"):

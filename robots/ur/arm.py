@@ -69,12 +69,16 @@ class URArm(Arm):
         self.receive: Any = None
         self._lock = threading.Lock()  # serialises this process's calls on the control interface
         self._watchdog: ServoWatchdog | None = None
+        self._stop_requested = threading.Event()
         self.last_stream: ServoStream | None = None
         if connect:
             self.connect()
 
     # --- connection -----------------------------------------------------------------------------
     def connect(self) -> None:
+        if self._watchdog is not None:  # connecting again: one watchdog thread only
+            self._watchdog.close()
+            self._watchdog = None
         last: Exception | None = None
         for attempt in range(self.cfg.connect_attempts):
             try:
@@ -197,11 +201,12 @@ class URArm(Arm):
         max_err = 0.0
         t_start = time.monotonic()
         stopped = False
+        self._stop_requested.clear()
         wd.start_stream()
         try:
             with self._lock:
                 for k, q in enumerate(stream.positions):
-                    if wd.tripped:
+                    if wd.tripped or self._stop_requested.is_set():
                         break
                     t_cycle = c.initPeriod()
                     ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
@@ -235,17 +240,27 @@ class URArm(Arm):
             if not stopped:
                 self._quiet_servo_stop()
         final = self.joint_positions()
+        interrupted = self._stop_requested.is_set()
         return ExecutionResult(
-            completed=True,
+            completed=not interrupted,
+            stop_reason="stopped by stop()" if interrupted else None,
             max_tracking_error=max_err,
             final_positions=final,
             duration=time.monotonic() - t_start,
         )
 
     def stop(self) -> None:
+        """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop
+        (and returns ``completed=False``); an idle arm gets stopJ."""
         self._require()
-        with self._lock:
-            self._call(self.control.stopJ, self.cfg.stop_deceleration, False)
+        self._stop_requested.set()
+        if self._lock.acquire(timeout=0.05):
+            try:
+                self._call(self.control.stopJ, self.cfg.stop_deceleration, False)
+            finally:
+                self._lock.release()
+        else:  # a trajectory is streaming in another thread: stop it now, the loop ends itself
+            self._quiet_servo_stop()
 
     def close(self) -> None:
         self.disconnect()
