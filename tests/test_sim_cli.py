@@ -81,3 +81,10 @@ def test_unknown_backend_is_a_clear_error() -> None:
 
     with pytest.raises(BackendNotFoundError, match="unknown backend 'nope'.*pybullet"):
         make_cell(CellConfig(backend="nope"))
+
+
+def test_gui_without_display(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    rc = _cell(monkeypatch, "scene", "--gui")
+    assert rc == 2 and "needs a display" in capsys.readouterr().err

@@ -9,6 +9,7 @@ region on it, and a drop-off bin sits on the table within reach.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -48,6 +49,9 @@ class SimWorld:
     def __init__(self, config: CellConfig, *, gui: bool | None = None) -> None:
         self.config = config
         self.gui = config.sim.gui if gui is None else gui
+        if self.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            # PyBullet's GUI aborts the process without a display; refuse cleanly instead
+            raise HardwareError("sim.gui = true (--gui) needs a display, and $DISPLAY is not set")
         self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         if self.client < 0:
             raise HardwareError("could not connect to PyBullet" + (" (GUI needs a display)" if self.gui else ""))
