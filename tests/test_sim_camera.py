@@ -89,6 +89,11 @@ def test_depth_noise_seeded_and_growing(world: SimWorld) -> None:
     assert np.std((a - clean)[far]) > np.std((a - clean)[near])
 
 
+def test_sky_is_no_return(world: SimWorld) -> None:
+    up = SimCamera(world, CameraConfig(name="sky", eye=(0.5, 0.0, 0.5), target=(0.5, 0.0, 2.0))).capture()
+    assert np.all(up.depth == 0.0)
+
+
 def test_extra_cameras_and_pose(world: SimWorld) -> None:
     top = CameraConfig(name="top", eye=(0.5, 0.0, 0.9), target=(0.5, 0.0, 0.0))
     frame = SimCamera(world, top).capture()

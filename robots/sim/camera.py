@@ -17,6 +17,9 @@ from robots.hal import CameraSpecs, DepthCamera
 from robots.sim.world import SimWorld
 
 
+BACKGROUND_FRACTION = 0.999  # depth at or beyond this fraction of `far` counts as no return
+
+
 def intrinsics_from_config(cfg: CameraConfig) -> CameraIntrinsics:
     fy = (cfg.height / 2.0) / math.tan(math.radians(cfg.fov_y_deg) / 2.0)
     # OpenGL pixel centres sit at half-integers of the NDC grid: cx = W/2 - 0.5 in index coordinates
@@ -102,7 +105,8 @@ class SimCamera(DepthCamera):
         zb = np.asarray(zbuf, dtype=np.float64).reshape(cfg.height, cfg.width)
         n, f = cfg.near, cfg.far
         depth = f * n / (f - (f - n) * zb)
-        depth[zb >= 1.0 - 1e-7] = 0.0  # background: no return
+        # background (no return): TinyRenderer clears to 0.9999999 (float32), not 1.0
+        depth[(zb >= 1.0 - 1e-6) | (depth >= BACKGROUND_FRACTION * f)] = 0.0
         if cfg.depth_noise:
             depth = self._noisy(depth)
         mask = np.asarray(seg, dtype=np.int32).reshape(cfg.height, cfg.width) if segmentation else None
