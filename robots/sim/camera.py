@@ -16,7 +16,6 @@ from robots.errors import HardwareError
 from robots.hal import CameraSpecs, DepthCamera
 from robots.sim.world import SimWorld
 
-
 BACKGROUND_FRACTION = 0.999  # depth at or beyond this fraction of `far` counts as no return
 
 
