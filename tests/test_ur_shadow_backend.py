@@ -58,8 +58,10 @@ def test_shadow_checks_logs_and_runs_in_the_simulator(tmp_path: Path) -> None:
     assert stream["command"] == "servoJ stream" and stream["targets"] == 501 and stream["rate_hz"] == 500.0
     assert stream["peak_speed_frac"] <= 1.0
     assert recs[1]["command"] == "servoStop"
-    # the refused trajectory sent nothing; the close is the registers the Robotiq driver would set
-    # (0.1 m/s -> SPE 157, 60 N -> FOR 47)
-    assert recs[2] == {"device": "robotiq", "command": "SET POS 255 SPE 157 FOR 47 GTO 1"}
+    # the refused trajectory sent nothing; the close is the registers the Robotiq driver would set:
+    # speed 20-150 mm/s and force 20-235 N over 0-255 (e.g. 0.1 m/s -> SPE 157, 60 N -> FOR 47)
+    spe = round(255 * (cfg.gripper.close_speed - 0.02) / 0.13)
+    force = round(255 * (cfg.gripper.close_force - 20.0) / 215.0)
+    assert recs[2] == {"device": "robotiq", "command": f"SET POS 255 SPE {spe} FOR {force} GTO 1"}
     assert len(recs) == 3
     assert [json.loads(line) for line in log_file.read_text().splitlines()] == recs
