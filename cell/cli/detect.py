@@ -1,0 +1,96 @@
+"""`cell detect`: build a simulated scene, capture, perceive, sample (and score) candidates."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cell.cli.errors import UserError
+from cell.cli.options import ConfigOpt, SetOpt, build_config
+
+SCORERS = ("none", "pointnetgpd", "gpd", "antipodal", "random")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("detect")
+    def detect_cmd(
+        protocol: Annotated[str, typer.Option(help="scene protocol: pile, packed or single")] = "pile",
+        objects: Annotated[int, typer.Option(help="objects in the scene")] = 5,
+        seed: Annotated[int, typer.Option(help="scene and sampler seed")] = 0,
+        scorer: Annotated[str, typer.Option(help="none, pointnetgpd, gpd, antipodal or random")] = "none",
+        json_path: Annotated[Path | None, typer.Option("--json", help="write the candidates here")] = None,
+        rerun: Annotated[Path | None, typer.Option("--rerun", help="write cloud + candidates to this .rrd")] = None,
+        points: Annotated[bool, typer.Option(help="include each candidate's crop points in the JSON")] = True,
+        config: ConfigOpt = None,
+        set_: SetOpt = None,
+    ) -> None:
+        """Grasp candidates for a simulated scene (GPG with the paper's support-surface changes)."""
+        import numpy as np
+
+        if scorer not in SCORERS:
+            raise UserError(f"unknown scorer {scorer!r}; choose from {', '.join(SCORERS)}")
+        if protocol not in ("pile", "packed", "single"):
+            raise UserError(f"unknown protocol {protocol!r}; choose from pile, packed, single")
+        cfg = build_config(config, set_, **{"scene.protocol": protocol, "scene.objects": objects, "scene.seed": seed})
+        from cell.config import write_atomic
+        from cell.perception.detect import detect, grasp_record, perception_config_for
+        from robots.sim.backend import make_backend
+        from robots.sim.scenes import build_scene, scene_rng
+
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        cell = make_backend(cfg)
+        try:
+            world = cell.world
+            build_scene(world, cfg.scene, scene_rng(cfg.scene.seed))
+            timings["scene"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            frames = [cell.camera.capture()] + [c.capture() for c in cell.extra_cameras.values()]
+            timings["capture"] = time.perf_counter() - t1
+            pcfg = perception_config_for(cfg, world.table_height)
+            det = detect(frames, pcfg, cfg, np.random.default_rng(cfg.sampling.seed + cfg.scene.seed))
+            timings.update(det.timings)
+            if det.ok and scorer != "none" and det.grasps:
+                from cell.scoring import make_scorer
+
+                t2 = time.perf_counter()
+                scores = make_scorer(scorer, cfg.scoring)(det.grasps, det.perception.cloud)
+                for g, s in zip(det.grasps, scores, strict=True):
+                    g.score = float(s)
+                timings["scoring"] = time.perf_counter() - t2
+            objects_seen = [o.name for o in world.objects]
+        finally:
+            cell.close()
+        out = {
+            "ok": det.ok,
+            "reason": det.perception.reason,
+            "protocol": protocol,
+            "objects": objects_seen,
+            "seed": cfg.scene.seed,
+            "scorer": scorer,
+            "plane": None if det.perception.plane is None else
+            {"normal": det.perception.plane.normal.tolist(), "d": det.perception.plane.d},
+            "cloud_points": len(det.perception.cloud),
+            "stats": det.stats,
+            "timings_s": {k: round(v, 5) for k, v in timings.items()},
+            "grasps": [grasp_record(g, include_points=points) for g in det.grasps],
+        }
+        if json_path is not None:
+            write_atomic(json_path, json.dumps(out))
+        if rerun is not None:
+            from cell.perception.rerun_log import write_detection
+
+            write_detection(rerun, det, f"cell-detect-{protocol}-{cfg.scene.seed}")
+        status = "ok" if det.ok else f"not ok: {det.perception.reason}"
+        ms = {k: timings.get(k, 0.0) * 1e3 for k in ("perception", "sampling", "collision", "crop")}
+        typer.echo(
+            f"{status}; {len(det.grasps)} candidates from {len(det.perception.cloud)} points ("
+            + ", ".join(f"{k} {v:.0f} ms" for k, v in ms.items())
+            + ")"
+        )
+        if not det.ok:
+            raise typer.Exit(1)
