@@ -67,7 +67,9 @@ class SceneConfig(Section):
     seed: int = 0
     work_area_center: tuple[float, float] = (0.5, 0.0)
     work_area_size: float = Field(0.30, gt=0.05, le=1.0)
-    object_friction: float = Field(1.0, gt=0.0)
+    object_friction: float | None = Field(
+        None, gt=0.0, description="lateral friction of every object; None: each URDF's <contact>, else 1.0"
+    )
     object_mass: float | None = Field(None, gt=0.0, description="kg; None keeps each URDF's mass")
     object_scale: float = Field(1.0, gt=0.0)
 

@@ -93,10 +93,7 @@ def build_scene(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator) -> 
     """Add and settle the scene's objects; returns them (also in ``world.objects``)."""
     if world.objects:
         raise UserError(f"the world already holds {len(world.objects)} objects; clear_objects() first")
-    if cfg.protocol == "single":
-        specs = choose_specs(cfg, rng, n=1)
-    else:
-        specs = choose_specs(cfg, rng)
+    specs = choose_specs(cfg, rng, n=1) if cfg.protocol == "single" else choose_specs(cfg, rng)
     builder = {"pile": _pile, "packed": _packed, "single": _single}[cfg.protocol]
     objs = _load_staged(world, specs)
     try:
@@ -196,10 +193,17 @@ def describe_scene(world: SimWorld) -> dict[str, object]:
                 "library": o.spec.library,
                 "urdf": str(o.spec.urdf),
                 "body_id": o.body_id,
+                "pose": world.object_pose(o.body_id).tolist(),
                 "position": pos.tolist(),
                 "quaternion_xyzw": quat.tolist(),
                 "aabb_min": lo.tolist(),
                 "aabb_max": hi.tolist(),
             }
         )
-    return {"table_height": world.table_height, "objects": out}
+    cfg = world.config.scene
+    return {
+        "table_height": world.table_height,
+        "work_area": {"center": list(cfg.work_area_center), "size": cfg.work_area_size},
+        "bin_pose": world.bin_pose.tolist(),
+        "objects": out,
+    }
