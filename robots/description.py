@@ -188,18 +188,22 @@ def _compose(ur5_text: str, gripper_text: str, share: Path, gripper_dir: Path) -
     )
 
 
+def compose_urdf(ur5_path: Path, gripper_path: Path, out_dir: Path) -> Path:
+    """Write the composed URDF into ``out_dir`` under a content-hash name (once) and return it."""
+    from cell.config import write_atomic
+
+    ur5_text, grip_text = ur5_path.read_text(), gripper_path.read_text()
+    h = hashlib.sha256()
+    for part in (GENERATOR_VERSION, str(TCP_OFFSET_FROM_TOOL0), str(ur5_path), ur5_text, str(gripper_path), grip_text):
+        h.update(part.encode())
+    out = out_dir / f"ur5_2f85-{h.hexdigest()[:16]}.urdf"
+    if not out.is_file():
+        text = _compose(ur5_text, grip_text, Path(ur5_package_dirs()[0]), gripper_path.parent)
+        write_atomic(out, text)
+    return out
+
+
 @cache
 def ur5_2f85_urdf() -> Path:
     """The composed UR5 + 2F-85 URDF, generated into the cache folder on first use."""
-    from cell.config import write_atomic
-
-    ur5_path, grip_path = ur5_urdf(), robotiq_2f85_urdf()
-    ur5_text, grip_text = ur5_path.read_text(), grip_path.read_text()
-    h = hashlib.sha256()
-    for part in (GENERATOR_VERSION, str(TCP_OFFSET_FROM_TOOL0), str(ur5_path), ur5_text, str(grip_path), grip_text):
-        h.update(part.encode())
-    out = cache_dir() / f"ur5_2f85-{h.hexdigest()[:16]}.urdf"
-    if not out.is_file():
-        text = _compose(ur5_text, grip_text, Path(ur5_package_dirs()[0]), grip_path.parent)
-        write_atomic(out, text)
-    return out
+    return compose_urdf(ur5_urdf(), robotiq_2f85_urdf(), cache_dir())

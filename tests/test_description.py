@@ -106,3 +106,15 @@ def test_pinocchio_and_pybullet_agree_on_tcp(urdf) -> None:
         np.testing.assert_allclose(T_pin[:3, :3], R, atol=1e-6)
     finally:
         p.disconnect(c)
+
+
+def test_regenerated_when_a_source_changes(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    src = tmp_path / "ur5_robot.urdf"
+    src.write_text(D.ur5_urdf().read_text())
+    first = D.compose_urdf(src, D.robotiq_2f85_urdf(), tmp_path / "cache")
+    stamp = first.stat().st_mtime_ns
+    assert D.compose_urdf(src, D.robotiq_2f85_urdf(), tmp_path / "cache") == first
+    assert first.stat().st_mtime_ns == stamp  # not rewritten
+    src.write_text(src.read_text().replace('velocity="3.15"', 'velocity="3.0"', 1))
+    second = D.compose_urdf(src, D.robotiq_2f85_urdf(), tmp_path / "cache")
+    assert second != first and 'velocity="3.0"' in second.read_text()
