@@ -10,6 +10,7 @@ def run(ctx: Context) -> Outcome:
     frame = ctx.hw.camera.capture()
     ctx.frame = frame
     ctx.log.frame(ctx, frame)
+    ctx.log.joint_state(ctx, ctx.hw.arm.joint_positions(), ctx.hw.gripper.width())
     result = ctx.stages.perceive(frame)
     ctx.perception = result
     cloud = getattr(result, "cloud", None)

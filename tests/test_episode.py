@@ -70,3 +70,42 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
     res = runner.invoke(app, ["replay", str(out), "--attempt", str(rows[0]["attempt_index"]), "--resim"])
     assert res.exit_code == 0, res.output
     assert "outcome reproduces:" in res.output and "recorded:" in res.output
+
+
+def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
+    import numpy as np
+    import pybullet as p
+
+    from cell.config import CellConfig
+    from cell.supervisor.sim_scene import SimGroundTruth
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import list_objects
+
+    cfg = CellConfig()
+    cell = make_backend(cfg)
+    try:
+        world = cell.world
+        spec = list_objects("primitives")[0]
+        obj = world.add_object(spec, (0.5, 0.0, 0.05))
+        world.step(240)
+        gt = SimGroundTruth(cell, cfg)
+        gt.mark()
+        assert gt.label_held(None) == (False, None)  # still on the table
+        assert gt.objects_in_area() == 1
+        # put it where the TCP is, 20 cm up: lifted and in the hand
+        tcp = np.asarray(cell.arm.tcp_pose())[:3, 3]
+        p.resetBasePositionAndOrientation(obj.body_id, tcp.tolist(), (0, 0, 0, 1), physicsClientId=world.client)
+        held, name = gt.label_held(None)
+        assert held and name == obj.name
+        # lifted but far from the hand: not a grasp
+        p.resetBasePositionAndOrientation(obj.body_id, (0.5, 0.2, 0.3), (0, 0, 0, 1), physicsClientId=world.client)
+        assert gt.label_held(None)[0] is False
+        # dropped in the bin: removed between attempts
+        from robots.sim import world as W
+
+        p.resetBasePositionAndOrientation(
+            obj.body_id, (W.BIN_CENTER[0], W.BIN_CENTER[1], 0.05), (0, 0, 0, 1), physicsClientId=world.client
+        )
+        assert gt.after_attempt() == [obj.name] and world.objects == []
+    finally:
+        cell.close()

@@ -259,6 +259,11 @@ class RerunLog(EpisodeLog):
 
     def round_end(self, ctx: Any, round_row: dict[str, Any]) -> None:
         self._time(ctx)
+        att, placed = round_row.get("attempts") or 0, round_row.get("objects_placed") or 0
+        if att:
+            self.rec.log("metrics/round_gsr", self.rr.Scalars(float(round_row.get("successes") or 0) / att))
+        if placed:
+            self.rec.log("metrics/round_dr", self.rr.Scalars(float(round_row.get("objects_removed") or 0) / placed))
         self.rec.log(
             ROUND_ENTITY, self.rr.TextDocument(json.dumps(jsonable(round_row), sort_keys=True), media_type="text/plain")
         )

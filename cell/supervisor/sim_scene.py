@@ -2,8 +2,9 @@
 with them).
 
 Ground-truth success (the label): after VERIFY, an object has risen more than ``lift_threshold``
-since the attempt began and is out of the work area's volume above the table (held in the hand),
-and it sits near the TCP. Between attempts, objects in the bin or off the table are removed.
+since the attempt began, is clear of the table by ``table_clearance`` (out of the work area where the
+pile lies) and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
+objects in the bin or off the table are removed.
 """
 
 from __future__ import annotations
@@ -25,14 +26,16 @@ class SimGroundTruth:
         config: CellConfig,
         *,
         lift_threshold: float = 0.05,
+        table_clearance: float = 0.02,
+        near_tcp: float = 0.03,
         area_height: float = 0.10,
-        near_tcp: float = 0.15,
     ) -> None:
         self.cell = cell
         self.world = cell.world
         self.config = config
         self.lift_threshold = lift_threshold
         self.area_height = area_height
+        self.table_clearance = table_clearance
         self.near_tcp = near_tcp
         self._start_z: dict[str, float] = {}
 
@@ -75,19 +78,17 @@ class SimGroundTruth:
         h = self.config.scene.work_area_size / 2.0
         return abs(p[0] - cx) <= h and abs(p[1] - cy) <= h
 
-    def label_held(self, ctx: Context) -> tuple[bool, str | None]:
+    def label_held(self, ctx: Context | None) -> tuple[bool, str | None]:
         tcp = np.asarray(self.cell.arm.tcp_pose(), dtype=float)[:3, 3]
         table = float(self.world.table_height)
         best: tuple[float, str] | None = None
         for o in self.world.objects:
             lo, hi = self.world.aabb(o.body_id)
             risen = lo[2] - self._start_z.get(o.name, lo[2])
-            centre = (lo + hi) / 2.0
-            out_of_area = lo[2] > table + self.area_height or not self._in_area_xy(centre)
-            d = float(np.linalg.norm(centre - tcp))
-            held = risen > self.lift_threshold and out_of_area and lo[2] > table and d < self.near_tcp
-            if held and (best is None or d < best[0]):
-                best = (d, o.name)
+            gap = float(np.linalg.norm(np.clip(tcp, lo, hi) - tcp))  # 0 when the TCP is inside its box
+            held = risen > self.lift_threshold and lo[2] > table + self.table_clearance and gap < self.near_tcp
+            if held and (best is None or gap < best[0]):
+                best = (gap, o.name)
         return (best is not None), (None if best is None else best[1])
 
     def target_object(self, ctx: Context) -> str | None:
