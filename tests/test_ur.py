@@ -255,3 +255,11 @@ def test_missing_ur_rtde_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> No
 
     with pytest.raises(MissingDriverError, match=r"pip install 'cell\[ur\]'"):
         URArm(URConfig(host="10.0.0.1"))
+
+
+def test_real_ur_rtde_unreachable_controller_is_a_clear_error() -> None:
+    """With ur-rtde installed: nothing listens on loopback's RTDE port, the real library fails to
+    connect and the driver says where."""
+    pytest.importorskip("rtde_control")
+    with pytest.raises(NotConnectedError, match=r"UR controller at 127.0.0.1.*after 1 attempts"):
+        URArm(URConfig(host="127.0.0.1", connect_attempts=1))

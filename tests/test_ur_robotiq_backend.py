@@ -154,3 +154,14 @@ def test_missing_pyrealsense2_is_a_clear_error() -> None:
             import_realsense()
     else:
         pytest.skip("pyrealsense2 is installed here")
+
+
+@pytest.mark.slow  # librealsense scans USB (about 15 s here)
+def test_real_pyrealsense2_without_a_device_is_a_clear_error() -> None:
+    rs = pytest.importorskip("pyrealsense2")
+    if len(rs.context().query_devices()) > 0:
+        pytest.skip("a RealSense is connected")
+    from robots.realsense import RealSenseCamera
+
+    with pytest.raises(NotConnectedError, match="cannot start the RealSense"):
+        RealSenseCamera(RealSenseConfig(position=(1.0, 0.0, 1.0), quat_xyzw=(1.0, 0.0, 0.0, 0.0)), WallClock())
