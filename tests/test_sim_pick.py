@@ -66,6 +66,17 @@ def test_pick_cube(cell: SimCell, kin: Kinematics) -> None:
     cube = find_object(list_objects("primitives"), "cube_50")
     _pick(cell, kin, cube, (0.5, -0.05), np.zeros(3), tcp_z=0.035, yaw=0.0)
     assert cell.gripper.width() == pytest.approx(0.05, abs=3e-3)
+    # a snapshot taken while holding restores a hold: the devices' commands come back with it
+    w = cell.world
+    body = w.objects[0].body_id
+    held = w.object_pose(body)
+    sid = w.snapshot()
+    cell.gripper.open()
+    cell.clock.sleep(0.5)
+    assert w.object_pose(body)[2, 3] < held[2, 3] - 0.05  # dropped
+    w.restore(sid)
+    cell.clock.sleep(1.0)
+    np.testing.assert_allclose(w.object_pose(body)[:3, 3], held[:3, 3], atol=2e-3)
 
 
 def test_pick_cylinder(cell: SimCell, kin: Kinematics) -> None:

@@ -58,11 +58,15 @@ class SimArm(Arm):
         self._allowed: set[int] = set()
         self._state = SafetyState.NORMAL
         self._hold = world.arm_state()[0]
-        world.add_restore_hook(self._rearm)
+        world.add_state_hook(self._save, self._load)
 
     # ------------------------------------------------------------------ state
-    def _rearm(self) -> None:
-        self._hold = self.world.arm_state()[0]
+    def _save(self) -> object:
+        return (self._hold.copy(), self._state)
+
+    def _load(self, value: object) -> None:
+        hold, state = value  # type: ignore[misc]
+        self._hold, self._state = np.array(hold), state
         self.world.hold_arm(self._hold)
 
     def joint_positions(self) -> FloatArray:

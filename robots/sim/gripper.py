@@ -48,10 +48,12 @@ class SimGripper(Gripper):
         )
         self._m_per_rad = float((self._widths[0] - self._widths[-1]) / (hi - lo))
         self._torque = cfg.close_force * self.torque_per_newton
-        world.add_restore_hook(self._rearm)
+        self._command = (angle0, self._torque, 2.0)  # target rad, torque N m, max velocity rad/s
+        world.add_state_hook(lambda: self._command, self._load)
 
-    def _rearm(self) -> None:
-        self.world.drive_gripper(self.world.gripper_angle(), self._torque, 2.0)
+    def _load(self, value: object) -> None:
+        self._command = value  # type: ignore[assignment]
+        self.world.drive_gripper(*self._command)
 
     def angle_for_width(self, width: float) -> float:
         w = float(np.clip(width, self._widths[-1], self._widths[0]))
@@ -64,7 +66,8 @@ class SimGripper(Gripper):
         """Drive towards ``target`` (rad) until there or stalled; returns the final angle."""
         w = self.world
         self._torque = torque
-        w.drive_gripper(target, torque, speed / self._m_per_rad)
+        self._command = (target, torque, speed / self._m_per_rad)
+        w.drive_gripper(*self._command)
         window = max(2, round(STALL_WINDOW_S / w.time_step))
         travel = abs(target - w.gripper_angle()) * self._m_per_rad
         timeout = travel / speed * 3.0 + 1.0

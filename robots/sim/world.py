@@ -58,8 +58,8 @@ class SimWorld:
         self.time_step = float(config.sim.time_step)
         self._steps = 0
         self._generation = 0  # bumped when bodies are added/removed (snapshots keep it)
-        self._snapshots: dict[int, int] = {}
-        self._restore_hooks: list[Callable[[], None]] = []
+        self._snapshots: dict[int, tuple[int, list[object]]] = {}
+        self._state_hooks: list[tuple[Callable[[], object], Callable[[object], None]]] = []
         self._egl_plugin: int | None = None
         self.objects: list[SimObject] = []
         c = self.client
@@ -348,23 +348,25 @@ class SimWorld:
 
     # ------------------------------------------------------------------ snapshot / restore
     def snapshot(self) -> int:
+        """Save the physics state and the devices' commands (motor targets are not in PyBullet's state)."""
         sid = p.saveState(physicsClientId=self.client)
-        self._snapshots[sid] = self._generation
+        self._snapshots[sid] = (self._generation, [save() for save, _ in self._state_hooks])
         return sid
 
     def restore(self, state_id: int) -> None:
-        gen = self._snapshots.get(state_id)
-        if gen is None:
+        entry = self._snapshots.get(state_id)
+        if entry is None:
             raise SimStateError(f"unknown snapshot id {state_id}")
+        gen, saved = entry
         if gen != self._generation:
             raise SimStateError(f"snapshot {state_id} was taken with other bodies in the world (objects changed since)")
         p.restoreState(stateId=state_id, physicsClientId=self.client)
-        for hook in self._restore_hooks:
-            hook()
+        for (_, load), value in zip(self._state_hooks, saved, strict=False):
+            load(value)
 
-    def add_restore_hook(self, hook: Callable[[], None]) -> None:
-        """Called after every restore (devices re-arm their motor targets to the restored state)."""
-        self._restore_hooks.append(hook)
+    def add_state_hook(self, save: Callable[[], object], load: Callable[[object], None]) -> None:
+        """A device's command state: ``save()`` at every snapshot, ``load(value)`` after its restore."""
+        self._state_hooks.append((save, load))
 
     # ------------------------------------------------------------------ rendering
     def _load_egl(self) -> bool:
