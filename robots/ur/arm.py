@@ -103,8 +103,11 @@ class URArm(Arm):
         """Re-open dropped RTDE connections (never in the middle of a trajectory)."""
         self._require()
         for attempt in range(self.cfg.connect_attempts):
-            ok_r = self.receive.isConnected() or self.receive.reconnect()
-            ok_c = self.control.isConnected() or self.control.reconnect()
+            try:
+                ok_r = self.receive.isConnected() or self.receive.reconnect()
+                ok_c = self.control.isConnected() or self.control.reconnect()
+            except RuntimeError:  # ur-rtde raises when the controller is still unreachable
+                ok_r = ok_c = False
             if ok_r and ok_c:
                 self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
                 return
@@ -159,7 +162,7 @@ class URArm(Arm):
         state = self.safety_state()
         if state is SafetyState.NORMAL:
             return
-        mode = safety_mode_name(int(self.receive.getSafetyMode()))
+        mode = safety_mode_name(int(self._call(self.receive.getSafetyMode)))
         kind = "emergency" if state is SafetyState.EMERGENCY_STOP else "protective"
         raise SafetyStopError(f"UR arm at {self.cfg.host}: {mode} {when}", kind=kind)
 
