@@ -15,7 +15,8 @@ from cell.planning.kinematics import Kinematics
 from robots import description as D
 from robots.sim.backend import SimCell, make_backend
 from robots.sim.objects import ObjectSpec, find_object, list_objects
-from robots.sim.scripted import top_down_pick, top_down_pose
+from robots.sim.scripted import joint_move, top_down_pick, top_down_pose
+from robots.sim.world import BIN_SIZE, BIN_WALL
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +78,15 @@ def test_pick_cube(cell: SimCell, kin: Kinematics) -> None:
     w.restore(sid)
     cell.clock.sleep(1.0)
     np.testing.assert_allclose(w.object_pose(body)[:3, 3], held[:3, 3], atol=2e-3)
+    # carry it over the bin and let go: it lands inside the bin's walls
+    arm = cell.arm
+    q_bin = kin.ik(top_down_pose(w.bin_pose[:3, 3] + [0, 0, 0.25]), arm.joint_positions())[0]
+    arm.execute(joint_move(arm.joint_positions(), q_bin, arm.specs))
+    cell.gripper.open()
+    cell.clock.sleep(1.0)
+    pos = w.object_pose(body)[:3, 3]
+    inner = BIN_SIZE[0] / 2 - BIN_WALL
+    assert np.all(np.abs(pos[:2] - w.bin_pose[:2, 3]) < inner) and pos[2] < BIN_SIZE[2]
 
 
 def test_pick_cylinder(cell: SimCell, kin: Kinematics) -> None:
