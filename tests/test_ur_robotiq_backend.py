@@ -165,3 +165,10 @@ def test_real_pyrealsense2_without_a_device_is_a_clear_error() -> None:
 
     with pytest.raises(NotConnectedError, match="cannot start the RealSense"):
         RealSenseCamera(RealSenseConfig(position=(1.0, 0.0, 1.0), quat_xyzw=(1.0, 0.0, 0.0, 0.0)), WallClock())
+
+
+def test_example_hardware_config_loads() -> None:
+    path = Path(__file__).resolve().parents[1] / "examples" / "ur_robotiq.toml"
+    cfg = load_config(path)
+    assert cfg.backend == "ur_robotiq" and cfg.hardware.ur.model == "ur5e"
+    assert cfg.hardware.robotiq.port == 63352 and cfg.robot.velocity_scale == 0.25
