@@ -127,3 +127,11 @@ def test_egl_renderer_when_available(world: SimWorld) -> None:
 def test_egl_requested_on_a_tiny_world_is_an_error(world: SimWorld) -> None:
     with pytest.raises(HardwareError, match="sim.renderer"):
         SimCamera(world, world.config.camera, renderer="egl")
+
+
+def test_kinect_preset() -> None:
+    cfg = CameraConfig(model="kinect_v2")
+    assert (cfg.width, cfg.height, cfg.near) == (512, 424, 0.5)
+    K = intrinsics_from_config(cfg)
+    assert K.fy == pytest.approx(212 / np.tan(np.radians(30)))  # Kinect v2 depth: 60 deg vertical
+    assert CameraConfig(model="kinect_v2", width=256).width == 256  # explicit fields win

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from cell.config.base import Section
 
@@ -34,6 +34,14 @@ class GripperConfig(Section):
     pad_friction: float = Field(1.5, gt=0.0)
 
 
+# Depth-sensor presets: Kinect v2 depth 512 x 424, 70.6 x 60 deg, 0.5-4.5 m; the RealSense D435
+# defaults below are its 640 x 480 stream with a 42.5 deg vertical field of view.
+CAMERA_PRESETS: dict[str, dict[str, Any]] = {
+    "kinect_v2": {"width": 512, "height": 424, "fov_y_deg": 60.0, "near": 0.5, "far": 4.5},
+    "realsense_d435": {},
+}
+
+
 class CameraConfig(Section):
     name: str = "main"
     model: Literal["kinect_v2", "realsense_d435"] = "realsense_d435"
@@ -48,6 +56,14 @@ class CameraConfig(Section):
     depth_noise_std: float = Field(0.001, ge=0.0, description="m, per-pixel Gaussian at 1 m, grows with z^2")
     depth_quantisation: float = Field(0.001, ge=0.0, description="m, depth step; 0 disables")
     noise_seed: int = Field(0, description="seed of the depth-noise stream (each capture draws the next)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _model_preset(cls, data: Any) -> Any:
+        """``model`` presets the sensor's size, field of view and range; explicit fields win."""
+        if isinstance(data, dict) and data.get("model") in CAMERA_PRESETS:
+            return {**CAMERA_PRESETS[data["model"]], **data}
+        return data
 
     @field_validator("far")
     @classmethod
