@@ -187,6 +187,14 @@ def test_workspace_box_is_checked_on_every_target(robot: FakeController) -> None
         arm.disconnect()
 
 
+def test_trajectory_for_other_joints_is_refused(arm: URArm, robot: FakeController) -> None:
+    traj = line_trajectory(HOME, HOME + 0.1, 0.5)
+    traj.joint_names = ("a", "b", "c", "d", "e", "f")
+    with pytest.raises(InvalidTrajectoryError, match="do not match"):
+        arm.execute(traj)
+    assert robot.servo_count == 0
+
+
 def test_trajectory_not_starting_at_the_arm_is_refused(arm: URArm, robot: FakeController) -> None:
     with pytest.raises(InvalidTrajectoryError, match="starts .* away from the current position"):
         arm.execute(line_trajectory(HOME + 0.1, HOME, 0.5))

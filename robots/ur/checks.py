@@ -8,6 +8,7 @@ import numpy as np
 from cell.config.hardware import URConfig
 from cell.config.sim import RobotConfig
 from cell.types import FloatArray, JointTrajectory
+from robots.errors import InvalidTrajectoryError
 from robots.hal import ArmSpecs
 from robots.trajectory_check import check_trajectory
 from robots.ur.streaming import ServoStream, check_stream, resample
@@ -39,6 +40,9 @@ def prepare_stream(trajectory: JointTrajectory, current: FloatArray, cfg: URConf
     """Check the trajectory (specs, start vs ``current``), resample it at the control rate and check
     the servo targets (limits, velocity between targets, TCP and flange in the workspace box).
     Raises InvalidTrajectoryError; returns the targets ``execute`` would send."""
+    names = tuple(trajectory.joint_names)
+    if names and names != specs.joint_names:
+        raise InvalidTrajectoryError(f"trajectory joints {names} do not match the arm's {specs.joint_names}")
     check_trajectory(trajectory, specs, current=current, start_tolerance=cfg.start_tolerance)
     stream = resample(trajectory, cfg.control_rate_hz)
     check_stream(
