@@ -271,3 +271,18 @@ def test_real_ur_rtde_unreachable_controller_is_a_clear_error() -> None:
     pytest.importorskip("rtde_control")
     with pytest.raises(NotConnectedError, match=r"UR controller at 127.0.0.1.*after 1 attempts"):
         URArm(URConfig(host="127.0.0.1", connect_attempts=1))
+
+
+def test_fake_speaks_the_real_ur_rtde_api() -> None:
+    """With ur-rtde installed: every method of the fakes exists on the real interface classes."""
+    rtde_control = pytest.importorskip("rtde_control")
+    rtde_receive = pytest.importorskip("rtde_receive")
+    from fakes.rtde import FakeRTDEControl, FakeRTDEReceive
+
+    for fake, real in (
+        (FakeRTDEControl, rtde_control.RTDEControlInterface),
+        (FakeRTDEReceive, rtde_receive.RTDEReceiveInterface),
+    ):
+        public = [n for n in vars(fake) if not n.startswith("_") and callable(getattr(fake, n))]
+        missing = [n for n in public if not hasattr(real, n)]
+        assert not missing, f"{fake.__name__} has methods the real {real.__name__} lacks: {missing}"
