@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from cell.config.perception import SamplingConfig
 from cell.grasping.collision import HandCollisionChecker, closing_mask
+from cell.grasping.crop import crop_closing_area
 from cell.grasping.frames import is_rotation, rotation_from_axes
 from cell.grasping.gpg import sample_grasps
 from cell.grasping.hand import ROBOTIQ_2F85 as HAND
@@ -230,6 +231,11 @@ def test_candidate_crops_are_cloud_points_in_the_grasp_frame(cylinder) -> None:
         assert dist.max() < 1e-6  # float32 rounding only
         assert g.points_in_hand[:, 0].min() >= 0.0
         assert g.points_in_hand[:, 0].max() <= HAND.finger_length + 1e-6
+        # it is THE crop: the rows are exactly crop_closing_area's points (all of them when fewer than N)
+        full = crop_closing_area(P, g.T_world_grasp, HAND).astype(np.float32)
+        rows = {tuple(r) for r in g.points_in_hand}
+        assert rows <= {tuple(r) for r in full}
+        assert len(rows) == min(len(full), len(g.points_in_hand))
 
 
 def test_sampling_is_deterministic(box) -> None:

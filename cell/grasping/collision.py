@@ -9,6 +9,7 @@ The plane collides when any box corner lies less than ``plane_margin`` above it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -109,19 +110,19 @@ class HandCollisionChecker:
     def collides(self, T: FloatArray, width: float | None = None) -> bool:
         return self.plane_clearance(T, width) < self.plane_margin or self.collides_with_cloud(T, width)
 
-    def _gather(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
-                unique: bool = False) -> tuple[np.ndarray, FloatArray]:
-        """(pose index, grasp-frame coordinates) of the cloud points that may lie in ``boxes``.
+    def _gather_indices(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
+                        unique: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(pose index, cloud index) pairs of the points that may lie in ``boxes``, pose-major.
 
         Each box is cut into ``splits`` cells and each cell's bounding ball queried (one batched
-        tree query): much fewer points come back than from one ball around the whole hand."""
+        tree query): much fewer points come back than from one ball around the whole hand.
+        ``unique`` drops the repeats where cells' balls overlap and sorts by cloud index."""
         M = len(Ts)
         if self._tree is None or M == 0:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         centres, radius = [], 0.0
         for b, n in zip(boxes, splits, strict=True):
-            n_a = np.asarray(n)
-            e = (b.hi - b.lo) / n_a
+            e = (b.hi - b.lo) / np.asarray(n)
             grid = np.array(np.meshgrid(*[np.arange(k) for k in n], indexing="ij")).reshape(3, -1).T
             centres.append(b.lo + (grid + 0.5) * e)
             radius = max(radius, 0.5 * float(np.linalg.norm(e)))
@@ -129,11 +130,19 @@ class HandCollisionChecker:
         cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], C) + Ts[:, None, :3, 3]
         lists = self._tree.query_ball_point(cw.reshape(-1, 3), radius + 1e-9)
         lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-        idx = np.fromiter((i for lst in lists for i in lst), dtype=np.int64, count=int(lens.sum()))
+        idx = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))
         pid = np.repeat(np.repeat(np.arange(M), len(C)), lens)
-        if unique:  # cells overlap at their balls: count each point once per pose
-            key = np.unique(pid * len(self.points) + idx)
-            pid, idx = key // len(self.points), key % len(self.points)
+        if unique:
+            n = len(self.points)
+            key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
+            key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+            pid, idx = key // n, key % n
+        return pid, idx
+
+    def _gather(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
+                unique: bool = False) -> tuple[np.ndarray, FloatArray]:
+        """(pose index, grasp-frame coordinates) of the cloud points that may lie in ``boxes``."""
+        pid, idx = self._gather_indices(Ts, boxes, splits, unique)
         pg = np.einsum("nji,nj->ni", Ts[pid, :3, :3], self.points[idx] - Ts[pid, :3, 3])
         return pid, pg
 
@@ -155,14 +164,26 @@ class HandCollisionChecker:
         hit |= np.bincount(pid[_point_hits(pg, self.hand, w)], minlength=len(Ts)) > 0
         return hit
 
+    def _closing_box(self, w: float) -> Box:
+        h = self.hand
+        return Box("closing", np.array([0.0, -w / 2, -h.finger_width / 2]),
+                   np.array([h.finger_length, w / 2, h.finger_width / 2]))
+
+    def closing_candidates(self, Ts: FloatArray, width: float | None = None) -> list[np.ndarray]:
+        """Per pose, the sorted indices of cloud points that may lie in the closing area (a
+        superset: filter with ``cell.grasping.crop``)."""
+        Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+        w = self.hand.max_width if width is None else width
+        pid, idx = self._gather_indices(Ts, [self._closing_box(w)], [(1, 3, 1)], unique=True)
+        cuts = np.searchsorted(pid, np.arange(1, len(Ts)))
+        return np.split(idx, cuts)
+
     def closing_counts(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
         """Number of cloud points in the closing area per pose."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         h = self.hand
         w = h.max_width if width is None else width
-        area = Box("closing", np.array([0.0, -w / 2, -h.finger_width / 2]),
-                   np.array([h.finger_length, w / 2, h.finger_width / 2]))
-        pid, pg = self._gather(Ts, [area], [(1, 3, 1)], unique=True)
+        pid, pg = self._gather(Ts, [self._closing_box(w)], [(1, 3, 1)], unique=True)
         return np.bincount(pid[closing_mask(pg, h, w)], minlength=len(Ts)).astype(np.int64)
 
     def points_in_closing_area(self, T: FloatArray, width: float | None = None) -> int:

@@ -251,13 +251,13 @@ def sample_grasps(
     # --- scoring crop -----------------------------------------------------------------------
     t_crop = time.perf_counter()
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
-    crop_tree = cKDTree(crop_pts)
-    r_crop = float(np.linalg.norm([L / 2, w / 2, fw / 2])) + 1e-6
+    crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
     if kept:
-        centres = np.stack([T[:3, 3] + T[:3, 0] * (L / 2) for T, _ in kept])
-        near_lists = crop_tree.query_ball_point(centres, r_crop)
-        for (T, info), near in zip(kept, near_lists, strict=True):
+        # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
+        # cloud), gathered for all grasps in one batched query
+        lists = crop_checker.closing_candidates(np.stack([T for T, _ in kept]))
+        for (T, info), near in zip(kept, lists, strict=True):
             crop = grasp_crop(crop_pts[near], T, hand, cfg.crop_points, rng, min_points=cfg.crop_min_points)
             if crop is None:
                 continue

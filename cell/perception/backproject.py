@@ -39,8 +39,16 @@ def frame_to_world_points(frame: CameraFrame, max_depth: float = np.inf) -> tupl
             f"{k.width}x{k.height}"
         )
     pc, idx = depth_to_camera_points(frame.depth, k.fx, k.fy, k.cx, k.cy, max_depth)
-    T = np.asarray(frame.T_world_camera, dtype=float)
-    return pc @ T[:3, :3].T + T[:3, 3], idx
+    return transform_points(np.asarray(frame.T_world_camera, dtype=float), pc), idx
+
+
+def transform_points(T: FloatArray, pts: FloatArray) -> FloatArray:
+    """T applied to N x 3 points, element-wise: an (N, 3) x (3, 3) BLAS call spawns threads that
+    fight other processes on a small machine (measured 10x slower under load)."""
+    out = np.empty_like(pts)
+    for i in range(3):
+        out[:, i] = T[i, 0] * pts[:, 0] + T[i, 1] * pts[:, 1] + T[i, 2] * pts[:, 2] + T[i, 3]
+    return out
 
 
 def crop_box(points: FloatArray, lo: FloatArray, hi: FloatArray) -> np.ndarray:
