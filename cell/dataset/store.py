@@ -292,21 +292,37 @@ def load_crops(
     kinds = {"single": VIEW_SINGLE, "full": VIEW_FULL, 0: VIEW_SINGLE, 1: VIEW_FULL}
     if view_kind != "all" and view_kind not in kinds:
         raise DatasetError(f"view_kind must be single, full or all, got {view_kind!r}")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in SHARD_FIELDS}
-    for s in man["shards"]:
-        if split != "all" and s["split"] != split:
-            continue
-        data = read_shard(root / s["file"], s["sha256"] if verify else None)
-        keep = np.ones(len(data["q_fc"]), bool) if view_kind == "all" else data["view_kind"] == kinds[view_kind]
-        for k in SHARD_FIELDS:
-            parts[k].append(data[k][keep])
+    chosen = [s for s in man["shards"] if split == "all" or s["split"] == split]
+    # pass 1: rows kept per shard from the small view_kind array alone, so that the result is
+    # allocated once (no list + concatenate doubling the peak memory of a large split)
+    masks: list[np.ndarray] = []
+    for s in chosen:
+        path = root / s["file"]
+        if not path.is_file():
+            raise DatasetError(f"shard {path} is missing")
+        if verify and _file_sha256(path) != s["sha256"]:
+            raise DatasetError(f"shard {path} is corrupt: its sha256 differs from the manifest")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                vk = z["view_kind"]
+        except Exception as exc:
+            raise DatasetError(f"shard {path} cannot be read ({type(exc).__name__}: {exc})") from None
+        masks.append(np.ones(len(vk), bool) if view_kind == "all" else vk == kinds[view_kind])
     n_pts = int(man["config"].get("n_points", 1000))
+    total = int(sum(int(m.sum()) for m in masks))
     cat: dict[str, np.ndarray] = {}
     for k, (dtype, tail) in SHARD_FIELDS.items():
-        if parts[k]:
-            cat[k] = np.concatenate(parts[k])
-        else:
-            shape = tuple(n_pts if t is None else t for t in tail)
-            cat[k] = np.zeros((0, *shape), dtype)
+        cat[k] = np.empty((total, *(n_pts if t is None else t for t in tail)), dtype)
+    at = 0
+    for s, keep in zip(chosen, masks, strict=True):
+        n = int(keep.sum())
+        if n == 0:
+            continue
+        data = read_shard(root / s["file"])  # sha256 checked in pass 1
+        if data["crops"].shape[1] != n_pts:
+            raise DatasetError(f"shard {s['file']}: {data['crops'].shape[1]} points per crop, manifest says {n_pts}")
+        for k in SHARD_FIELDS:
+            cat[k][at : at + n] = data[k][keep]
+        at += n
     th = LabelThresholds.model_validate(man.get("thresholds", {}))
     return CropSet(**cat, objects=[o["name"] for o in man["objects"]], thresholds=th)
