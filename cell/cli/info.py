@@ -17,7 +17,8 @@ def register(app: typer.Typer) -> None:
         if not rows:
             typer.echo("no backends installed")
         for b in rows:
-            typer.echo(f"{b.name:12s} {b.package} {b.version}  ({b.target})")
+            width = max(len(r.name) for r in rows)
+            typer.echo(f"{b.name:{width}s}  {b.package} {b.version}  ({b.target})")
 
     @app.command("config")
     def config(config: ConfigOpt = None, set_: SetOpt = None) -> None:
