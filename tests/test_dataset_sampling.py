@@ -120,8 +120,11 @@ def test_rendered_views_lie_on_the_mesh_and_crops_fit_the_closing_area(box: Mesh
         assert len(v.points) > 100
         cp, _ = box.closest(v.points)
         assert np.median(np.linalg.norm(cp - v.points, axis=1)) < 0.002
-    full = fuse(views, 0.002)
-    assert max(len(v.points) for v in views) < len(full) <= sum(len(v.points) for v in views)
+    assert len(fuse(views, 0.0)) == sum(len(v.points) for v in views)
+    full = fuse(views, 0.003)
+    assert 0 < len(full) < sum(len(v.points) for v in views)
+    keys = np.floor(full / 0.003).astype(np.int64)
+    assert len(np.unique(keys, axis=0)) > 0.8 * len(full)  # about one point per 3 mm voxel
     c = sample_candidates(box, 20, 1, np.random.default_rng(1), HAND, contact_depth=(0.01, 0.02))
     n_ok = 0
     for i in range(len(c)):

@@ -83,7 +83,12 @@ class DatasetConfig(Section):
     view_distance: tuple[float, float] = (0.45, 0.65)
     view_elevation_deg: tuple[float, float] = (15.0, 75.0)
     camera: CameraConfig = Field(default_factory=_dataset_camera)
-    full_cloud_voxel: float = Field(0.002, ge=0.0, description="m; voxel size of the fused cloud")
+    cloud_voxel: float = Field(
+        0.003,
+        ge=0.0,
+        description="m; voxel downsampling of every view and of the fused cloud (open3d, as perception's "
+        "voxel_size, so that training crops have the density of inference crops); 0 keeps every point",
+    )
     n_points: int = Field(1000, ge=8)
     min_points: int = Field(50, ge=1)
 

@@ -108,7 +108,7 @@ def process_object(
     """Arrays of one object's shard (None when nothing usable) and its record."""
     from cell.dataset.mesh import MeshQuery, MeshRejected, load_object_mesh, prepare_mesh
     from cell.dataset.quality import q_fc_level, score_contacts
-    from cell.dataset.render import fuse
+    from cell.dataset.render import fuse, voxel_downsample
     from cell.dataset.sampling import HandCollision, sample_candidates, select_balanced
     from cell.grasping.crop import grasp_crop
 
@@ -185,9 +185,11 @@ def process_object(
 
     t1 = time.perf_counter()
     views = renderer.views(mesh, cfg.views, rng, cfg.view_distance, cfg.view_elevation_deg)
-    clouds: list[tuple[int, int, np.ndarray]] = [(VIEW_SINGLE, i, v.points) for i, v in enumerate(views)]
+    clouds: list[tuple[int, int, np.ndarray]] = [
+        (VIEW_SINGLE, i, voxel_downsample(v.points, cfg.cloud_voxel)) for i, v in enumerate(views)
+    ]
     if cfg.full_cloud:
-        clouds.append((VIEW_FULL, -1, fuse(views, cfg.full_cloud_voxel)))
+        clouds.append((VIEW_FULL, -1, fuse(views, cfg.cloud_voxel)))
     t_render = time.perf_counter() - t1
 
     rows: dict[str, list[Any]] = {k_: [] for k_ in ("crops", "g", "view_index", "view_kind")}

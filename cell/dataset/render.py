@@ -150,11 +150,18 @@ class ObjectRenderer:
         return [View(e, t, self.cloud(e, t, rng)) for e, t in view_poses(centre, n, rng, distance, elevation_deg)]
 
 
+def voxel_downsample(points: FloatArray, voxel: float) -> FloatArray:
+    """One point per voxel, the centroid of its points (open3d's voxel_down_sample, the same
+    call as cell.perception uses)."""
+    if voxel <= 0 or len(points) == 0:
+        return np.asarray(points, float)
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    return np.asarray(pcd.voxel_down_sample(voxel).points)
+
+
 def fuse(views: list[View], voxel: float) -> FloatArray:
-    """The full cloud: all views together (same frame), one point per voxel (first kept)."""
+    """The full cloud: all views together (same frame), voxel-downsampled."""
     pts = np.concatenate([v.points for v in views]) if views else np.zeros((0, 3))
-    if voxel <= 0 or len(pts) == 0:
-        return pts
-    keys = np.floor(pts / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return pts[np.sort(first)]
+    return voxel_downsample(pts, voxel)
