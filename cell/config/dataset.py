@@ -80,8 +80,8 @@ class DatasetConfig(Section):
     # --- point clouds
     views: int = Field(4, ge=1, le=64)
     full_cloud: bool = Field(True, description="also a fused cloud of all views (view_kind 1)")
-    view_distance: tuple[float, float] = (0.45, 0.65)
-    view_elevation_deg: tuple[float, float] = (15.0, 75.0)
+    view_distance: tuple[float, float] = Field((0.6, 1.0), description="m; the cell camera sits ~0.9 m away")
+    view_elevation_deg: tuple[float, float] = (20.0, 75.0)
     camera: CameraConfig = Field(default_factory=_dataset_camera)
     cloud_voxel: float = Field(
         0.003,
