@@ -33,8 +33,10 @@ class PlanningConfig(Section):
     planner: Literal["rrtconnect", "rrt", "prm"] = "rrtconnect"
     planner_timeout: float = Field(1.0, gt=0.0, description="s of wall time per joint-space query")
     simplify_time: float = Field(0.05, ge=0.0, description="s of wall time for OMPL path simplification")
-    edge_resolution: float = Field(0.02, gt=0.0, description="rad; max joint step between checked states")
-    cartesian_step: float = Field(0.005, gt=0.0, description="m; step of straight-line approach/retreat")
+    edge_resolution: float = Field(
+        0.04, gt=0.0, description="rad; max joint step between checked states (about 4 cm at 1 m reach)"
+    )
+    cartesian_step: float = Field(0.01, gt=0.0, description="m; step of straight-line approach/retreat")
     cartesian_max_joint_jump: float = Field(0.3, gt=0.0, description="rad; bigger IK jumps break a line")
     planner_seed: int = 0
     # grasp motion
@@ -46,6 +48,9 @@ class PlanningConfig(Section):
     attach_half_height: float = Field(0.05, gt=0.0, description="m; half size of the object box across the jaws")
     ik_candidates: int = Field(2, ge=1, le=16, description="IK solutions of the grasp pose tried before rejecting")
     # timing
+    carry_speed_scale: float = Field(
+        0.5, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits while carrying (transit)"
+    )
     approach_speed_scale: float = Field(
         0.25, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits for approach and lift"
     )

@@ -315,6 +315,7 @@ def _plan_from(
     pre_path = _path("pre_grasp", plan_joint_path, scene, q_current, q_pre, opts)
     timings["pre_grasp_path"] = time.perf_counter() - t
     # --- close + attach: the target's voxels move with the hand from now on
+    t = time.perf_counter()
     pts = target_points(scene, grasp, hand, pcfg)
     if len(pts):
         obj_box = box_from_points(pts, T_goal, margin=0.005)
@@ -323,6 +324,7 @@ def _plan_from(
         T[:3, 3] = T_goal[:3, 3]
         obj_box = Box(T, (hand.finger_length, max(grasp.width, 0.01), 2 * pcfg.attach_half_height))
     scene.attach_object(T_goal, box=obj_box)
+    timings["attach"] = time.perf_counter() - t
     # --- lift: straight up
     t = time.perf_counter()
     T_lift = T_goal.copy()
@@ -365,7 +367,7 @@ def _plan_from(
     )
     stages.append(Stage("close", "gripper", gripper_command="close"))
     stages.append(Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg, pcfg.approach_speed_scale)))
-    stages.append(Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg)))
+    stages.append(Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg, pcfg.carry_speed_scale)))
     stages.append(Stage("release", "gripper", gripper_command="open"))
     stages.append(Stage("home", "arm", _time("home", home_path, lim, False, pcfg)))
     timings["timing"] = time.perf_counter() - t

@@ -192,15 +192,13 @@ class Kinematics:
     # ------------------------------------------------------------------ inverse kinematics
     def _wrap_near(self, q: FloatArray, seed: FloatArray) -> FloatArray | None:
         """Shift each joint by multiples of 2 pi towards the seed, staying inside the limits."""
-        out = q.copy()
-        for j in range(6):
-            k = np.round((seed[j] - q[j]) / (2 * np.pi))
-            cands = q[j] + 2 * np.pi * np.array([k, k - 1, k + 1])
-            ok = cands[(cands >= self.lower[j] - 1e-9) & (cands <= self.upper[j] + 1e-9)]
-            if ok.size == 0:
-                return None
-            out[j] = ok[np.argmin(np.abs(ok - seed[j]))]
-        return out
+        k = np.round((seed - q) / (2 * np.pi))
+        cands = q[None, :] + 2 * np.pi * (k[None, :] + np.array([[0.0], [-1.0], [1.0]]))  # 3 x 6
+        ok = (cands >= self.lower - 1e-9) & (cands <= self.upper + 1e-9)
+        if not np.all(ok.any(axis=0)):
+            return None
+        dist = np.where(ok, np.abs(cands - seed), np.inf)
+        return cands[np.argmin(dist, axis=0), np.arange(len(q))]
 
     def _dls(self, T_base_tcp: FloatArray, q0: FloatArray, iterations: int) -> FloatArray | None:
         target = pin.SE3(T_base_tcp)
@@ -253,8 +251,20 @@ class Kinematics:
 
         if self._analytic is not None:
             robot, A_inv, B_inv = self._analytic
+            # wrap towards the seed and sort first, then verify nearest-first: a caller that wants
+            # one solution pays for one pinocchio check, not eight
+            cands = []
             for q in robot.inverse_kinematics(A_inv @ T_base_tcp @ B_inv):
-                add(np.asarray(q, float))
+                q = np.asarray(q, float)
+                if np.all(np.isfinite(q)):
+                    w = self._wrap_near(q, q_seed)
+                    if w is not None:
+                        cands.append(w)
+            cands.sort(key=lambda q: float(np.linalg.norm(q - q_seed)))
+            for q in cands:
+                add(q)
+                if max_solutions and len(sols) >= max_solutions:
+                    break
         if numeric and not sols:
             rng = np.random.default_rng(0)
             seeds = [q_seed] + [

@@ -12,6 +12,8 @@ from cell.planning.kinematics import Kinematics
 from cell.planning.scene import PlanningScene
 from cell.types import FloatArray
 
+_OMPL_SEEDED = False
+
 
 class PathError(RuntimeError):
     """No path. ``reason`` is one of: in_collision, planning_timeout, no_ik, ik_discontinuity."""
@@ -74,8 +76,13 @@ def _ompl_plan(scene: PlanningScene, q_start: FloatArray, q_goal: FloatArray, op
     from ompl import geometric as og
     from ompl import util as ou
 
+    global _OMPL_SEEDED
     ou.setLogLevel(ou.LOG_WARN)
-    ou.RNG.setSeed(int(opts.seed) + 1)  # OMPL refuses seed 0
+    if not _OMPL_SEEDED:
+        # OMPL takes one global seed per process, before its first random number (later calls
+        # only warn): runs are reproducible for the same sequence of queries in a fresh process
+        ou.RNG.setSeed(int(opts.seed) + 1)  # OMPL refuses seed 0
+        _OMPL_SEEDED = True
     kin = scene.kin
     # plan inside the limits, within a half turn around the two ends (keeps the search space small
     # and stops the wrist wandering through whole turns)
@@ -173,12 +180,17 @@ def cartesian_line(
     T0 = kin.fk(q)
     p0, p1 = T0[:3, 3], np.asarray(T_world_goal)[:3, 3]
     n = max(int(np.ceil(np.linalg.norm(p1 - p0) / step)), 1)
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], np.asarray(T_world_goal)[:3, :3]])))
+    R0, R1 = T0[:3, :3], np.asarray(T_world_goal)[:3, :3]
+    if np.allclose(R0, R1, atol=1e-9):
+        rots = np.repeat(R0[None], n, axis=0)
+    else:  # all the interpolated rotations in one call (Slerp per step is slow)
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))
+        rots = slerp(np.arange(1, n + 1) / n).as_matrix()
     out = [q]
     for k in range(1, n + 1):
         s = k / n
         T = np.eye(4)
-        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, :3] = rots[k - 1]
         T[:3, 3] = p0 + s * (p1 - p0)
         sol = kin.ik(T, out[-1], max_solutions=1, numeric=False) or kin.ik(T, out[-1], max_solutions=1)
         if not sol:

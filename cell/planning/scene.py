@@ -120,48 +120,60 @@ class _Attached:
     corners: FloatArray = field(default_factory=lambda: np.zeros((8, 3)))
 
 
+_GEOM_CACHE: dict[tuple[str, tuple[int, ...]], list[_Geom]] = {}
+_PAIR_CACHE: dict[tuple[str, tuple[int, ...]], tuple] = {}
+
+
+def _robot_geoms(kin: Kinematics) -> list[_Geom]:
+    """The robot's collision geometry as fcl objects (loaded once per URDF and process: the
+    objects are shared between scenes, every check sets their transforms first)."""
+    import trimesh
+
+    key = (str(kin.urdf), tuple(kin.locked_joint_ids))
+    if key in _GEOM_CACHE:
+        return _GEOM_CACHE[key]
+    full = kin.full_model
+    gfull = pin.buildGeomFromUrdf(full, str(kin.urdf), pin.GeometryType.COLLISION, package_dirs=kin.package_dirs)
+    if kin.locked_joint_ids:
+        _, gmodel = pin.buildReducedModel(full, gfull, kin.locked_joint_ids, pin.neutral(full))
+    else:
+        gmodel = gfull
+    geoms: list[_Geom] = []
+    for go in gmodel.geometryObjects:
+        frame = kin.model.frames[go.parentFrame].name if go.parentFrame < len(kin.model.frames) else ""
+        link = go.name.rsplit("_", 1)[0]
+        chain = _CHAIN.get(link, _CHAIN.get(frame, GRIPPER_CHAIN_INDEX))
+        if link == "ee_link":
+            chain = _CHAIN["wrist_3_link"]
+        geom = go.geometry
+        if type(geom).__name__ == "Box":
+            half = np.asarray(geom.halfSide, float)
+            fgeom = fcl.Box(*(2 * half))
+            corners = _box_corners(half)
+        else:
+            mesh = trimesh.load(go.meshPath, force="mesh")
+            verts = np.asarray(mesh.vertices, float) * np.asarray(go.meshScale, float)
+            fgeom = fcl.BVHModel()
+            fgeom.beginModel(len(verts), len(mesh.faces))
+            fgeom.addSubModel(verts, np.asarray(mesh.faces, np.int64))
+            fgeom.endModel()
+            lo, hi = verts.min(axis=0), verts.max(axis=0)
+            corners = _box_corners((hi - lo) / 2.0) + (hi + lo) / 2.0
+        finger = any(k in link for k in ("finger", "knuckle", "pad"))
+        geoms.append(
+            _Geom(link, chain, finger, go.parentJoint, go.placement.homogeneous, fcl.CollisionObject(fgeom), corners)
+        )
+    _GEOM_CACHE[key] = geoms
+    return geoms
+
+
 class PlanningScene:
     """Collision checking of robot configurations against itself and the known world."""
 
     def __init__(self, kin: Kinematics, *, octree_resolution: float = 0.01) -> None:
-        import trimesh
-
         self.kin = kin
         self.resolution = octree_resolution
-        full = kin.full_model
-        gfull = pin.buildGeomFromUrdf(full, str(kin.urdf), pin.GeometryType.COLLISION, package_dirs=kin.package_dirs)
-        if kin.locked_joint_ids:
-            _, gmodel = pin.buildReducedModel(full, gfull, kin.locked_joint_ids, pin.neutral(full))
-        else:
-            gmodel = gfull
-        self.geoms: list[_Geom] = []
-        for go in gmodel.geometryObjects:
-            frame = kin.model.frames[go.parentFrame].name if go.parentFrame < len(kin.model.frames) else ""
-            link = go.name.rsplit("_", 1)[0]
-            chain = _CHAIN.get(link, _CHAIN.get(frame, GRIPPER_CHAIN_INDEX))
-            if link == "ee_link":
-                chain = _CHAIN["wrist_3_link"]
-            geom = go.geometry
-            if type(geom).__name__ == "Box":
-                half = np.asarray(geom.halfSide, float)
-                fgeom = fcl.Box(*(2 * half))
-                corners = _box_corners(half)
-            else:
-                mesh = trimesh.load(go.meshPath, force="mesh")
-                verts = np.asarray(mesh.vertices, float) * np.asarray(go.meshScale, float)
-                fgeom = fcl.BVHModel()
-                fgeom.beginModel(len(verts), len(mesh.faces))
-                fgeom.addSubModel(verts, np.asarray(mesh.faces, np.int64))
-                fgeom.endModel()
-                lo, hi = verts.min(axis=0), verts.max(axis=0)
-                c = _box_corners((hi - lo) / 2.0) + (hi + lo) / 2.0
-                corners = c
-            finger = any(k in link for k in ("finger", "knuckle", "pad"))
-            self.geoms.append(
-                _Geom(
-                    link, chain, finger, go.parentJoint, go.placement.homogeneous, fcl.CollisionObject(fgeom), corners
-                )
-            )
+        self.geoms = _robot_geoms(kin)
         # the base cannot move: it is never checked against the world
         self._moving = np.array([g.chain > 0 for g in self.geoms])
         self._is_gripper = np.array([g.chain == GRIPPER_CHAIN_INDEX for g in self.geoms])
@@ -170,12 +182,18 @@ class PlanningScene:
         self._placements = np.stack([g.placement for g in self.geoms])
         self._corners = np.stack([g.corners for g in self.geoms])  # G x 8 x 3
         self.static: list[_EnvObject] = []
+        self._env_cache: tuple | None = None
+        self._env_key: tuple | None = None
         self.observed_points = np.zeros((0, 3))
         self._observed: _EnvObject | None = None
         self._observed_outside: _EnvObject | None = None
         self.contact_region: Box | None = None
         self.attached: _Attached | None = None
-        self._self_pairs = self._choose_self_pairs()
+        key = (str(kin.urdf), tuple(kin.locked_joint_ids))
+        if key not in _PAIR_CACHE:
+            pairs = self._choose_self_pairs()
+            _PAIR_CACHE[key] = (pairs, self.touching_pairs, self.never_colliding)
+        self._self_pairs, self.touching_pairs, self.never_colliding = _PAIR_CACHE[key]
         self._pair_i = np.array([i for i, _ in self._self_pairs], dtype=int)
         self._pair_j = np.array([j for _, j in self._self_pairs], dtype=int)
         self.n_checks = 0
@@ -186,9 +204,11 @@ class PlanningScene:
         obj = fcl.CollisionObject(fcl.Box(*size), _tf(box.T_world))
         c = box.corners()
         self.static.append(_EnvObject(name, obj, c.min(axis=0), c.max(axis=0), "static"))
+        self._env_cache = None
 
     def remove(self, name: str) -> None:
         self.static = [o for o in self.static if o.name != name]
+        self._env_cache = None
 
     def set_observed_cloud(self, cloud: PointCloud | FloatArray, *, min_z: float | None = None) -> None:
         """Replace the observed scene by the voxels of ``cloud`` (world frame). Points below
@@ -260,7 +280,9 @@ class PlanningScene:
 
     # ------------------------------------------------------------------ checking
     def _choose_self_pairs(self) -> list[tuple[int, int]]:
-        """Non-adjacent link pairs, minus pairs that touch by construction (at zero and home)."""
+        """Non-adjacent link pairs, minus pairs that touch by construction (at zero and home) and
+        pairs that never collide anywhere in the joint space (``never_colliding_pairs``, sampled
+        once per URDF and cached, as MoveIt's setup assistant does)."""
         pairs = []
         for i, gi in enumerate(self.geoms):
             for j in range(i + 1, len(self.geoms)):
@@ -273,7 +295,21 @@ class PlanningScene:
                 if self._collide_pair(self.geoms[i].obj, T[i], self.geoms[j].obj, T[j]):
                     touching.add((i, j))
         self.touching_pairs = sorted(touching)
-        return [p for p in pairs if p not in touching]
+        pairs = [p for p in pairs if p not in touching]
+        never = never_colliding_pairs(self, pairs)
+        self.never_colliding = [(self.geoms[i].name, self.geoms[j].name) for i, j in pairs if (i, j) in never]
+        return [p for p in pairs if p not in never]
+
+    def _self_hits(self, q: FloatArray, pairs: list[tuple[int, int]]) -> set[tuple[int, int]]:
+        T = self._geom_poses(q)
+        cw = np.einsum("gij,gkj->gki", T[:, :3, :3], self._corners) + T[:, None, :3, 3]
+        lo, hi = cw.min(axis=1), cw.max(axis=1)
+        out = set()
+        for i, j in pairs:
+            overlap = np.all(lo[i] <= hi[j]) and np.all(hi[i] >= lo[j])
+            if overlap and self._collide_pair(self.geoms[i].obj, T[i], self.geoms[j].obj, T[j]):
+                out.add((i, j))
+        return out
 
     def _geom_poses(self, q: FloatArray) -> FloatArray:
         """World poses of all robot geometries, G x 4 x 4."""
@@ -299,22 +335,18 @@ class PlanningScene:
         def done() -> bool:
             return first_only and bool(hits)
 
-        # robot vs static world and the observed octree
-        envs: list[tuple[_EnvObject, np.ndarray]] = [(o, self._moving) for o in self.static]
-        if self._observed is not None:
-            if self._observed_outside is not None or self.contact_region is not None:
-                envs.append((self._observed, self._moving & ~self._is_gripper))
-                if self._observed_outside is not None:
-                    envs.append((self._observed_outside, self._moving & self._is_gripper))
-            else:
-                envs.append((self._observed, self._moving))
-        for env, mask in envs:
-            cand = np.nonzero(mask & np.all(lo <= env.hi, axis=1) & np.all(hi >= env.lo, axis=1))[0]
-            for g in cand:
-                if self._collide_pair(self.geoms[g].obj, T[g], env.obj, None):
-                    hits.append((self.geoms[g].name, env.name))
-                    if done():
-                        return hits
+        # robot vs static world and the observed octree: all AABB overlaps at once
+        envs, elo, ehi, emask = self._env_table()
+        near = (
+            emask
+            & np.all(lo[None, :, :] <= ehi[:, None, :], axis=2)
+            & np.all(hi[None, :, :] >= elo[:, None, :], axis=2)
+        )
+        for e, g in zip(*np.nonzero(near), strict=True):
+            if self._collide_pair(self.geoms[g].obj, T[g], envs[e].obj, None):
+                hits.append((self.geoms[g].name, envs[e].name))
+                if done():
+                    return hits
         # self-collision between non-adjacent links (AABB overlap of all pairs at once)
         I, J = self._pair_i, self._pair_j
         near = np.all(lo[I] <= hi[J], axis=1) & np.all(hi[I] >= lo[J], axis=1)
@@ -351,12 +383,73 @@ class PlanningScene:
                         return hits
         return hits
 
+    def _env_table(self) -> tuple[list[_EnvObject], FloatArray, FloatArray, np.ndarray]:
+        """World objects with their AABBs and which robot parts each is checked against
+        (cached until the world or a mode changes)."""
+        key = (len(self.static), id(self._observed), id(self._observed_outside), id(self.contact_region))
+        if self._env_key == key and self._env_cache is not None:
+            return self._env_cache
+        envs: list[_EnvObject] = list(self.static)
+        masks = [self._moving] * len(envs)
+        if self._observed is not None:
+            if self.contact_region is not None:
+                # the gripper sees the octree without the target region; the arm sees all of it
+                envs.append(self._observed)
+                masks.append(self._moving & ~self._is_gripper)
+                if self._observed_outside is not None:
+                    envs.append(self._observed_outside)
+                    masks.append(self._moving & self._is_gripper)
+            else:
+                envs.append(self._observed)
+                masks.append(self._moving)
+        if envs:
+            elo = np.stack([e.lo for e in envs])
+            ehi = np.stack([e.hi for e in envs])
+            emask = np.stack(masks)
+        else:
+            elo = ehi = np.zeros((0, 3))
+            emask = np.zeros((0, len(self.geoms)), dtype=bool)
+        self._env_cache = (envs, elo, ehi, emask)
+        self._env_key = key
+        return self._env_cache
+
     def in_collision(self, q: FloatArray) -> bool:
         return bool(self.collisions(q, first_only=True))
 
     def is_valid(self, q: FloatArray) -> bool:
         q = np.asarray(q, float)
         return self.kin.within_limits(q) and not self.in_collision(q)
+
+
+NEVER_COLLIDING_SAMPLES = 3000
+
+
+def never_colliding_pairs(scene: PlanningScene, pairs: list[tuple[int, int]]) -> set[tuple[int, int]]:
+    """Pairs that collide in none of ``NEVER_COLLIDING_SAMPLES`` seeded uniform configurations,
+    cached in ``~/.cache/cell/planning`` by the URDF's content (a few seconds the first time)."""
+    import hashlib
+    import json
+    from pathlib import Path
+
+    names = [(scene.geoms[i].name, scene.geoms[j].name) for i, j in pairs]
+    h = hashlib.sha256(Path(scene.kin.urdf).read_bytes())
+    h.update(json.dumps([names, NEVER_COLLIDING_SAMPLES, scene.kin.lower.tolist(), scene.kin.upper.tolist()]).encode())
+    cache = Path.home() / ".cache" / "cell" / "planning" / f"never-colliding-{h.hexdigest()[:16]}.json"
+    if cache.is_file():
+        try:
+            saved = {tuple(p) for p in json.loads(cache.read_text())}
+            return {p for p, n in zip(pairs, names, strict=True) if n in saved}
+        except (ValueError, TypeError):
+            pass  # a damaged cache is recomputed
+    rng = np.random.default_rng(0)
+    lo, hi = np.maximum(scene.kin.lower, -2 * np.pi), np.minimum(scene.kin.upper, 2 * np.pi)
+    remaining = set(pairs)
+    for _ in range(NEVER_COLLIDING_SAMPLES):
+        remaining -= scene._self_hits(rng.uniform(lo, hi), sorted(remaining))
+    from cell.config import write_atomic
+
+    write_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
+    return remaining
 
 
 def scene_from_config(kin: Kinematics, cfg: object, cloud: PointCloud | FloatArray | None = None) -> PlanningScene:

@@ -45,7 +45,8 @@ def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int):  # typ
     a = lim.acceleration * lim.safety
     pc_v = constraint.JointVelocityConstraint(np.stack([-v, v], axis=1))
     pc_a = constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))
-    n_grid = max(gridpoints, 2 * len(waypoints) + 1)
+    # a straight segment has the same constraints all along: a coarse grid gives the same profile
+    n_grid = 8 if len(waypoints) == 2 else max(gridpoints, 2 * len(waypoints) + 1)
     inst = algo.TOPPRA(
         [pc_v, pc_a], path, gridpoints=np.linspace(0.0, 1.0, n_grid), parametrizer="ParametrizeConstAccel"
     )

@@ -1,0 +1,128 @@
+"""End to end in the PyBullet cell: camera frame -> perception -> GPG candidates (the sampler) ->
+ranked (antipodal scorer) -> plan_first_feasible -> execute_grasp_plan on the HAL -> verify.
+
+Success is judged by the simulator's ground truth (the object's pose inside the bin), recorded
+here as the label only; the pipeline itself sees only the camera and the robot's own signals."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell.config import CellConfig
+from cell.grasping.hand import ROBOTIQ_2F85
+from cell.planning.grasp_motion import GRASP_STAGES, execute_grasp_plan, plan_first_feasible
+from cell.planning.kinematics import kinematics_from_config
+from cell.planning.scene import scene_from_config
+from cell.planning.verify import verify_hold
+
+backend = pytest.importorskip("robots.sim.backend")
+objects = pytest.importorskip("robots.sim.objects")
+
+
+def _ycb_dir() -> Path | None:
+    env = os.environ.get("CELL_YCB_DIR")
+    p = Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "ycb"
+    return p if p.is_dir() else None
+
+
+def _ranked_candidates(cell, cfg: CellConfig, seed: int = 0) -> tuple[list, object]:  # type: ignore[no-untyped-def]
+    from cell.grasping.gpg import sample_grasps
+    from cell.perception import process_frame
+
+    per = process_frame(cell.camera.capture(), cfg.perception)
+    assert per.ok, per.reason
+    grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(seed))
+    assert grasps, "the sampler found no candidates"
+    try:
+        from cell.scoring import make_scorer
+
+        scores = np.asarray(make_scorer("antipodal", cfg.scoring)(grasps, per.cloud))
+        grasps = [grasps[i] for i in np.argsort(-scores, kind="stable")]
+    except ImportError:  # no scorer installed: the sampler's order
+        pass
+    return grasps, per
+
+
+def _in_bin(world, body_id: int) -> bool:  # type: ignore[no-untyped-def]
+    from robots.sim import world as W
+
+    p = world.object_pose(body_id)[:3, 3]
+    b = world.bin_pose[:3, 3]
+    half = np.asarray(W.BIN_SIZE[:2]) / 2
+    return bool(np.all(np.abs(p[:2] - b[:2]) < half) and p[2] < b[2] + W.BIN_SIZE[2])
+
+
+def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1, objects_dir=None):  # type: ignore[no-untyped-def]
+    cfg = CellConfig()
+    cell = backend.make_backend(cfg)
+    try:
+        world = cell.world
+        spec = objects.find_object(objects.list_objects(library, objects_dir), name)
+        obj = world.add_object(spec, (0.5, 0.0, 0.06), quat)
+        world.step(480)
+        grasps, per = _ranked_candidates(cell, cfg)
+        kin = kinematics_from_config(cfg)
+        scene = scene_from_config(kin, cfg, per.scene_cloud)
+        snap = world.snapshot()
+        outcomes = []
+        start = 0
+        for _ in range(attempts):
+            world.restore(snap)
+            plan, rejections = plan_first_feasible(grasps[start : start + 10], cell.arm.joint_positions(), scene, cfg)
+            assert plan is not None, [str(r) for r in rejections]
+            start += len(rejections) + 1
+            res = execute_grasp_plan(plan, cell, cfg, allowed_contact_bodies=[obj.body_id])
+            outcomes.append((res, _in_bin(world, obj.body_id), cell.arm.joint_positions()))
+            if outcomes[-1][1]:
+                break
+        return cfg, outcomes
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+def test_pick_primitive_cube_into_bin() -> None:
+    """A 5 cm cube, from sampled candidates (GPG, antipodal-ranked), planned and executed stage by
+    stage; up to 3 attempts as in a clutter round (a tilted edge grasp can slip in transit)."""
+    cfg, outcomes = _pick("cube_50", "primitives", attempts=3)
+    res, in_bin, q_end = outcomes[-1]
+    assert res.completed, res.reason
+    assert res.verify is not None and res.verify.holding, res.verify
+    assert res.gripper is not None and res.gripper.object_detected
+    assert in_bin, "the cube did not end up in the bin"
+    assert np.allclose(q_end, cfg.robot.home, atol=0.01)  # and the arm is home again
+    assert set(res.trajectories) >= {"pre_grasp", "approach", "lift", "transit", "home"}
+
+
+def test_verify_on_an_empty_gripper() -> None:
+    """Closing on nothing: verify says so from the width alone (no simulator truth)."""
+    cfg = CellConfig()
+    cell = backend.make_backend(cfg)
+    try:
+        cell.gripper.open()
+        closed = cell.gripper.close()
+        v = verify_hold(cell.gripper, cell.clock, closed, cfg.planning)
+        assert not v.holding and "closed" in v.reason
+        cell.gripper.open()
+        v = verify_hold(cell.gripper, cell.clock, None, cfg.planning)
+        assert not v.holding and "open" in v.reason
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+@pytest.mark.ycb
+def test_pick_ycb_mug_into_bin() -> None:
+    """The YCB mug lying on its side (upright, the sampler's rim grasps jam on the simulator's
+    convex pieces that fill the cup: see docs/planning.md); up to 3 attempts like a round."""
+    ycb = _ycb_dir()
+    if ycb is None:
+        pytest.skip("YCB objects not found (../shared/ycb or CELL_YCB_DIR)")
+    _, outcomes = _pick("mug", "ycb", quat=(0.7071068, 0.0, 0.0, 0.7071068), attempts=3, objects_dir=ycb)
+    assert any(in_bin for _, in_bin, _ in outcomes), [o[0].reason for o in outcomes]
+    for res, _, _ in outcomes:  # every attempt ended with a named outcome
+        assert res.completed or res.failed_stage in (*GRASP_STAGES, "verify", "transit", "release", "home")
