@@ -78,6 +78,14 @@ class HandCollisionChecker:
         self.plane = plane
         self.plane_margin = plane_margin
         self._tree = cKDTree(self.points) if len(self.points) else None
+        self._corners: dict[float, FloatArray] = {}
+
+    def corners(self, width: float | None = None) -> FloatArray:
+        """The hand boxes' 24 corners in the grasp frame (cached per width)."""
+        w = self.hand.max_width if width is None else float(width)
+        if w not in self._corners:
+            self._corners[w] = np.vstack([b.corners() for b in hand_boxes(self.hand, w)])
+        return self._corners[w]
 
     # --- geometry -------------------------------------------------------------------------
     def _extent(self, w: float) -> tuple[FloatArray, FloatArray]:
@@ -151,8 +159,7 @@ class HandCollisionChecker:
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         if self.plane is None:
             return np.full(len(Ts), np.inf)
-        corners = np.vstack([b.corners() for b in hand_boxes(self.hand, width)])
-        cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], corners) + Ts[:, None, :3, 3]
+        cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], self.corners(width)) + Ts[:, None, :3, 3]
         return self.plane.signed_distance(cw.reshape(-1, 3)).reshape(len(Ts), -1).min(axis=1)
 
     def collisions(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
@@ -205,8 +212,7 @@ class HandCollisionChecker:
         closed_hi = np.concatenate([np.ones(in_finger.sum(), bool), np.zeros(in_palm.sum(), bool)])
         d_min = 0.0
         if self.plane is not None:
-            corners = np.vstack([b.corners() for b in hand_boxes(h, w)])
-            dist = self.plane.signed_distance(corners @ T[:3, :3].T + T[:3, 3])
+            dist = self.plane.signed_distance(self.corners(w) @ T[:3, :3].T + T[:3, 3])
             rate = -float(T[:3, 0] @ self.plane.normal)  # d(distance)/d(shift)
             need = self.plane_margin - dist  # distance must rise by this much
             if np.any(need > 0):

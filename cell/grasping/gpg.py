@@ -203,7 +203,7 @@ def sample_grasps(
     t_col = time.perf_counter()
     # the exact check (and the closing-area count after a pull-back) uses the cloud as given
     checker = HandCollisionChecker(fine_pts, hand, plane, plane_margin=cfg.plane_margin)
-    n_plane_hit = n_rescued = n_exact_hit = 0
+    n_plane_hit = n_rescued = n_exact_hit = n_rescued_exact = 0
     kept: list[tuple[FloatArray, dict[str, Any]]] = []
     if hyps:
         H = np.array(hyps, dtype=float)
@@ -240,12 +240,27 @@ def sample_grasps(
         idx = np.flatnonzero(keep)
         free = ~checker.collisions(Ts[idx])
         n_exact_hit = int(np.count_nonzero(~free))
+        if cfg.pull_back:
+            # change 3 for what the exact check found (the palm behind the push start, the cloud at
+            # full resolution): pull back along -approach to the nearest free pose, if close enough
+            for j in np.flatnonzero(~free):
+                i = idx[j]
+                d = checker.pull_back(Ts[i], cfg.max_pull_back - pulled[i])
+                if d is None:
+                    continue
+                T = Ts[i].copy()
+                T[:3, 3] -= d * T[:3, 0]
+                n = checker.points_in_closing_area(T)
+                if n >= cfg.min_points_in_hand:
+                    Ts[i], pulled[i], n_in_all[i], free[j] = T, pulled[i] + d, n, True
+                    n_rescued_exact += 1
         for i in idx[free]:
             kept.append((Ts[i], {"sample": int(sample_idx[si[i]]), "angle": float(ang[i]), "slide": float(slide[i]),
                                  "pulled_back": float(pulled[i]), "points_in_closing_area": int(n_in_all[i])}))
     stats["plane_collisions"] = n_plane_hit
     stats["rescued_by_pull_back"] = n_rescued
-    stats["exact_check_rejected"] = n_exact_hit
+    stats["exact_check_rejected"] = n_exact_hit - n_rescued_exact
+    stats["exact_check_rescued_by_pull_back"] = n_rescued_exact
     timings["collision"] = time.perf_counter() - t_col
 
     # --- scoring crop -----------------------------------------------------------------------
