@@ -150,3 +150,19 @@ def test_close_is_force_limited(cell: SimCell, force: float) -> None:
         p.setGravity(0, 0, -9.81, physicsClientId=w.client)
         w.remove_object(o.body_id)
         cell.gripper.open()
+
+
+def test_removing_a_support_wakes_what_rests_on_it(cell: SimCell) -> None:
+    w = cell.world
+    cube = find_object(list_objects("primitives"), "cube_50")
+    low = w.add_object(cube, (0.5, 0.1, 0.025))
+    high = w.add_object(cube, (0.5, 0.1, 0.076))
+    try:
+        w.step(720)  # 3 s: both at rest, asleep
+        z0 = w.object_pose(high.body_id)[2, 3]
+        assert z0 > 0.07
+        w.remove_object(low.body_id)
+        w.step(120)
+        assert w.object_pose(high.body_id)[2, 3] < 0.03  # fell onto the table
+    finally:
+        w.clear_objects()

@@ -81,6 +81,7 @@ def _load_staged(world: SimWorld, specs: list[ObjectSpec]) -> list[SimObject]:
 def _freeze(world: SimWorld, obj: SimObject, pos: FloatArray, quat: FloatArray) -> None:
     p.resetBasePositionAndOrientation(obj.body_id, pos.tolist(), quat.tolist(), physicsClientId=world.client)
     p.resetBaseVelocity(obj.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=world.client)
+    p.changeDynamics(obj.body_id, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=world.client)
 
 
 def _park(world: SimWorld, objs: list[SimObject]) -> None:

@@ -307,7 +307,16 @@ class SimWorld:
         kw: dict[str, float] = {"lateralFriction": float(spec.friction)}
         if spec.mass is not None:
             kw["mass"] = float(spec.mass)
-        p.changeDynamics(body, -1, frictionAnchor=True, physicsClientId=c, **kw)
+        # objects may sleep once at rest (a settled 10-object pile steps ~15x faster); contact with
+        # a moving body (the fingers) wakes them
+        p.changeDynamics(
+            body,
+            -1,
+            frictionAnchor=True,
+            activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
+            physicsClientId=c,
+            **kw,
+        )
         names = {o.name for o in self.objects}
         name, k = spec.name, 1
         while name in names:  # two copies of one model get distinct names
@@ -324,8 +333,13 @@ class SimWorld:
                 p.removeBody(body_id, physicsClientId=self.client)
                 self.objects.remove(o)
                 self._generation += 1
+                self.wake_objects()  # what rested on it must not stay asleep in the air
                 return
         raise KeyError(f"no object with body id {body_id} (objects: {[o.body_id for o in self.objects]})")
+
+    def wake_objects(self) -> None:
+        for o in self.objects:
+            p.changeDynamics(o.body_id, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=self.client)
 
     def clear_objects(self) -> None:
         for o in list(self.objects):
