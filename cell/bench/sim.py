@@ -52,9 +52,11 @@ def run(repeats: int = 5) -> str:
         )
     # world now holds a settled 10-object pile
     steps = 1000
-    t = time.perf_counter()
-    world.step(steps)
-    rows.append(("physics steps/s (240 Hz, UR5 + 10 objects)", f"{steps / (time.perf_counter() - t):.0f}", "steps/s"))
+    for label in ("just settled", "at rest, asleep"):
+        t = time.perf_counter()
+        world.step(steps)
+        rate = steps / (time.perf_counter() - t)
+        rows.append((f"physics steps/s (240 Hz, UR5 + 10-object pile, {label})", f"{rate:.0f}", "steps/s"))
     sid = world.snapshot()
     rows.append(("snapshot restore", f"{_median_ms(lambda: world.restore(sid), 20):.2f}", "ms"))
     rows.append(_pick_row(world))

@@ -375,6 +375,7 @@ class SimWorld:
         if gen != self._generation:
             raise SimStateError(f"snapshot {state_id} was taken with other bodies in the world (objects changed since)")
         p.restoreState(stateId=state_id, physicsClientId=self.client)
+        self.wake_objects()  # activation state is not part of the saved state
         for (_, load), value in zip(self._state_hooks, saved, strict=False):
             load(value)
 
