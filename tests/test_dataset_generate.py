@@ -209,6 +209,8 @@ def test_ycb_scan_gives_balanced_scored_rows(ycb_path: Path, tmp_path: Path) -> 
         grasps_per_object=24,
         views=1,
         camera=CameraConfig(width=320, height=240, depth_noise=True),
+        view_distance=(0.4, 0.5),
+        cloud_voxel=0.002,
         n_points=256,
         test_fraction=0.0,
     )
