@@ -302,3 +302,17 @@ def test_box_helpers() -> None:
             time_path(np.stack([np.zeros(6), np.ones(6)]), Limits(np.ones(6), np.ones(6), 100.0)),
             ArmSpecs(tuple("abcdef"), -np.ones(6) * 0.5, np.ones(6) * 0.5, np.ones(6), np.ones(6), 100.0),
         )
+
+
+def test_malformed_input_is_refused_clearly(cfg: CellConfig, cube_scene: PlanningScene) -> None:
+    home = np.asarray(cfg.robot.home)
+    bad = top_down_grasp(0.5, 0.0, 0.03)
+    bad.T_world_grasp[0, 0] = np.nan
+    with pytest.raises(ValueError, match="T_world_grasp"):
+        plan_grasp(bad, home, cube_scene, cfg)
+    skew = top_down_grasp(0.5, 0.0, 0.03)
+    skew.T_world_grasp[:3, :3] *= 2.0
+    with pytest.raises(ValueError, match="orthonormal"):
+        plan_grasp(skew, home, cube_scene, cfg)
+    with pytest.raises(ValueError, match="q_current"):
+        plan_grasp(top_down_grasp(0.5, 0.0, 0.03), home[:5], cube_scene, cfg)

@@ -200,6 +200,21 @@ def drop_pose_candidates(cfg: object, n_yaw: int = 8) -> list[FloatArray]:
     return out
 
 
+def _check_inputs(grasp: Grasp, q_current: FloatArray) -> None:
+    """Refuse malformed input with a message naming the field (not a deep numpy traceback)."""
+    T = np.asarray(grasp.T_world_grasp, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"grasp.T_world_grasp must be a finite 4x4 transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+        raise ValueError("grasp.T_world_grasp rotation is not orthonormal and right-handed")
+    if not (np.isfinite(grasp.width) and grasp.width >= 0):
+        raise ValueError(f"grasp.width must be a finite opening >= 0, got {grasp.width}")
+    q = np.asarray(q_current, dtype=float)
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q_current must be 6 finite joint positions, got {q.tolist()}")
+
+
 def plan_grasp(
     grasp: Grasp,
     q_current: FloatArray,
@@ -211,6 +226,7 @@ def plan_grasp(
 ) -> GraspPlan | Rejection:
     """Plan every stage of one grasp, or say why not. The scene is left as it was found."""
     kin = scene.kin
+    _check_inputs(grasp, q_current)
     pcfg = cfg.planning  # type: ignore[attr-defined]
     lim = limits or arm_limits_from_config(kin, cfg)
     home = np.asarray(cfg.robot.home, float)  # type: ignore[attr-defined]
