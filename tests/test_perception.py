@@ -133,3 +133,14 @@ def test_fusion_sees_more_and_keeps_normals_outward(k, frame: CameraFrame) -> No
     side = (np.hypot(*radial.T) > 0.028) & (np.hypot(*radial.T) < 0.032) & (p[:, 2] < 0.07) & (p[:, 2] > 0.01)
     assert side.sum() > 50
     assert np.mean(np.sum(n[side, :2] * radial[side], axis=1) > 0) > 0.97
+
+
+def test_cropping_while_back_projecting_equals_cropping_after(frame: CameraFrame) -> None:
+    from cell.perception import crop_box
+
+    lo, hi = np.array([0.3, -0.2, -0.01]), np.array([0.7, 0.2, 0.3])
+    all_pts, all_idx = frame_to_world_points(frame)
+    keep = crop_box(all_pts, lo, hi)
+    pts, idx = frame_to_world_points(frame, box=(lo, hi))
+    assert np.array_equal(idx, all_idx[keep])
+    assert np.allclose(pts, all_pts[keep], atol=1e-12)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cell.config.perception import PerceptionConfig
-from cell.perception.backproject import crop_box, frame_to_world_points
+from cell.perception.backproject import frame_to_world_points
 from cell.perception.plane import find_support_plane
 from cell.types import CameraFrame, PlaneModel, PointCloud
 
@@ -47,10 +47,9 @@ def view_cloud(frame: CameraFrame, cfg: PerceptionConfig) -> tuple[PointCloud, i
     Returns (cloud with ``viewpoints`` = the camera origin, number of valid depth pixels)."""
     import open3d as o3d
 
-    pts, idx = frame_to_world_points(frame, cfg.max_depth)
-    n_valid = len(pts)
-    keep = crop_box(pts, cfg.crop_min, cfg.crop_max)
-    pts, idx = pts[keep], idx[keep]
+    d = np.asarray(frame.depth)
+    n_valid = int(np.count_nonzero(np.isfinite(d) & (d > 0) & (d <= cfg.max_depth)))
+    pts, idx = frame_to_world_points(frame, cfg.max_depth, box=(np.asarray(cfg.crop_min), np.asarray(cfg.crop_max)))
     eye = np.asarray(frame.T_world_camera, dtype=float)[:3, 3]
     if len(pts) == 0:
         return PointCloud(points=pts, viewpoints=eye[None]), n_valid
