@@ -251,8 +251,11 @@ def _row_counts(a: dict[str, np.ndarray], cfg: DatasetConfig) -> dict[str, dict[
 _WORKER: dict[str, Any] = {}
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
 def _limit_threads() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    for var in _THREAD_VARS:
         os.environ[var] = "1"
     try:
         import torch
@@ -461,7 +464,18 @@ def generate(
                 import multiprocessing as mp
 
                 ctx = mp.get_context("spawn")
-                with ctx.Pool(workers, initializer=_worker_init, initargs=args) as pool:
+                # children read these at start-up, before numpy/open3d load their thread pools
+                saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+                os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
+                try:
+                    pool = ctx.Pool(workers, initializer=_worker_init, initargs=args)
+                finally:
+                    for v, old in saved.items():
+                        if old is None:
+                            os.environ.pop(v, None)
+                        else:
+                            os.environ[v] = old
+                with pool:
                     for rec in pool.imap_unordered(_run_unit, todo):
                         records[rec["unit"]] = rec
                         bar.update(1)
