@@ -35,3 +35,11 @@ def test_frame_helpers_are_rigid_transforms() -> None:
     assert np.allclose(Tb[:3, 2], [1.0, 0.0, 0.0])
     assert Tb[0, 3] == pytest.approx(-ROBOTIQ_2F85.base_to_bottom)
     assert ROBOTIQ_2F85.outer_width == pytest.approx(0.086 + 2 * 0.0255, abs=1e-3)
+
+
+def test_tcp_agrees_with_the_composed_robot_description() -> None:
+    description = pytest.importorskip("robots.description")
+    # the SIM helper's tcp link sits at the pads' centre; here: hand bottom + tcp_offset from the mount
+    assert ROBOTIQ_2F85.base_to_bottom + ROBOTIQ_2F85.tcp_offset == pytest.approx(
+        description.TCP_OFFSET_FROM_TOOL0, abs=5e-4
+    )
