@@ -256,6 +256,16 @@ def test_crop_minimum_drops_candidates() -> None:
     assert all(g.info["points_in_closing_area"] >= 1 for g in many)
 
 
+def test_tiny_clouds_do_not_crash() -> None:
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 5):
+        P = np.column_stack([rng.uniform(0.49, 0.51, n), rng.uniform(-0.01, 0.01, n), np.full(n, 0.05)])
+        N = np.tile([0.0, 0.0, 1.0], (n, 1))
+        for cfg in (SamplingConfig(), SamplingConfig(frame_max_nn=3, search_voxel=0.0, min_points_in_hand=1)):
+            out = grasps_on(P, N, cfg)
+            assert all(len(g.points_in_hand) == cfg.crop_points for g in out)
+
+
 def test_empty_cloud_and_missing_normals() -> None:
     assert sample_grasps(PointCloud(np.zeros((0, 3))), TABLE, HAND, SamplingConfig(), np.random.default_rng(0)) == []
     with pytest.raises(ValueError, match="normals"):

@@ -39,8 +39,8 @@ def local_frames(
     tree = cKDTree(points) if tree is None else tree
     k = min(max_nn, len(points))
     dist, nn = tree.query(points[sample_idx], k=k, distance_upper_bound=radius)
-    nn = np.atleast_2d(nn)
-    dist = np.atleast_2d(dist)
+    nn = np.asarray(nn).reshape(len(sample_idx), -1)  # k = 1 gives flat arrays
+    dist = np.asarray(dist).reshape(len(sample_idx), -1)
     padded = np.vstack([normals, np.zeros((1, 3))])  # missing neighbours index len(points)
     nbr = padded[np.where(np.isfinite(dist), nn, len(points))]  # S x k x 3
     cov = np.einsum("ski,skj->sij", nbr, nbr)
