@@ -221,6 +221,7 @@ def test_crashing_stage_is_a_fault_with_traceback():
     res = Runner(script.behaviours()).run_round(ctx)
     assert res.end_state is S.FAULT and "ZeroDivisionError: bad scorer" in res.end_reason
     assert ctx.hw.arm.stops == 1
+    assert "Traceback" in res.transitions[-1].error and "ZeroDivisionError" in res.transitions[-1].error
 
 
 def test_timeout_measured_on_the_clock():

@@ -135,6 +135,7 @@ class Transition:
     clock_time: float  # backend clock at the end of the source state
     state_clock_s: float  # clock time spent in the source state
     state_wall_s: float
+    error: str | None = None  # traceback when a stage crashed (the outcome is then FAULT)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -274,12 +275,13 @@ class Runner:
             ob.on_attempt(ctx, rec)
 
     # --- one state -----------------------------------------------------------------------------
-    def _step(self, ctx: Context, state: State) -> tuple[Outcome, str, float, float]:
+    def _step(self, ctx: Context, state: State) -> tuple[Outcome, str, float, float, str | None]:
         clock = ctx.hw.clock
         t0, w0 = clock.now(), time.perf_counter()
         timeout = _timeout_for(ctx, state)
         ctx.deadline = t0 + timeout
         ctx.reason = ""
+        error = None
         try:
             outcome = self.behaviours[state](ctx)
             reason = ctx.reason
@@ -289,8 +291,7 @@ class Runner:
             outcome, reason = O.FAULT, f"{type(exc).__name__}: {exc}"
         except Exception as exc:  # a stage crashed: end the round safely, keep the traceback
             outcome, reason = O.FAULT, f"error in {state.value}: {type(exc).__name__}: {exc}"
-            if ctx.record is not None:
-                ctx.record.extra.setdefault("errors", []).append(traceback.format_exc(limit=8))
+            error = traceback.format_exc(limit=12)
         dt_clock, dt_wall = clock.now() - t0, time.perf_counter() - w0
         ctx.deadline = None
         if not isinstance(outcome, Outcome):
@@ -301,7 +302,7 @@ class Runner:
             )
             outcome = O.TIMEOUT
         ctx.add_stage_time(state, dt_clock, dt_wall)
-        return outcome, reason, dt_clock, dt_wall
+        return outcome, reason, dt_clock, dt_wall, error
 
     def run_round(self, ctx: Context) -> RoundResult:
         result = RoundResult(ctx.round_index, S.DONE, "")
@@ -315,6 +316,7 @@ class Runner:
             ctx.state = state
             ctx.log.state(ctx, state.value)
             guard = _guard(ctx) if state is START else None
+            error = None
             if guard is not None:
                 outcome, reason = guard
                 dt_clock = dt_wall = 0.0
@@ -323,7 +325,7 @@ class Runner:
                     ctx.attempts += 1
                     ctx.record.attempt_index = ctx.attempts
                     ctx.record.extra["grasp_started"] = True
-                outcome, reason, dt_clock, dt_wall = self._step(ctx, state)
+                outcome, reason, dt_clock, dt_wall, error = self._step(ctx, state)
             row = self.table[state]
             if outcome not in row:
                 raise FsmError(f"state {state.value} returned undeclared outcome {outcome.value!r}")
@@ -345,6 +347,7 @@ class Runner:
                 clock_time=ctx.hw.clock.now(),
                 state_clock_s=dt_clock,
                 state_wall_s=dt_wall,
+                error=error,
             )
             result.transitions.append(tr)
             if ctx.record is not None:
