@@ -24,7 +24,8 @@ def register(app: typer.Typer) -> None:
         lr_step: Annotated[int, typer.Option(help="epochs per x0.5 decay; 0 = 15% of the run")] = 0,
         seed: Annotated[int, typer.Option()] = 0,
         threads: Annotated[int, typer.Option(help="torch CPU threads")] = 1,
-        max_train: Annotated[int | None, typer.Option(help="cap on training rows")] = None,
+        max_train: Annotated[int | None, typer.Option(help="cap on training rows (random subset)")] = None,
+        max_test: Annotated[int | None, typer.Option(help="cap on test rows scored each epoch")] = None,
         no_augment: Annotated[bool, typer.Option("--no-augment")] = False,
         restart: Annotated[bool, typer.Option("--restart", help="ignore an existing checkpoint")] = False,
         quiet: Annotated[bool, typer.Option("--quiet")] = False,
@@ -47,6 +48,7 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             threads=threads,
             max_train=max_train,
+            max_test=max_test,
             augment=not no_augment,
             progress=not quiet,
         )

@@ -28,9 +28,15 @@ def accuracy_metrics(pred: np.ndarray, labels: np.ndarray, classes: int) -> dict
 
 
 def predict(model: nn.Module, crops: np.ndarray, model_kind: str, batch_size: int = 256) -> np.ndarray:
-    """Class probabilities (M, C) of the model in eval mode."""
+    """Class probabilities (M, C) of the model in eval mode (PointNets through the folded path)."""
     was_training = model.training
     model.eval()
+    if model_kind.startswith("pointnet") and len(crops):
+        from cell.scoring.inference import FoldedPointNet
+
+        probs = FoldedPointNet(model).probabilities(torch.from_numpy(np.ascontiguousarray(crops))).numpy()  # type: ignore[arg-type]
+        model.train(was_training)
+        return probs
     outs = []
     with torch.inference_mode():
         for i in range(0, len(crops), batch_size):

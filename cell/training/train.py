@@ -55,6 +55,7 @@ class TrainOptions:
     seed: int = 0
     threads: int = 1
     max_train: int | None = None  # cap on training rows (quick runs)
+    max_test: int | None = None  # cap on the test rows scored each epoch (`cell evaluate` scores all)
     progress: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -147,7 +148,11 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     if opts.max_train is not None and len(train_set) > opts.max_train:
         keep = np.random.default_rng(opts.seed).choice(len(train_set), opts.max_train, replace=False)
         train_set.crops, train_set.labels = train_set.crops[keep], train_set.labels[keep]
+    if opts.max_test is not None and len(test_set) > opts.max_test:
+        keep = np.random.default_rng(opts.seed + 2).choice(len(test_set), opts.max_test, replace=False)
+        test_set.crops, test_set.labels = test_set.crops[keep], test_set.labels[keep]
     test_crops = select_points(test_set.crops, opts.points, opts.seed + 1)
+    test_set.crops = test_crops  # the full-size copy is no longer needed
 
     model = build_model(opts.model, opts.classes, opts.dropout)
     gaussian_init(model, opts.seed)
@@ -257,6 +262,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
             )
     summary = {
         "options": asdict(opts),
+        "seconds": sum(h["seconds"] for h in history),
         "parameters": n_params,
         "train_rows": n_train,
         "test_rows": len(test_set),
