@@ -145,8 +145,8 @@ def sample_grasps(
     slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
     # the search looks at the region the fingers sweep, [b0, L] along the approach; the palm
     # (behind the hand bottom) is checked at the final pose by the exact checker
-    r_xy2 = max(abs(b0), L) ** 2 + (half_slide + max(PW / 2, w / 2 + t)) ** 2
     pad = 0.5 * cfg.search_voxel
+    r_xy2 = max(abs(b0), L + pad) ** 2 + (half_slide + max(PW / 2, w / 2 + t) + pad) ** 2
     half_z = max(PH, fw) / 2 + pad
 
     hyps: list[tuple[int, float, float, float, int]] = []  # (sample, angle, slide, bottom, n_in)
