@@ -28,6 +28,9 @@ def register(app: typer.Typer) -> None:
         classes: Annotated[int | None, typer.Option(help="2 or 3 (pointnetgpd)")] = None,
         hand: Annotated[str | None, typer.Option(help="arm | floating")] = None,
         objects_dir: Annotated[Path | None, typer.Option(help="object folder (e.g. YCB)")] = None,
+        object_names: Annotated[
+            str | None, typer.Option(help="comma list of objects (single: each in turn, one per round)")
+        ] = None,
         out: Annotated[Path | None, typer.Option(help="run folder (default logs/<timestamp>)")] = None,
         gui: Annotated[bool, typer.Option(help="PyBullet GUI")] = False,
         max_attempts: Annotated[int | None, typer.Option(help="attempts per round")] = None,
@@ -47,6 +50,7 @@ def register(app: typer.Typer) -> None:
             classes=classes,
             hand=hand,
             objects_dir=objects_dir,
+            object_names=object_names,
             out=out,
             gui=gui,
             max_attempts=max_attempts,

@@ -46,6 +46,7 @@ def resolve_config(
     max_attempts: int | None,
     config: Path | None,
     overrides: list[str] | None,
+    object_names: str | None = None,
 ) -> CellConfig:
     from cell.cli.options import build_config
 
@@ -65,7 +66,13 @@ def resolve_config(
             raise UserError(f"--objects-dir {objects_dir} is not a folder")
         fields["scene.objects_dir"] = str(objects_dir.resolve())
         fields["scene.object_set"] = "ycb"
-    return build_config(config, overrides, **fields)
+    extra = list(overrides or [])
+    if object_names:
+        import json
+
+        names = [n.strip() for n in object_names.split(",") if n.strip()]
+        extra.append(f"scene.object_names={json.dumps(names)}")
+    return build_config(config, extra, **fields)
 
 
 def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
@@ -179,6 +186,7 @@ def run_command(
     rerun: bool,
     config: Path | None,
     overrides: list[str] | None,
+    object_names: str | None = None,
 ) -> None:
     import typer
 
@@ -207,6 +215,7 @@ def run_command(
             max_attempts=max_attempts,
             config=config,
             overrides=overrides,
+            object_names=object_names,
         )
         folder = out / n if len(names) > 1 else out
         summaries[n] = run_one(cfg, folder, rerun=rerun)

@@ -140,6 +140,7 @@ class SimScene:
         self.cell = cell
         self.config = config
         self.oracle = SimGroundTruth(cell, config)
+        self._resets = -1
         from robots.sim.objects import list_objects
 
         scfg = config.scene
@@ -152,6 +153,7 @@ class SimScene:
         self.specs = specs
 
     def reset(self, seed: int) -> int:
+        self._resets += 1
         world, arm = self.cell.world, self.cell.arm
         world.clear_objects()
         if hasattr(arm, "reset_safety"):
@@ -167,6 +169,9 @@ class SimScene:
             build_scene = None
         if build_scene is not None:
             scfg = self.config.scene.model_copy(update={"seed": seed})
+            names = scfg.object_names or []
+            if scfg.protocol == "single" and len(names) > 1:  # Table II: the listed objects in turn
+                scfg = scfg.model_copy(update={"object_names": [names[self._resets % len(names)]]})
             build_scene(world, scfg, rng)
         else:
             self._drop_pile(rng)
