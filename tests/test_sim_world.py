@@ -10,6 +10,7 @@ from cell.config import CellConfig
 from cell.planning.kinematics import Kinematics
 from cell.types import pos_quat_from_pose
 from robots import description as D
+from robots.errors import HardwareError
 from robots.sim.backend import SimCell, make_backend
 from robots.sim.objects import find_object, list_objects
 from robots.sim.scripted import top_down_pose
@@ -24,13 +25,18 @@ def cell() -> SimCell:
 
 
 def test_world_owns_its_client(cell: SimCell) -> None:
-    other = make_backend(CellConfig())
+    cfg = CellConfig.model_validate({"extra_cameras": [{"name": "top", "eye": [0.5, 0, 0.9], "target": [0.5, 0, 0]}]})
+    other = make_backend(cfg)
     try:
         assert other.world.client != cell.world.client
         assert p.isConnected(cell.world.client) and p.isConnected(other.world.client)
+        top = other.extra_cameras["top"].capture()
+        assert top.camera_name == "top" and top.depth[240, 320] == pytest.approx(0.9, abs=0.002)
     finally:
         other.close()
     assert p.isConnected(cell.world.client)
+    with pytest.raises(HardwareError, match="unique"):
+        make_backend(CellConfig.model_validate({"extra_cameras": [{"name": "main"}]}))
 
 
 def test_layout_table_work_area_bin_reachable(cell: SimCell) -> None:
