@@ -58,8 +58,13 @@ def run(scenes: int = 4, objects: int = 5) -> str:
     kin = None
     build_ms: list[float] = []
     warmed = False
+    skipped: list[str] = []
     for seed in range(scenes):
-        cfg, per, cands = _candidates(seed, objects)
+        try:
+            cfg, per, cands = _candidates(seed, objects)
+        except Exception as exc:  # a perception/sampling failure is not a planning figure: say so, go on
+            skipped.append(f"seed {seed}: {type(exc).__name__}: {exc}")
+            continue
         if kin is None:
             kin = kinematics_from_config(cfg)
         t = time.perf_counter()
@@ -114,6 +119,8 @@ def run(scenes: int = 4, objects: int = 5) -> str:
     ]
     if reasons:
         lines.append("rejections: " + ", ".join(f"{k} x{v}" for k, v in reasons.most_common()))
+    for s in skipped:
+        lines.append(f"scene skipped (before planning): {s}")
     return "\n".join(lines)
 
 

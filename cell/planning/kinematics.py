@@ -200,6 +200,17 @@ class Kinematics:
         dist = np.where(ok, np.abs(cands - seed), np.inf)
         return cands[np.argmin(dist, axis=0), np.arange(len(q))]
 
+    def _wrap_near_batch(self, Q: FloatArray, seed: FloatArray) -> FloatArray:
+        """``_wrap_near`` for K solutions at once (rows that cannot be wrapped are dropped)."""
+        Q = Q[np.all(np.isfinite(Q), axis=1)]
+        k = np.round((seed - Q) / (2 * np.pi))  # K x 6
+        cands = Q[None] + 2 * np.pi * (k[None] + np.array([0.0, -1.0, 1.0])[:, None, None])  # 3 x K x 6
+        ok = (cands >= self.lower - 1e-9) & (cands <= self.upper + 1e-9)
+        dist = np.where(ok, np.abs(cands - seed), np.inf)
+        best = np.argmin(dist, axis=0)  # K x 6
+        out = np.take_along_axis(cands, best[None], axis=0)[0]
+        return out[np.all(ok.any(axis=0), axis=1)]
+
     def _dls(self, T_base_tcp: FloatArray, q0: FloatArray, iterations: int) -> FloatArray | None:
         target = pin.SE3(T_base_tcp)
         q = q0.copy()
@@ -236,12 +247,13 @@ class Kinematics:
         T_base_tcp = self._T_base_world @ np.asarray(T_world_tcp, float)
         sols: list[FloatArray] = []
 
-        def add(q: FloatArray | None) -> None:
+        def add(q: FloatArray | None, wrapped: bool = False) -> None:
             if q is None or not np.all(np.isfinite(q)):
                 return
-            q = self._wrap_near(q, q_seed)
-            if q is None:
-                return
+            if not wrapped:
+                q = self._wrap_near(q, q_seed)
+                if q is None:
+                    return
             if not self._accept(q, T_base_tcp):
                 q = self._dls(T_base_tcp, q, 10)  # polish the analytic answer on the URDF model
                 if q is None or not self.within_limits(q) or not self._accept(q, T_base_tcp):
@@ -253,16 +265,11 @@ class Kinematics:
             robot, A_inv, B_inv = self._analytic
             # wrap towards the seed and sort first, then verify nearest-first: a caller that wants
             # one solution pays for one pinocchio check, not eight
-            cands = []
-            for q in robot.inverse_kinematics(A_inv @ T_base_tcp @ B_inv):
-                q = np.asarray(q, float)
-                if np.all(np.isfinite(q)):
-                    w = self._wrap_near(q, q_seed)
-                    if w is not None:
-                        cands.append(w)
+            raw = [np.asarray(q, float) for q in robot.inverse_kinematics(A_inv @ T_base_tcp @ B_inv)]
+            cands = list(self._wrap_near_batch(np.array(raw).reshape(-1, 6), q_seed))
             cands.sort(key=lambda q: float(np.linalg.norm(q - q_seed)))
             for q in cands:
-                add(q)
+                add(q, wrapped=True)
                 if max_solutions and len(sols) >= max_solutions:
                     break
         if numeric and not sols:

@@ -32,19 +32,36 @@ class Limits:
     safety: float = 0.98  # plan under the limits; TOPP-RA's output is known to overshoot slightly
 
 
+_CONSTRAINTS: dict[bytes, tuple] = {}
+
+
+def _constraints(lim: Limits) -> tuple:
+    """TOPP-RA's joint constraints (path independent; built once per limit set, since their
+    constructors format the limit arrays into strings every time)."""
+    import toppra.constraint as constraint
+
+    v = lim.velocity * lim.safety
+    a = lim.acceleration * lim.safety
+    key = v.tobytes() + a.tobytes()
+    if key not in _CONSTRAINTS:
+        if len(_CONSTRAINTS) > 64:
+            _CONSTRAINTS.clear()
+        _CONSTRAINTS[key] = (
+            constraint.JointVelocityConstraint(np.stack([-v, v], axis=1)),
+            constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1)),
+        )
+    return _CONSTRAINTS[key]
+
+
 def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int):  # type: ignore[no-untyped-def]
     import toppra as ta
     import toppra.algorithm as algo
-    import toppra.constraint as constraint
 
     d = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
     ss = np.concatenate([[0.0], np.cumsum(d)])
     ss /= ss[-1]
     path = ta.SplineInterpolator(ss, waypoints)
-    v = lim.velocity * lim.safety
-    a = lim.acceleration * lim.safety
-    pc_v = constraint.JointVelocityConstraint(np.stack([-v, v], axis=1))
-    pc_a = constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))
+    pc_v, pc_a = _constraints(lim)
     # a straight segment has the same constraints all along: a coarse grid gives the same profile
     n_grid = 8 if len(waypoints) == 2 else max(gridpoints, 2 * len(waypoints) + 1)
     inst = algo.TOPPRA(
