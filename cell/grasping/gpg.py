@@ -149,6 +149,11 @@ def sample_grasps(
     r_xy2 = max(abs(b0), L + pad) ** 2 + (half_slide + max(PW / 2, w / 2 + t) + pad) ** 2
     half_z = max(PH, fw) / 2 + pad
 
+    ca32, sa32, slides32 = ca.astype(np.float32), sa.astype(np.float32), slides.astype(np.float32)
+    inf32, L32 = np.float32(np.inf), np.float32(L)
+    off_finger = np.float32(L + pad + 1e-6)
+    off_closing = np.float32(cfg.palm_clearance + pad)
+    off_palm = np.float32(pad + 1e-6)
     hyps: list[tuple[int, float, float, float, int]] = []  # (sample, angle, slide, bottom, n_in)
     n_tried = n_below = 0
     for si in range(n_s):
@@ -171,23 +176,26 @@ def sample_grasps(
         near = (np.abs(wz) <= half_z) & (u * u + v * v <= r_xy2)
         u, v, wz = u[near], v[near], wz[near]
         a_ok = np.flatnonzero(ok_angle)
-        X = ca[a_ok, None] * u + sa[a_ok, None] * v  # O x M
-        Y = -sa[a_ok, None] * u + ca[a_ok, None] * v
-        zf = np.abs(wz) <= fw / 2  # in the fingers' slab (else only the palm's)
-        Xa = np.where(b0 <= X, X, np.inf)[:, None, :]  # points behind the start never stop the push
-        Yr = np.abs(Y[:, None, :] - slides[None, :, None])  # O x K x M
+        # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
+        u32, v32 = u.astype(np.float32), v.astype(np.float32)
+        X = ca32[a_ok, None] * u32 + sa32[a_ok, None] * v32  # O x M
+        Y = -sa32[a_ok, None] * u32 + ca32[a_ok, None] * v32
+        az = np.abs(wz)
+        zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
+        Xa = np.where(b0 <= X, X, inf32)[:, None, :]  # points behind the start never stop the push
+        Yr = np.abs(Y[:, None, :] - slides32[None, :, None])  # O x K x M
         # the boxes grow by ``pad`` (half a search voxel): the coarse points stand for finer ones
         # up to that far away, so the exact check on the given cloud rejects few candidates
         closing = (Yr <= w / 2) & zf
-        finger = (Yr >= w / 2 - pad) & (Yr <= w / 2 + t + pad) & (np.abs(wz) <= fw / 2 + pad)
+        finger = (Yr >= w / 2 - pad) & (Yr <= w / 2 + t + pad) & (az <= fw / 2 + pad)
         palm = Yr <= PW / 2 + pad
         # how far the hand bottom may advance before touching each point: a fingertip may reach a
         # finger point, the palm a closing-area point (less the clearance) or an outside point.
         # A finger point already inside the fingers at the start gives bottom < b0 (invalid).
-        limit = np.where(finger, Xa - (L + pad + 1e-6), np.where(closing, Xa - (cfg.palm_clearance + pad), np.where(
-            palm, Xa - (pad + 1e-6), np.inf)))
+        limit = np.where(finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(
+            palm, Xa - off_palm, inf32)))
         bottom = limit.min(axis=2)
-        n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + L), axis=2)
+        n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + L32), axis=2)
         valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
         n_tried += valid.size
         pick = _longest_run_middle(valid)
