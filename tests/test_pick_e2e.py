@@ -126,3 +126,20 @@ def test_pick_ycb_mug_into_bin() -> None:
     assert any(in_bin for _, in_bin, _ in outcomes), [o[0].reason for o in outcomes]
     for res, _, _ in outcomes:  # every attempt ended with a named outcome
         assert res.completed or res.failed_stage in (*GRASP_STAGES, "verify", "transit", "release", "home")
+
+
+def test_planner_limits_match_the_sim_arm() -> None:
+    """What the planner plans against is what the simulated arm accepts."""
+    from cell.planning.grasp_motion import arm_limits_from_config, arm_limits_from_specs
+
+    cfg = CellConfig()
+    cell = backend.make_backend(cfg)
+    try:
+        a = arm_limits_from_config(kinematics_from_config(cfg), cfg)
+        b = arm_limits_from_specs(cell.arm.specs)
+        assert a.joint_names == b.joint_names
+        for f in ("lower_limits", "upper_limits", "velocity_limits", "acceleration_limits"):
+            assert np.allclose(getattr(a, f), getattr(b, f)), f
+        assert a.control_rate_hz == b.control_rate_hz
+    finally:
+        cell.close()

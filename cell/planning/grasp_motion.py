@@ -109,6 +109,19 @@ def arm_limits_from_config(kin: Kinematics, cfg: object) -> ArmLimits:
     )
 
 
+def arm_limits_from_specs(specs: object) -> ArmLimits:
+    """Plan against an arm's own specs (``robots.hal.ArmSpecs``: limits and control rate), e.g. a
+    real UR whose controller takes samples at another rate than the simulator."""
+    return ArmLimits(
+        tuple(specs.joint_names),  # type: ignore[attr-defined]
+        np.asarray(specs.lower_limits, float),  # type: ignore[attr-defined]
+        np.asarray(specs.upper_limits, float),  # type: ignore[attr-defined]
+        np.asarray(specs.velocity_limits, float),  # type: ignore[attr-defined]
+        np.asarray(specs.acceleration_limits, float),  # type: ignore[attr-defined]
+        float(specs.control_rate_hz),  # type: ignore[attr-defined]
+    )
+
+
 def grasp_tcp_pose(grasp: Grasp, hand: HandGeometry = ROBOTIQ_2F85) -> FloatArray:
     """T_world_tcp for a grasp in the paper's hand frame (shift by tcp_offset along approach)."""
     T = np.eye(4)
@@ -398,10 +411,13 @@ def plan_first_feasible(
     *,
     hand: HandGeometry = ROBOTIQ_2F85,
     max_candidates: int | None = None,
+    limits: ArmLimits | None = None,
 ) -> tuple[GraspPlan | None, list[Rejection]]:
     """The first grasp (in the given order) with IK, a collision-free plan and valid
-    trajectories; every grasp tried before it comes back with the reason it was rejected."""
-    lim = arm_limits_from_config(scene.kin, cfg)
+    trajectories; every grasp tried before it comes back with the reason it was rejected.
+    ``limits``: default from the config; ``arm_limits_from_specs(cell.arm.specs)`` plans against
+    the arm actually connected."""
+    lim = limits or arm_limits_from_config(scene.kin, cfg)
     rejections: list[Rejection] = []
     for g in ranked_grasps[:max_candidates]:
         res = plan_grasp(g, q_current, scene, cfg, hand=hand, limits=lim)

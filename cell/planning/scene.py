@@ -448,7 +448,10 @@ def never_colliding_pairs(scene: PlanningScene, pairs: list[tuple[int, int]]) ->
         remaining -= scene._self_hits(rng.uniform(lo, hi), sorted(remaining))
     from cell.config import write_atomic
 
-    write_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
+    import contextlib
+
+    with contextlib.suppress(OSError):  # a read-only home: recompute next time
+        write_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
     return remaining
 
 
