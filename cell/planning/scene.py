@@ -446,9 +446,9 @@ def never_colliding_pairs(scene: PlanningScene, pairs: list[tuple[int, int]]) ->
     remaining = set(pairs)
     for _ in range(NEVER_COLLIDING_SAMPLES):
         remaining -= scene._self_hits(rng.uniform(lo, hi), sorted(remaining))
-    from cell.config import write_atomic
-
     import contextlib
+
+    from cell.config import write_atomic
 
     with contextlib.suppress(OSError):  # a read-only home: recompute next time
         write_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
