@@ -308,21 +308,28 @@ def load_crops(
         except Exception as exc:
             raise DatasetError(f"shard {path} cannot be read ({type(exc).__name__}: {exc})") from None
         masks.append(np.ones(len(vk), bool) if view_kind == "all" else vk == kinds[view_kind])
-    n_pts = int(man["config"].get("n_points", 1000))
     total = int(sum(int(m.sum()) for m in masks))
     cat: dict[str, np.ndarray] = {}
-    for k, (dtype, tail) in SHARD_FIELDS.items():
-        cat[k] = np.empty((total, *(n_pts if t is None else t for t in tail)), dtype)
     at = 0
     for s, keep in zip(chosen, masks, strict=True):
         n = int(keep.sum())
         if n == 0:
             continue
         data = read_shard(root / s["file"])  # sha256 checked in pass 1
-        if data["crops"].shape[1] != n_pts:
-            raise DatasetError(f"shard {s['file']}: {data['crops'].shape[1]} points per crop, manifest says {n_pts}")
+        if not cat:  # allocate once, with the point count the shards have
+            for k, (dtype, tail) in SHARD_FIELDS.items():
+                shape = tuple(data[k].shape[1 + i] if t is None else t for i, t in enumerate(tail))
+                cat[k] = np.empty((total, *shape), dtype)
+        if data["crops"].shape[1:] != cat["crops"].shape[1:]:
+            raise DatasetError(
+                f"shard {s['file']}: crops of shape {data['crops'].shape[1:]}, others {cat['crops'].shape[1:]}"
+            )
         for k in SHARD_FIELDS:
             cat[k][at : at + n] = data[k][keep]
         at += n
+    if not cat:
+        n_pts = int(man.get("config", {}).get("n_points", 1000))
+        for k, (dtype, tail) in SHARD_FIELDS.items():
+            cat[k] = np.zeros((0, *(n_pts if t is None else t for t in tail)), dtype)
     th = LabelThresholds.model_validate(man.get("thresholds", {}))
     return CropSet(**cat, objects=[o["name"] for o in man["objects"]], thresholds=th)
