@@ -165,7 +165,12 @@ def process_object(
     if cfg.balance:
         chosen = select_balanced(levels, n_levels, k, accept, rng)
     else:
-        chosen = [int(i) for i in rng.permutation(len(cand)) if accept(int(i))][:k]
+        chosen = []
+        for i in rng.permutation(len(cand)):
+            if len(chosen) >= k:
+                break
+            if accept(int(i)):
+                chosen.append(int(i))
     rec.update(candidates=len(cand), collision_checked=tried[0], collision_free=len(chosen))
     t_grasps = time.perf_counter() - t0
     if not chosen:
