@@ -105,11 +105,6 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
     from cell.supervisor.stages import RealStages
     from robots.registry import make_cell
 
-    if config.supervisor.hand == "floating":
-        raise UserError(
-            "--hand floating (the gripper without the arm) is not available: the pybullet backend has no "
-            "floating-hand mode yet; use --hand arm"
-        )
     folder = RunFolder(out, config)
     hw = make_cell(config)
     log = None
@@ -199,7 +194,16 @@ def run_command(
     for n in names:
         if n not in SCORER_NAMES:
             raise UserError(f"unknown scorer {n!r} (expected one of {', '.join(SCORER_NAMES)})")
+    if hand == "floating":
+        raise UserError(
+            "--hand floating (the gripper without the arm) is not available: the pybullet backend has no "
+            "floating-hand mode yet; use --hand arm"
+        )
+    if hand not in (None, "arm"):
+        raise UserError(f"--hand {hand!r}: expected arm or floating")
     out = out or default_out_dir()
+    if (out / "attempts.jsonl").exists() or any((out / n / "attempts.jsonl").exists() for n in names):
+        raise UserError(f"{out} already holds a run; choose another --out")
     summaries: dict[str, dict[str, Any]] = {}
     for n in names:
         cfg = resolve_config(

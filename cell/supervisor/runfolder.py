@@ -20,6 +20,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from cell.cli.errors import UserError
 from cell.config import CellConfig, config_to_toml, write_atomic
 from cell.supervisor.records import jsonable
 from cell.types import AttemptRecord
@@ -49,7 +50,7 @@ ROUND_FIELDS = (
 )
 
 
-class RunFolderError(ValueError):
+class RunFolderError(UserError, ValueError):
     """A run folder or one of its files is missing or malformed (the message names which)."""
 
 
