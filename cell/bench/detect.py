@@ -50,10 +50,15 @@ def run(repeats: int = 7) -> str:
     from cell.config import CellConfig
     from cell.perception.detect import detect, perception_config_for
 
-    cfg = CellConfig()
     lines = [f"cell bench detect: medians of {repeats} runs, load average {os.getloadavg()[0]:.1f} "
              f"on {os.cpu_count()} cores"]
+    cases = []
     for name, frame, table in _frames():
+        cases.append((name + ", default sampling (200 samples)", frame, table, CellConfig()))
+        if name.startswith("sim"):
+            fewer = CellConfig(sampling={"num_samples": 150})
+            cases.append((name + ", 150 samples", frame, table, fewer))
+    for name, frame, table, cfg in cases:
         pcfg = perception_config_for(cfg, table)
         detect([frame], pcfg, cfg, np.random.default_rng(0))  # warm-up (imports, caches)
         runs = [detect([frame], pcfg, cfg, np.random.default_rng(0)) for _ in range(repeats)]

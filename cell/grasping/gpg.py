@@ -57,13 +57,14 @@ def voxel_downsample(points: FloatArray, normals: FloatArray, voxel: float) -> t
     if voxel <= 0.0 or len(points) == 0:
         return points, normals
     keys = np.floor(points / voxel).astype(np.int64)
-    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int per voxel: a 1-D sort
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     m = len(counts)
-    p = np.zeros((m, 3))
-    n = np.zeros((m, 3))
-    np.add.at(p, inv, points)
-    np.add.at(n, inv, normals)
+    p = np.stack([np.bincount(inv, weights=points[:, i], minlength=m) for i in range(3)], axis=1)
+    n = np.stack([np.bincount(inv, weights=normals[:, i], minlength=m) for i in range(3)], axis=1)
     p /= counts[:, None]
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     return p, n
