@@ -220,3 +220,18 @@ def test_ycb_scan_gives_balanced_scored_rows(ycb_path: Path, tmp_path: Path) -> 
     levels = man["counts"]["train"]["full"]["q_fc_level"]
     assert sum(v > 0 for v in levels.values()) >= 6, levels  # the sweep's levels are populated
     assert len(rows) > 24 and np.all(rows.q_gws >= 0) and np.all(np.isfinite(rows.quality))
+
+
+def test_object_selection_and_split(lib: Path) -> None:
+    from cell.dataset.generate import list_dataset_objects
+
+    objs = list_dataset_objects(_cfg(lib, test_objects=["can_b"]), seed=0)
+    assert [o.name for o in objs] == ["bowl_c", "box_a", "can_b", "crate_d"]
+    assert [o.split for o in objs] == ["train", "train", "test", "train"]
+    a = list_dataset_objects(_cfg(lib), seed=1)
+    assert a == list_dataset_objects(_cfg(lib), seed=1)  # deterministic
+    assert sum(o.split == "test" for o in a) == 2  # round(0.4 * 4)
+    procedural = list_dataset_objects(DatasetConfig(object_sets=["procedural"], procedural_count=5), seed=0)
+    assert len(procedural) == 5 and {o.library for o in procedural} == {"procedural"}
+    with pytest.raises(DatasetError, match="not found"):
+        list_dataset_objects(_cfg(lib, object_names=["nope"]), seed=0)
