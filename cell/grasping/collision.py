@@ -164,12 +164,23 @@ class HandCollisionChecker:
 
     def collisions(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
         """Collision flag per pose (M x 4 x 4)."""
+        return self.collisions_and_shift(Ts, width)[0]
+
+    def collisions_and_shift(self, Ts: FloatArray, width: float | None = None) -> tuple[np.ndarray, FloatArray]:
+        """(collision flag, a lower bound on the pull-back that could free it) per pose. The bound
+        counts the cloud points hit now (a finger point at x needs a shift past L - x, a palm point
+        one past -x); 0 for free poses. Pulling back less can never free the pose."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         hit = self.plane_clearances(Ts, w) < self.plane_margin
         pid, pg = self._gather(Ts, hand_boxes(self.hand, w), [(1, 1, 1), (1, 1, 1), (3, 4, 2)])
-        hit |= np.bincount(pid[_point_hits(pg, self.hand, w)], minlength=len(Ts)) > 0
-        return hit
+        hits = _point_hits(pg, self.hand, w)
+        hit |= np.bincount(pid[hits], minlength=len(Ts)) > 0
+        need = np.zeros(len(Ts))
+        if np.any(hits):
+            x = pg[hits, 0]
+            np.maximum.at(need, pid[hits], np.where(x >= 0.0, self.hand.finger_length - x, -x))
+        return hit, need
 
     def _closing_box(self, w: float) -> Box:
         h = self.hand

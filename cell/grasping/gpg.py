@@ -247,12 +247,13 @@ def sample_grasps(
             else:
                 keep = ~hit
         idx = np.flatnonzero(keep)
-        free = ~checker.collisions(Ts[idx])
+        hit, need = checker.collisions_and_shift(Ts[idx])
+        free = ~hit
         n_exact_hit = int(np.count_nonzero(~free))
         if cfg.pull_back:
             # change 3 for what the exact check found (the palm behind the push start, the cloud at
             # full resolution): pull back along -approach to the nearest free pose, if close enough
-            for j in np.flatnonzero(~free):
+            for j in np.flatnonzero(~free & (need <= cfg.max_pull_back - pulled[idx])):
                 i = idx[j]
                 d = checker.pull_back(Ts[i], cfg.max_pull_back - pulled[i])
                 if d is None:
