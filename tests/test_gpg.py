@@ -270,3 +270,18 @@ def test_empty_cloud_and_missing_normals() -> None:
     assert sample_grasps(PointCloud(np.zeros((0, 3))), TABLE, HAND, SamplingConfig(), np.random.default_rng(0)) == []
     with pytest.raises(ValueError, match="normals"):
         sample_grasps(PointCloud(np.ones((10, 3))), TABLE, HAND, SamplingConfig(), np.random.default_rng(0))
+
+
+def test_pull_back_lower_bound_never_exceeds_the_exact_shift() -> None:
+    P, _ = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06))
+    checker = HandCollisionChecker(P, HAND, None)
+    rng = np.random.default_rng(5)
+    Ts = np.tile(np.eye(4), (200, 1, 1))
+    Ts[:, :3, :3] = Rotation.random(200, random_state=5).as_matrix()
+    Ts[:, :3, 3] = np.array([0.5, 0.0, 0.03]) + rng.uniform(-0.06, 0.06, (200, 3))
+    hit, need = checker.collisions_and_shift(Ts)
+    assert hit.sum() > 50 and np.all(need[~hit] == 0)
+    for T, h, n in zip(Ts, hit, need, strict=True):
+        if h:
+            d = checker.pull_back(T, 0.5)
+            assert d is None or d >= n - 1e-9
