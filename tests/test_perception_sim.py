@@ -99,3 +99,59 @@ def test_cell_detect_rejects_bad_input() -> None:
 
     r = CliRunner().invoke(app, ["detect", "--scorer", "bogus"])
     assert r.exit_code != 0 and "bogus" in str(r.exception or r.output)
+
+
+@pytest.fixture(scope="module")
+def box_and_cylinder():
+    from robots.sim.camera import SimCamera
+    from robots.sim.objects import list_objects
+    from robots.sim.world import SimWorld
+
+    cfg = load_config()
+    world = SimWorld(cfg)
+    try:
+        specs = {s.name: s for s in list_objects("primitives")}
+        th = world.table_height
+        world.add_object(specs["box_30x50x80"], (0.45, -0.07, th + 0.04))
+        world.add_object(specs["cylinder_60x80"], (0.55, 0.08, th + 0.04))
+        world.step(60)
+        frame = SimCamera(world, cfg.camera).capture()
+    finally:
+        world.close()
+    det = detect([frame], perception_config_for(cfg, th), cfg, np.random.default_rng(0))
+    return det, th, cfg
+
+
+def test_sim_rendered_box_and_cylinder(box_and_cylinder) -> None:
+    from cell.grasping.gpg import voxel_downsample
+
+    det, th, cfg = box_and_cylinder
+    assert det.ok, det.perception.reason
+    P, N = det.perception.cloud.points, det.perception.cloud.normals
+    coarse, coarse_n = voxel_downsample(P, N, cfg.sampling.search_voxel)
+    on_cyl, on_box, cyl_side_tilt, box_aligned = 0, 0, [], 0
+    for g in det.grasps:
+        pg = (P - g.position) @ g.T_world_grasp[:3, :3]
+        held = P[closing_mask(pg, HAND, g.width)]
+        near_cyl = np.hypot(held[:, 0] - 0.55, held[:, 1] - 0.08) < 0.034
+        if near_cyl.mean() > 0.9:
+            on_cyl += 1
+            sp, sn = coarse[g.info["sample"]], coarse_n[g.info["sample"]]
+            if abs(sn[2]) < 0.3 and sp[2] < th + 0.07:  # sampled on the curved side
+                cyl_side_tilt.append(np.degrees(np.arcsin(min(1.0, abs(g.closing[2])))))
+        elif near_cyl.mean() < 0.1:
+            on_box += 1
+            c = np.abs(g.closing)
+            box_aligned += int(max(c[0], c[1]) > np.cos(np.radians(5.0)))
+    assert on_cyl >= 30 and on_box >= 30
+    # on the cylinder's side the curvature axis is the cylinder's: the closing axis stays
+    # horizontal, so it meets the side's (radial) normals at the contacts
+    tilt = np.array(cyl_side_tilt)
+    assert len(tilt) >= 20 and np.mean(tilt < 5.0) >= 0.75
+    assert box_aligned >= 10  # across a pair of the box's side faces
+    Ts = np.stack([g.T_world_grasp for g in det.grasps])
+    g = np.arange(0.25, 0.75, 0.003)
+    X, Y = np.meshgrid(g, g - 0.5)
+    table = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, th)])
+    assert not HandCollisionChecker(table, HAND, None).collisions(Ts).any()
+    assert max(g.approach[2] for g in det.grasps) <= 1e-9
