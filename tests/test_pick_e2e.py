@@ -1,5 +1,5 @@
 """End to end in the PyBullet cell: camera frame -> perception -> GPG candidates (the sampler) ->
-ranked (antipodal scorer) -> plan_first_feasible -> execute_grasp_plan on the HAL -> verify.
+ranked (most vertical approach first) -> plan_first_feasible -> execute_grasp_plan on the HAL -> verify.
 
 Success is judged by the simulator's ground truth (the object's pose inside the bin), recorded
 here as the label only; the pipeline itself sees only the camera and the robot's own signals."""
@@ -29,7 +29,7 @@ def _ycb_dir() -> Path | None:
     return p if p.is_dir() else None
 
 
-def _ranked_candidates(cell, cfg: CellConfig, seed: int = 0) -> tuple[list, object]:  # type: ignore[no-untyped-def]
+def _ranked_candidates(cell, cfg: CellConfig, rank: str, seed: int = 0) -> tuple[list, object]:  # type: ignore[no-untyped-def]
     from cell.grasping.gpg import sample_grasps
     from cell.perception import process_frame
 
@@ -37,13 +37,14 @@ def _ranked_candidates(cell, cfg: CellConfig, seed: int = 0) -> tuple[list, obje
     assert per.ok, per.reason
     grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(seed))
     assert grasps, "the sampler found no candidates"
-    try:
-        from cell.scoring import make_scorer
-
-        scores = np.asarray(make_scorer("antipodal", cfg.scoring)(grasps, per.cloud))
+    if rank == "vertical":
+        # most vertical approach first (then the sampler's order): a plain geometric rule, since
+        # this tests planning and execution rather than a learned scorer
+        grasps = sorted(grasps, key=lambda g: round(float(g.approach[2]), 1))
+    else:
+        scoring = pytest.importorskip("cell.scoring")
+        scores = np.asarray(scoring.make_scorer(rank, cfg.scoring)(grasps, per.cloud))
         grasps = [grasps[i] for i in np.argsort(-scores, kind="stable")]
-    except ImportError:  # no scorer installed: the sampler's order
-        pass
     return grasps, per
 
 
@@ -56,7 +57,7 @@ def _in_bin(world, body_id: int) -> bool:  # type: ignore[no-untyped-def]
     return bool(np.all(np.abs(p[:2] - b[:2]) < half) and p[2] < b[2] + W.BIN_SIZE[2])
 
 
-def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1, objects_dir=None):  # type: ignore[no-untyped-def]
+def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1, objects_dir=None, rank="vertical"):  # type: ignore[no-untyped-def]
     cfg = CellConfig()
     cell = backend.make_backend(cfg)
     try:
@@ -64,7 +65,7 @@ def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1,
         spec = objects.find_object(objects.list_objects(library, objects_dir), name)
         obj = world.add_object(spec, (0.5, 0.0, 0.06), quat)
         world.step(480)
-        grasps, per = _ranked_candidates(cell, cfg)
+        grasps, per = _ranked_candidates(cell, cfg, rank)
         kin = kinematics_from_config(cfg)
         scene = scene_from_config(kin, cfg, per.scene_cloud)
         snap = world.snapshot()
@@ -86,8 +87,8 @@ def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1,
 
 @pytest.mark.slow
 def test_pick_primitive_cube_into_bin() -> None:
-    """A 5 cm cube, from sampled candidates (GPG, antipodal-ranked), planned and executed stage by
-    stage; up to 3 attempts as in a clutter round (a tilted edge grasp can slip in transit)."""
+    """A 5 cm cube, from sampled candidates (GPG, most vertical first), planned and executed stage
+    by stage; up to 3 attempts as in a clutter round."""
     cfg, outcomes = _pick("cube_50", "primitives", attempts=3)
     res, in_bin, q_end = outcomes[-1]
     assert res.completed, res.reason
@@ -118,11 +119,14 @@ def test_verify_on_an_empty_gripper() -> None:
 @pytest.mark.ycb
 def test_pick_ycb_mug_into_bin() -> None:
     """The YCB mug lying on its side (upright, the sampler's rim grasps jam on the simulator's
-    convex pieces that fill the cup: see docs/planning.md); up to 3 attempts like a round."""
+    convex pieces that fill the cup: see docs/planning.md), candidates ranked by the antipodal
+    scorer; up to 3 attempts like a round."""
     ycb = _ycb_dir()
     if ycb is None:
         pytest.skip("YCB objects not found (../shared/ycb or CELL_YCB_DIR)")
-    _, outcomes = _pick("mug", "ycb", quat=(0.7071068, 0.0, 0.0, 0.7071068), attempts=3, objects_dir=ycb)
+    _, outcomes = _pick(
+        "mug", "ycb", quat=(0.7071068, 0.0, 0.0, 0.7071068), attempts=3, objects_dir=ycb, rank="antipodal"
+    )
     assert any(in_bin for _, in_bin, _ in outcomes), [o[0].reason for o in outcomes]
     for res, _, _ in outcomes:  # every attempt ended with a named outcome
         assert res.completed or res.failed_stage in (*GRASP_STAGES, "verify", "transit", "release", "home")
