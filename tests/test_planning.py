@@ -190,6 +190,10 @@ def test_path_around_box_obstacle(kin: Kinematics, cfg: CellConfig) -> None:
     assert np.allclose(path[0], home) and np.allclose(path[-1], q_goal)
     for a, b in zip(path[:-1], path[1:], strict=True):
         assert edge_free(scene, a, b, 0.02)
+    # no time to search: the reason says so
+    with pytest.raises(PathError) as exc:
+        plan_joint_path(scene, home, q_goal, PathOptions(timeout=1e-5, seed=1))
+    assert exc.value.reason == "planning_timeout"
     # a goal inside the obstacle is refused with the reason
     T[:3, 3] = mid
     q_bad = kin.ik_nearest(T, home)
