@@ -79,20 +79,17 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def _longest_run_middle(valid: np.ndarray) -> np.ndarray:
-    """Per row of a boolean (O x K) array: index of the middle of the longest True run, -1 if none."""
-    O, K = valid.shape
-    out = np.full(O, -1)
-    for o in range(O):
-        best_len, best_mid, run = 0, -1, 0
-        for k in range(K + 1):
-            if k < K and valid[o, k]:
-                run += 1
-                continue
-            if run > best_len:
-                best_len, best_mid = run, k - run + (run - 1) // 2
-            run = 0
-        out[o] = best_mid
-    return out
+    """Per row of a boolean (R x K) array: index of the middle of the (first) longest True run,
+    -1 if none. Vectorised over rows; K is small."""
+    R, K = valid.shape
+    run = np.zeros((R, K), dtype=np.int64)
+    prev = np.zeros(R, dtype=np.int64)
+    for k in range(K):
+        prev = (prev + 1) * valid[:, k]
+        run[:, k] = prev
+    end = np.argmax(run, axis=1)  # the first run of the greatest length ends here
+    length = run[np.arange(R), end]
+    return np.where(length > 0, end - length + 1 + (length - 1) // 2, -1)
 
 
 def sample_grasps(
