@@ -285,3 +285,10 @@ def test_pull_back_lower_bound_never_exceeds_the_exact_shift() -> None:
         if h:
             d = checker.pull_back(T, 0.5)
             assert d is None or d >= n - 1e-9
+
+
+def test_longest_run_middle() -> None:
+    from cell.grasping.gpg import _longest_run_middle
+
+    rows = np.array([[0, 1, 1, 1, 0, 1], [1, 1, 0, 1, 1, 0], [0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1]], dtype=bool)
+    assert _longest_run_middle(rows).tolist() == [2, 0, -1, 2]
