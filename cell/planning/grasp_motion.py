@@ -456,13 +456,16 @@ def execute_grasp_plan(
     allowed_contact_bodies: list[int] | None = None,
     raise_errors: bool = False,
     bridge_tolerance: float = 0.005,
+    end_tolerance: float = 0.01,
 ) -> StageExecution:
     """Run the plan's stages (all, or the named ones in plan order) on a ``CellHardware``: arm
     stages through ``arm.execute`` (which validates each trajectory first), gripper stages through
     ``gripper.open/close``. After ``lift``, when ``verify`` and ``cfg`` are given, the grasp is
     checked with ``verify_hold``; a failed check stops before the transit. In simulation,
     ``allowed_contact_bodies`` are passed to ``arm.allow_contact`` for the approach and cleared
-    after the release. Hardware errors stop the run and are returned (or raised)."""
+    after the release. An arm stage that ends more than ``end_tolerance`` rad off its planned end
+    (pressed against something the camera did not see) stops the run. Hardware errors stop the
+    run and are returned (or raised)."""
     from robots.errors import HardwareError
 
     arm, gripper = cell.arm, cell.gripper  # type: ignore[attr-defined]
@@ -482,8 +485,14 @@ def execute_grasp_plan(
                 if bridge is not None:  # the arm was pushed off the plan (contact, grip): rejoin it
                     out.results[f"{st.name}_bridge"] = arm.execute(bridge)
                     out.trajectories[f"{st.name}_bridge"] = bridge
-                out.results[st.name] = arm.execute(st.trajectory)
+                res = arm.execute(st.trajectory)
+                out.results[st.name] = res
                 out.trajectories[st.name] = st.trajectory
+                gap = float(np.max(np.abs(np.asarray(res.final_positions) - st.trajectory.positions[-1])))
+                if gap > end_tolerance:  # held off the plan's end: blocked by something unseen
+                    out.failed_stage = st.name
+                    out.reason = f"{st.name}: the arm stopped {gap:.3f} rad short of the planned end (blocked)"
+                    return out
             elif st.gripper_command == "close":
                 out.gripper = gripper.close()
                 out.results[st.name] = out.gripper
