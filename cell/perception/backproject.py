@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from cell.types import CameraFrame, FloatArray
@@ -48,24 +50,30 @@ def frame_to_world_points(
         pc, idx = depth_to_camera_points(frame.depth, k.fx, k.fy, k.cx, k.cy, max_depth)
         return transform_points(T, pc), idx
     lo, hi = np.asarray(box[0], dtype=float), np.asarray(box[1], dtype=float)
-    flat = np.asarray(frame.depth, dtype=np.float64).reshape(-1)
-    with np.errstate(invalid="ignore"):
-        idx = np.flatnonzero((flat > 0.0) & (flat <= max_depth))  # NaN compares False
-    zc = flat[idx]
-    xc = ((idx % k.width) - k.cx) * zc / k.fx
-    yc = ((idx // k.width) - k.cy) * zc / k.fy
-    cam = [xc, yc, zc, idx]
-    world: dict[int, FloatArray] = {}
-    for i in (2, 0, 1):  # z first: the floor and far walls go at once
-        c = T[i, 0] * cam[0] + T[i, 1] * cam[1] + T[i, 2] * cam[2] + T[i, 3]
-        keep = (c >= lo[i]) & (c <= hi[i])
-        cam = [a[keep] for a in cam]
-        world = {j: a[keep] for j, a in world.items()}
-        world[i] = c[keep]
-    out = np.empty((len(cam[3]), 3))
-    for i in range(3):
-        out[:, i] = world[i]
-    return out, cam[3]
+    rx, ry = _rays(k.width, k.height, k.fx, k.fy, k.cx, k.cy)
+    z = np.asarray(frame.depth, dtype=np.float64).reshape(-1)
+    # world z of every pixel from its ray and depth first: the floor and far walls go at once
+    wz = (T[2, 0] * rx + T[2, 1] * ry + T[2, 2]) * z + T[2, 3]
+    with np.errstate(invalid="ignore"):  # NaN depth compares False
+        idx = np.flatnonzero((z > 0.0) & (z <= max_depth) & (wz >= lo[2]) & (wz <= hi[2]))
+    zc, xc, yc = z[idx], rx[idx] * z[idx], ry[idx] * z[idx]
+    out = np.empty((len(idx), 3))
+    out[:, 2] = wz[idx]
+    for i in (0, 1):
+        out[:, i] = T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * zc + T[i, 3]
+    keep = np.all((out >= lo) & (out <= hi), axis=1)
+    return out[keep], idx[keep]
+
+
+@lru_cache(maxsize=8)
+def _rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> tuple[FloatArray, FloatArray]:
+    """Per-pixel (x/z, y/z) of the optical rays, flattened (cached per camera model)."""
+    u = np.tile(np.arange(width, dtype=np.float64), height)
+    v = np.repeat(np.arange(height, dtype=np.float64), width)
+    rx, ry = (u - cx) / fx, (v - cy) / fy
+    rx.setflags(write=False)
+    ry.setflags(write=False)
+    return rx, ry
 
 
 def transform_points(T: FloatArray, pts: FloatArray) -> FloatArray:
