@@ -243,10 +243,14 @@ def test_grasp_plan_stages_and_frames(kin: Kinematics, cfg: CellConfig, cube_sce
         check_trajectory(st.trajectory, lim, current=q)  # each stage starts where the last ended
         q = st.trajectory.positions[-1]
     assert np.allclose(q, cfg.robot.home, atol=1e-6)
-    # the approach ends on the grasp: TCP = grasp frame shifted tcp_offset along approach
+    # the approach ends on the grasp: TCP = grasp frame shifted tcp_offset along approach, backed
+    # off so that the closed fingertips (the linkage lifts them closing_rise) clear the table
+    h = ROBOTIQ_2F85
+    tip_z = g.position[2] - (h.finger_length + h.closing_rise) + plan.grasp_shift
+    assert plan.grasp_shift > 0 and abs(tip_z - cfg.planning.tip_clearance) < 1e-6
     q_g = plan.stage("approach").trajectory.positions[-1]
     T = kin.fk(q_g)
-    assert np.allclose(T[:3, 3], g.position + g.approach * ROBOTIQ_2F85.tcp_offset, atol=1e-4)
+    assert np.allclose(T[:3, 3], g.position + g.approach * (h.tcp_offset - plan.grasp_shift), atol=1e-4)
     assert np.allclose(T[:3, 0], g.approach, atol=1e-3)
     assert abs(abs(T[:3, 1] @ g.closing) - 1.0) < 1e-3  # same closing line (either jaw order)
     # and it is a straight line along the approach axis, from approach_offset behind

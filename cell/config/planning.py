@@ -44,6 +44,12 @@ class PlanningConfig(Section):
     finger_contact_distance: float = Field(0.03, ge=0.0, description="m of the approach where fingers may touch")
     lift_height: float = Field(0.15, gt=0.0, description="m straight up after closing")
     drop_height: float = Field(0.25, gt=0.0, description="m above the bin's rim for the TCP at the drop")
+    tip_clearance: float = Field(
+        0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"
+    )
+    max_table_shift: float = Field(
+        0.015, ge=0.0, description="m; a grasp may be backed off along its approach this far to keep that clearance"
+    )
     attach_depth: float = Field(0.08, ge=0.0, description="m past the fingertips still counted as the object")
     attach_half_height: float = Field(0.05, gt=0.0, description="m; half size of the object box across the jaws")
     ik_candidates: int = Field(2, ge=1, le=16, description="IK solutions of the grasp pose tried before rejecting")

@@ -55,6 +55,7 @@ class GraspPlan:
     T_world_tcp: FloatArray
     object_box: Box | None
     timings: dict[str, float] = field(default_factory=dict)
+    grasp_shift: float = 0.0  # m the grasp was backed off along its approach (table clearance)
 
     def stage(self, name: str) -> Stage:
         for s in self.stages:
@@ -263,8 +264,30 @@ def plan_grasp(
         timings.setdefault("total", time.perf_counter() - t_all)
 
 
+def table_clear_grasp(grasp: Grasp, hand: HandGeometry, pcfg: object) -> tuple[Grasp, float]:
+    """The grasp backed off along its approach so that the fingertips, which the 2F-85's linkage
+    carries ``closing_rise`` further along the approach as it closes, stay ``tip_clearance`` above
+    the table; (grasp, shift in m). Raises _Fail when more than ``max_table_shift`` is needed."""
+    T = np.asarray(grasp.T_world_grasp, float)
+    x = hand.finger_length + hand.closing_rise
+    corners = np.array([[x, sy * hand.max_width / 2, sz * hand.finger_width / 2] for sy in (-1, 1) for sz in (-1, 1)])
+    z_low = float(np.min(corners @ T[:3, :3].T[:, 2] + T[2, 3]))
+    deficit = pcfg.table_top_z + pcfg.tip_clearance - z_low  # type: ignore[attr-defined]
+    if deficit <= 0:
+        return grasp, 0.0
+    down = -float(T[2, 0])  # how much backing off along -approach raises the hand
+    shift = deficit / down if down > 0.1 else np.inf
+    if shift > pcfg.max_table_shift:  # type: ignore[attr-defined]
+        raise _Fail("in_collision", "close", f"the closed fingertips would be {deficit * 1000:.1f} mm into the table")
+    T2 = T.copy()
+    T2[:3, 3] -= T[:3, 0] * shift
+    return Grasp(T2, grasp.width, grasp.score, grasp.points_in_hand, dict(grasp.info)), float(shift)
+
+
 def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings) -> GraspPlan:  # type: ignore[no-untyped-def]
     t0 = time.perf_counter()
+    original = grasp
+    grasp, shift = table_clear_grasp(grasp, hand, pcfg)
     T_tcp = grasp_tcp_pose(grasp, hand)
     approach = T_tcp[:3, 0]
     # IK of the grasp pose (both jaw orders), nearest to the current configuration first
@@ -281,7 +304,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
     last: _Fail | None = None
     for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
         try:
-            return _plan_from(
+            plan = _plan_from(
                 grasp,
                 q_grasp,
                 T_goal,
@@ -298,6 +321,8 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
                 opts,
                 timings,
             )
+            plan.grasp, plan.grasp_shift = original, shift
+            return plan
         except _Fail as f:
             last = f
             scene.clear_finger_contact()
