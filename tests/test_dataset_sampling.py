@@ -102,6 +102,15 @@ def test_prepare_mesh_rejects_with_reasons() -> None:
         prepare_mesh(trimesh.creation.box(extents=[0.05, 0.05, 0.001]), HAND)
     ok = prepare_mesh(trimesh.creation.box(extents=[0.05, 0.05, 0.05]), HAND)
     assert ok.is_watertight
+    # closed but with one non-manifold edge (two boxes touching along an edge, as in YCB scans
+    # where two sheets meet): accepted, trimesh would call it not watertight
+    a = trimesh.creation.box(extents=[0.03, 0.03, 0.03])
+    b = trimesh.creation.box(extents=[0.03, 0.03, 0.03])
+    b.apply_translation([0.03, 0.03, 0.0])
+    pair = trimesh.util.concatenate([a, b])
+    pair.merge_vertices()
+    assert not pair.is_watertight
+    assert len(prepare_mesh(pair, HAND).faces) == 24
 
 
 def _open_box() -> tuple[np.ndarray, np.ndarray]:

@@ -83,6 +83,24 @@ def load_object_mesh(urdf: Path, scale: float = 1.0) -> trimesh.Trimesh:
     return mesh
 
 
+def _edge_use(m: trimesh.Trimesh) -> np.ndarray:
+    _, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
+    return counts
+
+
+def _edge_summary(m: trimesh.Trimesh) -> str:
+    c = _edge_use(m)
+    return f"{int((c == 1).sum())} open edges, {int((c > 2).sum())} non-manifold of {len(c)}"
+
+
+def _closed_but_nonmanifold(m: trimesh.Trimesh, max_fraction: float = 1e-3) -> bool:
+    """No open edge, consistent winding, and only a handful of edges shared by more than two
+    faces (YCB scans: 1-3 of 24.5k, where two sheets touch). Rays and inside tests treat such
+    a surface as closed, so it serves grasp sampling although trimesh calls it not watertight."""
+    c = _edge_use(m)
+    return bool((c == 1).sum() == 0 and (c > 2).sum() <= max(3, max_fraction * len(c)) and m.is_winding_consistent)
+
+
 def prepare_mesh(
     mesh: trimesh.Trimesh,
     hand: HandGeometry,
@@ -99,11 +117,13 @@ def prepare_mesh(
     m.remove_unreferenced_vertices()
     if len(m.faces) < 4 or m.area <= 0:
         raise MeshRejected("degenerate mesh (fewer than 4 faces or zero area)")
-    if require_watertight and not m.is_watertight:
+    closed = m.is_watertight
+    if not closed:
         trimesh.repair.fill_holes(m)
-        if not m.is_watertight:
-            raise MeshRejected("not watertight after merging vertices and filling holes")
-    if m.is_watertight and m.volume < 0:
+        closed = m.is_watertight or _closed_but_nonmanifold(m)
+    if require_watertight and not closed:
+        raise MeshRejected(f"not watertight after merging vertices and filling holes ({_edge_summary(m)})")
+    if closed and m.volume < 0:
         m.invert()
     obb = np.sort(m.bounding_box_oriented.primitive.extents)
     if obb[0] < min_extent:
