@@ -490,7 +490,8 @@ def execute_grasp_plan(
     ``allowed_contact_bodies`` are passed to ``arm.allow_contact`` for the approach and cleared
     after the release. An arm stage that ends more than ``end_tolerance`` rad off its planned end
     (pressed against something the camera did not see) stops the run. Hardware errors stop the
-    run and are returned (or raised)."""
+    run and are returned (or raised) and clear the allowed contacts; after a blocked stage or a
+    failed verify they stay set, so that a retreat may leave the contact (the caller clears them)."""
     from robots.errors import HardwareError
 
     arm, gripper = cell.arm, cell.gripper  # type: ignore[attr-defined]
@@ -528,6 +529,8 @@ def execute_grasp_plan(
         except (HardwareError, ValueError) as exc:
             out.failed_stage, out.error = st.name, exc
             out.reason = f"{st.name}: {type(exc).__name__}: {exc}"
+            if clear is not None:  # whatever comes next must not touch objects unchecked
+                clear()
             if raise_errors:
                 raise
             return out
