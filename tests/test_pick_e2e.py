@@ -147,3 +147,47 @@ def test_planner_limits_match_the_sim_arm() -> None:
         assert a.control_rate_hz == b.control_rate_hz
     finally:
         cell.close()
+
+
+@pytest.mark.slow
+def test_grasp_then_drop_stage_groups_and_a_miss() -> None:
+    """The supervisor's split: GRASP_STAGES (verify after the lift), then DROP_STAGES. With the
+    cube taken away before execution, verify reports the miss and nothing after the lift runs."""
+    from cell.planning.grasp_motion import DROP_STAGES, GraspPlan, plan_grasp
+    from cell.types import Grasp
+
+    cfg = CellConfig()
+    kin = kinematics_from_config(cfg)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.025, 0.025, (3000, 3))
+    ax = rng.integers(0, 3, 3000)
+    pts[np.arange(3000), ax] = np.where(rng.uniform(size=3000) < 0.5, -0.025, 0.025)
+    pts += (0.5, 0.0, 0.025)
+    scene = scene_from_config(kin, cfg, pts)  # what the camera would have seen of the cube
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1] = (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)
+    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
+    T[:3, 3] = (0.5, 0.0, 0.03 + ROBOTIQ_2F85.tcp_offset)
+    for with_cube in (True, False):
+        cell = backend.make_backend(cfg)
+        try:
+            world = cell.world
+            spec = objects.find_object(objects.list_objects("primitives"), "cube_50")
+            obj = world.add_object(spec, (0.5, 0.0, 0.026)) if with_cube else None
+            world.step(240)
+            plan = plan_grasp(Grasp(T.copy(), 0.05), cell.arm.joint_positions(), scene, cfg)
+            assert isinstance(plan, GraspPlan), str(plan)
+            bodies = [obj.body_id] if obj is not None else []
+            first = execute_grasp_plan(plan, cell, cfg, stages=GRASP_STAGES, allowed_contact_bodies=bodies)
+            if with_cube:
+                assert first.completed and first.verify is not None and first.verify.holding, first.reason
+                second = execute_grasp_plan(plan, cell, cfg, stages=DROP_STAGES)
+                assert second.completed, second.reason
+                assert set(second.trajectories) == {"transit", "home"}
+                assert _in_bin(world, obj.body_id)
+            else:
+                assert not first.completed and first.failed_stage == "verify"
+                assert "closed" in first.reason
+                assert "transit" not in first.trajectories
+        finally:
+            cell.close()
