@@ -109,3 +109,35 @@ def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
         assert gt.after_attempt() == [obj.name] and world.objects == []
     finally:
         cell.close()
+
+
+@pytest.mark.slow
+def test_floating_hand_round(tmp_path):
+    out = tmp_path / "float"
+    res = CliRunner().invoke(
+        app,
+        [
+            "run",
+            "--hand",
+            "floating",
+            "--objects",
+            "2",
+            "--rounds",
+            "1",
+            "--seed",
+            "0",
+            "--scorer",
+            "antipodal",
+            "--max-attempts",
+            "2",
+            "--out",
+            str(out),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    rows, _ = read_jsonl(out / "attempts.jsonl")
+    assert rows and all(r["extra"]["planner"] == "floating" for r in rows)
+    # the hand never hits a protective stop (the parked arm is not moved)
+    assert all(t["source"] != "FAULT" for r in rows for t in r["transitions"])
+    res = CliRunner().invoke(app, ["replay", str(out), "--attempt", "1", "--resim"])
+    assert res.exit_code != 0 and "floating" in str(res.exception)

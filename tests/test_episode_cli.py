@@ -18,8 +18,8 @@ def test_unknown_scorer(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_floating_hand_is_refused_clearly(tmp_path):
-    assert "--hand floating" in _err(["--hand", "floating", "--scorer", "random", "--out", str(tmp_path / "r")])
+def test_unknown_hand_is_refused_clearly(tmp_path):
+    assert "--hand 'wrist'" in _err(["--hand", "wrist", "--scorer", "random", "--out", str(tmp_path / "r")])
 
 
 def test_missing_objects_dir(tmp_path):

@@ -76,6 +76,8 @@ def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
     if not run_dir.is_dir():
         raise UserError(f"--resim needs a run folder, got {run_dir}")
     row = _find_attempt(run_dir, round_index, attempt)
+    if row.get("extra", {}).get("planner") == "floating":
+        raise UserError("--resim replays arm trajectories; this attempt was made with the floating hand")
     scene = row.get("extra", {}).get("scene_start")
     exe = row.get("extra", {}).get("execution_file")
     if scene is None or exe is None:

@@ -111,8 +111,15 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
     try:
         if getattr(hw, "world", None) is None:
             raise UserError(f"backend {config.backend!r} has no simulated world; `cell run` builds scenes in sim")
-        scene = SimScene(hw, config)
-        stages = RealStages(config, hw)
+        if config.supervisor.hand == "floating":
+            from cell.supervisor.floating import PARK_Q, FloatingStages, make_floating
+
+            hw, hand_body = make_floating(hw, config)
+            scene = SimScene(hw, config, home_q=PARK_Q, after_reset=hand_body.park)
+            stages = FloatingStages(config, hw, hand_body)
+        else:
+            scene = SimScene(hw, config)
+            stages = RealStages(config, hw)
         log = (
             _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
         )
@@ -194,12 +201,7 @@ def run_command(
     for n in names:
         if n not in SCORER_NAMES:
             raise UserError(f"unknown scorer {n!r} (expected one of {', '.join(SCORER_NAMES)})")
-    if hand == "floating":
-        raise UserError(
-            "--hand floating (the gripper without the arm) is not available: the pybullet backend has no "
-            "floating-hand mode yet; use --hand arm"
-        )
-    if hand not in (None, "arm"):
+    if hand not in (None, "arm", "floating"):
         raise UserError(f"--hand {hand!r}: expected arm or floating")
     out = out or default_out_dir()
     if (out / "attempts.jsonl").exists() or any((out / n / "attempts.jsonl").exists() for n in names):

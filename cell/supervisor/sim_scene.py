@@ -136,9 +136,18 @@ class SimScene:
     """Builds the round's scene in the backend's world: ``robots.sim.scenes.build_scene`` when it
     exists, else a simple pile dropped over the work area."""
 
-    def __init__(self, cell: Any, config: CellConfig) -> None:
+    def __init__(
+        self,
+        cell: Any,
+        config: CellConfig,
+        *,
+        home_q: Any = None,
+        after_reset: Any = None,
+    ) -> None:
         self.cell = cell
         self.config = config
+        self.home_q = np.asarray(config.robot.home if home_q is None else home_q, dtype=float)
+        self.after_reset = after_reset  # e.g. park the floating hand
         self.oracle = SimGroundTruth(cell, config)
         self._resets = -1
         from robots.sim.objects import list_objects
@@ -160,7 +169,9 @@ class SimScene:
             arm.reset_safety()
         if hasattr(arm, "clear_allowed_contacts"):
             arm.clear_allowed_contacts()
-        arm.move_to(np.asarray(self.config.robot.home, dtype=float))
+        arm.move_to(self.home_q)
+        if self.after_reset is not None:
+            self.after_reset()
         self.cell.gripper.open()
         rng = np.random.default_rng(seed)
         try:

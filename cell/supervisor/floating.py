@@ -1,0 +1,305 @@
+"""``--hand floating``: the Robotiq 2F-85 alone, moved without the arm, as in the VGN/GIGA
+simulation protocol, so that grasp detection can be compared apart from reachability and motion
+planning.
+
+The hand is the gripper part of the composed URDF (same links, inertials and meshes as on the
+arm), loaded as its own body into the backend's world and moved by a fixed constraint along
+straight lines (teleported to the pre-grasp pose, as VGN does). Its gripper is the sim's own
+``SimGripper`` driving this body, so closing force and width readings are those of the arm's
+gripper. The UR5 is parked out of the way. Verify, labels and metrics are unchanged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from cell.config import CellConfig
+from cell.supervisor.records import GraspExecution, PlanResult
+from cell.supervisor.stages import RealStages
+from cell.types import ExecutionResult, Grasp, pos_quat_from_pose, pose_from_pos_quat
+from robots import description as D
+
+PARK_Q = (np.pi, -1.2, 0.6, -1.57, -1.57, 0.0)  # the UR5 turned away from the work area
+HAND_PARK = (0.0, 0.6, 0.8)  # m, where the floating hand waits (out of the camera's view of the area)
+CONSTRAINT_FORCE = 500.0  # N: holds the hand against grip and contact forces
+MOVE_SPEED = 0.1  # m/s along straight lines
+
+
+def floating_hand_urdf() -> Path:
+    """The gripper subtree (``robotiq_base_link`` down, with ``tcp``) of the composed URDF."""
+    src = D.ur5_2f85_urdf()
+    text = src.read_text()
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    out = D.cache_dir() / f"floating_2f85-{key}.urdf"
+    if out.exists():
+        return out
+    root = ET.fromstring(text)
+    children: dict[str, list[ET.Element]] = {}
+    for j in root.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j)  # type: ignore[union-attr]
+    keep_links, keep_joints, todo = {D.GRIPPER_BASE_LINK}, [], [D.GRIPPER_BASE_LINK]
+    while todo:
+        for j in children.get(todo.pop(), []):
+            child = j.find("child").get("link")  # type: ignore[union-attr]
+            keep_joints.append(j)
+            keep_links.add(child)
+            todo.append(child)
+    robot = ET.Element("robot", {"name": "floating_2f85"})
+    for link in root.findall("link"):
+        if link.get("name") in keep_links:
+            robot.append(link)
+    for j in keep_joints:
+        robot.append(j)
+    from cell.config import write_atomic
+
+    write_atomic(out, ET.tostring(robot, encoding="unicode"))
+    return out
+
+
+class FloatingHand:
+    """The hand body, its mimic coupling and the constraint that moves it. Offers what
+    ``SimGripper`` needs from a world (drive/read the finger joint, pad width, step, time)."""
+
+    def __init__(self, world: Any) -> None:
+        self.world = world
+        self.client = c = world.client
+        self.time_step = world.time_step
+        self.body = p.loadURDF(
+            str(floating_hand_urdf()), list(HAND_PARK), flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+        )
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {D.GRIPPER_BASE_LINK: -1}
+        for i in range(p.getNumJoints(self.body, physicsClientId=c)):
+            info = p.getJointInfo(self.body, i, physicsClientId=c)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+            p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
+        self.drive_joint = self.joint_index[D.GRIPPER_DRIVE_JOINT]
+        for name, mult in D.GRIPPER_MIMIC_JOINTS:  # PyBullet ignores <mimic> (field notes: gear, erp 1)
+            cid = p.createConstraint(
+                self.body,
+                self.drive_joint,
+                self.body,
+                self.joint_index[name],
+                p.JOINT_GEAR,
+                [1, 0, 0],
+                [0, 0, 0],
+                [0, 0, 0],
+                physicsClientId=c,
+            )
+            p.changeConstraint(cid, gearRatio=-mult, maxForce=10000, erp=1.0, physicsClientId=c)
+        for pad in (D.LEFT_PAD_LINK, D.RIGHT_PAD_LINK):
+            p.changeDynamics(
+                self.body,
+                self.link_index[pad],
+                lateralFriction=float(world.config.gripper.pad_friction),
+                spinningFriction=0.005,
+                rollingFriction=0.0,
+                frictionAnchor=True,
+                physicsClientId=c,
+            )
+        # TCP in the hand's base frame, to place the base for a wanted TCP pose
+        T_w_base = self._base_pose()
+        self.T_base_tcp = np.linalg.inv(T_w_base) @ self.link_pose(D.TCP_LINK)
+        pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        self.constraint = p.createConstraint(
+            self.body,
+            -1,
+            -1,
+            -1,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            [0, 0, 0],
+            pos,
+            childFrameOrientation=quat,
+            physicsClientId=c,
+        )
+        p.changeConstraint(self.constraint, maxForce=CONSTRAINT_FORCE, physicsClientId=c)
+        self.set_gripper_angle(0.0)
+
+    # --- what SimGripper uses ------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.world.time
+
+    def step(self, n: int = 1) -> None:
+        self.world.step(n)
+
+    def add_state_hook(self, save: Any, load: Any) -> None:
+        self.world.add_state_hook(save, load)
+
+    def drive_gripper(self, target: float, torque: float, max_velocity: float) -> None:
+        p.setJointMotorControl2(
+            self.body,
+            self.drive_joint,
+            p.POSITION_CONTROL,
+            targetPosition=float(target),
+            force=float(torque),
+            maxVelocity=float(max_velocity),
+            positionGain=1.0,
+            velocityGain=1.0,
+            physicsClientId=self.client,
+        )
+
+    def gripper_angle(self) -> float:
+        return float(p.getJointState(self.body, self.drive_joint, physicsClientId=self.client)[0])
+
+    def set_gripper_angle(self, angle: float) -> None:
+        p.resetJointState(self.body, self.drive_joint, angle, 0.0, physicsClientId=self.client)
+        for name, mult in D.GRIPPER_MIMIC_JOINTS:
+            p.resetJointState(self.body, self.joint_index[name], mult * angle, 0.0, physicsClientId=self.client)
+        self.drive_gripper(angle, 3.0, 2.0)
+
+    def link_pose(self, link: str) -> np.ndarray:
+        if self.link_index[link] == -1:
+            return self._base_pose()
+        s = p.getLinkState(self.body, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client)
+        return pose_from_pos_quat(s[4], s[5])
+
+    def jaw_width(self) -> float:
+        left = self.link_pose(D.LEFT_PAD_LINK)[:3, 3]
+        right = self.link_pose(D.RIGHT_PAD_LINK)[:3, 3]
+        return max(0.0, float(np.linalg.norm(right - left)) - D.PAD_SIZE[1])
+
+    # --- moving the hand -----------------------------------------------------------------------
+    def _base_pose(self) -> np.ndarray:
+        pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        return pose_from_pos_quat(pos, quat)
+
+    def tcp_pose(self) -> np.ndarray:
+        return self.link_pose(D.TCP_LINK)
+
+    def _hold_base(self, T_w_base: np.ndarray) -> None:
+        pos, quat = pos_quat_from_pose(T_w_base)
+        p.changeConstraint(
+            self.constraint,
+            pos.tolist(),
+            jointChildFrameOrientation=quat.tolist(),
+            maxForce=CONSTRAINT_FORCE,
+            physicsClientId=self.client,
+        )
+
+    def teleport_tcp(self, T_w_tcp: np.ndarray) -> None:
+        T = np.asarray(T_w_tcp, float) @ np.linalg.inv(self.T_base_tcp)
+        pos, quat = pos_quat_from_pose(T)
+        p.resetBasePositionAndOrientation(self.body, pos.tolist(), quat.tolist(), physicsClientId=self.client)
+        p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        self._hold_base(T)
+
+    def park(self) -> None:
+        T = self.tcp_pose()
+        T[:3, 3] = HAND_PARK
+        self.teleport_tcp(T)
+
+    def move_tcp(self, T_goal: np.ndarray, speed: float = MOVE_SPEED) -> float:
+        """Straight line (same orientation as at the goal) to ``T_goal``; returns the TCP's final
+        distance from it (large when something blocked the hand)."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        T0 = self.tcp_pose()
+        T_goal = np.asarray(T_goal, float)
+        dist = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
+        n = max(2, int(np.ceil(dist / speed / self.time_step)))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T_goal[:3, :3]])))
+        for k in range(1, n + 1):
+            s = k / n
+            T = np.eye(4)
+            T[:3, :3] = slerp(s).as_matrix()
+            T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
+            self._hold_base(T @ np.linalg.inv(self.T_base_tcp))
+            self.step(1)
+        self.step(round(0.2 / self.time_step))
+        return float(np.linalg.norm(self.tcp_pose()[:3, 3] - T_goal[:3, 3]))
+
+
+class _HandAsArm:
+    """Stands in for ``hw.arm`` where the supervisor reads the TCP or stops the arm."""
+
+    def __init__(self, arm: Any, hand: FloatingHand) -> None:
+        self._arm, self._hand = arm, hand
+        self.specs = arm.specs
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._arm, name)
+
+    def tcp_pose(self) -> np.ndarray:
+        return self._hand.tcp_pose()
+
+    def stop(self) -> None:
+        self._hand._hold_base(self._hand._base_pose())
+
+
+def make_floating(cell: Any, config: CellConfig) -> tuple[Any, FloatingHand]:
+    """The backend's cell with the arm parked and a floating hand as its gripper."""
+    from robots.sim.gripper import SimGripper
+
+    cell.arm.move_to(np.asarray(PARK_Q, dtype=float))
+    hand = FloatingHand(cell.world)
+    cell.arm_parked = cell.arm  # type: ignore[attr-defined]
+    cell.gripper = SimGripper(hand, config.gripper, config.sim)  # type: ignore[arg-type]
+    cell.arm = _HandAsArm(cell.arm_parked, hand)  # type: ignore[assignment]
+    return cell, hand
+
+
+class FloatingStages(RealStages):
+    """RealStages' perception, sampling and scoring; motion by the floating hand."""
+
+    def __init__(self, config: CellConfig, hw: Any, hand: FloatingHand, scorer: Any = None) -> None:
+        super().__init__(config, hw, scorer)
+        self.hand_body = hand
+        self.approach = float(config.planning.approach_offset)
+        self.lift = float(config.planning.lift_height)
+
+    def plan(self, grasp: Grasp, ctx: Any) -> PlanResult:
+        from cell.planning.grasp_motion import grasp_tcp_pose
+
+        T_tcp = grasp_tcp_pose(grasp, self.hand)
+        if T_tcp[2, 0] > 0.0:
+            return PlanResult(False, reason="approach from below the table plane")
+        T_pre = T_tcp.copy()
+        T_pre[:3, 3] -= T_tcp[:3, 0] * self.approach
+        if ctx.record is not None:
+            ctx.record.extra["planner"] = "floating"
+        return PlanResult(True, plan={"pre": T_pre, "grasp": T_tcp})
+
+    def execute(self, plan: Any, ctx: Any) -> GraspExecution:
+        h, g = self.hand_body, self.hw.gripper
+        h.teleport_tcp(plan["pre"])
+        g.open()
+        err = h.move_tcp(plan["grasp"])
+        closed = g.close()
+        up = h.tcp_pose()
+        up[:3, 3] += (0.0, 0.0, self.lift)
+        h.move_tcp(up)
+        ctx.record.extra["approach_error_m"] = round(err, 4) if ctx.record is not None else None
+        return GraspExecution(True, gripper=closed, sequence=["open", "approach", "close", "lift"])
+
+    def move_to_drop(self, ctx: Any) -> ExecutionResult:
+        from robots.sim import world as W
+
+        T = self.hand_body.tcp_pose()
+        T[:3, 3] = (W.BIN_CENTER[0], W.BIN_CENTER[1], max(T[2, 3], W.BIN_SIZE[2] + 0.2))
+        self.hand_body.move_tcp(T, speed=0.3)
+        return ExecutionResult(True, 0.0, np.zeros(6), 0.0)
+
+    def release_and_home(self, ctx: Any) -> ExecutionResult:
+        self.hw.gripper.open()
+        self.hand_body.step(round(0.5 / self.hand_body.time_step))
+        return self._park()
+
+    def retreat_home(self, ctx: Any) -> ExecutionResult:
+        self.hw.gripper.open()
+        up = self.hand_body.tcp_pose()
+        up[:3, 3] += (0.0, 0.0, 0.1)
+        self.hand_body.move_tcp(up)
+        return self._park()
+
+    def _park(self) -> ExecutionResult:
+        self.hand_body.park()
+        return ExecutionResult(True, 0.0, np.zeros(6), 0.0)
