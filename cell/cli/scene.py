@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Annotated
 
@@ -11,21 +9,14 @@ import typer
 
 from cell.cli.errors import UserError
 from cell.cli.options import ConfigOpt, SetOpt, build_config
+from cell.fileio import atomic_path
 
 
 def _write_png_atomic(path: Path, image) -> None:  # type: ignore[no-untyped-def]
     from PIL import Image
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def depth_path_for(image: Path) -> Path:

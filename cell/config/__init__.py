@@ -6,8 +6,6 @@ Each stage owns one section model in its own module here; ``CellConfig`` assembl
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -22,6 +20,7 @@ from cell.config.planning import PlanningConfig
 from cell.config.scoring import ScoringConfig
 from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
 from cell.config.supervisor import SupervisorConfig
+from cell.fileio import write_text_atomic
 
 
 class ConfigError(ValueError):
@@ -108,19 +107,8 @@ def config_to_toml(cfg: CellConfig) -> str:
 
 
 def write_atomic(path: str | Path, text: str) -> None:
-    """Write a text file via a temporary name in the same folder, then rename."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write a text file atomically (kept here for callers of the config API)."""
+    write_text_atomic(path, text)
 
 
 __all__ = [

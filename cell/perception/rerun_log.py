@@ -55,17 +55,15 @@ def log_detection(rec: Any, det: Any, hand: HandGeometry = ROBOTIQ_2F85, max_poi
 
 def write_detection(path: str | Path, det: Any, app_id: str = "cell-detect") -> Path:
     """Save a recording with the detection; written to a temporary name, then renamed."""
-    import os
-
     import rerun as rr
 
+    from cell.fileio import atomic_path
+
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp")
-    rec = rr.RecordingStream(app_id, recording_id=app_id)
-    rec.save(str(tmp))
-    log_detection(rec, det)
-    rec.flush()
-    rec.disconnect()
-    os.replace(tmp, p)
+    with atomic_path(p) as tmp:
+        rec = rr.RecordingStream(app_id, recording_id=app_id)
+        rec.save(str(tmp))
+        log_detection(rec, det)
+        rec.flush()
+        rec.disconnect()
     return p
