@@ -292,3 +292,58 @@ def test_longest_run_middle() -> None:
 
     rows = np.array([[0, 1, 1, 1, 0, 1], [1, 1, 0, 1, 1, 0], [0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1]], dtype=bool)
     assert _longest_run_middle(rows).tolist() == [2, 0, -1, 2]
+
+
+def test_empty_closing_area_counts_zero_not_index_error() -> None:
+    # A pose whose closing area holds no cloud point (the tree query returns nothing at all): the
+    # de-duplication of an empty selection used to raise IndexError.
+    P, _ = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06))
+    checker = HandCollisionChecker(P, HAND, TABLE)
+    far = np.eye(4)
+    far[:3, 3] = [2.0, 2.0, 2.0]
+    assert checker.points_in_closing_area(far) == 0
+    assert checker.closing_counts(np.stack([far, far])).tolist() == [0, 0]
+    lists = checker.closing_candidates(np.stack([far, far]))
+    assert len(lists) == 2 and all(len(a) == 0 and a.dtype == np.int64 for a in lists)
+    # mixed with a pose that holds points, the empty one still counts 0
+    on = np.eye(4)
+    on[:3, :3] = rotation_from_axes(np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]))
+    on[:3, 3] = [0.5, 0.0, 0.07]
+    counts = checker.closing_counts(np.stack([far, on]))
+    assert counts[0] == 0 and counts[1] > 0
+    assert not checker.collisions(far[None])[0]
+    # no poses at all (every hypothesis hit the table): empty in, empty out
+    none = np.zeros((0, 4, 4))
+    assert checker.plane_clearances(none).shape == (0,)
+    assert checker.collisions(none).shape == (0,)
+    hit, need = checker.collisions_and_shift(none)
+    assert hit.shape == need.shape == (0,)
+    assert checker.closing_counts(none).shape == (0,)
+    assert checker.closing_candidates(none) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 3])
+def test_sim_piles_that_used_to_crash_the_sampler(seed: int) -> None:
+    # `cell bench plan`'s scenes (5-object piles, seeds 0 and 3): a pull-back there ends with an
+    # empty closing area, which crashed sample_grasps before the fix
+    from cell.config import load_config
+    from cell.perception import process_frame
+    from robots.sim.backend import make_backend
+    from robots.sim.scenes import build_scene, scene_rng
+
+    cfg = load_config(overrides=["scene.objects=5", f"scene.seed={seed}"])
+    cell = make_backend(cfg)
+    try:
+        build_scene(cell.world, cfg.scene, scene_rng(seed))
+        frame = cell.camera.capture()
+    finally:
+        cell.close()
+    per = process_frame(frame, cfg.perception)
+    assert per.ok, per.reason
+    stats: dict[str, int] = {}
+    grasps = sample_grasps(per.cloud, per.plane, HAND, cfg.sampling, np.random.default_rng(seed), stats=stats)
+    assert len(grasps) > 0
+    Ts = np.stack([g.T_world_grasp for g in grasps])
+    assert not HandCollisionChecker(per.cloud.points, HAND, None).collisions(Ts).any()
+    assert all(g.info["points_in_closing_area"] >= cfg.sampling.min_points_in_hand for g in grasps)

@@ -143,7 +143,9 @@ class HandCollisionChecker:
         if unique:
             n = len(self.points)
             key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
-            key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+            first = np.ones(len(key), dtype=bool)  # sized from key: an empty selection stays empty
+            first[1:] = key[1:] != key[:-1]
+            key = key[first]
             pid, idx = key // n, key % n
         return pid, idx
 
@@ -160,6 +162,8 @@ class HandCollisionChecker:
         if self.plane is None:
             return np.full(len(Ts), np.inf)
         cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], self.corners(width)) + Ts[:, None, :3, 3]
+        if len(Ts) == 0:  # no poses: reshape(0, -1) is ambiguous
+            return np.zeros(0)
         return self.plane.signed_distance(cw.reshape(-1, 3)).reshape(len(Ts), -1).min(axis=1)
 
     def collisions(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
@@ -192,6 +196,8 @@ class HandCollisionChecker:
         superset: filter with ``cell.grasping.crop``)."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
+        if len(Ts) == 0:  # np.split would give one (empty) piece
+            return []
         pid, idx = self._gather_indices(Ts, [self._closing_box(w)], [(1, 3, 1)], unique=True)
         cuts = np.searchsorted(pid, np.arange(1, len(Ts)))
         return np.split(idx, cuts)
