@@ -11,8 +11,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,7 @@ from numpy.typing import NDArray
 from cell.cli.errors import UserError
 from cell.config import write_atomic
 from cell.config.dataset import LabelThresholds
+from cell.fileio import write_bytes_atomic
 
 FORMAT_VERSION = 1
 VIEW_SINGLE = 0
@@ -122,19 +121,6 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=path.suffix, dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 @dataclass(frozen=True)
 class ShardInfo:
     file: str  # relative to the dataset folder
@@ -155,7 +141,7 @@ def write_shard(dataset_dir: Path, arrays: Mapping[str, np.ndarray]) -> ShardInf
     np.savez(buf, format_version=np.array(FORMAT_VERSION, np.int32), **arrays)
     data = buf.getvalue()
     path = shard_dir / name
-    _write_bytes_atomic(path, data)
+    write_bytes_atomic(path, data)
     return ShardInfo(f"{SHARDS}/{name}", count, hashlib.sha256(data).hexdigest())
 
 
