@@ -14,6 +14,7 @@ BENCHES = {
     "score": "candidates per second: naive PyTorch vs the optimised inference path",
     "plan": "IK + path + TOPP-RA time per grasp and the share of plannable candidates",
     "dataset": "grasps scored per second per core, clouds rendered per second",
+    "scale": "rounds per hour and dataset grasps per hour at 1 and 2 workers; cluster estimates",
     "hardware": "UR driver: pre-motion check time per trajectory, servoJ loop period vs the control rate (fake)",
 }
 
