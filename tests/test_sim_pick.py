@@ -100,3 +100,33 @@ def test_pick_ycb_mug_by_handle(cell: SimCell, kin: Kinematics, ycb_path: Path) 
     # the handle is a vertical loop 45-68 mm along the mug's +x, 14 mm thick (measured on the mesh);
     # pinch it from above with the closing axis across its thickness (world y)
     _pick(cell, kin, mug, (0.52, 0.0), np.array([0.062, -0.002, 0.0]), tcp_z=0.065, yaw=np.pi / 2)
+
+
+@pytest.mark.ycb
+def test_close_blocked_from_the_start_reports_a_stall(ycb_path: Path) -> None:
+    """The right inner knuckle lands on the mug's wall beside the handle: the fingers cannot move
+    at all. A real 2F-85 reports a stall (object detected) at the open width; the sim used to raise
+    DeviceTimeoutError here ("did not reach or stall within 3.54 s")."""
+    from cell.planning.verify import classify_width
+
+    cfg = CellConfig()
+    cell = make_backend(cfg)
+    try:
+        w = cell.world
+        kin = Kinematics(T_world_base=w.T_world_base)
+        mug = find_object(list_objects("ycb", ycb_path), "mug")
+        obj = w.add_object(mug, (0.52, 0.0, 0.06))
+        w.step(240)
+        T0 = w.object_pose(obj.body_id)
+        g = T0[:3, :3] @ np.array([0.045, -0.01, 0.0]) + T0[:3, 3]
+        out = top_down_pick(cell, kin, top_down_pose([g[0], g[1], 0.05], np.pi / 2), object_ids=(obj.body_id,))
+        assert out.close.object_detected
+        # it is the blocked case: the jaws stayed at (about) the open width
+        assert out.close.width > cell.gripper.specs.max_width - 0.003
+        # the command keeps driving (as on the real gripper): lifted off the wall, the fingers close
+        # on nothing, and a robot-side verify calls it a miss rather than a hardware fault
+        why = classify_width(out.after_lift.width, cell.gripper.specs.min_width, cell.gripper.specs.max_width,
+                             cfg.planning)
+        assert why is not None and "closed" in why
+    finally:
+        cell.close()

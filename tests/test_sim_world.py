@@ -172,3 +172,23 @@ def test_removing_a_support_wakes_what_rests_on_it(cell: SimCell) -> None:
         assert w.object_pose(high.body_id)[2, 3] < 0.03  # fell onto the table
     finally:
         w.clear_objects()
+
+
+def test_stall_detection_sees_a_jammed_finger_that_jitters() -> None:
+    """A finger jammed from the start (a knuckle on a mug wall) springs back and forth by ~8 mrad
+    every ~17 steps without advancing: a stall, as a real 2F-85 reports it, not a timeout. The
+    sawtooth is the shape measured in the sim (tests/test_sim_pick.py has the scene itself)."""
+    from robots.sim.gripper import stalled
+
+    window = 12
+    tooth = list(np.linspace(-0.0083, 0.0, 17))
+    jammed = tooth * 6
+    assert any(stalled(jammed[:n], window) for n in range(window + 2, len(jammed) + 1))
+    # the old rule (|a[-1] - a[-1 - window]| < eps) never fires on it
+    assert not any(abs(jammed[n] - jammed[n - window]) < 2e-4 for n in range(window, len(jammed)))
+    moving = list(np.arange(200) * 0.004)  # 0.1 m/s closing: about 4 mrad per 240 Hz step
+    assert not any(stalled(moving[:n], window) for n in range(1, len(moving) + 1))
+    at_rest = [0.3] * 20
+    assert stalled(at_rest, window) and not stalled(at_rest[:window], window)
+    pushed_back = list(0.3 - np.arange(20) * 0.001)
+    assert stalled(pushed_back, window)

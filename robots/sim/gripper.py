@@ -18,9 +18,19 @@ from robots.errors import DeviceTimeoutError
 from robots.hal import Gripper, GripperSpecs
 from robots.sim.world import SimWorld
 
-STALL_WINDOW_S = 0.05  # no motion over this long (short of the target) counts as a stall
+STALL_WINDOW_S = 0.05  # no progress towards the target over this long counts as a stall
 STALL_EPS_RAD = 2e-4
 AT_TARGET_RAD = 0.004
+
+
+def stalled(progress: list[float], window: int, eps: float = STALL_EPS_RAD) -> bool:
+    """True when the last ``window`` samples of ``progress`` (angle travelled towards the target)
+    got no further than ``eps`` past the best before them, as a real gripper's stall detection:
+    fingers jammed on an object may jitter or be pushed back (a blocked knuckle springs the finger
+    back and forth by several mrad) without ever advancing, and that is a stall, not a timeout."""
+    if len(progress) <= window:
+        return False
+    return max(progress[-window:]) - max(progress[:-window]) < eps
 
 
 class SimGripper(Gripper):
@@ -71,16 +81,20 @@ class SimGripper(Gripper):
         window = max(2, round(STALL_WINDOW_S / w.time_step))
         travel = abs(target - w.gripper_angle()) * self._m_per_rad
         timeout = travel / speed * 3.0 + 1.0
-        history = [w.gripper_angle()]
+        a = w.gripper_angle()
+        sign = 1.0 if target >= a else -1.0
+        progress = [sign * a]
         t0 = w.time
         while w.time - t0 < timeout:
             w.step(1)
             a = w.gripper_angle()
-            history.append(a)
+            progress.append(sign * a)
             if abs(a - target) < AT_TARGET_RAD:
                 return a
-            if len(history) > window and abs(history[-1] - history[-1 - window]) < STALL_EPS_RAD:
+            if stalled(progress, window):
                 return a
+        # only fingers that keep advancing without ever arriving get here (the sim's stand-in for
+        # a gripper that never reports the end of a move)
         raise DeviceTimeoutError(f"gripper did not reach or stall within {timeout:.2f} s (angle {a:.3f} rad)")
 
     def _speed(self, speed: float | None) -> float:
