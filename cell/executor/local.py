@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from typing import Any
 
 from cell.executor.base import (
@@ -19,6 +20,24 @@ from cell.executor.base import (
     limit_threads,
     resolve,
 )
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+@contextmanager
+def _thread_env(threads: int) -> Iterator[None]:
+    """Spawned children read these at start-up, before numpy/open3d size their thread pools
+    (the initializer runs after numpy is imported: too late for OpenBLAS)."""
+    saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+    os.environ.update(dict.fromkeys(_THREAD_VARS, str(threads)))
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
 
 
 def _init_worker(threads: int) -> None:
@@ -63,9 +82,10 @@ class LocalExecutor(Executor):
             pool = self._pool()
             futures: dict[Future[tuple[Any, str]], WorkUnit] = {}
             try:
-                for u in pending:
-                    attempts[u.key] += 1
-                    futures[pool.submit(_run_unit, u.fn, u.kwargs)] = u
+                with _thread_env(self.threads):  # spawn starts the workers during submit
+                    for u in pending:
+                        attempts[u.key] += 1
+                        futures[pool.submit(_run_unit, u.fn, u.kwargs)] = u
                 broken = False
                 not_done = set(futures)
                 while not_done:

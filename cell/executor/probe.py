@@ -23,5 +23,23 @@ def die_once(marker_dir: str, key: str, seed: int) -> float:
     return seeded_value(seed)
 
 
+DIE_ONCE_ENV = "CELL_TEST_DIE_ONCE"  # "<marker dir>|<unit key>": that unit kills its worker once
+
+
+def die_if_asked(key: str) -> None:
+    """Test hook called by the workloads' unit functions: SIGKILL this worker the first time the
+    unit named in ``$CELL_TEST_DIE_ONCE`` runs (spawned workers inherit the variable)."""
+    spec = os.environ.get(DIE_ONCE_ENV)
+    if not spec:
+        return
+    marker_dir, _, target = spec.partition("|")
+    if key != target:
+        return
+    marker = Path(marker_dir) / f"{key.replace('/', '_')}.started"
+    if not marker.exists():
+        marker.write_text(str(os.getpid()))
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
 def fail(message: str) -> None:
     raise ValueError(message)
