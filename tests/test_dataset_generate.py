@@ -153,10 +153,27 @@ def test_refuses_to_mix_settings_or_versions(lib: Path, first: tuple[Path, dict]
 
 
 @pytest.mark.slow
-def test_two_workers_give_the_same_shards(lib: Path, first: tuple[Path, dict], tmp_path: Path) -> None:
+def test_two_workers_give_the_same_shards_and_a_killed_worker_is_retried(
+    lib: Path, first: tuple[Path, dict], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cell.dataset.generate import RETRIES
+    from cell.executor.probe import DIE_ONCE_ENV
+
     _, man = first
-    m2 = generate(_cfg(lib), tmp_path / "w2", seed=3, workers=2, progress=False)
-    assert m2["shards"] == man["shards"]
+    # the unit of can_b SIGKILLs its worker process the first time it runs
+    key = "unit-{:06d}-ycb-can_b".format([o["name"] for o in man["objects"]].index("can_b"))
+    monkeypatch.setenv(DIE_ONCE_ENV, f"{tmp_path}|{key}")
+    seen: list[int] = []
+    out = tmp_path / "w2"
+    m2 = generate(_cfg(lib), out, seed=3, workers=2, progress=False, on_unit=lambda r: seen.append(r["unit"]))
+    assert (tmp_path / f"{key}.started").exists()  # the worker really died
+    assert m2["shards"] == man["shards"] and m2["counts"] == man["counts"]
+    assert sorted(seen) == [0, 1, 2, 3]  # every unit delivered exactly once
+    retried = [json.loads(ln) for ln in (out / RETRIES).read_text().splitlines()]
+    assert key in {r["unit"] for r in retried}
+    assert all(r["reason"] == "worker process died" for r in retried)
+    assert sorted(p.name for p in (out / "shards").iterdir()) == sorted(Path(s["file"]).name for s in man["shards"])
+    assert len(list((out / "units").glob("*.json"))) == 4
 
 
 def test_cli_generate_and_stats(lib: Path, tmp_path: Path) -> None:

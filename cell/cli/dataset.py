@@ -79,7 +79,13 @@ def register(app: typer.Typer) -> None:
         ] = None,
         grasps_per_object: Annotated[int | None, typer.Option("--grasps-per-object")] = None,
         views: Annotated[int | None, typer.Option("--views", help="camera views per object")] = None,
-        workers: Annotated[int, typer.Option("--workers", min=1)] = 1,
+        workers: Annotated[int, typer.Option("--workers", min=1, help="parallel workers (objects in parallel)")] = 1,
+        executor: Annotated[
+            str | None, typer.Option("--executor", help="local (processes, default with --workers > 1) or ray")
+        ] = None,
+        address: Annotated[
+            str | None, typer.Option("--address", help="Ray head HEAD:6379 (with --executor ray; default: local Ray)")
+        ] = None,
         seed: Annotated[int, typer.Option("--seed")] = 0,
         max_objects: Annotated[int | None, typer.Option("--max-objects", help="first N objects per set")] = None,
         config: Annotated[Path | None, typer.Option("--config", "-c", help="TOML with DatasetConfig fields")] = None,
@@ -101,7 +107,16 @@ def register(app: typer.Typer) -> None:
                 "max_objects": max_objects,
             },
         )
-        man = generate(cfg, out, seed=seed, workers=workers, progress=not quiet)
+        from cell.executor import ExecutorError
+
+        if executor not in (None, "local", "ray"):
+            raise UserError(f"--executor {executor!r}: expected local or ray")
+        if address is not None and executor != "ray":
+            raise UserError("--address names a Ray cluster: use it with --executor ray")
+        try:
+            man = generate(cfg, out, seed=seed, workers=workers, executor=executor, address=address, progress=not quiet)
+        except ExecutorError as exc:
+            raise UserError(str(exc)) from None
         tr, te = man["counts"]["train"], man["counts"]["test"]
         typer.echo(
             f"{out}: {tr['rows']} train rows ({tr['objects']} objects), {te['rows']} test rows "

@@ -38,6 +38,7 @@ from cell.dataset.store import (
     write_shard,
     write_unit_record,
 )
+from cell.executor.base import limit_threads
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 
 log = logging.getLogger(__name__)
@@ -251,40 +252,60 @@ def _row_counts(a: dict[str, np.ndarray], cfg: DatasetConfig) -> dict[str, dict[
     return out
 
 
-# ---------------------------------------------------------------- workers
+# ---------------------------------------------------------------- units of work
 
-_WORKER: dict[str, Any] = {}
+RETRIES = "retries.jsonl"  # one line per unit retried because its worker died
 
-
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-def _limit_threads() -> None:
-    for var in _THREAD_VARS:
-        os.environ[var] = "1"
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+# per worker process: one ObjectRenderer (its own PyBullet client) per camera config
+_RENDERERS: dict[str, Any] = {}
 
 
-def _worker_init(cfg_json: str, seed: int, hand: dict[str, float], out: str) -> None:
-    _limit_threads()
-    from cell.dataset.render import ObjectRenderer
+def _renderer(cfg: DatasetConfig) -> Any:
+    key = cfg.camera.model_dump_json()
+    if key not in _RENDERERS:
+        from cell.dataset.render import ObjectRenderer
 
+        _RENDERERS[key] = ObjectRenderer(cfg.camera)
+    return _RENDERERS[key]
+
+
+def _close_renderers() -> None:
+    while _RENDERERS:
+        _RENDERERS.popitem()[1].close()
+
+
+def unit_key(index: int, entry: ObjectEntry) -> str:
+    """A unit is named by what it holds (object and its place in the header), never by a worker."""
+    return f"unit-{index:06d}-{entry.library}-{entry.name}"
+
+
+def shard_task(
+    cfg_json: str, seed: int, hand: dict[str, float], out: str, index: int, entry: dict[str, Any]
+) -> dict[str, Any]:
+    """One unit (one object's shard): run in a worker (``cell.executor``) or in this process.
+    Writes the content-named shard (temp name, then rename) and the unit record; a retry after a
+    killed worker rewrites the same files, so nothing is duplicated."""
+    from cell.executor.probe import die_if_asked
+
+    obj = ObjectEntry(**entry)
+    die_if_asked(unit_key(index, obj))
     cfg = DatasetConfig.model_validate_json(cfg_json)
-    _WORKER.update(cfg=cfg, seed=seed, hand=HandGeometry(**hand), out=Path(out), renderer=ObjectRenderer(cfg.camera))
-
-
-def _run_unit(job: tuple[int, ObjectEntry]) -> dict[str, Any]:
-    index, entry = job
-    w = _WORKER
-    arrays, rec = process_object(entry, index, w["cfg"], w["seed"], w["hand"], w["renderer"])
-    rec["shard"] = write_shard(w["out"], arrays).as_dict() if arrays is not None else None
-    write_unit_record(w["out"], index, rec)
+    arrays, rec = process_object(obj, index, cfg, seed, HandGeometry(**hand), _renderer(cfg))
+    rec["shard"] = write_shard(Path(out), arrays).as_dict() if arrays is not None else None
+    write_unit_record(Path(out), index, rec)
     return rec
+
+
+def _record_retry(out: Path, key: str, attempt: int, reason: str) -> None:
+    import datetime as _dt
+    import json
+
+    line = {"unit": key, "failed_attempt": attempt, "reason": reason, "time": _dt.datetime.now(_dt.UTC).isoformat()}
+    with open(out / RETRIES, "a", encoding="utf-8") as f:
+        f.write(json.dumps(line, sort_keys=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    log.warning("unit %s: %s (attempt %d); retrying", key, reason, attempt)
 
 
 # ---------------------------------------------------------------- the run
@@ -432,11 +453,18 @@ def generate(
     seed: int = 0,
     workers: int = 1,
     *,
+    executor: str | None = None,
+    address: str | None = None,
+    threads_per_worker: int | None = None,
     hand: HandGeometry = ROBOTIQ_2F85,
     progress: bool = True,
     on_unit: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Generate (or resume) a dataset in ``out``; return its manifest."""
+    """Generate (or resume) a dataset in ``out``; return its manifest.
+
+    ``workers`` > 1 or an ``executor`` ("local" processes or "ray", at ``address``) runs the
+    objects as ``cell.executor`` units; with Ray on several machines ``out`` and the objects must
+    be at the same path on every node (a shared file system)."""
     out = Path(out)
     objects = list_dataset_objects(cfg, seed)
     header = _header(cfg, seed, hand, objects)
@@ -451,41 +479,41 @@ def generate(
         from tqdm import tqdm
 
         bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc="objects", disable=not progress)
-        args = (cfg.model_dump_json(), seed, asdict(hand), str(out))
-        try:
-            if workers <= 1:
-                _worker_init(*args)
-                try:
-                    for job in todo:
-                        rec = _run_unit(job)
-                        records[rec["unit"]] = rec
-                        bar.update(1)
-                        if on_unit:
-                            on_unit(rec)
-                finally:
-                    _WORKER["renderer"].close()
-                    _WORKER.clear()
-            else:
-                import multiprocessing as mp
+        common = {"cfg_json": cfg.model_dump_json(), "seed": seed, "hand": asdict(hand), "out": str(out)}
 
-                ctx = mp.get_context("spawn")
-                # children read these at start-up, before numpy/open3d load their thread pools
-                saved = {v: os.environ.get(v) for v in _THREAD_VARS}
-                os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
+        def done(rec: dict[str, Any]) -> None:  # in the parent, as each unit finishes: one bar for all workers
+            records[rec["unit"]] = rec
+            bar.update(1)
+            if on_unit:
+                on_unit(rec)
+
+        try:
+            if executor is None and workers <= 1:
+                limit_threads(1)
                 try:
-                    pool = ctx.Pool(workers, initializer=_worker_init, initargs=args)
+                    for i, o in todo:
+                        done(shard_task(index=i, entry=asdict(o), **common))
                 finally:
-                    for v, old in saved.items():
-                        if old is None:
-                            os.environ.pop(v, None)
-                        else:
-                            os.environ[v] = old
-                with pool:
-                    for rec in pool.imap_unordered(_run_unit, todo):
-                        records[rec["unit"]] = rec
-                        bar.update(1)
-                        if on_unit:
-                            on_unit(rec)
+                    _close_renderers()
+            else:
+                from cell.executor import WorkUnit, make_executor
+
+                units = [
+                    WorkUnit(
+                        unit_key(i, o), "cell.dataset.generate:shard_task", {**common, "index": i, "entry": asdict(o)}
+                    )
+                    for i, o in todo
+                ]
+                with make_executor(
+                    executor or "local", workers=workers, threads_per_worker=threads_per_worker, address=address
+                ) as ex:
+                    ex.map(
+                        units,
+                        on_result=lambda r: done(r.value),
+                        on_retry=lambda key, attempt, why: _record_retry(out, key, attempt, why),
+                    )
+                # a killed worker may leave a temporary file behind
+                clean_partial_files(out, {r["shard"]["file"] for r in records.values() if r.get("shard")})
         finally:
             bar.close()
     manifest = build_manifest(header, records, cfg)
