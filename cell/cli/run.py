@@ -35,6 +35,9 @@ def register(app: typer.Typer) -> None:
         gui: Annotated[bool, typer.Option(help="PyBullet GUI")] = False,
         max_attempts: Annotated[int | None, typer.Option(help="attempts per round")] = None,
         no_rerun: Annotated[bool, typer.Option("--no-rerun", help="do not write run.rrd")] = False,
+        workers: Annotated[int, typer.Option("--workers", min=1, help="rounds run in parallel")] = 1,
+        executor: Annotated[str | None, typer.Option("--executor", help="local (default) or ray")] = None,
+        address: Annotated[str | None, typer.Option("--address", help="Ray head HEAD:6379")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -57,4 +60,7 @@ def register(app: typer.Typer) -> None:
             rerun=not no_rerun,
             config=config,
             overrides=set_,
+            workers=workers,
+            executor=executor,
+            address=address,
         )

@@ -189,6 +189,9 @@ def run_command(
     config: Path | None,
     overrides: list[str] | None,
     object_names: str | None = None,
+    workers: int = 1,
+    executor: str | None = None,
+    address: str | None = None,
 ) -> None:
     import typer
 
@@ -224,7 +227,12 @@ def run_command(
             object_names=object_names,
         )
         folder = out / n if len(names) > 1 else out
-        summaries[n] = run_one(cfg, folder, rerun=rerun)
+        if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.supervisor.parallel)
+            from cell.supervisor.parallel import run_parallel
+
+            summaries[n] = run_parallel(cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun)
+        else:
+            summaries[n] = run_one(cfg, folder, rerun=rerun)
     typer.echo(results_table(summaries))
     for n, s in summaries.items():
         size = s.get("rrd_bytes_per_attempt")
