@@ -1,0 +1,230 @@
+"""`cell run --workers N [--executor local|ray]`: the rounds of a run as ``cell.executor`` units.
+
+A unit is one round: (config incl. protocol and scorer, round index r, scene seed). Round r uses
+the scene seed ``scene.seed + r``, as the in-process loop (``episode.run_rounds``) does, so the
+seed depends only on the run seed and r, never on the worker. Each unit builds a fresh cell and
+world in its worker, runs its one round through ``cli_run.run_one`` into a private temporary run
+folder, and returns that folder's rows (and execution files) relabelled to round r. The parent
+appends them to the run folder in round order (each flushed as it lands), records retries in
+``retries.jsonl`` and recomputes summary.json from the rows, so each round counts once whatever
+the number of tries.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from cell.cli.errors import UserError
+from cell.config import CellConfig
+from cell.supervisor.runfolder import RECORDING, TRANSITIONS, RunFolder, load_run, read_jsonl
+
+RETRIES = "retries.jsonl"
+RECORDINGS = "recordings"  # one Rerun file per round (a run.rrd cannot be merged across workers)
+
+
+def round_key(r: int) -> str:
+    return f"round-{r:05d}"
+
+
+def round_config(config: CellConfig, r: int) -> CellConfig:
+    """The config of round r alone: one round whose scene seed is ``scene.seed + r``."""
+    scene: dict[str, Any] = {"seed": config.scene.seed + r}
+    names = config.scene.object_names or []
+    if config.scene.protocol == "single" and len(names) > 1:
+        # SimScene takes the listed objects in turn, one per round: round r gets name r mod n
+        scene["object_names"] = [names[r % len(names)]]
+    return config.model_copy(
+        update={
+            "scene": config.scene.model_copy(update=scene),
+            "supervisor": config.supervisor.model_copy(update={"rounds": 1}),
+        }
+    )
+
+
+def _relabel(row: dict[str, Any], r: int) -> dict[str, Any]:
+    row = dict(row)
+    if "round_index" in row:
+        row["round_index"] = r
+    extra = row.get("extra")
+    if isinstance(extra, dict) and isinstance(extra.get("execution_file"), str):
+        row["extra"] = {**extra, "execution_file": _exec_name(extra["execution_file"], r)}
+    return row
+
+
+def _exec_name(name: str, r: int) -> str:
+    # run_one names them executions/r000_aNNN.npz (its only round is 0)
+    head, _, tail = name.rpartition("/r000_")
+    return f"{head}/r{r:03d}_{tail}" if tail else name
+
+
+def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any]:
+    """Run round ``round_index`` of the run in this worker; return its rows and files."""
+    from cell.executor.probe import die_if_asked
+    from cell.supervisor.cli_run import run_one
+
+    die_if_asked(round_key(round_index))
+    cfg = round_config(CellConfig.model_validate_json(config_json), round_index)
+    with tempfile.TemporaryDirectory(prefix=f"cell-{round_key(round_index)}-") as tmp:
+        run = Path(tmp) / "run"
+        run_one(cfg, run, rerun=rerun, progress=False)
+        attempts, rounds, warnings = load_run(run)
+        transitions, _ = read_jsonl(run / TRANSITIONS)
+        files = {}
+        for p in sorted((run / "executions").glob("*.npz")):
+            files[_exec_name(f"executions/{p.name}", round_index)] = p.read_bytes()
+        if (run / RECORDING).is_file():
+            files[f"{RECORDINGS}/{round_key(round_index)}.rrd"] = (run / RECORDING).read_bytes()
+    if len(rounds) != 1:
+        raise RuntimeError(f"round {round_index}: expected one round row, got {len(rounds)}")
+    return {
+        "round": _relabel(rounds[0], round_index),
+        "attempts": [_relabel(a, round_index) for a in attempts],
+        "transitions": [_relabel(t, round_index) for t in transitions],
+        "files": files,
+        "warnings": warnings,
+        "worker": f"pid{os.getpid()}",
+    }
+
+
+def _append_line(f: Any, row: dict[str, Any], fsync: bool = True) -> None:
+    f.write(json.dumps(row, sort_keys=True) + "\n")
+    f.flush()
+    if fsync:
+        os.fsync(f.fileno())
+
+
+class _OrderedWriter:
+    """Writes finished rounds to the run folder in round order, each as soon as its turn comes."""
+
+    def __init__(self, folder: RunFolder, scorer: str, on_round: Any) -> None:
+        self.folder, self.scorer, self.on_round = folder, scorer, on_round
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.next = 0
+        self.written: set[int] = set()
+
+    def add(self, r: int, value: dict[str, Any]) -> None:
+        if r in self.written or r in self.pending:
+            return  # never count a round twice
+        self.pending[r] = value
+        while self.next in self.pending:
+            self._write(self.next, self.pending.pop(self.next))
+            self.next += 1
+
+    def _write(self, r: int, v: dict[str, Any]) -> None:
+        from cell.supervisor.metrics import summarize_run
+
+        folder = self.folder
+        for name, data in v["files"].items():
+            target = folder.path / name
+            target.parent.mkdir(exist_ok=True)
+            tmp = target.with_name(f".{target.name}.tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, target)
+        for t in v["transitions"]:
+            _append_line(folder._transitions, t, fsync=False)
+        for a in v["attempts"]:
+            _append_line(folder._attempts, a)
+        folder.append_round(v["round"])
+        self.written.add(r)
+        summary = summarize_run(folder.path)
+        summary["scorer"] = self.scorer
+        folder.write_summary(summary)
+        if self.on_round is not None:
+            self.on_round(v)
+
+
+def run_parallel(
+    config: CellConfig,
+    out: Path,
+    *,
+    workers: int,
+    executor: str | None = None,
+    address: str | None = None,
+    rerun: bool = True,
+    progress: bool = True,
+    threads_per_worker: int | None = None,
+) -> dict[str, Any]:
+    """All rounds of one config as executor units into run folder ``out``; returns the summary."""
+    from tqdm import tqdm
+
+    from cell.executor import ExecutorError, WorkUnit, make_executor
+    from cell.supervisor.metrics import summarize_run
+
+    if config.sim.gui:
+        raise UserError("--gui shows one world; it cannot be used with --workers/--executor")
+    kind = executor or "local"
+    if kind not in ("local", "ray"):
+        raise UserError(f"--executor {kind!r}: expected local or ray")
+    if address is not None and kind != "ray":
+        raise UserError("--address names a Ray cluster: use it with --executor ray")
+    folder = RunFolder(out, config)
+    n = config.supervisor.rounds
+    scorer = config.scoring.scorer
+    rerun = rerun and config.supervisor.rerun.enabled
+    cfg_json = config.model_dump_json()
+    units = [
+        WorkUnit(
+            round_key(r),
+            "cell.supervisor.parallel:round_task",
+            {"config_json": cfg_json, "round_index": r, "rerun": rerun},
+        )
+        for r in range(n)
+    ]
+    bar = tqdm(total=n, desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
+    tally = {"attempts": 0, "successes": 0}
+
+    def on_round(v: dict[str, Any]) -> None:
+        tally["attempts"] += int(v["round"]["attempts"])
+        tally["successes"] += int(v["round"]["successes"])
+        bar.update(1)
+        if tally["attempts"]:
+            bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
+
+    writer = _OrderedWriter(folder, scorer, on_round)
+    retries: list[dict[str, Any]] = []
+
+    def on_retry(key: str, attempt: int, reason: str) -> None:
+        row = {
+            "unit": key,
+            "round_index": int(key.rsplit("-", 1)[1]),
+            "failed_attempt": attempt,
+            "reason": reason,
+            "time": _dt.datetime.now(_dt.UTC).isoformat(),
+        }
+        retries.append(row)
+        with open(folder.path / RETRIES, "a", encoding="utf-8") as f:
+            _append_line(f, row)
+
+    try:
+        with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
+            ex.map(
+                units,
+                on_result=lambda res: writer.add(int(res.key.rsplit("-", 1)[1]), res.value),
+                on_retry=on_retry,
+            )
+    except ExecutorError as exc:
+        raise UserError(f"{out}: {exc}") from None
+    finally:
+        bar.close()
+        folder.close()
+    summary = summarize_run(out)
+    summary.update(
+        scorer=scorer,
+        run_folder=str(out),
+        executor=kind,
+        workers=workers,
+        retries=len(retries),
+        rrd_bytes=None,
+        rrd_bytes_static=None,
+        rrd_bytes_per_attempt=None,
+    )
+    if rerun:
+        summary["recordings"] = f"{RECORDINGS}/{round_key(0)}.rrd ..."
+    with RunFolder(out, resume=True) as f:
+        f.write_summary(summary)
+    return summary
