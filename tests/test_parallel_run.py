@@ -1,0 +1,78 @@
+"""`cell run --workers N`: rounds as executor units give the same metrics whatever the worker
+count, and a worker killed mid-run has its round retried, recorded and counted once."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cell.cli import app
+from cell.executor.probe import DIE_ONCE_ENV
+from cell.supervisor.parallel import RETRIES, round_key
+from cell.supervisor.runfolder import load_run
+
+METRICS = (
+    "rounds",
+    "attempts",
+    "successes",
+    "gsr",
+    "gsr_verify",
+    "dr",
+    "objects_placed",
+    "objects_removed",
+    "per_round",
+    "per_object",
+)
+
+
+def _run(out: Path, workers: int) -> dict:
+    args = ["run", "--protocol", "single", "--objects", "1", "--rounds", "2", "--seed", "5"]
+    args += ["--scorer", "antipodal", "--max-attempts", "2", "--no-rerun", "--out", str(out)]
+    args += ["--workers", str(workers), "--executor", "local"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_two_workers_match_one_and_a_killed_worker_is_retried_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    one = _run(tmp_path / "w1", 1)
+    assert one["rounds"] == 2 and one["attempts"] >= 2 and one["retries"] == 0
+    assert not (tmp_path / "w1" / RETRIES).exists()
+    # round 1's worker SIGKILLs itself the first time it starts that round
+    monkeypatch.setenv(DIE_ONCE_ENV, f"{tmp_path}|{round_key(1)}")
+    two = _run(tmp_path / "w2", 2)
+    assert (tmp_path / f"{round_key(1)}.started").exists()  # the kill really happened
+    assert {k: two[k] for k in METRICS} == {k: one[k] for k in METRICS}
+    assert two["workers"] == 2 and two["retries"] >= 1
+    retried = [json.loads(ln) for ln in (tmp_path / "w2" / RETRIES).read_text().splitlines()]
+    assert round_key(1) in {r["unit"] for r in retried}
+    # each round written once, in round order; attempt rows neither lost nor duplicated
+    a1, r1, _ = load_run(tmp_path / "w1")
+    a2, r2, _ = load_run(tmp_path / "w2")
+    assert [r["round_index"] for r in r2] == [0, 1]
+    assert [r["scene_seed"] for r in r2] == [5, 6]
+    keys = [(a["round_index"], a["attempt_index"]) for a in a2]
+    assert len(set(keys)) == len(keys) == len(a1)
+    assert keys == [(a["round_index"], a["attempt_index"]) for a in a1]
+    names = sorted(p.name for p in (tmp_path / "w2" / "executions").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "w1" / "executions").iterdir())
+    for a in a2:
+        assert (tmp_path / "w2" / a["extra"]["execution_file"]).is_file()
+
+
+def test_bad_executor_is_refused(tmp_path: Path) -> None:
+    def err(extra: list[str]) -> str:
+        args = ["run", "--protocol", "single", "--rounds", "1", "--scorer", "antipodal", "--no-rerun", *extra]
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code != 0
+        return str(res.exception or res.output)
+
+    assert "--executor 'slurm'" in err(["--out", str(tmp_path / "x"), "--executor", "slurm"])
+    assert "with --executor ray" in err(["--out", str(tmp_path / "y"), "--address", "h:6379", "--workers", "2"])
+    assert not (tmp_path / "x" / "attempts.jsonl").exists()
