@@ -290,7 +290,9 @@ def shard_task(
     obj = ObjectEntry(**entry)
     die_if_asked(unit_key(index, obj))
     cfg = DatasetConfig.model_validate_json(cfg_json)
+    cpu = time.process_time()
     arrays, rec = process_object(obj, index, cfg, seed, HandGeometry(**hand), _renderer(cfg))
+    rec["cpu_seconds"] = round(time.process_time() - cpu, 3)  # the unit's cost on a core of its own
     rec["shard"] = write_shard(Path(out), arrays).as_dict() if arrays is not None else None
     write_unit_record(Path(out), index, rec)
     return rec

@@ -16,6 +16,7 @@ import datetime as _dt
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,7 @@ def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any
     from cell.supervisor.cli_run import run_one
 
     die_if_asked(round_key(round_index))
+    t0, cpu0 = time.perf_counter(), time.process_time()
     cfg = round_config(CellConfig.model_validate_json(config_json), round_index)
     with tempfile.TemporaryDirectory(prefix=f"cell-{round_key(round_index)}-") as tmp:
         run = Path(tmp) / "run"
@@ -88,6 +90,8 @@ def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any
         "files": files,
         "warnings": warnings,
         "worker": f"pid{os.getpid()}",
+        "unit_s": round(time.perf_counter() - t0, 3),  # the whole unit: build the cell, run the round
+        "unit_cpu_s": round(time.process_time() - cpu0, 3),  # its cost on a core of its own
     }
 
 
@@ -138,6 +142,10 @@ class _OrderedWriter:
             self.on_round(v)
 
 
+def _mean_max(xs: list[float]) -> dict[str, float] | None:
+    return {"mean": sum(xs) / len(xs), "max": max(xs), "n": len(xs)} if xs else None
+
+
 def run_parallel(
     config: CellConfig,
     out: Path,
@@ -186,6 +194,14 @@ def run_parallel(
             bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
 
     writer = _OrderedWriter(folder, scorer, on_round)
+    unit_s: list[float] = []
+    unit_cpu_s: list[float] = []
+
+    def on_result(res: Any) -> None:
+        unit_s.append(float(res.value["unit_s"]))
+        unit_cpu_s.append(float(res.value["unit_cpu_s"]))
+        writer.add(int(res.key.rsplit("-", 1)[1]), res.value)
+
     retries: list[dict[str, Any]] = []
 
     def on_retry(key: str, attempt: int, reason: str) -> None:
@@ -204,7 +220,7 @@ def run_parallel(
         with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
             ex.map(
                 units,
-                on_result=lambda res: writer.add(int(res.key.rsplit("-", 1)[1]), res.value),
+                on_result=on_result,
                 on_retry=on_retry,
             )
     except ExecutorError as exc:
@@ -219,6 +235,8 @@ def run_parallel(
         executor=kind,
         workers=workers,
         retries=len(retries),
+        unit_wall_s=_mean_max(unit_s),  # per round in its worker, cell construction included
+        unit_cpu_s=_mean_max(unit_cpu_s),
         rrd_bytes=None,
         rrd_bytes_static=None,
         rrd_bytes_per_attempt=None,
