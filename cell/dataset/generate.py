@@ -280,11 +280,11 @@ def unit_key(index: int, entry: ObjectEntry) -> str:
 
 
 def shard_task(
-    cfg_json: str, seed: int, hand: dict[str, float], out: str, index: int, entry: dict[str, Any]
-) -> dict[str, Any]:
-    """One unit (one object's shard): run in a worker (``cell.executor``) or in this process.
-    Writes the content-named shard (temp name, then rename) and the unit record; a retry after a
-    killed worker rewrites the same files, so nothing is duplicated."""
+    cfg_json: str, seed: int, hand: dict[str, float], index: int, entry: dict[str, Any]
+) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
+    """One unit (one object's shard), run in a worker (``cell.executor``) or in this process:
+    its arrays and record. The worker writes nothing: the parent stores each result once (a Ray
+    node needs no access to the dataset folder, and a killed worker leaves nothing behind)."""
     from cell.executor.probe import die_if_asked
 
     obj = ObjectEntry(**entry)
@@ -293,8 +293,13 @@ def shard_task(
     cpu = time.process_time()
     arrays, rec = process_object(obj, index, cfg, seed, HandGeometry(**hand), _renderer(cfg))
     rec["cpu_seconds"] = round(time.process_time() - cpu, 3)  # the unit's cost on a core of its own
-    rec["shard"] = write_shard(Path(out), arrays).as_dict() if arrays is not None else None
-    write_unit_record(Path(out), index, rec)
+    return arrays, rec
+
+
+def _store(out: Path, index: int, arrays: dict[str, np.ndarray] | None, rec: dict[str, Any]) -> dict[str, Any]:
+    """The content-named shard (temp name, then rename), then the unit record that names it."""
+    rec = {**rec, "shard": write_shard(out, arrays).as_dict() if arrays is not None else None}
+    write_unit_record(out, index, rec)
     return rec
 
 
@@ -481,9 +486,12 @@ def generate(
         from tqdm import tqdm
 
         bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc="objects", disable=not progress)
-        common = {"cfg_json": cfg.model_dump_json(), "seed": seed, "hand": asdict(hand), "out": str(out)}
+        common = {"cfg_json": cfg.model_dump_json(), "seed": seed, "hand": asdict(hand)}
 
-        def done(rec: dict[str, Any]) -> None:  # in the parent, as each unit finishes: one bar for all workers
+        def done(value: tuple[dict[str, np.ndarray] | None, dict[str, Any]]) -> None:
+            # in the parent, as each unit finishes: stored once, one progress bar for all workers
+            arrays, rec = value
+            rec = _store(out, rec["unit"], arrays, rec)
             records[rec["unit"]] = rec
             bar.update(1)
             if on_unit:
@@ -514,8 +522,6 @@ def generate(
                         on_result=lambda r: done(r.value),
                         on_retry=lambda key, attempt, why: _record_retry(out, key, attempt, why),
                     )
-                # a killed worker may leave a temporary file behind
-                clean_partial_files(out, {r["shard"]["file"] for r in records.values() if r.get("shard")})
         finally:
             bar.close()
     manifest = build_manifest(header, records, cfg)
