@@ -252,3 +252,16 @@ def test_object_selection_and_split(lib: Path) -> None:
     assert len(procedural) == 5 and {o.library for o in procedural} == {"procedural"}
     with pytest.raises(DatasetError, match="not found"):
         list_dataset_objects(_cfg(lib, object_names=["nope"]), seed=0)
+
+
+def test_worker_finds_builtin_objects_by_name_and_refuses_a_missing_file(tmp_path: Path) -> None:
+    """On another node the header's URDF path may not exist: built-in sets are found again by
+    name; a missing YCB-layout file fails the unit instead of recording a skip."""
+    from cell.dataset.generate import ObjectEntry, _local_entry
+    from robots.sim.objects import list_objects
+
+    spec = list_objects("primitives")[0]
+    moved = _local_entry(ObjectEntry(spec.name, "primitives", str(tmp_path / "gone.urdf"), 1.0, "train"))
+    assert Path(moved.urdf) == Path(spec.urdf) and moved.name == spec.name
+    with pytest.raises(DatasetError, match="same path"):
+        _local_entry(ObjectEntry("mug", "ycb", str(tmp_path / "mug.urdf"), 1.0, "train"))

@@ -279,6 +279,22 @@ def unit_key(index: int, entry: ObjectEntry) -> str:
     return f"unit-{index:06d}-{entry.library}-{entry.name}"
 
 
+def _local_entry(entry: ObjectEntry) -> ObjectEntry:
+    """The entry with a URDF path valid on this node. The built-in sets live in per-machine
+    folders (a cache, site-packages), found again by name; a missing YCB-layout file is an error
+    (a unit that silently skipped it would give another dataset)."""
+    if Path(entry.urdf).is_file():
+        return entry
+    if entry.library in ("primitives", "procedural"):
+        from robots.sim.objects import find_object, list_objects
+
+        return ObjectEntry(**{**asdict(entry), "urdf": str(find_object(list_objects(entry.library), entry.name).urdf)})
+    raise DatasetError(
+        f"object {entry.library}/{entry.name}: {entry.urdf} does not exist on {platform.node()}; "
+        "every worker needs the objects dir at the same path"
+    )
+
+
 def shard_task(
     cfg_json: str, seed: int, hand: dict[str, float], index: int, entry: dict[str, Any]
 ) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
@@ -287,7 +303,7 @@ def shard_task(
     node needs no access to the dataset folder, and a killed worker leaves nothing behind)."""
     from cell.executor.probe import die_if_asked
 
-    obj = ObjectEntry(**entry)
+    obj = _local_entry(ObjectEntry(**entry))
     die_if_asked(unit_key(index, obj))
     cfg = DatasetConfig.model_validate_json(cfg_json)
     cpu = time.process_time()
