@@ -242,7 +242,7 @@ def run_parallel(
         rrd_bytes_per_attempt=None,
     )
     if rerun:
-        summary["recordings"] = f"{RECORDINGS}/{round_key(0)}.rrd ..."
+        summary["recordings"] = sorted(f"{RECORDINGS}/{p.name}" for p in (out / RECORDINGS).glob("*.rrd"))
     with RunFolder(out, resume=True) as f:
         f.write_summary(summary)
     return summary
