@@ -4,6 +4,7 @@ count, and a worker killed mid-run has its round retried, recorded and counted o
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -76,3 +77,5 @@ def test_bad_executor_is_refused(tmp_path: Path) -> None:
     assert "--executor 'slurm'" in err(["--out", str(tmp_path / "x"), "--executor", "slurm"])
     assert "with --executor ray" in err(["--out", str(tmp_path / "y"), "--address", "h:6379", "--workers", "2"])
     assert not (tmp_path / "x" / "attempts.jsonl").exists()
+    assert "exceeds" in err(["--out", str(tmp_path / "z"), "--workers", str((os.cpu_count() or 1) + 1)])
+    assert not (tmp_path / "z").exists()

@@ -170,6 +170,13 @@ def run_parallel(
         raise UserError(f"--executor {kind!r}: expected local or ray")
     if address is not None and kind != "ray":
         raise UserError("--address names a Ray cluster: use it with --executor ray")
+    if kind == "local":  # refuse oversubscription before the run folder exists
+        from cell.executor.base import thread_budget
+
+        try:
+            thread_budget(workers, threads_per_worker)
+        except ExecutorError as exc:
+            raise UserError(str(exc)) from None
     folder = RunFolder(out, config)
     n = config.supervisor.rounds
     scorer = config.scoring.scorer
