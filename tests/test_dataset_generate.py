@@ -265,3 +265,18 @@ def test_worker_finds_builtin_objects_by_name_and_refuses_a_missing_file(tmp_pat
     assert Path(moved.urdf) == Path(spec.urdf) and moved.name == spec.name
     with pytest.raises(DatasetError, match="same path"):
         _local_entry(ObjectEntry("mug", "ycb", str(tmp_path / "mug.urdf"), 1.0, "train"))
+
+
+def test_cli_refuses_bad_executor_options(lib: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cell.cli import app
+
+    base = ["dataset", "generate", "--objects-dir", str(lib), "--out", str(tmp_path / "d"), "--quiet"]
+    for extra, msg in (
+        (["--executor", "slurm"], "--executor 'slurm'"),
+        (["--workers", "2", "--address", "h:6379"], "with --executor ray"),
+    ):
+        r = CliRunner().invoke(app, base + extra)
+        assert r.exit_code != 0 and msg in str(r.exception or r.output)
+    assert not (tmp_path / "d").exists()
