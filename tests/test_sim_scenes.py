@@ -76,17 +76,18 @@ def test_packed_upright_and_apart(world: SimWorld) -> None:
     poses = world.object_poses()
     for name, T in poses.items():
         assert T[2, 2] > 0.99, f"{name} is not upright"
-    lo_hi = [world.aabb(o.body_id) for o in world.objects]
-    for i in range(len(lo_hi)):
-        for j in range(i + 1, len(lo_hi)):
-            (a0, a1), (b0, b1) = lo_hi[i], lo_hi[j]
-            overlap = np.minimum(a1[:2], b1[:2]) - np.maximum(a0[:2], b0[:2])
-            assert not np.all(overlap > 0.002), "packed objects overlap"
+    import pybullet as p
+
+    bodies = [o.body_id for o in world.objects]  # yawed objects' AABBs may overlap; their shapes must not
+    for i, a in enumerate(bodies):
+        for b in bodies[i + 1 :]:
+            pts = p.getClosestPoints(a, b, 0.0, physicsClientId=world.client)
+            assert all(pt[8] > -0.002 for pt in pts), "packed objects overlap"
 
 
 def test_too_many_objects_is_a_clear_error(world: SimWorld) -> None:
     world.clear_objects()
-    with pytest.raises(SceneCapacityError, match="packed: placed"):
+    with pytest.raises(SceneCapacityError, match="packed: placed at most"):
         build_scene(world, SceneConfig(protocol="packed", object_set="primitives", objects=30), scene_rng(0))
     assert not world.objects  # nothing left behind
     small = SceneConfig(protocol="pile", object_set="primitives", objects=12, work_area_size=0.1)
@@ -123,3 +124,47 @@ def test_ycb_pile(world: SimWorld, ycb_path: Path) -> None:
     assert len(a) == 5 and _in_area(world, margin=0.08)
     names = [o.spec.library for o in world.objects]
     assert names == ["ycb"] * 5
+
+
+def _tilt_and_yaw(world: SimWorld, obj: object) -> tuple[float, float]:
+    """Tilt (deg) of the object's standing axis from vertical, and its yaw (rad) about z."""
+    import pybullet as p
+
+    from robots.sim.scenes import _stance
+
+    R0 = np.array(p.getMatrixFromQuaternion(_stance(world, obj).quat.tolist())).reshape(3, 3)  # type: ignore[arg-type]
+    T = world.object_pose(obj.body_id)  # type: ignore[attr-defined]
+    R = T[:3, :3] @ R0.T  # rotation since it stood: yaw only when upright
+    return float(np.degrees(np.arccos(np.clip(R[2, 2], -1, 1)))), float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("object_set", ["procedural", "primitives"])
+def test_packed_five_objects_fit_for_ten_seeds(world: SimWorld, object_set: str) -> None:
+    """5 randomly drawn objects always pack into the 30 cm work area: standing (tilt < 20 deg after
+    settling), random yaw, no two closer than -2 mm (penetration), inside the area."""
+    import pybullet as p
+
+    yaws = []
+    for seed in range(3000, 3010):
+        _build(world, protocol="packed", object_set=object_set, objects=5, seed=seed)
+        assert len(world.objects) == 5
+        assert _in_area(world, margin=0.0)
+        for o in world.objects:
+            tilt, yaw = _tilt_and_yaw(world, o)
+            assert tilt < 20.0, f"seed {seed}: {o.name} tipped over ({tilt:.0f} deg)"
+            yaws.append(yaw)
+        bodies = [o.body_id for o in world.objects]
+        for i, a in enumerate(bodies):
+            for b in bodies[i + 1 :]:
+                pts = p.getClosestPoints(a, b, 0.0, physicsClientId=world.client)
+                assert all(pt[8] > -0.002 for pt in pts), f"seed {seed}: objects {a} and {b} overlap"
+    assert np.std(np.cos(yaws)) > 0.4 and np.std(np.sin(yaws)) > 0.4  # yaws spread over the circle
+
+
+@pytest.mark.slow
+def test_packed_procedural_deterministic(world: SimWorld) -> None:
+    a = _build(world, protocol="packed", object_set="procedural", objects=5, seed=3000)
+    b = _build(world, protocol="packed", object_set="procedural", objects=5, seed=3000)
+    assert len(a) == 5
+    np.testing.assert_array_equal(a, b)

@@ -8,9 +8,12 @@ of times, so one seed in a freshly built world gives bit-identical object poses.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from cell.cli.errors import UserError
 from cell.config import SceneConfig
@@ -20,7 +23,12 @@ from robots.sim.world import SimObject, SimWorld
 
 PILE_CAPACITY = 1.5  # pile: summed lying footprints may cover this multiple of the area (objects stack)
 PACKED_GAP = 0.005  # m between the footprint circles of packed objects
-PACKED_TRIES = 200
+PACKED_TRIES = 200  # positions/yaws tried per object within one layout
+PACKED_LAYOUTS = 10  # whole layouts restarted before giving up
+PACKED_REDRAWS = 20  # random objects swapped for another draw when no layout is found
+STABLE_TILT_DEG = 12.0  # a procedural packed object rests on a face it needs this much tilt to tip off
+PACKED_DROP = 0.004  # m above the table a packed object starts (PyBullet's collision margin)
+PACKED_MAX_COVER = 0.7  # standing footprints above this share of the area cannot be laid out at random
 WALL_HEIGHT = 0.25
 STAGING = (0.0, 3.0, 2.0)  # where an object is loaded to measure it, far from everything
 
@@ -143,32 +151,213 @@ def cfg_settle(world: SimWorld) -> float:
     return float(world.config.sim.settle_time)
 
 
-def _packed(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: list[SimObject]) -> None:
-    size, (cx, cy) = cfg.work_area_size, cfg.work_area_center
-    placed: list[tuple[FloatArray, float]] = []
-    for k, o in enumerate(objs):
-        lo, hi = world.aabb(o.body_id)  # upright, as loaded (URDF orientation)
-        r = float(np.linalg.norm((hi - lo)[:2])) / 2
-        m = size / 2 - r
-        if m < 0:
-            raise SceneCapacityError(
-                f"object {o.name!r} ({2 * r:.3f} m across) does not fit the {size:.2f} m work area"
-            )
-        for _ in range(PACKED_TRIES):
-            xy = np.array([cx, cy]) + rng.uniform(-m, m, 2)
-            if all(np.linalg.norm(xy - c) >= r + rc + PACKED_GAP for c, rc in placed):
+@dataclass(frozen=True)
+class _Stance:
+    """How a packed object stands: base orientation before its yaw, and, in the yaw-0 frame, the
+    half extents of its footprint rectangle, the rectangle centre's offset from the base origin and
+    the lowest point's height below it."""
+
+    quat: FloatArray
+    half: FloatArray
+    offset: FloatArray
+    bottom: float
+
+
+_STANCE_CACHE: dict[tuple[str, float], _Stance] = {}
+
+
+def _stance(world: SimWorld, obj: SimObject) -> _Stance:
+    """Primitives and YCB models keep their URDF orientation (their natural up: a bowl stays a bowl).
+    Procedural blobs have none: about 40% lie flat in their URDF frame, and their centre of mass (the
+    link origin) is off the mesh centre, so "stand on the longest axis" topples most of them. They
+    rest on the face of their convex hull with the smallest footprint among the faces they cannot
+    tip off without a tilt of at least STABLE_TILT_DEG.
+
+    Footprints come from the collision vertices, not PyBullet's AABB: that one bounds each convex
+    part's rotated local box, and grows by up to ~40% for a turned compound shape.
+    """
+    key = (str(obj.spec.urdf), float(obj.spec.scale))
+    if key in _STANCE_CACHE:
+        return _STANCE_CACHE[key]
+    c = world.client
+    n, verts = p.getMeshData(obj.body_id, -1, physicsClientId=c)  # all convex parts, link frame, scaled
+    if n < 4:  # primitive shapes have no mesh: their AABB as loaded is exact
+        p.resetBasePositionAndOrientation(obj.body_id, list(STAGING), [0, 0, 0, 1], physicsClientId=c)
+        lo, hi = world.aabb(obj.body_id)
+        base = np.array(STAGING)
+        stance = _Stance(
+            np.array([0.0, 0, 0, 1]), (hi - lo)[:2] / 2, (lo + hi)[:2] / 2 - base[:2], float(lo[2] - base[2])
+        )
+    else:
+        v = np.asarray(verts, dtype=float)
+        R = np.eye(3)
+        if obj.spec.library == "procedural":
+            com = np.array(p.getDynamicsInfo(obj.body_id, -1, physicsClientId=c)[3])  # local inertial position
+            R = _resting_rotation(v, com)
+        w = v @ R.T
+        lo, hi = w.min(axis=0), w.max(axis=0)
+        x, y, z, qw = _quat_from_matrix(R)
+        stance = _Stance(np.array([x, y, z, qw]), (hi - lo)[:2] / 2, (lo + hi)[:2] / 2, float(lo[2]))
+    _STANCE_CACHE[key] = stance
+    return stance
+
+
+def _resting_rotation(verts: FloatArray, com: FloatArray) -> FloatArray:
+    """Rotation that sets the hull face chosen by ``_stance`` on the table (its outward normal to -z)."""
+    hull = trimesh.Trimesh(verts).convex_hull
+    best: tuple[float, FloatArray] | None = None  # (footprint area, rotation)
+    steadiest: tuple[float, FloatArray] | None = None  # (tilt margin, rotation) as a fallback
+    seen: list[FloatArray] = []
+    for normal in hull.face_normals:
+        if any(float(normal @ s) > 1 - 1e-6 for s in seen):
+            continue  # a coplanar face of a plane already tried
+        seen.append(normal)
+        depth = hull.vertices @ normal
+        top = float(depth.max())
+        on_plane = hull.vertices[depth > top - 1e-5]
+        R = _rotation_to(normal, np.array([0.0, 0.0, -1.0]))
+        flat = on_plane @ R.T
+        c2 = (R @ com)[:2]
+        height = top - float(normal @ com)  # centre of mass above the face
+        margin = _inside_distance(flat[:, :2], c2) if len(on_plane) >= 3 else -1.0
+        tilt = math.degrees(math.atan2(margin, max(height, 1e-9)))
+        if steadiest is None or tilt > steadiest[0]:
+            steadiest = (tilt, R)
+        if tilt >= STABLE_TILT_DEG:
+            ext = np.ptp(hull.vertices @ R.T, axis=0)
+            area = float(ext[0] * ext[1])
+            if best is None or area < best[0]:
+                best = (area, R)
+    assert steadiest is not None
+    return (best or steadiest)[1]
+
+
+def _inside_distance(poly: FloatArray, pt: FloatArray) -> float:
+    """Distance from ``pt`` to the boundary of the convex hull of ``poly``; negative outside."""
+    try:
+        eq = ConvexHull(poly).equations  # unit outward normals: n . x + d <= 0 inside
+    except QhullError:  # degenerate (collinear) support
+        return -1.0
+    return float(-np.max(eq[:, :2] @ pt + eq[:, 2]))
+
+
+def _rotation_to(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    v, cos = np.cross(a, b), float(a @ b)
+    if cos < -1 + 1e-9:  # opposite: half a turn about any axis normal to a
+        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + cos)
+
+
+def _quat_from_matrix(R: FloatArray) -> FloatArray:
+    """xyzw quaternion of a rotation matrix."""
+    w, x, y, z = trimesh.transformations.quaternion_from_matrix(np.pad(R, ((0, 1), (0, 1))) + np.diag([0, 0, 0, 1.0]))
+    return np.array([x, y, z, w])
+
+
+def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    return np.array(p.multiplyTransforms([0, 0, 0], a.tolist(), [0, 0, 0], b.tolist())[1])
+
+
+def _rot2(yaw: float) -> FloatArray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _separated(
+    c: FloatArray, axes: FloatArray, half: FloatArray, placed: list[tuple[FloatArray, FloatArray, FloatArray]]
+) -> bool:
+    """Separating-axis test of one oriented rectangle against every placed one, with PACKED_GAP."""
+    for c2, axes2, half2 in placed:
+        d = c2 - c
+        for a in (*axes.T, *axes2.T):  # the rectangles' edge normals
+            ra = np.abs(axes.T @ a) @ half
+            rb = np.abs(axes2.T @ a) @ half2
+            if abs(float(d @ a)) >= ra + rb + PACKED_GAP:
                 break
         else:
-            raise SceneCapacityError(
-                f"packed: placed {k} of {len(objs)} objects in the {size:.2f} x {size:.2f} m work area "
-                f"without overlap; {o.name!r} does not fit: use fewer or smaller objects"
-            )
-        placed.append((xy, r))
-        yaw = float(rng.uniform(-np.pi, np.pi))
-        q = _yaw_quat(yaw)
-        _freeze(world, o, np.array([xy[0], xy[1], 1.0]), q)
-        lo, _ = world.aabb(o.body_id)
-        _freeze(world, o, np.array([xy[0], xy[1], 1.0 - (lo[2] - world.table_height) + 0.002]), q)
+            return False
+    return True
+
+
+def _packed_layout(
+    halves: list[FloatArray], size: float, center: FloatArray, rng: np.random.Generator
+) -> tuple[list[tuple[FloatArray, float]], int]:
+    """Place yawed rectangles in the square without overlap: each one, in turn, takes the free
+    candidate (of PACKED_TRIES random positions and yaws) nearest to a corner drawn for the layout.
+    Pure first-fit random placement jams near half coverage, and five procedural blobs (about
+    92 x 122 mm lying) cover 45-60% of a 30 cm square; packing toward a corner leaves room for the
+    later ones. Restarted PACKED_LAYOUTS times. Returns (centre, yaw) per rectangle and, when not
+    all fit, how many the best attempt placed."""
+    best = 0
+    for _ in range(PACKED_LAYOUTS):
+        corner = center + (size / 2) * rng.choice([-1.0, 1.0], size=2)
+        placed: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        out: list[tuple[FloatArray, float]] = []
+        for half in halves:
+            pick: tuple[float, FloatArray, FloatArray, float] | None = None
+            for _ in range(PACKED_TRIES):
+                yaw = float(rng.uniform(-np.pi, np.pi))
+                axes = _rot2(yaw)
+                reach = np.abs(axes) @ half  # half extents of the turned rectangle's box
+                m = size / 2 - reach
+                if np.any(m < 0):
+                    continue
+                c = center + rng.uniform(-m, m)
+                score = float(np.abs(c - corner).sum())
+                if (pick is None or score < pick[0]) and _separated(c, axes, half, placed):
+                    pick = (score, c, axes, yaw)
+            if pick is None:
+                break
+            placed.append((pick[1], pick[2], half))
+            out.append((pick[1], pick[3]))
+        if len(out) == len(halves):
+            return out, len(out)
+        best = max(best, len(out))
+    return [], best
+
+
+def _packed(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: list[SimObject]) -> None:
+    size, center = cfg.work_area_size, np.array(cfg.work_area_center, dtype=float)
+    stances = [_stance(world, o) for o in objs]
+    _park(world, objs)
+    for _ in range(PACKED_REDRAWS + 1):
+        order = sorted(range(len(objs)), key=lambda i: -float(stances[i].half[0] * stances[i].half[1]))
+        area = sum(4 * float(s.half[0] * s.half[1]) for s in stances)
+        wide = [objs[i].name for i in order if 2 * float(np.max(stances[i].half)) > size]
+        placed: list[tuple[FloatArray, float]] = []
+        n = 0
+        if not wide and area <= PACKED_MAX_COVER * size * size:  # else no random layout can succeed
+            placed, n = _packed_layout([stances[i].half for i in order], size, center, rng)  # largest first
+        if placed or cfg.object_names or (n and n < len(objs) - 2):  # one swap cannot rescue a far miss
+            break
+        # Randomly drawn objects: swap the largest for another draw rather than fail the scene
+        # (VGN's packed scenes instead keep fewer objects). Deterministic: the same rng.
+        big = order[0]
+        world.remove_object(objs[big].body_id)
+        objs[big] = world.add_object(choose_specs(cfg, rng, n=1)[0], STAGING)
+        stances[big] = _stance(world, objs[big])
+        _park(world, objs)
+    if not placed:
+        why = (
+            f"objects {wide} are wider than the work area"
+            if wide
+            else f"their standing footprints cover {area:.3f} m^2 (at most {PACKED_MAX_COVER:.0%} can be laid out)"
+            if area > PACKED_MAX_COVER * size * size
+            else f"no layout without overlap found ({PACKED_LAYOUTS} tried)"
+        )
+        raise SceneCapacityError(
+            f"packed: placed at most {n} of {len(objs)} objects in the {size:.2f} x {size:.2f} m work area: "
+            f"{why}; use fewer or smaller objects"
+        )
+    for i, (c, yaw) in zip(order, placed, strict=True):
+        s = stances[i]
+        xy = c - _rot2(yaw) @ s.offset  # base origin from the footprint centre
+        z = world.table_height - s.bottom + PACKED_DROP
+        _freeze(world, objs[i], np.array([xy[0], xy[1], z]), _quat_mul(_yaw_quat(yaw), s.quat))
     _settle(world, cfg_settle(world))
 
 
