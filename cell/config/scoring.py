@@ -15,7 +15,9 @@ class ScoringConfig(Section):
     points: int = Field(0, ge=0, le=4096, description="points per crop fed to the network; 0 = the model's own count")
     weights: str | None = Field(None, description="weights file; None = the weights shipped in the package")
     threads: int = Field(2, ge=1, le=256, description="torch CPU threads for inference")
-    batch_size: int = Field(64, ge=1, le=4096, description="candidates per forward pass (bounds memory)")
+    batch_size: int = Field(
+        8, ge=1, le=4096, description="candidates per forward pass (small chunks keep activations in cache)"
+    )
     min_points: int = Field(
         1, ge=1, description="a crop with fewer points gets quality 0 (nothing between the fingers)"
     )

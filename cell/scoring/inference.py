@@ -3,7 +3,8 @@
 The 1x1 convolutions of PointNet are a matrix product over all points of all candidates at
 once ((B*N) x C_in by C_in x C_out); doing that with folded weights avoids the BatchNorm passes
 and the conv1d overheads. Candidates go through in chunks so the (B*N) x 1024 activations stay
-small. Outputs equal the training model's in eval mode (to float rounding).
+small (a few candidates per chunk keep them in cache: measured 2.5 ms/candidate at 1000 points
+with chunks of 4-8 vs 6.6 ms with 64 on 2 cores). Outputs equal the training model's in eval mode (to float rounding).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def _mlp(x: torch.Tensor, layers: list[Layer], relu_last: bool) -> torch.Tensor:
 class FoldedPointNet:
     """Inference-only PointNetGPD: ``logits(points)`` with points (B, N, 3) float32."""
 
-    def __init__(self, model: PointNetGPD, batch_size: int = 64) -> None:
+    def __init__(self, model: PointNetGPD, batch_size: int = 8) -> None:
         self.classes = model.classes
         self.batch_size = batch_size
         self.tnet_features = _fold_sequential(model.tnet.features) if model.tnet is not None else None
