@@ -40,11 +40,20 @@ class GroundTruth(Protocol):
     def objects_in_area(self) -> int: ...
 
 
+SKIPPED = "SKIPPED"  # end_state of a round whose scene could not be built
+
+
+class RoundSkipped(Exception):
+    """A scene provider could not build this round's scene (e.g. the objects drawn do not fit the
+    work area): the round is recorded as skipped, with the reason, and the run goes on."""
+
+
 class SceneProvider(Protocol):
     oracle: GroundTruth | None
 
     def reset(self, seed: int) -> int:
-        """Build the scene of one round; return the number of objects placed."""
+        """Build the scene of one round; return the number of objects placed (raise
+        ``RoundSkipped`` when this seed's scene cannot be built)."""
 
 
 @dataclass
@@ -126,7 +135,12 @@ def run_rounds(
     try:
         for r in range(n_rounds):
             scene_seed = base_seed + r
-            placed = scene.reset(scene_seed)
+            try:
+                placed = scene.reset(scene_seed)
+            except RoundSkipped as exc:
+                row = _skipped_row(r, scene_seed, scorer_name or config.scoring.scorer, str(exc))
+                summary = _record_round(row, folder, on_round, summary)
+                continue
             ctx = Context(
                 hw=hw,
                 config=config,
@@ -161,13 +175,43 @@ def run_rounds(
                 "wall_s": round(time.perf_counter() - t_wall, 6),
             }
             log.round_end(ctx, row)
-            if folder is not None:
-                folder.append_round(row)
-                summary = summarize_run(folder.path)
-                summary["scorer"] = row["scorer"]
-                folder.write_summary(summary)
-            if on_round is not None:
-                on_round(row)
+            summary = _record_round(row, folder, on_round, summary)
     finally:
         log.flush()
+    return summary
+
+
+def _skipped_row(r: int, scene_seed: int, scorer: str, reason: str) -> dict[str, Any]:
+    """A round without a scene: no objects, no attempts, so it adds nothing to GSR or DR;
+    summary.json counts it under ``rounds_skipped``."""
+    return {
+        "round_index": r,
+        "scene_seed": scene_seed,
+        "scorer": scorer,
+        "objects_placed": 0,
+        "objects_removed": 0,
+        "objects_left": 0,
+        "attempts": 0,
+        "successes": 0,
+        "verify_successes": 0,
+        "end_state": SKIPPED,
+        "end_reason": f"scene not built: {reason}",
+        "sim_s": 0.0,
+        "wall_s": 0.0,
+    }
+
+
+def _record_round(
+    row: dict[str, Any],
+    folder: RunFolder | None,
+    on_round: Callable[[dict[str, Any]], None] | None,
+    summary: dict[str, Any],
+) -> dict[str, Any]:
+    if folder is not None:
+        folder.append_round(row)
+        summary = summarize_run(folder.path)
+        summary["scorer"] = row["scorer"]
+        folder.write_summary(summary)
+    if on_round is not None:
+        on_round(row)
     return summary

@@ -100,6 +100,8 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
     dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
     return {
         "rounds": len(rounds),
+        # rounds whose scene could not be built (end_state SKIPPED): no objects, no attempts
+        "rounds_skipped": sum(r.get("end_state") == "SKIPPED" for r in rounds),
         "attempts": n_att,
         "successes": n_succ,
         "gsr": _rate(n_succ, n_att),

@@ -183,7 +183,14 @@ class SimScene:
             names = scfg.object_names or []
             if scfg.protocol == "single" and len(names) > 1:  # Table II: the listed objects in turn
                 scfg = scfg.model_copy(update={"object_names": [names[self._resets % len(names)]]})
-            build_scene(world, scfg, rng)
+            from robots.sim.scenes import SceneCapacityError
+
+            try:
+                build_scene(world, scfg, rng)
+            except SceneCapacityError as exc:  # this seed's objects do not fit: skip the round, not the run
+                from cell.supervisor.episode import RoundSkipped
+
+                raise RoundSkipped(str(exc)) from exc
         else:
             self._drop_pile(rng)
         self.oracle.after_attempt()  # anything that fell off while settling does not count

@@ -1,0 +1,87 @@
+"""A round whose scene cannot be built is recorded as skipped (with the reason), the run goes on,
+and the skipped round adds nothing to GSR or DR."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+from test_fsm import BlankCamera, StillArm, StillGripper
+from test_rerun import _behaviours
+
+from cell.config import CellConfig
+from cell.supervisor.clock import ManualClock
+from cell.supervisor.episode import SKIPPED, GroundTruth, RoundSkipped, run_rounds
+from cell.supervisor.fsm import Outcome
+from cell.supervisor.metrics import summarize_run
+from cell.supervisor.runfolder import RunFolder, read_jsonl
+from robots.hal import CellHardware
+
+
+class FirstSceneFails:
+    """Seed 5's objects do not fit; seed 6 gets three."""
+
+    oracle: GroundTruth | None = None
+
+    def reset(self, seed: int) -> int:
+        if seed == 5:
+            raise RoundSkipped("packed: placed at most 4 of 5 objects")
+        return 3
+
+
+def test_unbuildable_scene_skips_the_round_not_the_run(tmp_path) -> None:
+    cfg = CellConfig()
+    hw = CellHardware(StillArm(), StillGripper(), BlankCamera(), ManualClock())
+    folder = RunFolder(tmp_path, cfg)
+    rows_seen: list[dict] = []
+    summary = run_rounds(
+        cfg,
+        hw,
+        None,
+        FirstSceneFails(),
+        folder=folder,
+        behaviours=_behaviours([Outcome.HOLDING, Outcome.MISSED, Outcome.HOLDING]),
+        rounds=2,
+        seed=5,
+        on_round=rows_seen.append,
+    )
+    folder.close()
+    with open(tmp_path / "rounds.csv") as f:
+        rounds = list(csv.DictReader(f))
+    assert [r["scene_seed"] for r in rounds] == ["5", "6"]
+    assert rounds[0]["end_state"] == SKIPPED and "placed at most 4 of 5" in rounds[0]["end_reason"]
+    assert rounds[0]["objects_placed"] == "0" and rounds[0]["attempts"] == "0"
+    assert rounds[1]["end_state"] != SKIPPED and rounds[1]["objects_placed"] == "3"
+    assert [r["end_state"] for r in rows_seen][0] == SKIPPED and len(rows_seen) == 2
+    attempts, _ = read_jsonl(tmp_path / "attempts.jsonl")
+    assert len(attempts) == 3 and {a["round_index"] for a in attempts} == {1}
+    # the skipped round counts apart and leaves GSR and DR to the round that ran
+    assert summary["rounds"] == 2 and summary["rounds_skipped"] == 1
+    assert summary["gsr"] == pytest.approx(2 / 3) and summary["objects_placed"] == 3
+    assert summary["dr_mean_over_rounds"] == pytest.approx(summary["per_round"][1]["dr"])
+    assert summarize_run(tmp_path)["rounds_skipped"] == 1
+
+
+def test_sim_scene_turns_a_capacity_error_into_a_skipped_round() -> None:
+    from cell.supervisor.sim_scene import SimScene
+    from robots.sim.backend import make_backend
+
+    cfg = CellConfig.model_validate(
+        {
+            "scene": {
+                "protocol": "packed",
+                "object_set": "primitives",
+                "object_names": ["cube_50"],
+                "objects": 5,
+                "work_area_size": 0.08,
+            }
+        }
+    )
+    cell = make_backend(cfg)
+    try:
+        scene = SimScene(cell, cfg)
+        with pytest.raises(RoundSkipped, match="packed: placed at most 0 of 5 objects"):
+            scene.reset(0)
+        assert not cell.world.objects  # nothing half-built left behind
+    finally:
+        cell.world.close()
