@@ -101,10 +101,8 @@ def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
         p.resetBasePositionAndOrientation(obj.body_id, (0.5, 0.2, 0.3), (0, 0, 0, 1), physicsClientId=world.client)
         assert gt.label_held(None)[0] is False
         # dropped in the bin: removed between attempts
-        from robots.sim import world as W
-
         p.resetBasePositionAndOrientation(
-            obj.body_id, (W.BIN_CENTER[0], W.BIN_CENTER[1], 0.05), (0, 0, 0, 1), physicsClientId=world.client
+            obj.body_id, (world.bin_pose[0, 3], world.bin_pose[1, 3], 0.05), (0, 0, 0, 1), physicsClientId=world.client
         )
         assert gt.after_attempt() == [obj.name] and world.objects == []
     finally:

@@ -49,12 +49,11 @@ def _ranked_candidates(cell, cfg: CellConfig, rank: str, seed: int = 0) -> tuple
 
 
 def _in_bin(world, body_id: int) -> bool:  # type: ignore[no-untyped-def]
-    from robots.sim import world as W
-
     p = world.object_pose(body_id)[:3, 3]
     b = world.bin_pose[:3, 3]
-    half = np.asarray(W.BIN_SIZE[:2]) / 2
-    return bool(np.all(np.abs(p[:2] - b[:2]) < half) and p[2] < b[2] + W.BIN_SIZE[2])
+    size = world.config.world.bin_size
+    half = np.asarray(size[:2]) / 2
+    return bool(np.all(np.abs(p[:2] - b[:2]) < half) and p[2] < b[2] + size[2])
 
 
 def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1, objects_dir=None, rank="vertical"):  # type: ignore[no-untyped-def]

@@ -156,15 +156,54 @@ def test_finger_contact_and_attach_are_explicit(kin: Kinematics, cfg: CellConfig
     assert scene.collisions(q) == []
 
 
-def test_scene_matches_sim_world(cfg: CellConfig) -> None:
-    """The planner's table and bin (config) are where the simulator builds them."""
-    world = pytest.importorskip("robots.sim.world")
-    p = cfg.planning
-    assert tuple(p.table_extent) == (*world.TABLE_X, *world.TABLE_Y)
-    assert tuple(p.bin_center[:2]) == tuple(world.BIN_CENTER)
-    assert tuple(p.bin_size) == tuple(world.BIN_SIZE)
-    assert p.bin_wall == world.BIN_WALL
-    assert p.floor_depth == world.FLOOR_DEPTH
+def _bin_boxes_world(sim: object) -> list[tuple[np.ndarray, np.ndarray]]:
+    """World AABBs of the sim bin's five boxes (its floor and walls), sorted."""
+    import pybullet as pb
+
+    pos, quat = pb.getBasePositionAndOrientation(sim.bin_id, physicsClientId=sim.client)  # type: ignore[attr-defined]
+    out = []
+    for shape in pb.getCollisionShapeData(sim.bin_id, -1, physicsClientId=sim.client):  # type: ignore[attr-defined]
+        half, off = np.asarray(shape[3]) / 2, np.asarray(shape[5])
+        c = np.asarray(pos) + np.asarray(pb.getMatrixFromQuaternion(quat)).reshape(3, 3) @ off
+        out.append((np.round(c - half, 6), np.round(c + half, 6)))
+    return sorted(out, key=lambda b: (tuple(b[0]), tuple(b[1])))
+
+
+def _bin_boxes_planning(scene: object) -> list[tuple[np.ndarray, np.ndarray]]:
+    out = [(np.round(o.lo, 6), np.round(o.hi, 6)) for o in scene.static if o.name.startswith("bin_")]  # type: ignore[attr-defined]
+    return sorted(out, key=lambda b: (tuple(b[0]), tuple(b[1])))
+
+
+@pytest.mark.parametrize(
+    "override",
+    [{}, {"bin_center": (0.40, 0.35, 0.0), "bin_size": (0.30, 0.26, 0.12), "bin_wall": 0.015, "table_top_z": 0.02}],
+    ids=["defaults", "override"],
+)
+def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:
+    """The planner's table and bin are where the simulator builds them: one [world] section, with
+    defaults and with an override (there is no second copy to drift)."""
+    W = pytest.importorskip("robots.sim.world")
+    cfg = CellConfig.model_validate({"world": override})
+    assert not hasattr(cfg.planning, "bin_center")  # the geometry lives only in [world]
+    sim = W.SimWorld(cfg)
+    try:
+        scene = scene_from_config(kin, cfg)
+        sim_boxes, plan_boxes = _bin_boxes_world(sim), _bin_boxes_planning(scene)
+        assert len(sim_boxes) == len(plan_boxes) == 5
+        for (a0, a1), (b0, b1) in zip(sim_boxes, plan_boxes, strict=True):
+            np.testing.assert_allclose(a0, b0, atol=1e-6)
+            np.testing.assert_allclose(a1, b1, atol=1e-6)
+        np.testing.assert_allclose(sim.bin_pose[:3, 3], cfg.world.bin_center)
+        assert sim.table_height == cfg.world.table_top_z
+        lo, hi = sim.aabb(sim.table_id)
+        x0, x1, y0, y1 = cfg.world.table_extent
+        np.testing.assert_allclose(
+            [lo[0], hi[0], lo[1], hi[1], hi[2]], [x0, x1, y0, y1, cfg.world.table_top_z], atol=0.03
+        )
+        table = next(o for o in scene.static if o.name == "table")
+        assert table.hi[2] == pytest.approx(cfg.world.table_top_z)
+    finally:
+        sim.close()
 
 
 # ---------------------------------------------------------------------- paths
@@ -263,7 +302,7 @@ def test_grasp_plan_stages_and_frames(kin: Kinematics, cfg: CellConfig, cube_sce
     # the drop is above the bin
     q_drop = plan.stage("transit").trajectory.positions[-1]
     p = kin.fk(q_drop)[:3, 3]
-    assert np.allclose(p[:2], cfg.planning.bin_center[:2], atol=1e-3) and p[2] > cfg.planning.bin_size[2]
+    assert np.allclose(p[:2], cfg.world.bin_center[:2], atol=1e-3) and p[2] > cfg.world.bin_size[2]
 
 
 def test_rejections_name_their_reason(kin: Kinematics, cfg: CellConfig, cube_scene: PlanningScene) -> None:

@@ -16,7 +16,6 @@ from robots import description as D
 from robots.sim.backend import SimCell, make_backend
 from robots.sim.objects import ObjectSpec, find_object, list_objects
 from robots.sim.scripted import joint_move, top_down_pick, top_down_pose
-from robots.sim.world import BIN_SIZE, BIN_WALL
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +84,9 @@ def test_pick_cube(cell: SimCell, kin: Kinematics) -> None:
     cell.gripper.open()
     cell.clock.sleep(1.0)
     pos = w.object_pose(body)[:3, 3]
-    inner = BIN_SIZE[0] / 2 - BIN_WALL
-    assert np.all(np.abs(pos[:2] - w.bin_pose[:2, 3]) < inner) and pos[2] < BIN_SIZE[2]
+    geo = w.config.world
+    inner = geo.bin_size[0] / 2 - geo.bin_wall
+    assert np.all(np.abs(pos[:2] - w.bin_pose[:2, 3]) < inner) and pos[2] < geo.bin_size[2]
 
 
 def test_pick_cylinder(cell: SimCell, kin: Kinematics) -> None:
@@ -125,8 +125,9 @@ def test_close_blocked_from_the_start_reports_a_stall(ycb_path: Path) -> None:
         assert out.close.width > cell.gripper.specs.max_width - 0.003
         # the command keeps driving (as on the real gripper): lifted off the wall, the fingers close
         # on nothing, and a robot-side verify calls it a miss rather than a hardware fault
-        why = classify_width(out.after_lift.width, cell.gripper.specs.min_width, cell.gripper.specs.max_width,
-                             cfg.planning)
+        why = classify_width(
+            out.after_lift.width, cell.gripper.specs.min_width, cell.gripper.specs.max_width, cfg.planning
+        )
         assert why is not None and "closed" in why
     finally:
         cell.close()

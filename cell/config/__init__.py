@@ -18,7 +18,7 @@ from cell.config.hardware import HardwareConfig
 from cell.config.perception import PerceptionConfig, SamplingConfig
 from cell.config.planning import PlanningConfig
 from cell.config.scoring import ScoringConfig
-from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig
+from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig, WorldConfig
 from cell.config.supervisor import SupervisorConfig
 from cell.fileio import write_text_atomic
 
@@ -33,6 +33,7 @@ class CellConfig(Section):
     gripper: GripperConfig = GripperConfig()
     camera: CameraConfig = CameraConfig()
     extra_cameras: list[CameraConfig] = []
+    world: WorldConfig = WorldConfig()  # table, floor, pedestal, bin: what the sim builds and the planner avoids
     scene: SceneConfig = SceneConfig()
     sim: SimConfig = SimConfig()
     hardware: HardwareConfig = HardwareConfig()

@@ -17,18 +17,9 @@ class PlanningConfig(Section):
     ik_rotation_tolerance: float = Field(1e-3, gt=0.0, description="rad; a solution's TCP rotation error")
     ik_dls_seeds: int = Field(4, ge=0, le=64, description="extra seeds for damped least squares (fallback)")
     ik_dls_iterations: int = Field(100, ge=1)
-    # planning scene
+    # planning scene (the table, bin and pedestal it holds: the [world] section)
     octree_resolution: float = Field(0.01, gt=0.001, le=0.1, description="m; voxel size of the observed scene")
     table_clearance: float = Field(0.005, ge=0.0, description="m; observed points this close to the table are table")
-    table_top_z: float = Field(0.0, description="m, world; the table surface the robot and objects stand on")
-    table_extent: tuple[float, float, float, float] = Field(
-        (0.15, 1.05, -0.6, 0.6), description="m, world; xmin, xmax, ymin, ymax of the table top"
-    )
-    bin_center: Vec3 = Field((0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside)")
-    bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin")
-    pedestal_size: float = Field(0.2, ge=0.0, description="m; square pedestal under the robot base (0: none)")
-    floor_depth: float = Field(0.72, gt=0.0, description="m; the floor lies this far below the table top")
-    bin_wall: float = Field(0.01, gt=0.0, description="m; thickness of the bin's floor and walls")
     # paths
     planner: Literal["rrtconnect", "rrt", "prm"] = "rrtconnect"
     planner_timeout: float = Field(1.0, gt=0.0, description="s of wall time per joint-space query")

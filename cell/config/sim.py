@@ -74,6 +74,38 @@ class CameraConfig(Section):
         return v
 
 
+class WorldConfig(Section):
+    """The cell's fixed parts: table, floor, robot pedestal and drop-off bin. The one description of
+    them: the simulator builds its world from it and the planner plans against it (on a real cell,
+    measure them and set this section)."""
+
+    table_top_z: float = Field(0.0, description="m, world; the table surface the robot and objects stand on")
+    table_extent: tuple[float, float, float, float] = Field(
+        (0.15, 1.05, -0.6, 0.6), description="m, world; xmin, xmax, ymin, ymax of the table top (robot side first)"
+    )
+    floor_depth: float = Field(0.72, gt=0.0, description="m; the floor lies this far below the table top")
+    pedestal_size: float = Field(0.2, ge=0.0, description="m; square pedestal under the robot base (0: none)")
+    bin_center: Vec3 = Field(
+        (0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside), on the table within reach"
+    )
+    bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin (x, y, height)")
+    bin_wall: float = Field(0.01, gt=0.0, description="m; thickness of the bin's floor and walls")
+
+    @field_validator("table_extent")
+    @classmethod
+    def _extent_ordered(cls, v: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        if not (v[0] < v[1] and v[2] < v[3]):
+            raise ValueError(f"table_extent {v} must be (xmin, xmax, ymin, ymax) with min < max")
+        return v
+
+    @field_validator("bin_size")
+    @classmethod
+    def _bin_positive(cls, v: Vec3) -> Vec3:
+        if min(v) <= 0:
+            raise ValueError(f"bin_size {v} must be positive")
+        return v
+
+
 class SceneConfig(Section):
     protocol: Literal["pile", "packed", "single"] = "pile"
     objects: int = Field(5, ge=1, le=30)

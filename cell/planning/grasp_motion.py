@@ -199,9 +199,9 @@ def _path(stage: str, fn, *args, **kw) -> list[FloatArray]:  # type: ignore[no-u
 
 def drop_pose_candidates(cfg: object, n_yaw: int = 8) -> list[FloatArray]:
     """TCP poses above the bin pointing down (approach = -z), at several yaws."""
-    p = cfg.planning  # type: ignore[attr-defined]
-    cx, cy, cz = p.bin_center
-    z = cz + p.bin_size[2] + p.drop_height
+    p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
+    cx, cy, cz = w.bin_center
+    z = cz + w.bin_size[2] + p.drop_height
     out = []
     for k in range(n_yaw):
         a = 2 * np.pi * k / n_yaw
@@ -264,7 +264,7 @@ def plan_grasp(
         timings.setdefault("total", time.perf_counter() - t_all)
 
 
-def table_clear_grasp(grasp: Grasp, hand: HandGeometry, pcfg: object) -> tuple[Grasp, float]:
+def table_clear_grasp(grasp: Grasp, hand: HandGeometry, pcfg: object, table_top_z: float) -> tuple[Grasp, float]:
     """The grasp backed off along its approach so that the fingertips, which the 2F-85's linkage
     carries ``closing_rise`` further along the approach as it closes, stay ``tip_clearance`` above
     the table; (grasp, shift in m). Raises _Fail when more than ``max_table_shift`` is needed."""
@@ -272,7 +272,7 @@ def table_clear_grasp(grasp: Grasp, hand: HandGeometry, pcfg: object) -> tuple[G
     x = hand.finger_length + hand.closing_rise
     corners = np.array([[x, sy * hand.max_width / 2, sz * hand.finger_width / 2] for sy in (-1, 1) for sz in (-1, 1)])
     z_low = float(np.min(corners @ T[:3, :3].T[:, 2] + T[2, 3]))
-    deficit = pcfg.table_top_z + pcfg.tip_clearance - z_low  # type: ignore[attr-defined]
+    deficit = table_top_z + pcfg.tip_clearance - z_low  # type: ignore[attr-defined]
     if deficit <= 0:
         return grasp, 0.0
     down = -float(T[2, 0])  # how much backing off along -approach raises the hand
@@ -287,7 +287,7 @@ def table_clear_grasp(grasp: Grasp, hand: HandGeometry, pcfg: object) -> tuple[G
 def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings) -> GraspPlan:  # type: ignore[no-untyped-def]
     t0 = time.perf_counter()
     original = grasp
-    grasp, shift = table_clear_grasp(grasp, hand, pcfg)
+    grasp, shift = table_clear_grasp(grasp, hand, pcfg, float(cfg.world.table_top_z))
     T_tcp = grasp_tcp_pose(grasp, hand)
     approach = T_tcp[:3, 0]
     # IK of the grasp pose (both jaw orders), nearest to the current configuration first

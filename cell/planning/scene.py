@@ -456,12 +456,13 @@ def never_colliding_pairs(scene: PlanningScene, pairs: list[tuple[int, int]]) ->
 
 
 def scene_from_config(kin: Kinematics, cfg: object, cloud: PointCloud | FloatArray | None = None) -> PlanningScene:
-    """Table and bin from ``cfg.planning``; the observed cloud (table points dropped) when given."""
-    p = cfg.planning  # type: ignore[attr-defined]
+    """Table and bin from ``cfg.world`` (what the sim builds); the observed cloud (table points
+    dropped) when given."""
+    p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
     scene = PlanningScene(kin, octree_resolution=p.octree_resolution)
-    add_table_and_bin(scene, p)
+    add_table_and_bin(scene, w)
     if cloud is not None:
-        scene.set_observed_cloud(cloud, min_z=p.table_top_z + p.table_clearance)
+        scene.set_observed_cloud(cloud, min_z=w.table_top_z + p.table_clearance)
     return scene
 
 

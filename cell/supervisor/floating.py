@@ -281,10 +281,9 @@ class FloatingStages(RealStages):
         return GraspExecution(True, gripper=closed, sequence=["open", "approach", "close", "lift"])
 
     def move_to_drop(self, ctx: Any) -> ExecutionResult:
-        from robots.sim import world as W
-
+        w = ctx.config.world
         T = self.hand_body.tcp_pose()
-        T[:3, 3] = (W.BIN_CENTER[0], W.BIN_CENTER[1], max(T[2, 3], W.BIN_SIZE[2] + 0.2))
+        T[:3, 3] = (w.bin_center[0], w.bin_center[1], max(T[2, 3], w.bin_center[2] + w.bin_size[2] + 0.2))
         self.hand_body.move_tcp(T, speed=0.3)
         return ExecutionResult(True, 0.0, np.zeros(6), 0.0)
 

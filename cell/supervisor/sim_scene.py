@@ -103,20 +103,18 @@ class SimGroundTruth:
 
     def after_attempt(self, ctx: Context | None = None) -> list[str]:
         """Remove objects that left the table top (in the bin, on the floor, off the edge)."""
-        from robots.sim import world as W
-
         removed = []
         table = float(self.world.table_height)
-        bx, by = W.BIN_CENTER
+        geo = self.world.config.world
+        bx, by, _ = geo.bin_center
+        x0, x1, y0, y1 = geo.table_extent
         for o in list(self.world.objects):
             lo, hi = self.world.aabb(o.body_id)
             c = (lo + hi) / 2.0
-            in_bin = abs(c[0] - bx) < W.BIN_SIZE[0] / 2 and abs(c[1] - by) < W.BIN_SIZE[1] / 2 and hi[2] < table + 0.3
-            off_table = (
-                c[2] < table - 0.02
-                or not (W.TABLE_X[0] <= c[0] <= W.TABLE_X[1])
-                or not (W.TABLE_Y[0] <= c[1] <= W.TABLE_Y[1])
+            in_bin = (
+                abs(c[0] - bx) < geo.bin_size[0] / 2 and abs(c[1] - by) < geo.bin_size[1] / 2 and hi[2] < table + 0.3
             )
+            off_table = c[2] < table - 0.02 or not (x0 <= c[0] <= x1) or not (y0 <= c[1] <= y1)
             if in_bin or off_table:
                 self.world.remove_object(o.body_id)
                 removed.append(o.name)

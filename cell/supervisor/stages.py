@@ -69,7 +69,7 @@ class RealStages:
         from cell.planning.kinematics import kinematics_from_config
 
         self.hw = hw
-        self.config = _planning_matched_to_world(config, hw)
+        self.config = config  # the sim world and the planning scene share config.world
         self.perception_cfg = _section(config, "perception", "cell.config.perception", "PerceptionConfig")
         self.sampling_cfg = _section(config, "sampling", "cell.config.perception", "SamplingConfig")
         if scorer is None:
@@ -215,23 +215,3 @@ def _with_stage(err: Exception, stage: str | None) -> Exception:
     if stage and err.args:
         err.args = (f"in stage {stage}: {err.args[0]}", *err.args[1:])
     return err
-
-
-def _planning_matched_to_world(config: CellConfig, hw: CellHardware) -> CellConfig:
-    """In the sim, plan against the bin where the world put it (the planning section's defaults
-    describe another layout)."""
-    world = getattr(hw, "world", None)
-    if world is None:
-        return config
-    from robots.sim import world as W
-
-    bin_center = (float(W.BIN_CENTER[0]), float(W.BIN_CENTER[1]), float(world.table_height))
-    planning = config.planning.model_copy(
-        update={
-            "bin_center": bin_center,
-            "bin_size": tuple(float(v) for v in W.BIN_SIZE),
-            "bin_wall": W.BIN_WALL,
-            "table_top_z": float(world.table_height),
-        }
-    )
-    return config.model_copy(update={"planning": planning})

@@ -1,6 +1,8 @@
 """The simulated cell: a PyBullet client owned by one ``SimWorld`` (never the global client).
 
-World frame: z up, origin on the table top (``table_height`` = 0), the floor ``FLOOR_DEPTH`` below.
+World frame: z up; the table top at ``config.world.table_top_z`` (0 by default), the floor
+``world.floor_depth`` below. Table, pedestal and bin geometry come from ``config.world``, the section
+the planning scene is built from too.
 The UR5 stands on a pedestal beside the table (base at ``robot.base_position`` + pedestal height,
 yawed by ``robot.base_yaw``); the table extends along +x, the ~30 x 30 cm work area is a marked
 region on it, and a drop-off bin sits on the table within reach.
@@ -22,12 +24,6 @@ from robots import description as D
 from robots.errors import HardwareError
 from robots.sim.objects import ObjectSpec
 
-FLOOR_DEPTH = 0.72  # m, table top above the floor
-TABLE_X = (0.15, 1.05)  # m, table extent along x (robot side first)
-TABLE_Y = (-0.6, 0.6)
-BIN_CENTER = (0.32, -0.40)  # m, on the table, within the UR5's reach
-BIN_SIZE = (0.22, 0.22, 0.10)  # outer x, y, height
-BIN_WALL = 0.01
 PAD_LATERAL_FRICTION_DEFAULT = 1.5
 GRIPPER_DRIVER_TORQUE = 3.0  # N m on finger_joint: field notes, about 55-60 N grip
 
@@ -76,7 +72,7 @@ class SimWorld:
         elif config.sim.renderer in ("egl", "auto") and not self._load_egl() and config.sim.renderer == "egl":
             p.disconnect(c)
             raise HardwareError("sim.renderer = 'egl' but the PyBullet EGL plugin did not load; use 'tiny' or 'auto'")
-        self.table_height = 0.0
+        self.table_height = float(config.world.table_top_z)
         self._build_static()
         self._build_robot()
 
@@ -96,32 +92,39 @@ class SimWorld:
 
     def _build_static(self) -> None:
         c, cfg = self.client, self.config
-        self.floor_id = self._box((3.0, 3.0, 0.01), (0.0, 0.0, -FLOOR_DEPTH - 0.01), (0.55, 0.55, 0.55, 1))
-        tx, ty = TABLE_X, TABLE_Y
+        geo, t0 = cfg.world, self.table_height
+        floor_z = t0 - geo.floor_depth
+        self.floor_id = self._box((3.0, 3.0, 0.01), (0.0, 0.0, floor_z - 0.01), (0.55, 0.55, 0.55, 1))
+        x0, x1, y0, y1 = geo.table_extent
         self.table_id = self._box(
-            ((tx[1] - tx[0]) / 2, (ty[1] - ty[0]) / 2, FLOOR_DEPTH / 2),
-            ((tx[0] + tx[1]) / 2, (ty[0] + ty[1]) / 2, -FLOOR_DEPTH / 2),
+            ((x1 - x0) / 2, (y1 - y0) / 2, geo.floor_depth / 2),
+            ((x0 + x1) / 2, (y0 + y1) / 2, t0 - geo.floor_depth / 2),
             (0.72, 0.6, 0.45, 1),
         )
         bx, by, bz = cfg.robot.base_position
         top = bz + cfg.robot.pedestal_height
-        ped_h = top + FLOOR_DEPTH
+        ped_h = top - floor_z
         if ped_h <= 0.01:
-            raise HardwareError(f"robot base z {top} is at or below the floor (-{FLOOR_DEPTH} m)")
-        self.pedestal_id = self._box((0.1, 0.1, ped_h / 2), (bx, by, top - ped_h / 2), (0.3, 0.3, 0.32, 1))
+            raise HardwareError(f"robot base z {top} is at or below the floor ({floor_z} m)")
+        ps = max(geo.pedestal_size, 0.02) / 2  # the sim always stands the robot on something
+        self.pedestal_id = self._box((ps, ps, ped_h / 2), (bx, by, top - ped_h / 2), (0.3, 0.3, 0.32, 1))
         # work area: a marked square outline, visual only (no collision), flush with the table
         cx, cy = cfg.scene.work_area_center
         s, w, h = cfg.scene.work_area_size, 0.006, 0.0005
         self.work_area_ids = [
-            self._box((s / 2 + w, w / 2, h), (cx, cy + sgn * (s / 2 + w / 2), h), (0.1, 0.1, 0.1, 1), collide=False)
+            self._box(
+                (s / 2 + w, w / 2, h), (cx, cy + sgn * (s / 2 + w / 2), t0 + h), (0.1, 0.1, 0.1, 1), collide=False
+            )
             for sgn in (-1, 1)
         ] + [
-            self._box((w / 2, s / 2 + w, h), (cx + sgn * (s / 2 + w / 2), cy, h), (0.1, 0.1, 0.1, 1), collide=False)
+            self._box(
+                (w / 2, s / 2 + w, h), (cx + sgn * (s / 2 + w / 2), cy, t0 + h), (0.1, 0.1, 0.1, 1), collide=False
+            )
             for sgn in (-1, 1)
         ]
         # bin: floor + 4 walls in one static body
-        ox, oy, oz = BIN_SIZE
-        t = BIN_WALL
+        ox, oy, oz = geo.bin_size
+        t = geo.bin_wall
         parts = [
             ((ox / 2, oy / 2, t / 2), (0, 0, t / 2)),
             ((t / 2, oy / 2, oz / 2), (ox / 2 - t / 2, 0, oz / 2)),
@@ -141,11 +144,9 @@ class SimWorld:
             rgbaColors=[[0.2, 0.35, 0.7, 1]] * 5,
             physicsClientId=c,
         )
-        self.bin_id = p.createMultiBody(
-            0.0, col, vis, basePosition=(BIN_CENTER[0], BIN_CENTER[1], self.table_height), physicsClientId=c
-        )
+        self.bin_id = p.createMultiBody(0.0, col, vis, basePosition=geo.bin_center, physicsClientId=c)
         self.bin_pose = np.eye(4)
-        self.bin_pose[:3, 3] = (BIN_CENTER[0], BIN_CENTER[1], self.table_height)
+        self.bin_pose[:3, 3] = geo.bin_center
 
     def _build_robot(self) -> None:
         c, cfg = self.client, self.config
