@@ -46,3 +46,10 @@ def test_cli_bad_override_is_one_clear_line() -> None:
 def test_cli_unknown_benchmark() -> None:
     out = _cell("bench", "warp-drive")
     assert out.returncode == 2 and "unknown benchmark" in out.stderr
+
+
+def test_cli_usage_errors_are_one_message_not_a_traceback() -> None:
+    out = _cell("bench")
+    assert out.returncode == 2 and "Missing" in out.stderr and "Traceback" not in out.stderr
+    out = _cell("no-such-command")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
