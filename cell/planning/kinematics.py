@@ -19,15 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from cell.types import FloatArray
-
-ARM_JOINTS: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
+from robots.description import ARM_JOINTS
 
 # Fallback TCP (no composed URDF): the 2F-85 pad centre sits 0.1303 m out of tool0 (the airo-models
 # finger chain at open, as robots.description measures it). TCP axes: x = approach = tool0 z, y = closing = tool0 x.

@@ -8,19 +8,11 @@ import numpy as np
 from cell.config.hardware import URConfig
 from cell.config.sim import RobotConfig
 from cell.types import FloatArray, JointTrajectory
+from robots.description import ARM_JOINTS as JOINT_NAMES
 from robots.errors import InvalidTrajectoryError
 from robots.hal import ArmSpecs
 from robots.trajectory_check import check_trajectory
 from robots.ur.streaming import ServoStream, check_stream, resample
-
-JOINT_NAMES: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
 
 
 def ur_specs(cfg: URConfig, robot: RobotConfig) -> ArmSpecs:
