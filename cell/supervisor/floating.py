@@ -24,6 +24,7 @@ from cell.supervisor.records import GraspExecution, PlanResult
 from cell.supervisor.stages import RealStages
 from cell.types import ExecutionResult, Grasp, pos_quat_from_pose, pose_from_pos_quat
 from robots import description as D
+from robots.sim.gripper_joints import GripperJoints
 
 PARK_Q = (np.pi, -1.2, 0.6, -1.57, -1.57, 0.0)  # the UR5 turned away from the work area
 HAND_PARK = (0.0, 0.6, 0.8)  # m, where the floating hand waits (out of the camera's view of the area)
@@ -80,30 +81,11 @@ class FloatingHand:
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
             p.setJointMotorControl2(self.body, i, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
-        self.drive_joint = self.joint_index[D.GRIPPER_DRIVE_JOINT]
-        for name, mult in D.GRIPPER_MIMIC_JOINTS:  # PyBullet ignores <mimic> (field notes: gear, erp 1)
-            cid = p.createConstraint(
-                self.body,
-                self.drive_joint,
-                self.body,
-                self.joint_index[name],
-                p.JOINT_GEAR,
-                [1, 0, 0],
-                [0, 0, 0],
-                [0, 0, 0],
-                physicsClientId=c,
-            )
-            p.changeConstraint(cid, gearRatio=-mult, maxForce=10000, erp=1.0, physicsClientId=c)
-        for pad in (D.LEFT_PAD_LINK, D.RIGHT_PAD_LINK):
-            p.changeDynamics(
-                self.body,
-                self.link_index[pad],
-                lateralFriction=float(world.config.gripper.pad_friction),
-                spinningFriction=0.005,
-                rollingFriction=0.0,
-                frictionAnchor=True,
-                physicsClientId=c,
-            )
+        # the same coupling, driver and pad settings as the gripper on the arm
+        self.fingers = GripperJoints(c, self.body, self.joint_index, self.link_index)
+        self.drive_joint = self.fingers.drive_joint
+        self.fingers.couple()
+        self.fingers.set_pad_friction(world.config.gripper.pad_friction)
         # TCP in the hand's base frame, to place the base for a wanted TCP pose
         T_w_base = self._base_pose()
         self.T_base_tcp = np.linalg.inv(T_w_base) @ self.link_pose(D.TCP_LINK)
@@ -135,37 +117,19 @@ class FloatingHand:
         self.world.add_state_hook(save, load)
 
     def drive_gripper(self, target: float, torque: float, max_velocity: float) -> None:
-        p.setJointMotorControl2(
-            self.body,
-            self.drive_joint,
-            p.POSITION_CONTROL,
-            targetPosition=float(target),
-            force=float(torque),
-            maxVelocity=float(max_velocity),
-            positionGain=1.0,
-            velocityGain=1.0,
-            physicsClientId=self.client,
-        )
+        self.fingers.drive(target, torque, max_velocity)
 
     def gripper_angle(self) -> float:
-        return float(p.getJointState(self.body, self.drive_joint, physicsClientId=self.client)[0])
+        return self.fingers.angle()
 
     def set_gripper_angle(self, angle: float) -> None:
-        p.resetJointState(self.body, self.drive_joint, angle, 0.0, physicsClientId=self.client)
-        for name, mult in D.GRIPPER_MIMIC_JOINTS:
-            p.resetJointState(self.body, self.joint_index[name], mult * angle, 0.0, physicsClientId=self.client)
-        self.drive_gripper(angle, 3.0, 2.0)
+        self.fingers.set_angle(angle)
 
     def link_pose(self, link: str) -> np.ndarray:
-        if self.link_index[link] == -1:
-            return self._base_pose()
-        s = p.getLinkState(self.body, self.link_index[link], computeForwardKinematics=True, physicsClientId=self.client)
-        return pose_from_pos_quat(s[4], s[5])
+        return self.fingers.link_pose(link)
 
     def jaw_width(self) -> float:
-        left = self.link_pose(D.LEFT_PAD_LINK)[:3, 3]
-        right = self.link_pose(D.RIGHT_PAD_LINK)[:3, 3]
-        return max(0.0, float(np.linalg.norm(right - left)) - D.PAD_SIZE[1])
+        return self.fingers.jaw_width()
 
     # --- moving the hand -----------------------------------------------------------------------
     def _base_pose(self) -> np.ndarray:

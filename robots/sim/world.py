@@ -22,10 +22,10 @@ from cell.config import CellConfig
 from cell.types import FloatArray, pose_from_pos_quat
 from robots import description as D
 from robots.errors import HardwareError
+from robots.sim.gripper_joints import GripperJoints, link_pose
 from robots.sim.objects import ObjectSpec
 
 PAD_LATERAL_FRICTION_DEFAULT = 1.5
-GRIPPER_DRIVER_TORQUE = 3.0  # N m on finger_joint: field notes, about 55-60 N grip
 
 
 class SimStateError(HardwareError):
@@ -174,37 +174,11 @@ class SimWorld:
         # every movable joint starts without its default velocity motor (which would brake it)
         for i in self.joint_index.values():
             p.setJointMotorControl2(self.robot, i, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
-        self.drive_joint = self.joint_index[D.GRIPPER_DRIVE_JOINT]
-        # PyBullet ignores <mimic>: couple each mimic joint to finger_joint by a gear constraint
-        # (field notes: gearRatio = -multiplier, erp 1.0, mimic motors off keeps the pads parallel)
-        self.gear_constraints: list[int] = []
-        for name, mult in D.GRIPPER_MIMIC_JOINTS:
-            j = self.joint_index[name]
-            cid = p.createConstraint(
-                self.robot,
-                self.drive_joint,
-                self.robot,
-                j,
-                p.JOINT_GEAR,
-                [1, 0, 0],
-                [0, 0, 0],
-                [0, 0, 0],
-                physicsClientId=c,
-            )
-            p.changeConstraint(cid, gearRatio=-mult, maxForce=10000, erp=1.0, physicsClientId=c)
-            self.gear_constraints.append(cid)
-        pad_mu = float(cfg.gripper.pad_friction)
-        for pad in (D.LEFT_PAD_LINK, D.RIGHT_PAD_LINK):
-            p.changeDynamics(
-                self.robot,
-                self.link_index[pad],
-                lateralFriction=pad_mu,
-                spinningFriction=0.005,
-                rollingFriction=0.0,
-                frictionAnchor=True,
-                physicsClientId=c,
-            )
-        self.pad_links = (self.link_index[D.LEFT_PAD_LINK], self.link_index[D.RIGHT_PAD_LINK])
+        self.gripper_joints = GripperJoints(c, self.robot, self.joint_index, self.link_index)
+        self.drive_joint = self.gripper_joints.drive_joint
+        self.gear_constraints = self.gripper_joints.couple()
+        self.gripper_joints.set_pad_friction(cfg.gripper.pad_friction)
+        self.pad_links = self.gripper_joints.pad_links
         self.gripper_links = set(self.link_index.values()) - self.arm_links
         self.set_arm_positions(np.asarray(cfg.robot.home, dtype=float))
         self.set_gripper_angle(0.0)
@@ -243,47 +217,26 @@ class SimWorld:
         states = p.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
+    # the gripper: thin delegates to ``GripperJoints`` (SimGripper and the tests call these)
     def set_gripper_angle(self, angle: float) -> None:
         """Teleport the fingers to ``finger_joint`` = angle (mimic joints follow) and hold."""
-        c = self.client
-        p.resetJointState(self.robot, self.drive_joint, angle, 0.0, physicsClientId=c)
-        for name, mult in D.GRIPPER_MIMIC_JOINTS:
-            p.resetJointState(self.robot, self.joint_index[name], mult * angle, 0.0, physicsClientId=c)
-        self.drive_gripper(angle, GRIPPER_DRIVER_TORQUE, 2.0)
+        self.gripper_joints.set_angle(angle)
 
     def drive_gripper(self, target: float, torque: float, max_velocity: float) -> None:
-        p.setJointMotorControl2(
-            self.robot,
-            self.drive_joint,
-            p.POSITION_CONTROL,
-            targetPosition=float(target),
-            force=float(torque),
-            maxVelocity=float(max_velocity),
-            positionGain=1.0,
-            velocityGain=1.0,
-            physicsClientId=self.client,
-        )
+        self.gripper_joints.drive(target, torque, max_velocity)
 
     def gripper_angle(self) -> float:
-        return float(p.getJointState(self.robot, self.drive_joint, physicsClientId=self.client)[0])
+        return self.gripper_joints.angle()
 
     def link_pose(self, link: str) -> FloatArray:
-        idx = self.link_index[link]
-        c = self.client
-        if idx < 0:
-            pos, quat = p.getBasePositionAndOrientation(self.robot, physicsClientId=c)
-        else:
-            s = p.getLinkState(self.robot, idx, computeForwardKinematics=True, physicsClientId=c)
-            pos, quat = s[4], s[5]
-        return pose_from_pos_quat(pos, quat)
+        return link_pose(self.client, self.robot, self.link_index[link])
 
     def pad_positions(self) -> tuple[FloatArray, FloatArray]:
-        return self.link_pose(D.LEFT_PAD_LINK)[:3, 3], self.link_pose(D.RIGHT_PAD_LINK)[:3, 3]
+        return self.gripper_joints.pad_positions()
 
     def jaw_width(self) -> float:
         """Gap between the pads' inner faces (what the gripper's encoder reports)."""
-        left, right = self.pad_positions()
-        return max(0.0, float(np.linalg.norm(right - left)) - D.PAD_SIZE[1])
+        return self.gripper_joints.jaw_width()
 
     # ------------------------------------------------------------------ objects
     def add_object(
