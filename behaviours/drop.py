@@ -7,11 +7,11 @@ from cell.supervisor.fsm import Outcome
 
 
 def run(ctx: Context) -> Outcome:
-    sup = ctx.config.supervisor
+    closed_margin = ctx.config.planning.verify_closed_margin  # VERIFY's 'closed on nothing'
     gripper = ctx.hw.gripper
     moved = ctx.stages.move_to_drop(ctx)
     width = float(gripper.width())
-    if width <= gripper.specs.min_width + sup.verify_min_width:
+    if width <= gripper.specs.min_width + closed_margin:
         ctx.reason = f"jaws at {width * 1000:.1f} mm on the way to the bin: object lost"
         return Outcome.OBJECT_LOST
     if not moved.completed:

@@ -40,8 +40,5 @@ class SupervisorConfig(Section):
     max_recovers: int = Field(10, ge=1, description="RECOVERs in one round after which it ends in FAULT")
     max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
     area_clear_points: int = Field(50, ge=0, description="fewer object points than this: the area is clear")
-    verify_min_width: float = Field(0.004, ge=0.0, description="m above fully closed that counts as holding")
-    verify_hold_s: float = Field(0.5, ge=0.0, description="clock s to hold before re-reading the width")
-    verify_max_slip: float = Field(0.003, ge=0.0, description="m the width may change while holding")
     timeouts: StateTimeouts = StateTimeouts()
     rerun: RerunLogConfig = RerunLogConfig()
