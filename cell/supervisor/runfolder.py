@@ -22,6 +22,7 @@ from typing import Any
 
 from cell.cli.errors import UserError
 from cell.config import CellConfig, config_to_toml, write_atomic
+from cell.fileio import atomic_path
 from cell.supervisor.records import jsonable
 from cell.types import AttemptRecord
 
@@ -104,11 +105,8 @@ class RunFolder:
             arrays[f"{stage}.times"] = traj.times
             arrays[f"{stage}.positions"] = traj.positions
             arrays[f"{stage}.velocities"] = traj.velocities
-        target = self.path / name
-        target.parent.mkdir(exist_ok=True)
-        tmp = target.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, target)
+        with atomic_path(self.path / name) as tmp:  # tmp ends in .npz, so numpy adds no suffix
+            np.savez_compressed(tmp, **arrays)
         return name
 
     def write_summary(self, summary: dict[str, Any]) -> None:
