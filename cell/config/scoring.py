@@ -11,7 +11,9 @@ from cell.config.base import Section
 
 class ScoringConfig(Section):
     scorer: Literal["pointnetgpd", "gpd", "antipodal", "random"] = "pointnetgpd"
-    classes: Literal[2, 3] = Field(3, description="which shipped pointnetgpd model (2- or 3-class)")
+    classes: Literal[2, 3] = Field(
+        2, description="which shipped pointnetgpd model (2 or 3; the 2-class one is stronger)"
+    )
     points: int = Field(0, ge=0, le=4096, description="points per crop fed to the network; 0 = the model's own count")
     weights: str | None = Field(None, description="weights file; None = the weights shipped in the package")
     threads: int = Field(2, ge=1, le=256, description="torch CPU threads for inference")

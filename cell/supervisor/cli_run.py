@@ -195,10 +195,13 @@ def run_command(
 ) -> None:
     import typer
 
+    from cell.config.scoring import ScoringConfig
+
     default_episode = all(v is None for v in (objects, rounds, scorer, max_attempts, config)) and not overrides
     if default_episode:
         objects, rounds, max_attempts = (DEFAULT_EPISODE[k] for k in ("objects", "rounds", "max_attempts"))
-    names = [s.strip() for s in (scorer or "").split(",") if s.strip()] or [_shipped_scorer(classes or 3)]
+    default_classes = classes or ScoringConfig().classes
+    names = [s.strip() for s in (scorer or "").split(",") if s.strip()] or [_shipped_scorer(default_classes)]
     from cell.scoring.scorers import SCORER_NAMES
 
     for n in names:
