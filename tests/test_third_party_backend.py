@@ -78,7 +78,7 @@ def test_cell_run_loads_the_example_by_name(site_dir: Path, tmp_path: Path) -> N
     """`cell run` builds its scenes in a simulated world, so on a world-less backend it stops with
     one clear line, after loading the backend by name (which is what is checked here)."""
     out = _run(site_dir, "-c", "from cell.cli import main; main()", "run", "--no-rerun", "--rounds", "1",
-               "--out", str(tmp_path / "run"), "--set", "backend=dummy_cell")  # fmt: skip
+               "--out", str(tmp_path / "run"), "--backend", "dummy_cell")  # fmt: skip
     assert out.returncode == 2, out.stderr
     assert "backend 'dummy_cell' has no simulated world" in out.stderr and "Traceback" not in out.stderr
 

@@ -38,6 +38,9 @@ def register(app: typer.Typer) -> None:
         workers: Annotated[int, typer.Option("--workers", min=1, help="rounds run in parallel")] = 1,
         executor: Annotated[str | None, typer.Option("--executor", help="local (default) or ray")] = None,
         address: Annotated[str | None, typer.Option("--address", help="Ray head HEAD:6379")] = None,
+        backend: Annotated[
+            str | None, typer.Option("--backend", help="cell backend by name (see `cell backends`)")
+        ] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -59,7 +62,7 @@ def register(app: typer.Typer) -> None:
             max_attempts=max_attempts,
             rerun=not no_rerun,
             config=config,
-            overrides=set_,
+            overrides=list(set_ or []) + ([f"backend={backend}"] if backend else []),
             workers=workers,
             executor=executor,
             address=address,
