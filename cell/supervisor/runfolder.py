@@ -34,21 +34,23 @@ CONFIG = "config.toml"
 RECORDING = "run.rrd"
 EXECUTIONS = "executions"
 
-ROUND_FIELDS = (
-    "round_index",
-    "scene_seed",
-    "scorer",
-    "objects_placed",
-    "objects_removed",
-    "objects_left",
-    "attempts",
-    "successes",
-    "verify_successes",
-    "end_state",
-    "end_reason",
-    "sim_s",
-    "wall_s",
-)
+# rounds.csv: its columns in order, each with the type read_rounds gives it back (str: as written)
+ROUND_COLUMNS: dict[str, type] = {
+    "round_index": int,
+    "scene_seed": int,
+    "scorer": str,
+    "objects_placed": int,
+    "objects_removed": int,
+    "objects_left": int,
+    "attempts": int,
+    "successes": int,
+    "verify_successes": int,
+    "end_state": str,
+    "end_reason": str,
+    "sim_s": float,
+    "wall_s": float,
+}
+ROUND_FIELDS = tuple(ROUND_COLUMNS)
 
 
 class RunFolderError(UserError, ValueError):
@@ -150,25 +152,14 @@ def read_rounds(path: Path) -> list[dict[str, Any]]:
         return []
     with open(path, encoding="utf-8", newline="") as f:
         rows = list(csv.DictReader(f))
-    ints = (
-        "round_index",
-        "scene_seed",
-        "objects_placed",
-        "objects_removed",
-        "objects_left",
-        "attempts",
-        "successes",
-        "verify_successes",
-    )
     out = []
     for r in rows:
         if None in r.values():  # torn last row
             continue
         row: dict[str, Any] = dict(r)
-        for k in ints:
-            row[k] = int(row[k]) if row.get(k) not in (None, "") else None
-        for k in ("sim_s", "wall_s"):
-            row[k] = float(row[k]) if row.get(k) not in (None, "") else None
+        for k, kind in ROUND_COLUMNS.items():
+            if kind is not str:
+                row[k] = kind(row[k]) if row.get(k) not in (None, "") else None
         out.append(row)
     return out
 
