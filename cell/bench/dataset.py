@@ -10,11 +10,12 @@ a 96-section cylinder and, where ../shared/ycb (or $CELL_YCB_DIR) exists, the YC
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from cell.bench.timing import best_time
 
 
 def _ycb_banana() -> Path | None:
@@ -23,16 +24,6 @@ def _ycb_banana() -> Path | None:
         if (d / "banana.urdf").is_file():
             return d / "banana.urdf"
     return None
-
-
-def _best(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def run(n: int = 2000, views: int = 5, repeats: int = 3) -> str:
@@ -71,7 +62,7 @@ def run(n: int = 2000, views: int = 5, repeats: int = 3) -> str:
                 contact_depth=cfg.contact_depth,
                 gammas=cfg.gammas,
             )
-            t_score = _best(lambda c=c, q=q: score_contacts(q, c.p1, c.p2, c.n1, c.n2), repeats)
+            t_score = best_time(lambda c=c, q=q: score_contacts(q, c.p1, c.p2, c.n1, c.n2), repeats)
             coll = HandCollision(q, hand)
             m = min(len(c), 300)
 
@@ -86,7 +77,7 @@ def run(n: int = 2000, views: int = 5, repeats: int = 3) -> str:
                         depth=cfg.contact_depth[0],
                     )
 
-            t_coll = _best(check, 1)
+            t_coll = best_time(check, 1)
             renderer.set_mesh(mesh)
             rng = np.random.default_rng(0)
             from cell.dataset.render import view_poses
@@ -101,7 +92,7 @@ def run(n: int = 2000, views: int = 5, repeats: int = 3) -> str:
                 for eye, target in poses:
                     pts.append(len(renderer.cloud(eye, target, rng)))
 
-            t_render = _best(render, repeats)
+            t_render = best_time(render, repeats)
             lines.append(
                 f"{name:14s} {len(mesh.faces):6d} {len(c) / t_score:9.0f} {m / t_coll:11.0f} "
                 f"{views / t_render:9.1f} {int(np.mean(pts)):9d}"

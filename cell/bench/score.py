@@ -9,23 +9,16 @@ cache). The floor is the model's FLOPs at the machine's measured fp32 matrix-pro
 
 from __future__ import annotations
 
-import time
-
 import torch
 
+from cell.bench.timing import best_time
 from cell.scoring.inference import FoldedPointNet
 from cell.scoring.pointnet import PointNetGPD, gaussian_init
 
 
 def matmul_gflops(n: int = 1024, repeats: int = 5) -> float:
     a, b = torch.randn(n, n), torch.randn(n, n)
-    torch.mm(a, b)
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        torch.mm(a, b)
-        best = min(best, time.perf_counter() - t)
-    return 2.0 * n**3 / best / 1e9
+    return 2.0 * n**3 / best_time(lambda: torch.mm(a, b), repeats) / 1e9
 
 
 def model_gflop(points: int, tnet: bool) -> float:
@@ -34,16 +27,6 @@ def model_gflop(points: int, tnet: bool) -> float:
     fc = 1024 * 512 + 512 * 256 + 256 * 9
     stacks = 2 if tnet else 1
     return 2.0 * stacks * (points * per_point + fc) / 1e9
-
-
-def _time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
-    fn()  # warm-up (allocations, thread pool)
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def run(threads: int = 2, chunk: int = 8, naive_batch: int = 64, repeats: int = 2) -> str:
@@ -72,9 +55,9 @@ def run(threads: int = 2, chunk: int = 8, naive_batch: int = 64, repeats: int = 
         for points in (500, 1000):
             for cands in (100, 500):
                 x = torch.randn(cands, points, 3) * 0.02
-                t_naive = _time(lambda x=x: naive(x, naive_batch), repeats)
-                t_small = _time(lambda x=x: naive(x, chunk), repeats)
-                t_fold = _time(lambda x=x, folded=folded: folded.logits(x), repeats)
+                t_naive = best_time(lambda x=x: naive(x, naive_batch), repeats)
+                t_small = best_time(lambda x=x: naive(x, chunk), repeats)
+                t_fold = best_time(lambda x=x, folded=folded: folded.logits(x), repeats)
                 floor = peak / model_gflop(points, tnet)
                 lines.append(
                     f"{'T-Net' if tnet else 'no T-Net':10s} {points:6d} {cands:6d} {cands / t_naive:8.1f} "
