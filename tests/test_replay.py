@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from test_rerun import _run
 from typer.testing import CliRunner
 
@@ -45,3 +46,18 @@ def test_cell_fsm_prints_the_table_and_dot():
     assert "PLAN      plan_failed               PLAN" in res.output
     res = r.invoke(app, ["fsm", "--dot"])
     assert res.exit_code == 0 and res.output.startswith("digraph") and res.output.count("->") == n_rows + 1
+
+
+def test_replay_cut_at_a_frame_boundary_is_still_reported_as_cut(tmp_path):
+    """Whole frames but no end-of-stream marker: the reader may accept it, the replay must not."""
+    from cell.replay.rrd import RecordingError, read_recording, scan_frames
+
+    _run(tmp_path, [Outcome.HOLDING, Outcome.HOLDING])
+    data = (tmp_path / "run.rrd").read_bytes()
+    end, finished = scan_frames(data)
+    assert finished and 0 < end < len(data)
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[:end])
+    with pytest.raises(RecordingError, match="cut short") as err:
+        read_recording(cut)
+    assert err.value.contents is not None

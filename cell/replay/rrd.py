@@ -95,10 +95,12 @@ def _read_chunks(path: Path) -> list[Any]:
         return list(RrdReader(str(path)).stream().to_chunks())
 
 
-def complete_prefix(data: bytes) -> int:
-    """Length of the longest prefix of ``data`` made of whole frames (0 when not an RRD stream)."""
+def scan_frames(data: bytes) -> tuple[int, bool]:
+    """(length of the longest prefix made of whole frames, whether the end-of-stream marker was
+    reached). 0 when not an RRD stream. A recording whose writer finished has the marker; one cut
+    short (a crash, a partial copy) has not, whatever its reader makes of the rest."""
     if len(data) < _FILE_HEADER or data[:4] != _MAGIC:
-        return 0
+        return 0, False
     off = _FILE_HEADER
     while off + _FRAME_HEADER <= len(data):
         kind, length = struct.unpack_from("<QQ", data, off)
@@ -106,23 +108,32 @@ def complete_prefix(data: bytes) -> int:
         if end > len(data) or kind > 16:
             break
         if kind == 0:  # end-of-stream marker (its payload is the index); what follows is the footer
-            break
+            return off, True
         off = end
-    return off
+    return off, False
+
+
+def complete_prefix(data: bytes) -> int:
+    """Length of the longest prefix of ``data`` made of whole frames (0 when not an RRD stream)."""
+    return scan_frames(data)[0]
 
 
 def read_recording(path: str | Path) -> RecordingContents:
     p = Path(path)
     if not p.is_file():
         raise RecordingError(f"recording {p} does not exist")
+    data = p.read_bytes()
+    n, finished = scan_frames(data)
     try:
-        return _collect(p, _read_chunks(p))
+        contents = _collect(p, _read_chunks(p))
+        if finished:
+            return contents
+        # The reader may accept a cut stream silently: the missing end marker says it is cut.
+        first_error = "no end-of-stream marker: the recording was cut short"
     except RuntimeError as exc:
         first_error = str(exc).replace(str(p), p.name)
-    data = p.read_bytes()
     if data[:4] != _MAGIC:
         raise RecordingError(f"{p} is not a Rerun recording (starts with {data[:4]!r}, expected {_MAGIC!r})")
-    n = complete_prefix(data)
     contents = None
     if n > _FILE_HEADER:
         with tempfile.TemporaryDirectory() as tmp:
