@@ -26,10 +26,17 @@ def table_points(spacing: float = 0.003) -> np.ndarray:
     return np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
 
 
-def grasps_on(points: np.ndarray, normals: np.ndarray, cfg: SamplingConfig | None = None, seed: int = 0,
-              plane: PlaneModel | None = TABLE, stats: dict | None = None) -> list[Grasp]:
-    return sample_grasps(PointCloud(points, normals), plane, HAND, cfg or SamplingConfig(),
-                         np.random.default_rng(seed), stats=stats)
+def grasps_on(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cfg: SamplingConfig | None = None,
+    seed: int = 0,
+    plane: PlaneModel | None = TABLE,
+    stats: dict | None = None,
+) -> list[Grasp]:
+    return sample_grasps(
+        PointCloud(points, normals), plane, HAND, cfg or SamplingConfig(), np.random.default_rng(seed), stats=stats
+    )
 
 
 def contact_angles(g: Grasp, P: np.ndarray, N: np.ndarray) -> tuple[float, float]:
@@ -210,8 +217,18 @@ def test_crop_puts_known_points_at_known_grasp_coordinates() -> None:
     T[:3, 3] = [0.52, -0.03, 0.11]
     local = np.array([[0.01, -0.02, 0.003], [0.03, 0.04, -0.01]])
     world = local @ T[:3, :3].T + T[:3, 3]
-    outside = np.array([[-0.001, 0.0, 0.0], [HAND.finger_length + 0.001, 0, 0], [0.01, HAND.max_width / 2 + 0.001, 0],
-                        [0.01, 0.0, HAND.finger_width / 2 + 0.001]]) @ T[:3, :3].T + T[:3, 3]
+    outside = (
+        np.array(
+            [
+                [-0.001, 0.0, 0.0],
+                [HAND.finger_length + 0.001, 0, 0],
+                [0.01, HAND.max_width / 2 + 0.001, 0],
+                [0.01, 0.0, HAND.finger_width / 2 + 0.001],
+            ]
+        )
+        @ T[:3, :3].T
+        + T[:3, 3]
+    )
     assert np.allclose(to_grasp_frame(world, T), local)
     crop = grasp_crop(np.vstack([world, outside]), T, HAND, 2, np.random.default_rng(0), min_points=1)
     assert crop.dtype == np.float32 and crop.shape == (2, 3)

@@ -37,8 +37,9 @@ def test_back_projection_inverts_the_pinhole_model(k) -> None:
     depth[v, u] = cam[:, 2]
     depth[0, 0] = np.nan  # invalid readings are dropped, not returned as points
     depth[0, 1] = -1.0
-    f = CameraFrame(rgb=np.zeros((k.height, k.width, 3), np.uint8), depth=depth, intrinsics=k,
-                    T_world_camera=T, timestamp=0.0)
+    f = CameraFrame(
+        rgb=np.zeros((k.height, k.width, 3), np.uint8), depth=depth, intrinsics=k, T_world_camera=T, timestamp=0.0
+    )
     pts, idx = frame_to_world_points(f)
     assert len(pts) == len(np.unique(v * k.width + u))
     # the pixel centre differs from the exact projection by < half a pixel
@@ -86,12 +87,22 @@ def test_process_frame_is_deterministic(frame: CameraFrame) -> None:
 
 
 def test_all_invalid_depth_gives_a_reason(frame: CameraFrame) -> None:
-    bad = CameraFrame(rgb=frame.rgb, depth=np.full_like(frame.depth, np.nan), intrinsics=frame.intrinsics,
-                      T_world_camera=frame.T_world_camera, timestamp=0.0)
+    bad = CameraFrame(
+        rgb=frame.rgb,
+        depth=np.full_like(frame.depth, np.nan),
+        intrinsics=frame.intrinsics,
+        T_world_camera=frame.T_world_camera,
+        timestamp=0.0,
+    )
     r = process_frame(bad, PerceptionConfig())
     assert not r.ok and "invalid" in r.reason
-    zero = CameraFrame(rgb=frame.rgb, depth=np.zeros_like(frame.depth), intrinsics=frame.intrinsics,
-                       T_world_camera=frame.T_world_camera, timestamp=0.0)
+    zero = CameraFrame(
+        rgb=frame.rgb,
+        depth=np.zeros_like(frame.depth),
+        intrinsics=frame.intrinsics,
+        T_world_camera=frame.T_world_camera,
+        timestamp=0.0,
+    )
     assert not process_frame(zero, PerceptionConfig()).ok
 
 
@@ -114,8 +125,13 @@ def test_no_table_gives_a_reason(k) -> None:
 
 
 def test_malformed_frame_gives_a_reason(frame: CameraFrame) -> None:
-    bad = CameraFrame(rgb=frame.rgb, depth=frame.depth[:10], intrinsics=frame.intrinsics,
-                      T_world_camera=frame.T_world_camera, timestamp=0.0)
+    bad = CameraFrame(
+        rgb=frame.rgb,
+        depth=frame.depth[:10],
+        intrinsics=frame.intrinsics,
+        T_world_camera=frame.T_world_camera,
+        timestamp=0.0,
+    )
     r = process_frame(bad, PerceptionConfig())
     assert not r.ok and "bad frame" in r.reason
 

@@ -21,7 +21,7 @@ def pile():
     from robots.sim.backend import make_backend
     from robots.sim.scenes import build_scene, scene_rng
 
-    cfg = load_config(overrides=["scene.protocol=\"pile\"", "scene.objects=5", "scene.seed=7"])
+    cfg = load_config(overrides=['scene.protocol="pile"', "scene.objects=5", "scene.seed=7"])
     cell = make_backend(cfg)
     try:
         build_scene(cell.world, cfg.scene, scene_rng(7))
@@ -76,8 +76,24 @@ def test_cell_detect_writes_candidates(tmp_path) -> None:
 
     out = tmp_path / "grasps.json"
     rrd = tmp_path / "out.rrd"
-    r = CliRunner().invoke(app, ["detect", "--protocol", "pile", "--objects", "3", "--seed", "3", "--scorer", "none",
-                                 "--json", str(out), "--rerun", str(rrd)])
+    r = CliRunner().invoke(
+        app,
+        [
+            "detect",
+            "--protocol",
+            "pile",
+            "--objects",
+            "3",
+            "--seed",
+            "3",
+            "--scorer",
+            "none",
+            "--json",
+            str(out),
+            "--rerun",
+            str(rrd),
+        ],
+    )
     assert r.exit_code == 0, r.output
     data = json.loads(out.read_text())
     assert data["ok"] and len(data["grasps"]) > 0

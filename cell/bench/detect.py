@@ -41,8 +41,9 @@ def _frames() -> list[tuple[str, Any, float]]:
     except ImportError:  # the simulator is optional for this benchmark
         pass
     k = intrinsics(640, 480)
-    out.append(("synthetic box + cylinder (640x480)", render(table_scene(), k, look_at((0.95, 0, 0.75), (0.5, 0, 0))),
-                0.0))
+    out.append(
+        ("synthetic box + cylinder (640x480)", render(table_scene(), k, look_at((0.95, 0, 0.75), (0.5, 0, 0))), 0.0)
+    )
     return out
 
 
@@ -50,8 +51,9 @@ def run(repeats: int = 7) -> str:
     from cell.config import CellConfig
     from cell.perception.detect import detect, perception_config_for
 
-    lines = [f"cell bench detect: medians of {repeats} runs, load average {os.getloadavg()[0]:.1f} "
-             f"on {os.cpu_count()} cores"]
+    lines = [
+        f"cell bench detect: medians of {repeats} runs, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    ]
     cases = []
     for name, frame, table in _frames():
         cases.append((name + ", default sampling (200 samples)", frame, table, CellConfig()))
@@ -64,11 +66,13 @@ def run(repeats: int = 7) -> str:
         runs = [detect([frame], pcfg, cfg, np.random.default_rng(0)) for _ in range(repeats)]
         d = runs[0]
         lines.append("")
-        lines.append(f"{name}: {len(d.perception.cloud)} object points, {len(d.grasps)} candidates "
-                     f"({d.stats.get('hypotheses', 0)} hand placements tried)")
+        lines.append(
+            f"{name}: {len(d.perception.cloud)} object points, {len(d.grasps)} candidates "
+            f"({d.stats.get('hypotheses', 0)} hand placements tried)"
+        )
         lines.append(f"  {'stage':<14} {'what':<40} {'ms':>8}")
         for key, what in STAGES:
-            vals = [r.timings.get(key, float('nan')) for r in runs]
+            vals = [r.timings.get(key, float("nan")) for r in runs]
             lines.append(f"  {key:<14} {what:<40} {1000 * statistics.median(vals):8.1f}")
         per = 1000 * statistics.median(r.timings["total"] for r in runs) / max(len(d.grasps), 1)
         lines.append(f"  {'':<14} {'per candidate':<40} {per:8.2f}")

@@ -72,8 +72,9 @@ def register(app: typer.Typer) -> None:
             "objects": objects_seen,
             "seed": cfg.scene.seed,
             "scorer": scorer,
-            "plane": None if det.perception.plane is None else
-            {"normal": det.perception.plane.normal.tolist(), "d": det.perception.plane.d},
+            "plane": None
+            if det.perception.plane is None
+            else {"normal": det.perception.plane.normal.tolist(), "d": det.perception.plane.d},
             "cloud_points": len(det.perception.cloud),
             "stats": det.stats,
             "timings_s": {k: round(v, 5) for k, v in timings.items()},

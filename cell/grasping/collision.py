@@ -57,8 +57,10 @@ def _point_hits(pg: FloatArray, hand: HandGeometry, w: float) -> np.ndarray:
 def closing_mask(pg: FloatArray, hand: HandGeometry, w: float) -> np.ndarray:
     """Grasp-frame points between the fingers (the same box as ``cell.grasping.crop``)."""
     return (
-        (pg[:, 0] >= 0.0) & (pg[:, 0] <= hand.finger_length)
-        & (np.abs(pg[:, 1]) <= w / 2) & (np.abs(pg[:, 2]) <= hand.finger_width / 2)
+        (pg[:, 0] >= 0.0)
+        & (pg[:, 0] <= hand.finger_length)
+        & (np.abs(pg[:, 1]) <= w / 2)
+        & (np.abs(pg[:, 2]) <= hand.finger_width / 2)
     )
 
 
@@ -118,8 +120,9 @@ class HandCollisionChecker:
     def collides(self, T: FloatArray, width: float | None = None) -> bool:
         return self.plane_clearance(T, width) < self.plane_margin or self.collides_with_cloud(T, width)
 
-    def _gather_indices(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
-                        unique: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def _gather_indices(
+        self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]], unique: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(pose index, cloud index) pairs of the points that may lie in ``boxes``, pose-major.
 
         Each box is cut into ``splits`` cells and each cell's bounding ball queried (one batched
@@ -149,8 +152,9 @@ class HandCollisionChecker:
             pid, idx = key // n, key % n
         return pid, idx
 
-    def _gather(self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]],
-                unique: bool = False) -> tuple[np.ndarray, FloatArray]:
+    def _gather(
+        self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]], unique: bool = False
+    ) -> tuple[np.ndarray, FloatArray]:
         """(pose index, grasp-frame coordinates) of the cloud points that may lie in ``boxes``."""
         pid, idx = self._gather_indices(Ts, boxes, splits, unique)
         pg = np.einsum("nji,nj->ni", Ts[pid, :3, :3], self.points[idx] - Ts[pid, :3, 3])
@@ -188,8 +192,11 @@ class HandCollisionChecker:
 
     def _closing_box(self, w: float) -> Box:
         h = self.hand
-        return Box("closing", np.array([0.0, -w / 2, -h.finger_width / 2]),
-                   np.array([h.finger_length, w / 2, h.finger_width / 2]))
+        return Box(
+            "closing",
+            np.array([0.0, -w / 2, -h.finger_width / 2]),
+            np.array([h.finger_length, w / 2, h.finger_width / 2]),
+        )
 
     def closing_candidates(self, Ts: FloatArray, width: float | None = None) -> list[np.ndarray]:
         """Per pose, the sorted indices of cloud points that may lie in the closing area (a

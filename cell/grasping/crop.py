@@ -20,12 +20,7 @@ def to_grasp_frame(points_world: FloatArray, T_world_grasp: FloatArray) -> Float
 def closing_area_mask(points_grasp: FloatArray, hand: HandGeometry, width: float | None = None) -> np.ndarray:
     w = hand.max_width if width is None else width
     x, y, z = points_grasp[:, 0], points_grasp[:, 1], points_grasp[:, 2]
-    return (
-        (x >= 0.0)
-        & (x <= hand.finger_length)
-        & (np.abs(y) <= 0.5 * w)
-        & (np.abs(z) <= 0.5 * hand.finger_width)
-    )
+    return (x >= 0.0) & (x <= hand.finger_length) & (np.abs(y) <= 0.5 * w) & (np.abs(z) <= 0.5 * hand.finger_width)
 
 
 def crop_closing_area(

@@ -31,7 +31,11 @@ from cell.types import FloatArray, Grasp, PlaneModel, PointCloud
 
 
 def local_frames(
-    points: FloatArray, normals: FloatArray, sample_idx: np.ndarray, radius: float, max_nn: int,
+    points: FloatArray,
+    normals: FloatArray,
+    sample_idx: np.ndarray,
+    radius: float,
+    max_nn: int,
     tree: cKDTree | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """(normal, curvature axis) per sample from the eigen-decomposition of the neighbourhood's
@@ -73,9 +77,13 @@ def voxel_downsample(points: FloatArray, normals: FloatArray, voxel: float) -> t
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise cross product (np.cross is slow on small inputs)."""
     return np.stack(
-        [a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def _longest_run_middle(valid: np.ndarray) -> np.ndarray:
@@ -136,8 +144,11 @@ def sample_grasps(
     w, L, t, fw = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width
     PW, PH = hand.palm_width, hand.palm_height
     b0 = -(L + cfg.start_back)  # hand bottom at the start of the push
-    angles = np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False) if cfg.num_orientations > 1 \
+    angles = (
+        np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False)
+        if cfg.num_orientations > 1
         else np.zeros(1)
+    )
     ca, sa = np.cos(angles), np.sin(angles)
     half_slide = max(w / 2 - 0.25 * w / 2, 0.0)
     slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
@@ -190,8 +201,9 @@ def sample_grasps(
         # how far the hand bottom may advance before touching each point: a fingertip may reach a
         # finger point, the palm a closing-area point (less the clearance) or an outside point.
         # A finger point already inside the fingers at the start gives bottom < b0 (invalid).
-        limit = np.where(finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(
-            palm, Xa - off_palm, inf32)))
+        limit = np.where(
+            finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32))
+        )
         bottom = limit.min(axis=2)
         n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + L32), axis=2)
         valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
@@ -262,8 +274,18 @@ def sample_grasps(
                     Ts[i], pulled[i], n_in_all[i], free[j] = T, pulled[i] + d, n, True
                     n_rescued_exact += 1
         for i in idx[free]:
-            kept.append((Ts[i], {"sample": int(sample_idx[si[i]]), "angle": float(ang[i]), "slide": float(slide[i]),
-                                 "pulled_back": float(pulled[i]), "points_in_closing_area": int(n_in_all[i])}))
+            kept.append(
+                (
+                    Ts[i],
+                    {
+                        "sample": int(sample_idx[si[i]]),
+                        "angle": float(ang[i]),
+                        "slide": float(slide[i]),
+                        "pulled_back": float(pulled[i]),
+                        "points_in_closing_area": int(n_in_all[i]),
+                    },
+                )
+            )
     stats["plane_collisions"] = n_plane_hit
     stats["rescued_by_pull_back"] = n_rescued
     stats["exact_check_rejected"] = n_exact_hit - n_rescued_exact

@@ -42,8 +42,7 @@ def frame_to_world_points(
     k = frame.intrinsics
     if frame.depth.shape != (k.height, k.width):
         raise ValueError(
-            f"depth image is {frame.depth.shape[1]}x{frame.depth.shape[0]} but the intrinsics say "
-            f"{k.width}x{k.height}"
+            f"depth image is {frame.depth.shape[1]}x{frame.depth.shape[0]} but the intrinsics say {k.width}x{k.height}"
         )
     T = np.asarray(frame.T_world_camera, dtype=float)
     if box is None:

@@ -33,11 +33,22 @@ def _empty() -> PointCloud:
     return PointCloud(points=np.zeros((0, 3)), normals=np.zeros((0, 3)))
 
 
-def _fail(reason: str, scene: PointCloud | None, timings: dict[str, float], counts: dict[str, int],
-          plane: PlaneModel | None = None, cloud: PointCloud | None = None) -> PerceptionResult:
+def _fail(
+    reason: str,
+    scene: PointCloud | None,
+    timings: dict[str, float],
+    counts: dict[str, int],
+    plane: PlaneModel | None = None,
+    cloud: PointCloud | None = None,
+) -> PerceptionResult:
     return PerceptionResult(
-        ok=False, reason=reason, cloud=cloud if cloud is not None else _empty(), plane=plane,
-        scene_cloud=scene if scene is not None else _empty(), timings=timings, counts=counts,
+        ok=False,
+        reason=reason,
+        cloud=cloud if cloud is not None else _empty(),
+        plane=plane,
+        scene_cloud=scene if scene is not None else _empty(),
+        timings=timings,
+        counts=counts,
     )
 
 
@@ -69,14 +80,16 @@ def with_normals(cloud: PointCloud, cfg: PerceptionConfig) -> PointCloud:
 
     n = len(cloud)
     if n < 3:
-        return PointCloud(points=cloud.points, normals=np.zeros((n, 3)), colors=cloud.colors,
-                          viewpoints=cloud.viewpoints)
+        return PointCloud(
+            points=cloud.points, normals=np.zeros((n, 3)), colors=cloud.colors, viewpoints=cloud.viewpoints
+        )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius, max_nn=cfg.normal_max_nn))
     eye = cloud.viewpoints[0] if cloud.viewpoints is not None else np.zeros(3)
     pcd.orient_normals_towards_camera_location(eye)
-    return PointCloud(points=cloud.points, normals=np.asarray(pcd.normals).copy(), colors=cloud.colors,
-                      viewpoints=cloud.viewpoints)
+    return PointCloud(
+        points=cloud.points, normals=np.asarray(pcd.normals).copy(), colors=cloud.colors, viewpoints=cloud.viewpoints
+    )
 
 
 def _merge(clouds: Sequence[PointCloud], voxel: float) -> PointCloud:
@@ -90,8 +103,12 @@ def _merge(clouds: Sequence[PointCloud], voxel: float) -> PointCloud:
     has_n = all(c.normals is not None for c in clouds)
     has_col = all(c.colors is not None for c in clouds)
     if voxel <= 0.0 or len(pts) == 0:
-        return PointCloud(points=pts, normals=np.vstack([c.normals for c in clouds]) if has_n else None,
-                          colors=np.vstack([c.colors for c in clouds]) if has_col else None, viewpoints=views)
+        return PointCloud(
+            points=pts,
+            normals=np.vstack([c.normals for c in clouds]) if has_n else None,
+            colors=np.vstack([c.colors for c in clouds]) if has_col else None,
+            viewpoints=views,
+        )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     if has_n:
         pcd.normals = o3d.utility.Vector3dVector(np.vstack([c.normals for c in clouds]))
@@ -102,8 +119,12 @@ def _merge(clouds: Sequence[PointCloud], voxel: float) -> PointCloud:
     if has_n:
         normals = np.asarray(pcd.normals).copy()
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return PointCloud(points=np.asarray(pcd.points).copy(), normals=normals,
-                      colors=np.asarray(pcd.colors).copy() if has_col else None, viewpoints=views)
+    return PointCloud(
+        points=np.asarray(pcd.points).copy(),
+        normals=normals,
+        colors=np.asarray(pcd.colors).copy() if has_col else None,
+        viewpoints=views,
+    )
 
 
 def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResult:
@@ -158,10 +179,15 @@ def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResu
     if len(objects) < cfg.min_points:
         return _fail(
             f"empty cloud: {len(objects)} points above the table (need {cfg.min_points})",
-            scene, timings, counts, plane=plane, cloud=objects,
+            scene,
+            timings,
+            counts,
+            plane=plane,
+            cloud=objects,
         )
-    return PerceptionResult(ok=True, reason=None, cloud=objects, plane=plane, scene_cloud=scene,
-                            timings=timings, counts=counts)
+    return PerceptionResult(
+        ok=True, reason=None, cloud=objects, plane=plane, scene_cloud=scene, timings=timings, counts=counts
+    )
 
 
 def process_frame(frame: CameraFrame, cfg: PerceptionConfig) -> PerceptionResult:

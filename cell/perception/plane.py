@@ -56,8 +56,10 @@ def find_support_plane(
         # height of the plane above the world origin along z (normal nearly vertical)
         height = -d / normal[2]
         if abs(height - cfg.expected_plane_height) > cfg.plane_height_tolerance:
-            return None, None, (
-                f"no table seen: plane at z = {height:.3f} m, expected {cfg.expected_plane_height:.3f} m"
+            return (
+                None,
+                None,
+                (f"no table seen: plane at z = {height:.3f} m, expected {cfg.expected_plane_height:.3f} m"),
             )
     mask = np.zeros(n, dtype=bool)
     mask[np.asarray(inliers, dtype=np.int64)] = True

@@ -49,8 +49,14 @@ def render(meshes: Sequence[object], k: CameraIntrinsics, T_world_camera: FloatA
     # direction has unit z in the camera frame, so t is the depth
     depth = np.where(np.isfinite(hit), hit, 0.0).reshape(k.height, k.width).astype(np.float32)
     rgb = np.full((k.height, k.width, 3), 128, dtype=np.uint8)
-    return CameraFrame(rgb=rgb, depth=depth, intrinsics=k, T_world_camera=np.asarray(T_world_camera, float),
-                       timestamp=0.0, camera_name="synthetic")
+    return CameraFrame(
+        rgb=rgb,
+        depth=depth,
+        intrinsics=k,
+        T_world_camera=np.asarray(T_world_camera, float),
+        timestamp=0.0,
+        camera_name="synthetic",
+    )
 
 
 def table_scene(objects: Sequence[str] = ("box", "cylinder"), table_z: float = 0.0) -> list[object]:
@@ -81,8 +87,11 @@ def table_scene(objects: Sequence[str] = ("box", "cylinder"), table_z: float = 0
 
 
 def box_cloud(
-    center: Sequence[float], size: Sequence[float], spacing: float = 0.003,
-    viewpoint: Sequence[float] | None = None, bottom: bool = False,
+    center: Sequence[float],
+    size: Sequence[float],
+    spacing: float = 0.003,
+    viewpoint: Sequence[float] | None = None,
+    bottom: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """Points and outward normals on an axis-aligned box's faces (those facing ``viewpoint``
     when given; never the bottom face unless ``bottom``), on a grid of ``spacing``."""
@@ -110,7 +119,11 @@ def box_cloud(
 
 
 def cylinder_cloud(
-    center_xy: Sequence[float], radius: float, height: float, base_z: float = 0.0, spacing: float = 0.003,
+    center_xy: Sequence[float],
+    radius: float,
+    height: float,
+    base_z: float = 0.0,
+    spacing: float = 0.003,
     viewpoint: Sequence[float] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Points and outward normals on an upright cylinder's side and top (facing ``viewpoint``)."""
