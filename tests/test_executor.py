@@ -81,3 +81,10 @@ def test_ray_gives_the_same_results_and_survives_a_killed_worker(tmp_path: Path)
         res = ex.map(units, on_retry=lambda k, a, why: retries.append(k))
     assert [r.value for r in res[:4]] == [r.value for r in local]
     assert retries == ["dies"] and res[4].attempts == 2
+
+
+def test_duplicate_unit_keys_are_refused_by_name() -> None:
+    units = [WorkUnit("round-0001", "cell.executor.probe:seeded_value", {"seed": 1})] * 2
+    ex = make_executor("local", workers=1, threads_per_worker=1)
+    with ex, pytest.raises(ExecutorError, match="round-0001"):
+        ex.map(units)

@@ -45,6 +45,15 @@ def derive_seed(run_seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(run_seed), int(index)]).generate_state(1, dtype=np.uint32)[0])
 
 
+def unit_keys(units: Sequence[WorkUnit]) -> list[str]:
+    """The units' keys, refusing duplicates (a key names one result in the run folder)."""
+    keys = [u.key for u in units]
+    if len(set(keys)) != len(keys):
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        raise ExecutorError(f"work unit keys must be unique; repeated: {', '.join(dup[:5])}")
+    return keys
+
+
 def resolve(fn: str) -> Callable[..., Any]:
     module, _, name = fn.partition(":")
     if not module or not name:

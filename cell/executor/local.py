@@ -19,6 +19,7 @@ from cell.executor.base import (
     WorkUnit,
     limit_threads,
     resolve,
+    unit_keys,
 )
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -72,9 +73,7 @@ class LocalExecutor(Executor):
         on_result: ResultCallback | None = None,
         on_retry: RetryCallback | None = None,
     ) -> list[UnitResult]:
-        keys = [u.key for u in units]
-        if len(set(keys)) != len(keys):
-            raise ExecutorError("work unit keys must be unique")
+        keys = unit_keys(units)
         attempts = {u.key: 0 for u in units}
         done: dict[str, UnitResult] = {}
         pending = list(units)

@@ -14,6 +14,7 @@ from cell.executor.base import (
     WorkUnit,
     limit_threads,
     resolve,
+    unit_keys,
 )
 
 
@@ -59,9 +60,7 @@ class RayExecutor(Executor):
         on_retry: RetryCallback | None = None,
     ) -> list[UnitResult]:
         ray = self.ray
-        keys = [u.key for u in units]
-        if len(set(keys)) != len(keys):
-            raise ExecutorError("work unit keys must be unique")
+        keys = unit_keys(units)
         attempts = {k: 0 for k in keys}
         done: dict[str, UnitResult] = {}
         in_flight: dict[Any, WorkUnit] = {}
