@@ -113,9 +113,13 @@ class RealStages:
         return self._scene
 
     def plan(self, grasp: Grasp, ctx: Context) -> PlanResult:
-        from cell.planning.grasp_motion import GraspPlan, plan_grasp
+        from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp
 
-        res = plan_grasp(grasp, self.hw.arm.joint_positions(), self.planning_scene(ctx), self.config, hand=self.hand)
+        # Plan against the arm we drive (its limits and control rate), not the config's copy: a
+        # real UR refuses samples above its own limits, whatever the simulator allowed.
+        limits = arm_limits_from_specs(self.hw.arm.specs)
+        q = self.hw.arm.joint_positions()
+        res = plan_grasp(grasp, q, self.planning_scene(ctx), self.config, hand=self.hand, limits=limits)
         if ctx.record is not None:
             ctx.record.extra.setdefault("plan_timings", []).append(
                 {k: round(float(v), 5) for k, v in getattr(res, "timings", {}).items()}
