@@ -346,16 +346,10 @@ def test_sim_piles_that_used_to_crash_the_sampler(seed: int) -> None:
     # empty closing area, which crashed sample_grasps before the fix
     from cell.config import load_config
     from cell.perception import process_frame
-    from robots.sim.backend import make_backend
-    from robots.sim.scenes import build_scene, scene_rng
+    from robots.sim.backend import capture_scene
 
     cfg = load_config(overrides=["scene.objects=5", f"scene.seed={seed}"])
-    cell = make_backend(cfg)
-    try:
-        build_scene(cell.world, cfg.scene, scene_rng(seed))
-        frame = cell.camera.capture()
-    finally:
-        cell.close()
+    frame, _ = capture_scene(cfg)
     per = process_frame(frame, cfg.perception)
     assert per.ok, per.reason
     stats: dict[str, int] = {}

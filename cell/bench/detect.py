@@ -28,16 +28,10 @@ def _frames() -> list[tuple[str, Any, float]]:
     out: list[tuple[str, Any, float]] = []
     try:
         from cell.config import load_config
-        from robots.sim.backend import make_backend
-        from robots.sim.scenes import build_scene, scene_rng
+        from robots.sim.backend import capture_scene
 
-        cfg = load_config(overrides=["scene.objects=5", "scene.seed=7"])
-        cell = make_backend(cfg)
-        try:
-            build_scene(cell.world, cfg.scene, scene_rng(7))
-            out.append(("sim pile, 5 objects, seed 7 (640x480)", cell.camera.capture(), cell.world.table_height))
-        finally:
-            cell.close()
+        frame, table = capture_scene(load_config(overrides=["scene.objects=5", "scene.seed=7"]))
+        out.append(("sim pile, 5 objects, seed 7 (640x480)", frame, table))
     except ImportError:  # the simulator is optional for this benchmark
         pass
     k = intrinsics(640, 480)

@@ -25,16 +25,10 @@ def _candidates(seed: int, objects: int) -> tuple[Any, Any, list[Any]]:
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
     from cell.scoring import make_scorer
-    from robots.sim.backend import make_backend
-    from robots.sim.scenes import build_scene, scene_rng
+    from robots.sim.backend import capture_scene
 
     cfg = load_config(overrides=[f"scene.objects={objects}", f"scene.seed={seed}"])
-    cell = make_backend(cfg)
-    try:
-        build_scene(cell.world, cfg.scene, scene_rng(seed))
-        frame = cell.camera.capture()
-    finally:
-        cell.close()
+    frame, _ = capture_scene(cfg)
     per = process_frame(frame, cfg.perception)
     grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(seed))
     if not grasps:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cell.config import CellConfig
+from cell.types import CameraFrame
 from robots.errors import HardwareError
 from robots.hal import CellHardware
 from robots.sim.arm import SimArm
@@ -39,3 +40,16 @@ def make_backend(config: CellConfig) -> SimCell:
         raise
     cell._closer = world.close  # type: ignore[attr-defined]
     return cell
+
+
+def capture_scene(config: CellConfig) -> tuple[CameraFrame, float]:
+    """Build the configured scene (seeded by ``config.scene.seed``) in a fresh simulated cell,
+    capture one frame from the main camera and close the cell: (frame, table height)."""
+    from robots.sim.scenes import build_scene, scene_rng
+
+    cell = make_backend(config)
+    try:
+        build_scene(cell.world, config.scene, scene_rng(config.scene.seed))
+        return cell.camera.capture(), cell.world.table_height
+    finally:
+        cell.close()
