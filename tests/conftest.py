@@ -27,3 +27,22 @@ def ycb_path() -> Path:
     if p is None:
         pytest.skip("YCB objects not found (set CELL_YCB_DIR or provide ../shared/ycb)")
     return p
+
+
+@pytest.fixture(scope="module")
+def cell():  # type: ignore[no-untyped-def]
+    """A default simulated cell, shared by the tests of one module (restore between tests)."""
+    from cell.config import CellConfig
+    from robots.sim.backend import make_backend
+
+    c = make_backend(CellConfig())
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def kin(cell):  # type: ignore[no-untyped-def]
+    """Kinematics of that cell's robot, placed where the simulator put it."""
+    from cell.planning.kinematics import Kinematics
+
+    return Kinematics(T_world_base=cell.world.T_world_base)

@@ -5,26 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.config import CellConfig
 from cell.planning.kinematics import Kinematics
 from cell.types import JointTrajectory
 from robots.errors import InvalidTrajectoryError, SafetyStopError
 from robots.hal import SafetyState
-from robots.sim.backend import SimCell, make_backend
+from robots.sim.backend import SimCell
 from robots.sim.objects import find_object, list_objects
 from robots.sim.scripted import joint_move, top_down_pose
-
-
-@pytest.fixture(scope="module")
-def cell() -> SimCell:
-    c = make_backend(CellConfig())
-    yield c
-    c.close()
-
-
-@pytest.fixture(scope="module")
-def kin(cell: SimCell) -> Kinematics:
-    return Kinematics(T_world_base=cell.world.T_world_base)
 
 
 @pytest.fixture()

@@ -18,18 +18,6 @@ from robots.sim.objects import ObjectSpec, find_object, list_objects
 from robots.sim.scripted import joint_move, top_down_pick, top_down_pose
 
 
-@pytest.fixture(scope="module")
-def cell() -> SimCell:
-    c = make_backend(CellConfig())
-    yield c
-    c.close()
-
-
-@pytest.fixture(scope="module")
-def kin(cell: SimCell) -> Kinematics:
-    return Kinematics(T_world_base=cell.world.T_world_base)
-
-
 def _pick(
     cell: SimCell,
     kin: Kinematics,

@@ -17,13 +17,6 @@ from robots.sim.scripted import top_down_pose
 from robots.sim.world import SimStateError
 
 
-@pytest.fixture(scope="module")
-def cell() -> SimCell:
-    c = make_backend(CellConfig())
-    yield c
-    c.close()
-
-
 def test_world_owns_its_client(cell: SimCell) -> None:
     cfg = CellConfig.model_validate({"extra_cameras": [{"name": "top", "eye": [0.5, 0, 0.9], "target": [0.5, 0, 0]}]})
     other = make_backend(cfg)
