@@ -52,6 +52,9 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
     with open(out / "rounds.csv") as f:
         rounds = list(csv.DictReader(f))
     assert len(rounds) == 1 and rounds[0]["end_state"] in ("DONE", "FAULT") and rounds[0]["objects_placed"] == "3"
+    # removed = delivered to the bin, each object once (a verify false negative must not count twice)
+    delivered = [n for r in rows for n in r["extra"].get("delivered_to_bin", [])]
+    assert len(set(delivered)) == len(delivered) == int(rounds[0]["objects_removed"]) <= 3
     summary = json.loads((out / "summary.json").read_text())
     recomputed = summarize_run(out)
     for key in ("attempts", "successes", "gsr", "dr", "objects_placed", "objects_removed"):
@@ -104,7 +107,8 @@ def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
         p.resetBasePositionAndOrientation(
             obj.body_id, (world.bin_pose[0, 3], world.bin_pose[1, 3], 0.05), (0, 0, 0, 1), physicsClientId=world.client
         )
-        assert gt.after_attempt() == [obj.name] and world.objects == []
+        tidied = gt.after_attempt()
+        assert tidied.in_bin == (obj.name,) and tidied.off_table == () and world.objects == []
     finally:
         cell.close()
 

@@ -34,10 +34,23 @@ class GroundTruth(Protocol):
     def target_object(self, ctx: Context) -> str | None:
         """Name of the object nearest the chosen grasp (attributes failures to objects)."""
 
-    def after_attempt(self, ctx: Context) -> list[str]:
-        """Tidy the scene between attempts (remove objects in the bin or off the table)."""
+    def after_attempt(self, ctx: Context) -> Tidied:
+        """Tidy the scene between attempts: remove objects in the bin or off the table, and say which."""
 
     def objects_in_area(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class Tidied:
+    """Objects taken out of the scene after an attempt: the ones the robot delivered to the bin
+    (what the declutter rate counts) and the ones that left the table otherwise (pushed off)."""
+
+    in_bin: tuple[str, ...] = ()
+    off_table: tuple[str, ...] = ()
+
+    @property
+    def all(self) -> tuple[str, ...]:
+        return self.in_bin + self.off_table
 
 
 SKIPPED = "SKIPPED"  # end_state of a round whose scene could not be built
@@ -94,9 +107,11 @@ class EpisodeObserver:
                 record.extra["object"] = ctx.oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
-            removed = ctx.oracle.after_attempt(ctx)
-            if removed:
-                record.extra["removed_from_table"] = removed
+            tidied = ctx.oracle.after_attempt(ctx)
+            if tidied.in_bin:
+                record.extra["delivered_to_bin"] = list(tidied.in_bin)
+            if tidied.off_table:
+                record.extra["fell_off_table"] = list(tidied.off_table)
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
             if ctx.execution is not None and getattr(ctx.execution, "trajectories", None):
@@ -158,13 +173,15 @@ def run_rounds(
                 bool(a.ground_truth_success if a.ground_truth_success is not None else a.extra.get("success"))
                 for a in result.attempts
             )
+            # Removed = delivered to the bin. Not the success count: a grasp that held but that
+            # VERIFY judged missed drops its object back on the pile, to be picked again.
+            delivered = {n for a in result.attempts for n in a.extra.get("delivered_to_bin", ())}
             row = {
                 "round_index": r,
                 "scene_seed": scene_seed,
                 "scorer": scorer_name or config.scoring.scorer,
                 "objects_placed": placed,
-                # removed by the robot (successful grasps); objects pushed out of the area do not count
-                "objects_removed": successes,
+                "objects_removed": len(delivered),
                 "objects_left": left,
                 "attempts": len(result.attempts),
                 "successes": successes,

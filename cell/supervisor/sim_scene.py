@@ -17,6 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     from cell.config import CellConfig
     from cell.supervisor.context import Context
+    from cell.supervisor.episode import Tidied
 
 
 class SimGroundTruth:
@@ -101,9 +102,11 @@ class SimGroundTruth:
             d.append((float(np.linalg.norm(np.clip(g, lo, hi) - g)), o.name))
         return min(d)[1]
 
-    def after_attempt(self, ctx: Context | None = None) -> list[str]:
+    def after_attempt(self, ctx: Context | None = None) -> Tidied:
         """Remove objects that left the table top (in the bin, on the floor, off the edge)."""
-        removed = []
+        from cell.supervisor.episode import Tidied
+
+        in_bin, off = [], []
         table = float(self.world.table_height)
         geo = self.world.config.world
         bx, by, _ = geo.bin_center
@@ -111,14 +114,14 @@ class SimGroundTruth:
         for o in list(self.world.objects):
             lo, hi = self.world.aabb(o.body_id)
             c = (lo + hi) / 2.0
-            in_bin = (
+            in_bin_now = (
                 abs(c[0] - bx) < geo.bin_size[0] / 2 and abs(c[1] - by) < geo.bin_size[1] / 2 and hi[2] < table + 0.3
             )
             off_table = c[2] < table - 0.02 or not (x0 <= c[0] <= x1) or not (y0 <= c[1] <= y1)
-            if in_bin or off_table:
+            if in_bin_now or off_table:
                 self.world.remove_object(o.body_id)
-                removed.append(o.name)
-        return removed
+                (in_bin if in_bin_now else off).append(o.name)
+        return Tidied(tuple(in_bin), tuple(off))
 
     def objects_in_area(self) -> int:
         table = float(self.world.table_height)
