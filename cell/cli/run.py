@@ -31,6 +31,10 @@ def register(app: typer.Typer) -> None:
         object_names: Annotated[
             str | None, typer.Option(help="comma list of objects (single: each in turn, one per round)")
         ] = None,
+        object_set: Annotated[
+            str | None,
+            typer.Option(help="object library (procedural | primitives | ycb) or a named set (ycb-train, ...)"),
+        ] = None,
         out: Annotated[Path | None, typer.Option(help="run folder (default logs/<timestamp>)")] = None,
         gui: Annotated[bool, typer.Option(help="PyBullet GUI")] = False,
         max_attempts: Annotated[int | None, typer.Option(help="attempts per round")] = None,
@@ -57,6 +61,7 @@ def register(app: typer.Typer) -> None:
             hand=hand,
             objects_dir=objects_dir,
             object_names=object_names,
+            object_set=object_set,
             out=out,
             gui=gui,
             max_attempts=max_attempts,

@@ -47,6 +47,7 @@ def resolve_config(
     config: Path | None,
     overrides: list[str] | None,
     object_names: str | None = None,
+    object_set: str | None = None,
 ) -> CellConfig:
     from cell.cli.options import build_config
 
@@ -66,6 +67,10 @@ def resolve_config(
             raise UserError(f"--objects-dir {objects_dir} is not a folder")
         fields["scene.objects_dir"] = str(objects_dir.resolve())
         fields["scene.object_set"] = "ycb"
+    if object_set is not None:
+        from robots.sim.objects import LIBRARIES
+
+        fields["scene.object_set" if object_set in LIBRARIES else "scene.named_set"] = object_set
     extra = list(overrides or [])
     if object_names:
         import json
@@ -189,6 +194,7 @@ def run_command(
     config: Path | None,
     overrides: list[str] | None,
     object_names: str | None = None,
+    object_set: str | None = None,
     workers: int = 1,
     executor: str | None = None,
     address: str | None = None,
@@ -228,6 +234,7 @@ def run_command(
             config=config,
             overrides=overrides,
             object_names=object_names,
+            object_set=object_set,
         )
         folder = out / n if len(names) > 1 else out
         if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.supervisor.parallel)

@@ -55,6 +55,10 @@ def choose_specs(cfg: SceneConfig, rng: np.random.Generator, n: int | None = Non
         cfg.object_set, cfg.objects_dir, scale=cfg.object_scale, mass=cfg.object_mass, friction=cfg.object_friction
     )
     n = cfg.objects if n is None else n
+    if cfg.named_set and not cfg.object_names:  # draw from the named set only
+        from robots.object_sets import get_object_set
+
+        specs = [find_object(specs, name) for name in get_object_set(cfg.named_set).names]
     if cfg.object_names:
         chosen = [find_object(specs, name) for name in cfg.object_names]
         if len(chosen) < n:  # cycle through the named objects

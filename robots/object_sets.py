@@ -1,0 +1,90 @@
+"""Named object sets for experiments: fixed lists of objects of one library, so that a run says
+``--object-set ycb-train`` instead of a list of names, and two runs on the same set compare.
+
+Pure data (no simulator import), so config validation can check a name cheaply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ObjectSet:
+    name: str
+    library: str  # an object library of robots.sim.objects: "ycb", "procedural", "primitives"
+    names: tuple[str, ...]
+    description: str
+
+
+# The YCB objects (of ../shared/ycb) the shipped PointNetGPD weights were trained on: the dataset's
+# train split, objects that were used (not skipped as too large or not watertight). A test keeps this
+# equal to cell/scoring/weights/dataset-manifest.json.
+_YCB_TRAIN = (
+    "a_cups",
+    "a_lego_duplo",
+    "a_marbles",
+    "apple",
+    "b_cups",
+    "b_marbles",
+    "b_toy_airplane",
+    "banana",
+    "bleach_cleanser",
+    "c_lego_duplo",
+    "c_toy_airplane",
+    "chain",
+    "cracker_box",
+    "d_lego_duplo",
+    "dice",
+    "f_cups",
+    "f_lego_duplo",
+    "flat_screwdriver",
+    "foam_brick",
+    "fork",
+    "g_lego_duplo",
+    "h_cups",
+    "hammer",
+    "large_marker",
+    "medium_clamp",
+    "orange",
+    "plate",
+    "plum",
+    "potted_meat_can",
+    "racquetball",
+    "skillet_lid",
+    "sugar_box",
+)
+
+# The YCB objects of the same dataset's test split: never seen in training.
+_YCB_NOVEL = (
+    "b_colored_wood_blocks",
+    "b_lego_duplo",
+    "c_cups",
+    "d_toy_airplane",
+    "e_cups",
+    "e_toy_airplane",
+    "phillips_screwdriver",
+    "rubiks_cube",
+    "tennis_ball",
+)
+
+OBJECT_SETS: dict[str, ObjectSet] = {
+    s.name: s
+    for s in (
+        ObjectSet("ycb-train", "ycb", _YCB_TRAIN, "YCB objects the shipped weights were trained on (32)"),
+        ObjectSet("ycb-novel", "ycb", _YCB_NOVEL, "YCB objects of the dataset's test split, unseen in training (9)"),
+    )
+}
+
+
+class UnknownObjectSetError(ValueError):
+    pass
+
+
+def get_object_set(name: str) -> ObjectSet:
+    try:
+        return OBJECT_SETS[name]
+    except KeyError:
+        raise UnknownObjectSetError(
+            f"unknown named object set {name!r}; known sets: {', '.join(OBJECT_SETS)}"
+        ) from None
