@@ -30,3 +30,13 @@ def test_missing_objects_dir(tmp_path):
 def test_existing_run_is_not_overwritten(tmp_path):
     (tmp_path / "attempts.jsonl").write_text("")
     assert "already holds a run" in _err(["--scorer", "random", "--out", str(tmp_path)])
+
+
+def test_scorer_variants_pick_the_class_count(tmp_path):
+    from cell.supervisor.cli_run import scorer_variant
+
+    assert scorer_variant("pointnetgpd-3", 2) == ("pointnetgpd", 3)
+    assert scorer_variant("pointnetgpd-2", None) == ("pointnetgpd", 2)
+    assert scorer_variant("antipodal", 3) == ("antipodal", 3)
+    msg = _err(["--scorer", "pointnetgpd-2,pointnetgpd-4", "--out", str(tmp_path / "r")])
+    assert "unknown scorer 'pointnetgpd-4'" in msg and not (tmp_path / "r").exists()

@@ -24,7 +24,10 @@ def register(app: typer.Typer) -> None:
         objects: Annotated[int | None, typer.Option(help="objects per round")] = None,
         rounds: Annotated[int | None, typer.Option(help="rounds (scenes)")] = None,
         seed: Annotated[int | None, typer.Option(help="seed of the first scene")] = None,
-        scorer: Annotated[str | None, typer.Option(help="scorer name, or a comma list to compare")] = None,
+        scorer: Annotated[
+            str | None,
+            typer.Option(help="scorer name (pointnetgpd[-2|-3], gpd, antipodal, random), or a comma list to compare"),
+        ] = None,
         classes: Annotated[int | None, typer.Option(help="2 or 3 (pointnetgpd)")] = None,
         hand: Annotated[str | None, typer.Option(help="arm | floating")] = None,
         objects_dir: Annotated[Path | None, typer.Option(help="object folder (e.g. YCB)")] = None,

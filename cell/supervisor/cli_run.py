@@ -164,6 +164,21 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
         hw.close()
 
 
+def scorer_variant(name: str, classes: int | None) -> tuple[str, int | None]:
+    """A ``--scorer`` list entry -> (scorer, classes): ``pointnetgpd-2`` / ``pointnetgpd-3`` pick the
+    class count, so one command compares both models; other names take ``--classes``."""
+    from cell.scoring.scorers import SCORER_NAMES
+
+    base, _, suffix = name.partition("-")
+    if base == "pointnetgpd" and suffix in ("2", "3"):
+        return base, int(suffix)
+    if name not in SCORER_NAMES:
+        raise UserError(
+            f"unknown scorer {name!r} (expected one of {', '.join(SCORER_NAMES)}, pointnetgpd-2, pointnetgpd-3)"
+        )
+    return name, classes
+
+
 def results_table(summaries: dict[str, dict[str, Any]]) -> str:
     head = f"{'scorer':12s} {'rounds':>6} {'attempts':>8} {'GSR':>7} {'DR':>7} {'GSR(verify)':>11} {'decision s':>10}"
     lines = [head, "-" * len(head)]
@@ -208,11 +223,7 @@ def run_command(
         objects, rounds, max_attempts = (DEFAULT_EPISODE[k] for k in ("objects", "rounds", "max_attempts"))
     default_classes = classes or ScoringConfig().classes
     names = [s.strip() for s in (scorer or "").split(",") if s.strip()] or [_shipped_scorer(default_classes)]
-    from cell.scoring.scorers import SCORER_NAMES
-
-    for n in names:
-        if n not in SCORER_NAMES:
-            raise UserError(f"unknown scorer {n!r} (expected one of {', '.join(SCORER_NAMES)})")
+    variants = {n: scorer_variant(n, classes) for n in names}  # checks every name before anything runs
     if hand not in (None, "arm", "floating"):
         raise UserError(f"--hand {hand!r}: expected arm or floating")
     out = out or default_out_dir()
@@ -220,13 +231,14 @@ def run_command(
         raise UserError(f"{out} already holds a run; choose another --out")
     summaries: dict[str, dict[str, Any]] = {}
     for n in names:
+        base, n_classes = variants[n]
         cfg = resolve_config(
             protocol=protocol,
             objects=objects,
             rounds=rounds,
             seed=seed,
-            scorer=n,
-            classes=classes,
+            scorer=base,
+            classes=n_classes,
             hand=hand,
             objects_dir=objects_dir,
             gui=gui,
