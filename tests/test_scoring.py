@@ -182,16 +182,19 @@ def test_random_scorer_is_seeded() -> None:
         make_scorer("nope", ScoringConfig())
 
 
-@pytest.mark.parametrize("classes", [2, 3])
-def test_default_pointnetgpd_scorer_uses_shipped_weights(classes: int) -> None:
+@pytest.mark.parametrize(
+    ("name", "model", "classes"),
+    [("pointnetgpd", "pointnetgpd", 2), ("pointnetgpd", "pointnetgpd", 3), ("gpd", "gpd12", 2), ("gpd", "gpd12", 3)],
+)
+def test_default_scorers_use_shipped_weights(name: str, model: str, classes: int) -> None:
     try:
-        path = shipped_weights(classes)
+        path = shipped_weights(classes, model=model)
     except WeightsError as exc:
         assert "no shipped" in str(exc)
         with pytest.raises(WeightsError, match="no shipped"):
-            make_scorer("pointnetgpd", ScoringConfig(classes=classes))
+            make_scorer(name, ScoringConfig(classes=classes))
         return
-    scorer = make_scorer("pointnetgpd", ScoringConfig(classes=classes, threads=1))
+    scorer = make_scorer(name, ScoringConfig(classes=classes, threads=1))
     assert scorer.meta["classes"] == classes  # type: ignore[attr-defined]
     assert path.stat().st_size < 20e6
     rng = np.random.default_rng(0)

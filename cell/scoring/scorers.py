@@ -150,17 +150,16 @@ class RandomScorer:
 
 
 def make_scorer(name: str, cfg: ScoringConfig | None = None) -> Scorer:
-    """A scorer by name. ``pointnetgpd`` with no ``cfg.weights`` uses the shipped weights."""
-    from cell.scoring.weights import WeightsError, shipped_weights
+    """A scorer by name. ``pointnetgpd`` and ``gpd`` with no ``cfg.weights`` use the shipped weights."""
+    from cell.scoring.weights import shipped_weights
 
     cfg = cfg or ScoringConfig()
     if name == "pointnetgpd":
         weights = cfg.weights or str(shipped_weights(cfg.classes))
         return NetworkScorer(cfg, weights, expect_model="pointnetgpd")
-    if name == "gpd":
-        if cfg.weights is None:
-            raise WeightsError("the gpd scorer needs a weights file (scoring.weights=FILE); none is shipped")
-        return NetworkScorer(cfg, cfg.weights, expect_model="gpd")
+    if name == "gpd":  # the baseline: GPD's 12-channel images and CNN, shipped for 2 classes
+        weights = cfg.weights or str(shipped_weights(cfg.classes, model="gpd12"))
+        return NetworkScorer(cfg, weights, expect_model="gpd")
     if name == "antipodal":
         return AntipodalScorer(cfg)
     if name == "random":
