@@ -112,6 +112,8 @@ def test_resumed_training_equals_uninterrupted(dataset: Path, tmp_path: Path) ->
 
     with pytest.raises(UserError, match="checkpoint .* other options .*classes"):
         train(_opts(dataset, tmp_path / "b", classes=3, **quick))
+    with pytest.raises(UserError, match="other options .*max_train"):  # another subset of the data
+        train(_opts(dataset, tmp_path / "b", **{**quick, "max_train": 80}))
 
 
 @pytest.mark.slow

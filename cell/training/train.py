@@ -79,7 +79,19 @@ class TrainOptions:
 
 
 # Options that must match for a resume to continue the same run.
-_RESUME_KEYS = ("classes", "points", "model", "dropout", "views", "batch_size", "lr", "seed", "augment")
+_RESUME_KEYS = (
+    "classes",
+    "points",
+    "model",
+    "dropout",
+    "views",
+    "batch_size",
+    "lr",
+    "seed",
+    "augment",
+    "max_train",  # the training subset is drawn from these two: another cap is another dataset
+    "max_test",
+)
 
 
 def _torch_save_atomic(obj: Any, path: Path) -> None:
@@ -170,7 +182,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         except Exception as exc:
             raise UserError(f"checkpoint {ckpt_path} is corrupt ({type(exc).__name__}); delete it to restart") from None
         saved = ck["options"]
-        diff = [k for k in _RESUME_KEYS if saved.get(k) != getattr(opts, k)]
+        diff = [k for k in _RESUME_KEYS if k in saved and saved[k] != getattr(opts, k)]
         if diff:
             raise UserError(
                 f"checkpoint {ckpt_path} was written with other options ({', '.join(diff)}); "
