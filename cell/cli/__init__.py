@@ -25,6 +25,7 @@ _COMMAND_MODULES = (
     "cell.cli.train",
     "cell.cli.run",
     "cell.cli.replay",
+    "cell.cli.report",
     "cell.cli.bench",
 )
 

@@ -1,0 +1,21 @@
+"""`cell report`: success and declutter rates recomputed from run folders, side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("report")
+    def report_cmd(
+        runs: Annotated[list[Path], typer.Argument(help="run folders, or folders of runs (cell run --scorer a,b)")],
+        per_object: Annotated[bool, typer.Option("--per-object", help="also GSR per object (Table II layout)")] = False,
+        markdown: Annotated[bool, typer.Option("--markdown", help="Markdown tables")] = False,
+    ) -> None:
+        """GSR, DR and decision time of runs, recomputed from their attempts.jsonl and rounds.csv."""
+        from cell.supervisor.report import report
+
+        typer.echo(report(list(runs), per_object=per_object, markdown=markdown))

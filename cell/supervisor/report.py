@@ -1,0 +1,91 @@
+"""Tables from run folders (``cell report``): metrics recomputed from each folder's rows, side by
+side, overall and per object (the paper's Table II layout for the ``single`` protocol)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cell.cli.errors import UserError
+from cell.supervisor.metrics import summarize_run
+from cell.supervisor.runfolder import ATTEMPTS
+
+
+def find_runs(paths: list[Path]) -> dict[str, Path]:
+    """label -> run folder. A path is a run folder (holds attempts.jsonl) or a comparison folder
+    whose sub-folders are runs (``cell run --scorer a,b``); labels are folder names, made unique."""
+    runs: dict[str, Path] = {}
+    for p in paths:
+        if not p.is_dir():
+            raise UserError(f"{p} is not a folder")
+        found = [p] if (p / ATTEMPTS).is_file() else sorted(d for d in p.iterdir() if (d / ATTEMPTS).is_file())
+        if not found:
+            raise UserError(f"{p} holds no run ({ATTEMPTS} in it or in a sub-folder)")
+        for d in found:
+            label = d.name
+            if label in runs:
+                label = f"{p.name}/{d.name}"
+            runs[label] = d
+    return runs
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f}%"
+
+
+def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
+    if markdown:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(c)) for c in col) for col in zip(head, *rows, strict=True)]
+    fmt = "  ".join(f"{{:{'<' if i == 0 else '>'}{w}}}" for i, w in enumerate(widths))
+    lines = [fmt.format(*head), "-" * (sum(widths) + 2 * (len(widths) - 1))]
+    return "\n".join([*lines, *(fmt.format(*r) for r in rows)])
+
+
+def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
+    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "median decision s"]
+    rows = []
+    for label, s in summaries.items():
+        dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("median")
+        rows.append(
+            [
+                label,
+                str(s["rounds"]),
+                str(s.get("rounds_skipped", 0)),
+                str(s["attempts"]),
+                _pct(s["gsr"]),
+                _pct(s["dr"]),
+                _pct(s["gsr_verify"]),
+                "-" if dec is None else f"{dec:.2f}",
+            ]
+        )
+    return _table(head, rows, markdown)
+
+
+def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
+    """Objects as rows, runs as columns: GSR (successes/attempts), and the mean over objects."""
+    names = sorted({n for s in summaries.values() for n in s.get("per_object", {})})
+    head = ["object", *summaries]
+    rows = []
+    for n in names:
+        row = [n]
+        for s in summaries.values():
+            o = s.get("per_object", {}).get(n)
+            row.append("-" if o is None else f"{_pct(o['gsr'])} ({o['successes']}/{o['attempts']})")
+        rows.append(row)
+    means = ["mean over objects"]
+    for s in summaries.values():
+        rates = [o["gsr"] for o in s.get("per_object", {}).values() if o.get("gsr") is not None]
+        means.append(_pct(sum(rates) / len(rates)) if rates else "-")
+    return _table(head, [*rows, means], markdown)
+
+
+def report(paths: list[Path], per_object: bool = False, markdown: bool = False) -> str:
+    summaries = {label: summarize_run(d) for label, d in find_runs(paths).items()}
+    parts = [overall_table(summaries, markdown)]
+    if per_object:
+        parts.append(per_object_table(summaries, markdown))
+    warnings = [f"{label}: {w}" for label, s in summaries.items() for w in s.get("warnings", [])]
+    return "\n\n".join(parts + (["warnings:\n" + "\n".join(warnings)] if warnings else []))

@@ -1,0 +1,51 @@
+"""`cell report`: tables recomputed from run folders, side by side and per object."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from cell.cli import app
+from cell.cli.errors import run_cli
+from cell.config import CellConfig
+from cell.supervisor.report import find_runs, report
+from cell.supervisor.runfolder import RunFolder
+from cell.types import AttemptRecord
+
+
+def _run(folder, outcomes: list[tuple[str, bool]], placed: int, removed: int) -> None:
+    with RunFolder(folder, CellConfig()) as rf:
+        for i, (obj, ok) in enumerate(outcomes):
+            rec = AttemptRecord(round_index=0, attempt_index=i + 1, scene_seed=0, ground_truth_success=ok)
+            rec.extra.update(success=ok, object=obj)
+            rec.timings["decision_wall_s"] = 1.0 + i
+            rf.append_attempt(rec)
+        rf.append_round({"round_index": 0, "scene_seed": 0, "objects_placed": placed, "objects_removed": removed})
+
+
+def test_report_compares_runs_and_objects(tmp_path, monkeypatch, capsys):
+    _run(tmp_path / "cmp" / "antipodal", [("mug", True), ("can", False), ("can", True)], 2, 2)
+    _run(tmp_path / "cmp" / "random", [("mug", False), ("mug", False)], 2, 0)
+    _run(tmp_path / "solo", [("can", True)], 1, 1)
+    assert list(find_runs([tmp_path / "cmp", tmp_path / "solo"])) == ["antipodal", "random", "solo"]
+    text = report([tmp_path / "cmp", tmp_path / "solo"], per_object=True, markdown=True)
+    assert "| antipodal | 1 | 0 | 3 | 66.7% | 100.0% | 66.7% | 2.00 |" in text
+    assert "| random | 1 | 0 | 2 | 0.0% | 0.0% | 0.0% | 1.50 |" in text
+    assert "| can | 50.0% (1/2) | - | 100.0% (1/1) |" in text
+    assert "| mug | 100.0% (1/1) | 0.0% (0/2) | - |" in text
+    assert "| mean over objects | 75.0% | 0.0% | 100.0% |" in text
+
+    monkeypatch.setattr(sys, "argv", ["cell", "report", str(tmp_path / "empty")])
+    assert run_cli(app) == 2 and "is not a folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert run_cli(app) == 2 and "holds no run" in capsys.readouterr().err
+
+
+def test_report_plain_text_lines_up():
+    from cell.supervisor.report import _table
+
+    lines = _table(["run", "GSR"], [["a", "1.0%"], ["longer", "10.0%"]], markdown=False).splitlines()
+    assert len({len(x) for x in lines}) == 1 and lines[2].startswith("a ") and lines[3].endswith("10.0%")
+    with pytest.raises(ValueError):
+        _table(["a"], [["x", "y"]], markdown=False)
