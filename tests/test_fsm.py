@@ -292,3 +292,58 @@ def test_observers_see_every_transition_and_attempt():
     script = Script(verify=[O.HOLDING, O.MISSED, O.MISSED])
     res = Runner(script.behaviours(), observers=[Obs()]).run_round(make_ctx())
     assert seen["t"] == res.transitions and seen["a"] == res.attempts and len(seen["a"]) == 3
+
+
+def _pose(x: float, approach: tuple[float, float, float] = (0.0, 0.0, -1.0)) -> np.ndarray:
+    a = np.asarray(approach, dtype=float)
+    y = np.cross(a, [1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.cross(a, [0.0, 1.0, 0.0])
+    y /= np.linalg.norm(y)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = a, y, np.cross(a, y), (x, 0.0, 0.1)
+    return T
+
+
+class FixedScores:
+    def score(self, candidates, cloud):
+        return np.array([0.9, 0.8, 0.5])
+
+
+@pytest.mark.parametrize("avoid", [True, False])
+def test_a_failed_grasp_is_not_simply_repeated(avoid: bool):
+    """After a miss the scene looks the same, so the same best grasp would win again; with
+    avoid_failed_grasps SCORE ranks grasps like it (here: 1 cm away, same approach) last."""
+    from behaviours import score
+    from cell.types import Grasp
+
+    chosen: list[int] = []
+    script = Script(verify=[O.MISSED, O.HOLDING])
+    beh = script.behaviours()
+
+    def sample(ctx):
+        ctx.candidates = [Grasp(_pose(0.50), 0.05), Grasp(_pose(0.51), 0.05), Grasp(_pose(0.60), 0.05)]
+        return O.OK
+
+    def plan(ctx):
+        ctx.chosen_index = ctx.order[ctx.cursor]
+        ctx.chosen = ctx.candidates[ctx.chosen_index]
+        chosen.append(ctx.chosen_index)
+        return O.OK
+
+    beh.update({S.SAMPLE: sample, S.SCORE: score.run, S.PLAN: plan})
+    ctx = make_ctx(avoid_failed_grasps=avoid, max_attempts=2)
+    ctx.stages = FixedScores()
+    res = Runner(beh).run_round(ctx)
+    assert [r.extra["success"] for r in res.attempts] == [False, True]
+    assert chosen == ([0, 2] if avoid else [0, 0])
+    assert len(ctx.failed_grasps) == 1
+    if avoid:
+        assert res.attempts[1].extra["demoted_like_failed"] == 2
+
+
+def test_like_failed_needs_both_nearby_and_a_similar_approach():
+    from behaviours.score import like_failed
+
+    failed = [_pose(0.5)]
+    poses = [_pose(0.5), _pose(0.515), _pose(0.53), _pose(0.5, (1.0, 0.0, 0.0)), _pose(0.5, (0.0, 0.3, -0.95))]
+    got = like_failed(poses, failed, radius=0.02, angle=np.deg2rad(30))
+    assert got.tolist() == [True, True, False, False, True]

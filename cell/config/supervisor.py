@@ -40,5 +40,12 @@ class SupervisorConfig(Section):
     max_recovers: int = Field(10, ge=1, description="RECOVERs in one round after which it ends in FAULT")
     max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
     area_clear_points: int = Field(50, ge=0, description="fewer object points than this: the area is clear")
+    avoid_failed_grasps: bool = Field(
+        True, description="rank candidates like a grasp that failed this round after all others"
+    )
+    failed_grasp_radius: float = Field(0.02, gt=0.0, description="m; a candidate this close to a failed grasp ...")
+    failed_grasp_angle_deg: float = Field(
+        30.0, gt=0.0, le=180.0, description="... and approaching within this angle of it is 'like' it"
+    )
     timeouts: StateTimeouts = StateTimeouts()
     rerun: RerunLogConfig = RerunLogConfig()

@@ -17,6 +17,8 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
+import numpy as np
+
 from cell.types import AttemptRecord
 from robots.errors import DeviceTimeoutError, HardwareError
 
@@ -379,6 +381,8 @@ class Runner:
             ctx.consecutive_failures += 1
             rec.verify_outcome = rec.verify_outcome or outcome.value
             rec.extra["success"] = False
+            if ctx.chosen is not None:  # SCORE ranks grasps like this one last for the rest of the round
+                ctx.failed_grasps.append(np.asarray(ctx.chosen.T_world_grasp, dtype=float).copy())
         elif state is S.VERIFY and outcome is O.HOLDING:
             ctx.consecutive_failures = 0
             ctx.successes += 1
