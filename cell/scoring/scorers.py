@@ -1,7 +1,7 @@
 """Grasp scorers behind one interface: ``scorer(grasps, cloud) -> quality per grasp in [0, 1]``.
 
 - ``pointnetgpd``: the network; quality = probability of the best (highest-quality) class.
-- ``gpd``: the GPD CNN baseline on grasp images (needs a weights file; none is shipped).
+- ``gpd``: the GPD CNN baseline on grasp images (12-channel 2-class weights are shipped).
 - ``antipodal``: a geometric heuristic, no learning: normals of the points nearest each finger
   aligned with the closing axis, the crop centred between the fingers.
 - ``random``: uniform, seeded.
