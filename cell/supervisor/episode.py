@@ -48,10 +48,6 @@ class Tidied:
     in_bin: tuple[str, ...] = ()
     off_table: tuple[str, ...] = ()
 
-    @property
-    def all(self) -> tuple[str, ...]:
-        return self.in_bin + self.off_table
-
 
 SKIPPED = "SKIPPED"  # end_state of a round whose scene could not be built
 
