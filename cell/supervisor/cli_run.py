@@ -9,7 +9,6 @@ from typing import Any
 
 from cell.cli.errors import UserError
 from cell.config import CellConfig
-from cell.supervisor.metrics import format_pct
 
 DEFAULT_EPISODE = {"objects": 3, "rounds": 1, "max_attempts": 5}
 
@@ -179,19 +178,6 @@ def scorer_variant(name: str, classes: int | None) -> tuple[str, int | None]:
     return name, classes
 
 
-def results_table(summaries: dict[str, dict[str, Any]]) -> str:
-    head = f"{'scorer':12s} {'rounds':>6} {'attempts':>8} {'GSR':>7} {'DR':>7} {'GSR(verify)':>11} {'decision s':>10}"
-    lines = [head, "-" * len(head)]
-    for name, s in summaries.items():
-        dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("mean")
-        lines.append(
-            f"{name:12s} {s.get('rounds', 0):>6} {s.get('attempts', 0):>8} {format_pct(s.get('gsr')):>7} "
-            f"{format_pct(s.get('dr')):>7} {format_pct(s.get('gsr_verify')):>11} "
-            f"{'-' if dec is None else f'{dec:.2f}':>10}"
-        )
-    return "\n".join(lines)
-
-
 def run_command(
     *,
     protocol: str,
@@ -255,7 +241,9 @@ def run_command(
             summaries[n] = run_parallel(cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun)
         else:
             summaries[n] = run_one(cfg, folder, rerun=rerun)
-    typer.echo(results_table(summaries))
+    from cell.supervisor.report import overall_table
+
+    typer.echo(overall_table(summaries))
     for n, s in summaries.items():
         size = s.get("rrd_bytes_per_attempt")
         static = s.get("rrd_bytes_static") or 0
