@@ -20,7 +20,9 @@ def register(app: typer.Typer) -> None:
 
     @app.command("run")
     def run(
-        protocol: Annotated[str, typer.Option(help="pile | packed | single")] = "pile",
+        protocol: Annotated[
+            str | None, typer.Option(help="pile | packed | single (default: the config's, pile)")
+        ] = None,
         objects: Annotated[int | None, typer.Option(help="objects per round")] = None,
         rounds: Annotated[int | None, typer.Option(help="rounds (scenes)")] = None,
         seed: Annotated[int | None, typer.Option(help="seed of the first scene")] = None,
@@ -48,12 +50,44 @@ def register(app: typer.Typer) -> None:
         backend: Annotated[
             str | None, typer.Option("--backend", help="cell backend by name (see `cell backends`)")
         ] = None,
+        resume: Annotated[
+            Path | None,
+            typer.Option("--resume", help="finish the run in this folder (its config; --rounds may add rounds)"),
+        ] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
         """Run clutter-removal rounds and write a run folder (attempts, rounds, summary, Rerun log)."""
-        from cell.supervisor.cli_run import run_command
+        from cell.supervisor.cli_run import resume_command, run_command
 
+        if resume is not None:
+            given = {
+                "--protocol": protocol,
+                "--objects": objects,
+                "--seed": seed,
+                "--scorer": scorer,
+                "--classes": classes,
+                "--hand": hand,
+                "--objects-dir": objects_dir,
+                "--object-names": object_names,
+                "--object-set": object_set,
+                "--out": out,
+                "--gui": gui or None,
+                "--max-attempts": max_attempts,
+                "--backend": backend,
+                "--config": config,
+                "--set": set_ or None,
+            }
+            resume_command(
+                resume,
+                rounds=rounds,
+                workers=workers,
+                executor=executor,
+                address=address,
+                rerun=not no_rerun,
+                conflicting=[k for k, v in given.items() if v is not None],
+            )
+            return
         run_command(
             protocol=protocol,
             objects=objects,

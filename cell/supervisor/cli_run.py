@@ -33,7 +33,7 @@ def _shipped_scorer(classes: int) -> str:
 
 def resolve_config(
     *,
-    protocol: str,
+    protocol: str | None,
     objects: int | None,
     rounds: int | None,
     seed: int | None,
@@ -180,7 +180,7 @@ def scorer_variant(name: str, classes: int | None) -> tuple[str, int | None]:
 
 def run_command(
     *,
-    protocol: str,
+    protocol: str | None,
     objects: int | None,
     rounds: int | None,
     seed: int | None,
@@ -200,7 +200,6 @@ def run_command(
     executor: str | None = None,
     address: str | None = None,
 ) -> None:
-    import typer
 
     from cell.config.scoring import ScoringConfig
 
@@ -214,11 +213,11 @@ def run_command(
         raise UserError(f"--hand {hand!r}: expected arm or floating")
     out = out or default_out_dir()
     if (out / "attempts.jsonl").exists() or any((out / n / "attempts.jsonl").exists() for n in names):
-        raise UserError(f"{out} already holds a run; choose another --out")
-    summaries: dict[str, dict[str, Any]] = {}
+        raise UserError(f"{out} already holds a run; choose another --out, or finish it with --resume {out}")
+    configs: dict[str, CellConfig] = {}
     for n in names:
         base, n_classes = variants[n]
-        cfg = resolve_config(
+        configs[n] = resolve_config(
             protocol=protocol,
             objects=objects,
             rounds=rounds,
@@ -234,6 +233,15 @@ def run_command(
             object_names=object_names,
             object_set=object_set,
         )
+    if len(names) > 1:  # every scorer's config up front, so `--resume` can finish the comparison
+        from cell.config import config_to_toml, write_atomic
+        from cell.supervisor.runfolder import CONFIG
+
+        for n, cfg in configs.items():
+            (out / n).mkdir(parents=True, exist_ok=True)
+            write_atomic(out / n / CONFIG, config_to_toml(cfg))
+    summaries: dict[str, dict[str, Any]] = {}
+    for n, cfg in configs.items():
         folder = out / n if len(names) > 1 else out
         if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.supervisor.parallel)
             from cell.supervisor.parallel import run_parallel
@@ -241,6 +249,12 @@ def run_command(
             summaries[n] = run_parallel(cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun)
         else:
             summaries[n] = run_one(cfg, folder, rerun=rerun)
+    _print_results(summaries)
+
+
+def _print_results(summaries: dict[str, dict[str, Any]]) -> None:
+    import typer
+
     from cell.supervisor.report import overall_table
 
     typer.echo(overall_table(summaries))
@@ -251,3 +265,51 @@ def run_command(
             f"{n}: run folder {s['run_folder']}"
             + (f"; recording {size / 1e6:.2f} MB per attempt + {static / 1e6:.2f} MB robot model" if size else "")
         )
+
+
+def resume_command(
+    out: Path,
+    *,
+    rounds: int | None,
+    workers: int,
+    executor: str | None,
+    address: str | None,
+    rerun: bool,
+    conflicting: list[str],
+) -> None:
+    """Finish the run(s) in ``out`` (``cell.supervisor.resume``): the rounds not yet in rounds.csv."""
+    import typer
+
+    from cell.supervisor import resume as R
+    from cell.supervisor.parallel import RECORDINGS, run_parallel
+    from cell.supervisor.runfolder import RECORDING
+
+    if conflicting:
+        raise UserError(
+            f"--resume {out} runs with the folder's own config.toml; drop {', '.join(conflicting)} "
+            "(only --rounds, --workers, --executor, --address and --no-rerun go with --resume)"
+        )
+    folders = R.run_folders(out)
+    plans = [R.prepare(f, rounds) for f in folders]
+    summaries: dict[str, dict[str, Any]] = {}
+    for plan in plans:
+        R.record(plan)
+        n = plan.config.supervisor.rounds
+        typer.echo(
+            f"{plan.folder}: {len(plan.done)} of {n} rounds done"
+            + (f", {plan.dropped_attempts} attempt rows of an unfinished round dropped" * bool(plan.dropped_attempts))
+            + f"; running {len(plan.todo)}"
+        )
+        name = plan.folder.name if len(plans) > 1 else plan.config.scoring.scorer
+        # a run started with --no-rerun has attempts but no recording: keep it that way
+        recorded = (plan.folder / RECORDING).exists() or (plan.folder / RECORDINGS).is_dir() or not plan.done
+        summaries[name] = run_parallel(
+            plan.config,
+            plan.folder,
+            workers=workers,
+            executor=executor,
+            address=address,
+            rerun=rerun and recorded,
+            done=plan.done,
+        )
+    _print_results(summaries)

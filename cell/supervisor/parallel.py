@@ -105,11 +105,16 @@ def _append_line(f: Any, row: dict[str, Any], fsync: bool = True) -> None:
 class _OrderedWriter:
     """Writes finished rounds to the run folder in round order, each as soon as its turn comes."""
 
-    def __init__(self, folder: RunFolder, scorer: str, on_round: Any) -> None:
+    def __init__(self, folder: RunFolder, scorer: str, on_round: Any, done: frozenset[int] = frozenset()) -> None:
         self.folder, self.scorer, self.on_round = folder, scorer, on_round
         self.pending: dict[int, dict[str, Any]] = {}
+        self.written: set[int] = set(done)  # rounds already in the folder (a resumed run)
         self.next = 0
-        self.written: set[int] = set()
+        self._skip_written()
+
+    def _skip_written(self) -> None:
+        while self.next in self.written:
+            self.next += 1
 
     def add(self, r: int, value: dict[str, Any]) -> None:
         if r in self.written or r in self.pending:
@@ -118,6 +123,7 @@ class _OrderedWriter:
         while self.next in self.pending:
             self._write(self.next, self.pending.pop(self.next))
             self.next += 1
+            self._skip_written()
 
     def _write(self, r: int, v: dict[str, Any]) -> None:
         from cell.supervisor.metrics import summarize_run
@@ -156,8 +162,11 @@ def run_parallel(
     rerun: bool = True,
     progress: bool = True,
     threads_per_worker: int | None = None,
+    done: frozenset[int] | None = None,
 ) -> dict[str, Any]:
-    """All rounds of one config as executor units into run folder ``out``; returns the summary."""
+    """All rounds of one config as executor units into run folder ``out``; returns the summary.
+    ``done``: a resumed run (``cell.supervisor.resume``): these rounds are in the folder already,
+    only the others run."""
     from tqdm import tqdm
 
     from cell.executor import ExecutorError, WorkUnit, make_executor
@@ -177,7 +186,8 @@ def run_parallel(
             thread_budget(workers, threads_per_worker)
         except ExecutorError as exc:
             raise UserError(str(exc)) from None
-    folder = RunFolder(out, config)
+    folder = RunFolder(out, config, resume=done is not None)
+    done = done or frozenset()
     n = config.supervisor.rounds
     scorer = config.scoring.scorer
     rerun = rerun and config.supervisor.rerun.enabled
@@ -189,8 +199,9 @@ def run_parallel(
             {"config_json": cfg_json, "round_index": r, "rerun": rerun},
         )
         for r in range(n)
+        if r not in done
     ]
-    bar = tqdm(total=n, desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
+    bar = tqdm(total=n, initial=len(done), desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
     tally = {"attempts": 0, "successes": 0}
 
     def on_round(v: dict[str, Any]) -> None:
@@ -200,7 +211,7 @@ def run_parallel(
         if tally["attempts"]:
             bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
 
-    writer = _OrderedWriter(folder, scorer, on_round)
+    writer = _OrderedWriter(folder, scorer, on_round, done)
     unit_s: list[float] = []
     unit_cpu_s: list[float] = []
 
@@ -224,12 +235,9 @@ def run_parallel(
             _append_line(f, row)
 
     try:
-        with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
-            ex.map(
-                units,
-                on_result=on_result,
-                on_retry=on_retry,
-            )
+        if units:  # a resumed run may have none left
+            with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
+                ex.map(units, on_result=on_result, on_retry=on_retry)
     except ExecutorError as exc:
         raise UserError(f"{out}: {exc}") from None
     finally:

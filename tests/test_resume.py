@@ -1,0 +1,105 @@
+"""`cell run --resume DIR`: a run cut mid-round is finished with each round counted once and the
+same rows as an uncut run; a finished run can be extended; bad resumes are refused clearly."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cell.cli import app
+from cell.supervisor.resume import RESUMES
+from cell.supervisor.runfolder import load_run
+
+BASE = ["run", "--protocol", "single", "--objects", "1", "--seed", "5", "--max-attempts", "2", "--no-rerun"]
+
+
+def _cli(args: list[str]) -> str:
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    return res.output
+
+
+def _err(args: list[str]) -> str:
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code != 0, res.output
+    return str(res.exception or "") + res.output
+
+
+def _rows(run: Path) -> list[tuple]:
+    attempts, _, _ = load_run(run)
+    return [
+        (a["round_index"], a["attempt_index"], (a.get("grasp") or {}).get("score"), a["ground_truth_success"])
+        for a in attempts
+    ]
+
+
+def _metrics(run: Path) -> dict:
+    s = json.loads((run / "summary.json").read_text())
+    return {k: s[k] for k in ("rounds", "attempts", "successes", "gsr", "dr", "objects_placed", "objects_removed")}
+
+
+def _cut_after_first_round(src: Path, dst: Path) -> int:
+    """dst = src as if the run had been killed during round 1: its round row gone, its attempt
+    rows left behind, the last one torn mid-line. Returns the number of round-1 rows left."""
+    shutil.copytree(src, dst)
+    lines = (dst / "rounds.csv").read_text().splitlines(keepends=True)
+    (dst / "rounds.csv").write_text("".join(lines[:2]))  # header + round 0
+    data = (dst / "attempts.jsonl").read_bytes()
+    (dst / "attempts.jsonl").write_bytes(data[:-25])
+    return sum(a["round_index"] == 1 for a in load_run(dst)[0])
+
+
+@pytest.mark.slow
+def test_a_cut_run_resumes_to_the_same_rows_and_a_finished_run_extends(tmp_path: Path) -> None:
+    full = tmp_path / "full"
+    _cli([*BASE, "--rounds", "2", "--scorer", "antipodal", "--out", str(full)])
+    assert _metrics(full)["rounds"] == 2
+    cut = tmp_path / "cut"
+    left = _cut_after_first_round(full, cut)
+    assert left >= 0 and _rows(cut) != _rows(full)
+    out = _cli(["run", "--resume", str(cut)])
+    assert "1 of 2 rounds done" in out
+    assert _rows(cut) == _rows(full)  # round 1 rerun from its seed, its stale rows gone, none doubled
+    assert _metrics(cut) == _metrics(full)
+    names = {a["extra"].get("execution_file") for a in load_run(cut)[0]}
+    assert names == {a["extra"].get("execution_file") for a in load_run(full)[0]}
+    assert all((cut / n).is_file() for n in names if n)
+    resumes = [json.loads(ln) for ln in (cut / RESUMES).read_text().splitlines()]
+    assert resumes[-1]["rounds_done"] == 1 and resumes[-1]["rounds_to_run"] == [1]
+    assert not (cut / "recordings").exists()  # started with --no-rerun: stays without a recording
+    # a finished run: nothing to do, then extended by a round (seed 5 + 2)
+    assert "running 0" in _cli(["run", "--resume", str(cut)])
+    assert _metrics(cut) == _metrics(full)
+    _cli(["run", "--resume", str(cut), "--rounds", "3"])
+    _, rounds, _ = load_run(cut)
+    assert [r["scene_seed"] for r in rounds] == [5, 6, 7]
+    assert _metrics(cut)["rounds"] == 3
+
+
+@pytest.mark.slow
+def test_a_cut_comparison_resumes_the_scorer_that_never_started(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    _cli([*BASE, "--rounds", "1", "--scorer", "antipodal,random", "--out", str(out)])
+    before = _rows(out / "random")
+    for p in (out / "random").iterdir():  # as if killed before `random` began: only its config left
+        if p.name != "config.toml":
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+    res = _cli(["run", "--resume", str(out)])
+    assert "antipodal" in res and "random" in res
+    assert _rows(out / "random") == before
+
+
+def test_bad_resumes_are_refused_with_the_reason(tmp_path: Path) -> None:
+    assert "not a run folder" in _err(["run", "--resume", str(tmp_path)])
+    assert "no such folder" in _err(["run", "--resume", str(tmp_path / "nope")])
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "config.toml").write_text("[supervisor]\nrounds = 4\n")
+    assert "drop --scorer" in _err(["run", "--resume", str(run), "--scorer", "random"])
+    assert "a resume can only add rounds" in _err(["run", "--resume", str(run), "--rounds", "2"])
+    (run / "config.toml").write_text("[supervisor]\nrounds = 'x'\n")
+    assert "supervisor.rounds" in _err(["run", "--resume", str(run)])
