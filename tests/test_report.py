@@ -49,3 +49,29 @@ def test_report_plain_text_lines_up():
     assert len({len(x) for x in lines}) == 1 and lines[2].startswith("a ") and lines[3].endswith("10.0%")
     with pytest.raises(ValueError):
         _table(["a"], [["x", "y"]], markdown=False)
+
+
+def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
+    from cell.cli.errors import UserError
+    from cell.supervisor.object_selection import rank_objects, select_sets
+
+    # a: 2/2 and 1/1; b: 1/2 and 1/1; c: 1/1 and 1/2; d: never grasped by "y"; e: never tried by "y"
+    _run(
+        tmp_path / "x",
+        [("a", True), ("a", True), ("b", True), ("b", False), ("c", True), ("d", True), ("e", True)],
+        5,
+        5,
+    )
+    _run(tmp_path / "y", [("a", True), ("b", True), ("c", True), ("c", False), ("d", False)], 4, 3)
+    runs = find_runs([tmp_path / "x", tmp_path / "y"])
+    from cell.supervisor.metrics import summarize_run
+
+    summaries = {k: summarize_run(v) for k, v in runs.items()}
+    ranked = rank_objects(summaries)
+    assert [(o.name, o.eligible) for o in ranked] == [("a", True), ("b", True), ("c", True), ("e", False), ("d", False)]
+    # b and c tie on the mean (75%) and the lowest rate (50%): by name; not eligible last
+    assert select_sets(summaries, 1) == [["a"], ["b"]]
+    with pytest.raises(UserError, match="only 3 were"):
+        select_sets(summaries, 2)
+    text = report([tmp_path / "x", tmp_path / "y"], sets=1)
+    assert "set 1: a" in text and "set 2: b" in text and "(not all > 0)" in text

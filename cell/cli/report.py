@@ -14,8 +14,16 @@ def register(app: typer.Typer) -> None:
         runs: Annotated[list[Path], typer.Argument(help="run folders, or folders of runs (cell run --scorer a,b)")],
         per_object: Annotated[bool, typer.Option("--per-object", help="also GSR per object (Table II layout)")] = False,
         markdown: Annotated[bool, typer.Option("--markdown", help="Markdown tables")] = False,
+        sets: Annotated[
+            int | None,
+            typer.Option(
+                "--sets",
+                help="from single-object runs (one per scorer): two sets of K objects grasped by every "
+                "scorer, easiest first (the paper's Set 1 / Set 2)",
+            ),
+        ] = None,
     ) -> None:
         """GSR, DR and decision time of runs, recomputed from their attempts.jsonl and rounds.csv."""
         from cell.supervisor.report import report
 
-        typer.echo(report(list(runs), per_object=per_object, markdown=markdown))
+        typer.echo(report(list(runs), per_object=per_object, markdown=markdown, sets=sets))

@@ -82,10 +82,14 @@ def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = Fals
     return _table(head, [*rows, means], markdown)
 
 
-def report(paths: list[Path], per_object: bool = False, markdown: bool = False) -> str:
+def report(paths: list[Path], per_object: bool = False, markdown: bool = False, sets: int | None = None) -> str:
     summaries = {label: summarize_run(d) for label, d in find_runs(paths).items()}
     parts = [overall_table(summaries, markdown)]
     if per_object:
         parts.append(per_object_table(summaries, markdown))
+    if sets is not None:
+        from cell.supervisor.object_selection import sets_table
+
+        parts.append(sets_table(summaries, sets, markdown))
     warnings = [f"{label}: {w}" for label, s in summaries.items() for w in s.get("warnings", [])]
     return "\n\n".join(parts + (["warnings:\n" + "\n".join(warnings)] if warnings else []))

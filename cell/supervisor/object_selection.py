@@ -1,0 +1,71 @@
+"""Object sets for clutter removal picked from single-object results, as the paper picked its
+Set 1 and Set 2: of the objects every compared scorer grasped at least once in isolation, the
+easiest ``size`` form Set 1 and the next ``size`` form Set 2 (the paper: "16 objects from those
+who have grasping success rate above 0 for all the compared models"; Set 1 holds the objects that
+fit the gripper best).
+
+Input: ``summary["per_object"]`` of single-protocol runs (``cell run --protocol single``), one per
+scorer. Ranking: mean success rate over the scorers, then the lowest rate, then the name, so the
+choice is deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from cell.cli.errors import UserError
+
+
+@dataclass(frozen=True)
+class RankedObject:
+    name: str
+    rates: tuple[float | None, ...]  # per scorer, None where it never attempted the object
+    eligible: bool  # rate > 0 for every scorer
+
+    @property
+    def mean(self) -> float:
+        r = [x for x in self.rates if x is not None]
+        return sum(r) / len(r) if r else 0.0
+
+    @property
+    def low(self) -> float:
+        return min((x if x is not None else 0.0) for x in self.rates)
+
+
+def rank_objects(summaries: dict[str, dict[str, Any]]) -> list[RankedObject]:
+    names = sorted({n for s in summaries.values() for n in s.get("per_object", {}) if n != "unknown"})
+    ranked = []
+    for n in names:
+        rates = tuple((s.get("per_object", {}).get(n) or {}).get("gsr") for s in summaries.values())
+        ranked.append(RankedObject(n, rates, all(r is not None and r > 0 for r in rates)))
+    return sorted(ranked, key=lambda o: (not o.eligible, -o.mean, -o.low, o.name))
+
+
+def select_sets(summaries: dict[str, dict[str, Any]], size: int, n_sets: int = 2) -> list[list[str]]:
+    """``n_sets`` disjoint sets of ``size`` objects, easiest first; an error when too few objects
+    were grasped by every scorer."""
+    if size < 1:
+        raise UserError(f"--sets {size}: a set needs at least one object")
+    eligible = [o.name for o in rank_objects(summaries) if o.eligible]
+    if len(eligible) < size * n_sets:
+        raise UserError(
+            f"--sets {size}: {n_sets} sets need {size * n_sets} objects grasped at least once by every scorer "
+            f"({', '.join(summaries)}); only {len(eligible)} were"
+        )
+    return [eligible[i * size : (i + 1) * size] for i in range(n_sets)]
+
+
+def sets_table(summaries: dict[str, dict[str, Any]], size: int, markdown: bool = False) -> str:
+    from cell.supervisor.report import _pct, _table
+
+    sets = select_sets(summaries, size)
+    where = {n: f"set {i + 1}" for i, s in enumerate(sets) for n in s}
+    head = ["object", *summaries, "mean", "set"]
+    rows = [
+        [o.name, *(_pct(r) for r in o.rates), _pct(o.mean), where.get(o.name, "" if o.eligible else "(not all > 0)")]
+        for o in rank_objects(summaries)
+    ]
+    lines = [_table(head, rows, markdown), ""]
+    lines += [f"set {i + 1}: {','.join(s)}" for i, s in enumerate(sets)]
+    return "\n".join(lines)
