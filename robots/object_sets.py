@@ -68,11 +68,41 @@ _YCB_NOVEL = (
     "tennis_ball",
 )
 
+# The paper's Set 1 / Set 2 procedure (cell.supervisor.object_selection) applied to single-object
+# trials of the 41 objects above (3 trials each, seed 300, all five scorers with the shipped weights):
+#   cell run --protocol single --rounds 123 --seed 300 --objects-dir ../shared/ycb \
+#     --object-names <ycb-train,ycb-novel> --scorer pointnetgpd-2,pointnetgpd-3,gpd,antipodal,random --out R
+#   cell report R --sets 8
+# Set 1: grasped in every trial by every scorer (18 objects were; the first 8 by name).
+# Set 2: the 8 hardest that every scorer still grasped at least once (none at 100% for all).
+_YCB_SET1 = (
+    "a_cups",
+    "a_lego_duplo",
+    "b_colored_wood_blocks",
+    "b_lego_duplo",
+    "banana",
+    "c_lego_duplo",
+    "c_toy_airplane",
+    "d_toy_airplane",
+)
+_YCB_SET2 = (
+    "f_cups",
+    "rubiks_cube",
+    "c_cups",
+    "b_toy_airplane",
+    "apple",
+    "foam_brick",
+    "h_cups",
+    "large_marker",
+)
+
 OBJECT_SETS: dict[str, ObjectSet] = {
     s.name: s
     for s in (
         ObjectSet("ycb-train", "ycb", _YCB_TRAIN, "YCB objects the shipped weights were trained on (32)"),
         ObjectSet("ycb-novel", "ycb", _YCB_NOVEL, "YCB objects of the dataset's test split, unseen in training (9)"),
+        ObjectSet("ycb-set1", "ycb", _YCB_SET1, "8 YCB objects every scorer grasped in every isolated trial (Set 1)"),
+        ObjectSet("ycb-set2", "ycb", _YCB_SET2, "8 harder YCB objects every scorer grasped at least once (Set 2)"),
     )
 }
 

@@ -70,8 +70,8 @@ def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
     ranked = rank_objects(summaries)
     assert [(o.name, o.eligible) for o in ranked] == [("a", True), ("b", True), ("c", True), ("e", False), ("d", False)]
     # b and c tie on the mean (75%) and the lowest rate (50%): by name; not eligible last
-    assert select_sets(summaries, 1) == [["a"], ["b"]]
+    assert select_sets(summaries, 1) == (["a"], ["c"])  # the easiest and the hardest eligible
     with pytest.raises(UserError, match="only 3 were"):
         select_sets(summaries, 2)
     text = report([tmp_path / "x", tmp_path / "y"], sets=1)
-    assert "set 1: a" in text and "set 2: b" in text and "(not all > 0)" in text
+    assert "set 1: a" in text and "set 2: c" in text and "(not all > 0)" in text

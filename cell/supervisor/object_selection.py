@@ -1,12 +1,15 @@
 """Object sets for clutter removal picked from single-object results, as the paper picked its
-Set 1 and Set 2: of the objects every compared scorer grasped at least once in isolation, the
-easiest ``size`` form Set 1 and the next ``size`` form Set 2 (the paper: "16 objects from those
-who have grasping success rate above 0 for all the compared models"; Set 1 holds the objects that
-fit the gripper best).
+Set 1 and Set 2 (Section V-B): "16 objects from those who have grasping success rate above 0 for
+all the compared models"; Set 1 held objects that fit the gripper well (6 of its 8 at 100% in
+isolation for every model), Set 2 harder ones (2 of 8 at 100%).
 
-Input: ``summary["per_object"]`` of single-protocol runs (``cell run --protocol single``), one per
-scorer. Ranking: mean success rate over the scorers, then the lowest rate, then the name, so the
-choice is deterministic.
+Here: the objects every given scorer grasped at least once in isolation are ranked, easiest
+first; Set 1 is the ``size`` easiest, Set 2 the ``size`` hardest of them (the same as the easiest
+and the next ``size`` when exactly ``2 * size`` qualify, as in the paper). Ranking: mean success
+rate over the scorers, then the lowest rate, then the name, so the choice is deterministic.
+
+Input: ``summary["per_object"]`` of single-protocol runs (``cell run --protocol single``), one
+per scorer.
 """
 
 from __future__ import annotations
@@ -42,18 +45,18 @@ def rank_objects(summaries: dict[str, dict[str, Any]]) -> list[RankedObject]:
     return sorted(ranked, key=lambda o: (not o.eligible, -o.mean, -o.low, o.name))
 
 
-def select_sets(summaries: dict[str, dict[str, Any]], size: int, n_sets: int = 2) -> list[list[str]]:
-    """``n_sets`` disjoint sets of ``size`` objects, easiest first; an error when too few objects
-    were grasped by every scorer."""
+def select_sets(summaries: dict[str, dict[str, Any]], size: int) -> tuple[list[str], list[str]]:
+    """(Set 1, Set 2): the ``size`` easiest and the ``size`` hardest objects that every scorer
+    grasped at least once; an error when fewer than ``2 * size`` qualify."""
     if size < 1:
         raise UserError(f"--sets {size}: a set needs at least one object")
     eligible = [o.name for o in rank_objects(summaries) if o.eligible]
-    if len(eligible) < size * n_sets:
+    if len(eligible) < 2 * size:
         raise UserError(
-            f"--sets {size}: {n_sets} sets need {size * n_sets} objects grasped at least once by every scorer "
+            f"--sets {size}: two sets need {2 * size} objects grasped at least once by every scorer "
             f"({', '.join(summaries)}); only {len(eligible)} were"
         )
-    return [eligible[i * size : (i + 1) * size] for i in range(n_sets)]
+    return eligible[:size], eligible[-size:]
 
 
 def sets_table(summaries: dict[str, dict[str, Any]], size: int, markdown: bool = False) -> str:
