@@ -75,3 +75,22 @@ def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
         select_sets(summaries, 2)
     text = report([tmp_path / "x", tmp_path / "y"], sets=1)
     assert "set 1: a" in text and "set 2: c" in text and "(not all > 0)" in text
+
+
+def test_round_endings_are_counted_by_rule_and_fault_type():
+    from cell.supervisor.report import end_kind, ends_table
+
+    assert end_kind("DONE", "area_clear: 0 object points above the table (< 50)") == "area_clear"
+    assert (
+        end_kind("FAULT", "fault: TrackingError: in stage approach: tracking error 0.05 rad") == "fault: TrackingError"
+    )
+    assert end_kind("FAULT", "object_lost: jaws at 1.5 mm on the way to the bin") == "object_lost"
+    assert end_kind("SKIPPED", "scene not built: too many objects") == "skipped"
+    rounds = [
+        {"end_state": "DONE", "end_reason": "area_clear: x"},
+        {"end_state": "FAULT", "end_reason": "fault: SafetyStopError: protective stop"},
+        {"end_state": "DONE", "end_reason": "area_clear: y"},
+    ]
+    text = ends_table({"a": {"per_round": rounds}, "b": {"per_round": rounds[:1]}}, markdown=True)
+    assert "| area_clear | 2 | 1 |" in text and "| fault: SafetyStopError | 1 | 0 |" in text
+    assert text.index("area_clear") < text.index("fault:")  # termination rules first, then faults

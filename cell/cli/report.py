@@ -14,6 +14,7 @@ def register(app: typer.Typer) -> None:
         runs: Annotated[list[Path], typer.Argument(help="run folders, or folders of runs (cell run --scorer a,b)")],
         per_object: Annotated[bool, typer.Option("--per-object", help="also GSR per object (Table II layout)")] = False,
         markdown: Annotated[bool, typer.Option("--markdown", help="Markdown tables")] = False,
+        ends: Annotated[bool, typer.Option("--ends", help="also how the rounds ended (rule, fault type)")] = False,
         sets: Annotated[
             int | None,
             typer.Option(
@@ -26,4 +27,4 @@ def register(app: typer.Typer) -> None:
         """GSR, DR and decision time of runs, recomputed from their attempts.jsonl and rounds.csv."""
         from cell.supervisor.report import report
 
-        typer.echo(report(list(runs), per_object=per_object, markdown=markdown, sets=sets))
+        typer.echo(report(list(runs), per_object=per_object, markdown=markdown, sets=sets, ends=ends))

@@ -3,6 +3,7 @@ side, overall and per object (the paper's Table II layout for the ``single`` pro
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -82,9 +83,40 @@ def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = Fals
     return _table(head, [*rows, means], markdown)
 
 
-def report(paths: list[Path], per_object: bool = False, markdown: bool = False, sets: int | None = None) -> str:
+def end_kind(state: str | None, reason: str | None) -> str:
+    """A round's ending as a category: the termination rule (``area_clear``,
+    ``max_consecutive_failures``, ...), ``fault: <exception>`` with the stage's exception type,
+    ``object_lost`` or ``skipped``."""
+    head, _, rest = (reason or "").partition(":")
+    if state == "SKIPPED":
+        return "skipped"
+    if state == "FAULT" and head == "fault":
+        return "fault: " + rest.strip().split(":", 1)[0].strip()
+    return head.strip() or str(state or "unknown").lower()
+
+
+def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
+    """How the rounds ended: categories as rows, runs as columns (round counts)."""
+    counts = {
+        label: Counter(end_kind(r.get("end_state"), r.get("end_reason")) for r in s.get("per_round", []))
+        for label, s in summaries.items()
+    }
+    kinds = sorted({k for c in counts.values() for k in c}, key=lambda k: (k.startswith(("fault", "object")), k))
+    rows = [[k, *(str(c.get(k, 0)) for c in counts.values())] for k in kinds]
+    return _table(["round ended by", *summaries], rows, markdown)
+
+
+def report(
+    paths: list[Path],
+    per_object: bool = False,
+    markdown: bool = False,
+    sets: int | None = None,
+    ends: bool = False,
+) -> str:
     summaries = {label: summarize_run(d) for label, d in find_runs(paths).items()}
     parts = [overall_table(summaries, markdown)]
+    if ends:
+        parts.append(ends_table(summaries, markdown))
     if per_object:
         parts.append(per_object_table(summaries, markdown))
     if sets is not None:
