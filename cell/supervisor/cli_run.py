@@ -200,7 +200,6 @@ def run_command(
     executor: str | None = None,
     address: str | None = None,
 ) -> None:
-
     from cell.config.scoring import ScoringConfig
 
     default_episode = all(v is None for v in (objects, rounds, scorer, max_attempts, config)) and not overrides
