@@ -42,15 +42,14 @@ def _metrics(run: Path) -> dict:
     return {k: s[k] for k in ("rounds", "attempts", "successes", "gsr", "dr", "objects_placed", "objects_removed")}
 
 
-def _cut_after_first_round(src: Path, dst: Path) -> int:
+def _cut_after_first_round(src: Path, dst: Path) -> None:
     """dst = src as if the run had been killed during round 1: its round row gone, its attempt
-    rows left behind, the last one torn mid-line. Returns the number of round-1 rows left."""
+    rows left behind, the last one torn mid-line."""
     shutil.copytree(src, dst)
     lines = (dst / "rounds.csv").read_text().splitlines(keepends=True)
     (dst / "rounds.csv").write_text("".join(lines[:2]))  # header + round 0
     data = (dst / "attempts.jsonl").read_bytes()
     (dst / "attempts.jsonl").write_bytes(data[:-25])
-    return sum(a["round_index"] == 1 for a in load_run(dst)[0])
 
 
 @pytest.mark.slow
@@ -59,8 +58,8 @@ def test_a_cut_run_resumes_to_the_same_rows_and_a_finished_run_extends(tmp_path:
     _cli([*BASE, "--rounds", "2", "--scorer", "antipodal", "--out", str(full)])
     assert _metrics(full)["rounds"] == 2
     cut = tmp_path / "cut"
-    left = _cut_after_first_round(full, cut)
-    assert left >= 0 and _rows(cut) != _rows(full)
+    _cut_after_first_round(full, cut)
+    assert _rows(cut) != _rows(full)  # round 1's row gone and its last attempt row torn
     out = _cli(["run", "--resume", str(cut)])
     assert "1 of 2 rounds done" in out
     assert _rows(cut) == _rows(full)  # round 1 rerun from its seed, its stale rows gone, none doubled
