@@ -100,5 +100,7 @@ def test_bad_resumes_are_refused_with_the_reason(tmp_path: Path) -> None:
     (run / "config.toml").write_text("[supervisor]\nrounds = 4\n")
     assert "drop --scorer" in _err(["run", "--resume", str(run), "--scorer", "random"])
     assert "a resume can only add rounds" in _err(["run", "--resume", str(run), "--rounds", "2"])
+    (run / "attempts.jsonl").write_text('{"attempt_index": 1}\n')
+    assert "attempts.jsonl: row 1 has no valid round_index" in _err(["run", "--resume", str(run)])
     (run / "config.toml").write_text("[supervisor]\nrounds = 'x'\n")
     assert "supervisor.rounds" in _err(["run", "--resume", str(run)])

@@ -57,18 +57,3 @@ def select_sets(summaries: dict[str, dict[str, Any]], size: int) -> tuple[list[s
             f"({', '.join(summaries)}); only {len(eligible)} were"
         )
     return eligible[:size], eligible[-size:]
-
-
-def sets_table(summaries: dict[str, dict[str, Any]], size: int, markdown: bool = False) -> str:
-    from cell.supervisor.report import _pct, _table
-
-    sets = select_sets(summaries, size)
-    where = {n: f"set {i + 1}" for i, s in enumerate(sets) for n in s}
-    head = ["object", *summaries, "mean", "set"]
-    rows = [
-        [o.name, *(_pct(r) for r in o.rates), _pct(o.mean), where.get(o.name, "" if o.eligible else "(not all > 0)")]
-        for o in rank_objects(summaries)
-    ]
-    lines = [_table(head, rows, markdown), ""]
-    lines += [f"set {i + 1}: {','.join(s)}" for i, s in enumerate(sets)]
-    return "\n".join(lines)

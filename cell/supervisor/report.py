@@ -106,6 +106,22 @@ def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> 
     return _table(["round ended by", *summaries], rows, markdown)
 
 
+def sets_table(summaries: dict[str, dict[str, Any]], size: int, markdown: bool = False) -> str:
+    """Objects ranked for Set 1 / Set 2 (``cell.supervisor.object_selection``), and the two sets."""
+    from cell.supervisor.object_selection import rank_objects, select_sets
+
+    sets = select_sets(summaries, size)
+    where = {n: f"set {i + 1}" for i, s in enumerate(sets) for n in s}
+    head = ["object", *summaries, "mean", "set"]
+    rows = [
+        [o.name, *(_pct(r) for r in o.rates), _pct(o.mean), where.get(o.name, "" if o.eligible else "(not all > 0)")]
+        for o in rank_objects(summaries)
+    ]
+    lines = [_table(head, rows, markdown), ""]
+    lines += [f"set {i + 1}: {','.join(s)}" for i, s in enumerate(sets)]
+    return "\n".join(lines)
+
+
 def report(
     paths: list[Path],
     per_object: bool = False,
@@ -120,8 +136,6 @@ def report(
     if per_object:
         parts.append(per_object_table(summaries, markdown))
     if sets is not None:
-        from cell.supervisor.object_selection import sets_table
-
         parts.append(sets_table(summaries, sets, markdown))
     warnings = [f"{label}: {w}" for label, s in summaries.items() for w in s.get("warnings", [])]
     return "\n\n".join(parts + (["warnings:\n" + "\n".join(warnings)] if warnings else []))

@@ -73,25 +73,40 @@ def _rewrite_jsonl(path: Path, keep: list[dict]) -> None:
     write_atomic(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
 
 
+def _round_index(row: dict, path: Path, i: int) -> int:
+    try:
+        return int(row["round_index"])
+    except (KeyError, TypeError, ValueError):
+        raise RunFolderError(f"{path}: row {i + 1} has no valid round_index ({row.get('round_index')!r})") from None
+
+
 def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
     """Read the folder, drop the rows of its unfinished round, say which rounds are left."""
     cfg = load_run_config(folder, rounds)
-    done_rows = read_rounds(folder / ROUNDS)
-    done = frozenset(int(r["round_index"]) for r in done_rows)
+    try:
+        done_rows = read_rounds(folder / ROUNDS)
+    except ValueError as exc:
+        raise RunFolderError(f"{folder / ROUNDS}: {exc}") from None
+    done = frozenset(_round_index(r, folder / ROUNDS, i) for i, r in enumerate(done_rows))
     dropped_a = dropped_t = 0
     if (folder / ATTEMPTS).is_file():
         attempts, _ = read_jsonl(folder / ATTEMPTS)  # a torn last line is dropped here too
-        keep = [a for a in attempts if int(a["round_index"]) in done]
+        rounds_of = [_round_index(a, folder / ATTEMPTS, i) for i, a in enumerate(attempts)]
+        keep = [a for a, r in zip(attempts, rounds_of, strict=True) if r in done]
         dropped_a = len(attempts) - len(keep)
-        for a in attempts:
+        for a, r in zip(attempts, rounds_of, strict=True):
             name = (a.get("extra") or {}).get("execution_file")
-            if int(a["round_index"]) not in done and isinstance(name, str):
+            if r not in done and isinstance(name, str):
                 (folder / name).unlink(missing_ok=True)
         if dropped_a or not (folder / ATTEMPTS).read_bytes().endswith(b"\n"):
             _rewrite_jsonl(folder / ATTEMPTS, keep)
     if (folder / TRANSITIONS).is_file():
         trans, _ = read_jsonl(folder / TRANSITIONS)
-        keep_t = [t for t in trans if t.get("round_index") is None or int(t["round_index"]) in done]
+        keep_t = [
+            t
+            for i, t in enumerate(trans)
+            if t.get("round_index") is None or _round_index(t, folder / TRANSITIONS, i) in done
+        ]
         dropped_t = len(trans) - len(keep_t)
         if dropped_t:
             _rewrite_jsonl(folder / TRANSITIONS, keep_t)
