@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import Outcome
+from cell.supervisor.states import Outcome
 
 
 def run(ctx: Context) -> Outcome:

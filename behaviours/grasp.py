@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import Outcome
+from cell.supervisor.records import GraspExecution
+from cell.supervisor.states import Outcome
 
 
-def _log_executed(ctx: Context, execution: Any) -> None:
-    for name, traj in (getattr(execution, "trajectories", None) or {}).items():
-        ctx.log.executed(ctx, traj, name=name)
+def _log_executed(ctx: Context, execution: GraspExecution | None) -> None:
+    if execution is not None:
+        for name, traj in execution.trajectories.items():
+            ctx.log.executed(ctx, traj, name=name)
 
 
 def run(ctx: Context) -> Outcome:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import Outcome
+from cell.supervisor.states import Outcome
 
 
 def run(ctx: Context) -> Outcome:
@@ -13,17 +13,17 @@ def run(ctx: Context) -> Outcome:
     ctx.log.joint_state(ctx, ctx.hw.arm.joint_positions(), ctx.hw.gripper.width())
     result = ctx.stages.perceive(frame)
     ctx.perception = result
-    cloud = getattr(result, "cloud", None)
-    n = 0 if cloud is None else len(cloud)
-    if cloud is not None and n:
+    cloud = result.cloud
+    n = len(cloud)
+    if n:
         ctx.log.cloud(ctx, cloud)
     threshold = ctx.config.supervisor.area_clear_points
-    found_table = getattr(result, "plane", None) is not None
+    found_table = result.plane is not None
     if result.ok and n < threshold or not result.ok and found_table and n < threshold:
         ctx.reason = f"{n} object points above the table (< {threshold})"
         return Outcome.AREA_CLEAR
     if not result.ok:
-        ctx.reason = f"perception failed: {getattr(result, 'reason', None) or 'no reason given'}"
+        ctx.reason = f"perception failed: {result.reason or 'no reason given'}"
         return Outcome.PERCEPTION_FAILED
     ctx.reason = f"{n} object points"
     if ctx.record is not None:

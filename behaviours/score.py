@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import Outcome
+from cell.supervisor.states import Outcome
 
 
 def run(ctx: Context) -> Outcome:
-    cloud = getattr(ctx.perception, "cloud", None)
+    cloud = None if ctx.perception is None else ctx.perception.cloud
     scores = np.asarray(ctx.stages.score(ctx.candidates, cloud), dtype=float).reshape(-1)
     if scores.shape[0] != len(ctx.candidates):
         raise ValueError(f"scorer returned {scores.shape[0]} scores for {len(ctx.candidates)} candidates")

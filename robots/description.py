@@ -190,7 +190,7 @@ def _compose(ur5_text: str, gripper_text: str, share: Path, gripper_dir: Path) -
 
 def compose_urdf(ur5_path: Path, gripper_path: Path, out_dir: Path) -> Path:
     """Write the composed URDF into ``out_dir`` under a content-hash name (once) and return it."""
-    from cell.config import write_atomic
+    from robots.fileio import write_text_atomic
 
     ur5_text, grip_text = ur5_path.read_text(), gripper_path.read_text()
     h = hashlib.sha256()
@@ -199,7 +199,7 @@ def compose_urdf(ur5_path: Path, gripper_path: Path, out_dir: Path) -> Path:
     out = out_dir / f"ur5_2f85-{h.hexdigest()[:16]}.urdf"
     if not out.is_file():
         text = _compose(ur5_text, grip_text, Path(ur5_package_dirs()[0]), gripper_path.parent)
-        write_atomic(out, text)
+        write_text_atomic(out, text)
     return out
 
 

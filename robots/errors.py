@@ -7,6 +7,11 @@ class HardwareError(Exception):
     """Base class of every error a HAL device raises."""
 
 
+class SetupError(ValueError):
+    """Bad set-up input to the device layer: a missing or malformed model file (URDF, mesh), an
+    unknown object library, an impossible setting. The message names the file, field or value."""
+
+
 class NotConnectedError(HardwareError):
     """The device was used before ``connect()`` or after its connection dropped."""
 

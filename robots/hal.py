@@ -1,58 +1,28 @@
 """Typed interfaces of the cell's devices: arm, parallel gripper, depth camera and clock.
 
 A backend (simulation or real drivers) implements these; the supervisor and its behaviours only
-see these types. Specs are small frozen dataclasses; errors are in ``robots.errors``.
+see these types. Specs and results are small dataclasses in ``robots.types``; errors are in
+``robots.errors``.
 """
 
 from __future__ import annotations
 
 import abc
-import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from cell.types import CameraFrame, CameraIntrinsics, ExecutionResult, FloatArray, GripperResult, JointTrajectory
-
-
-class SafetyState(enum.Enum):
-    NORMAL = "normal"
-    PROTECTIVE_STOP = "protective_stop"
-    EMERGENCY_STOP = "emergency_stop"
-
-
-@dataclass(frozen=True)
-class ArmSpecs:
-    joint_names: tuple[str, ...]
-    lower_limits: FloatArray
-    upper_limits: FloatArray
-    velocity_limits: FloatArray  # rad/s
-    acceleration_limits: FloatArray  # rad/s^2 (chosen by the project: URDFs carry none)
-    control_rate_hz: float
-    max_tracking_error: float = 0.05  # rad; beyond this execution stops with TrackingError
-
-    @property
-    def dof(self) -> int:
-        return len(self.joint_names)
-
-
-@dataclass(frozen=True)
-class GripperSpecs:
-    min_width: float  # m, fully closed
-    max_width: float  # m, fully open (stroke)
-    max_force: float  # N
-    max_speed: float  # m/s
-    finger_width: float = 0.022  # pad size along the approach axis... see cell.grasping.hand for the full hand
-
-
-@dataclass(frozen=True)
-class CameraSpecs:
-    name: str
-    intrinsics: CameraIntrinsics
-    min_depth: float
-    max_depth: float
-    depth_noise_std: float = 0.0  # m at 1 m (0 when noise is off)
-    extra: dict[str, float] = field(default_factory=dict)
+from robots.trajectory_check import check_trajectory
+from robots.types import (
+    ArmSpecs,
+    CameraFrame,
+    CameraSpecs,
+    ExecutionResult,
+    FloatArray,
+    GripperResult,
+    GripperSpecs,
+    JointTrajectory,
+    SafetyState,
+)
 
 
 class Clock(abc.ABC):
@@ -93,8 +63,6 @@ class Arm(abc.ABC):
 
     def validate(self, trajectory: JointTrajectory, *, tolerance: float = 1e-3) -> None:
         """Refuse a trajectory that does not fit this arm (shared by every backend)."""
-        from robots.trajectory_check import check_trajectory
-
         check_trajectory(trajectory, self.specs, current=self.joint_positions(), tolerance=tolerance)
 
 
@@ -128,12 +96,8 @@ class CellHardware:
     clock: Clock
     extra_cameras: dict[str, DepthCamera] = field(default_factory=dict)
     backend_name: str = ""
+    closer: Callable[[], None] | None = None  # releases the devices (disconnect, close the simulator)
 
     def close(self) -> None:
-        closer = getattr(self, "_closer", None)
-        if closer is not None:
-            closer()
-
-
-def as_float_array(values: object) -> FloatArray:
-    return np.asarray(values, dtype=float)
+        if self.closer is not None:
+            self.closer()

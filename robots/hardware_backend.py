@@ -1,34 +1,23 @@
 """The ``ur_robotiq`` backend: a real cell of a UR arm (RTDE), a Robotiq 2F-85 (URCap socket) and a
 RealSense camera, with a wall clock. Selected by ``backend = "ur_robotiq"``; settings in
-``[hardware]`` (see cell/config/hardware.py and docs/backends.md).
+``[hardware]`` (see robots/settings/hardware.py and docs/backends.md).
 """
 
 from __future__ import annotations
 
 import contextlib
-import time
 from collections.abc import Callable
 
-from cell.config import CellConfig
-from cell.types import CameraFrame, CameraIntrinsics
+from robots.clocks import WallClock
 from robots.errors import HardwareError
-from robots.hal import CameraSpecs, CellHardware, Clock, DepthCamera
+from robots.hal import CellHardware, Clock, DepthCamera
 from robots.robotiq import RobotiqGripper
+from robots.settings import CellSettings
+from robots.types import CameraFrame, CameraIntrinsics, CameraSpecs
 from robots.ur import URArm
 from robots.ur.rtde_loader import RTDEFactory
 
 BACKEND_NAME = "ur_robotiq"
-
-
-class WallClock(Clock):
-    """Monotonic wall time: the hardware runs in real time, so sleeping is just waiting."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, seconds: float) -> None:
-        if seconds > 0:
-            time.sleep(seconds)
 
 
 class NoCamera(DepthCamera):
@@ -44,10 +33,10 @@ class NoCamera(DepthCamera):
 
 
 def make_backend(
-    config: CellConfig,
+    config: CellSettings,
     *,
     rtde_factory: RTDEFactory | None = None,
-    camera_factory: Callable[[CellConfig, Clock], DepthCamera] | None = None,
+    camera_factory: Callable[[CellSettings, Clock], DepthCamera] | None = None,
 ) -> CellHardware:
     """Connect to every device of the cell; on a failure, disconnect the ones already opened.
 
@@ -77,9 +66,14 @@ def make_backend(
     except BaseException:
         _close_all(opened)
         raise
-    cell = CellHardware(arm=arm, gripper=gripper, camera=camera, clock=clock, backend_name=BACKEND_NAME)
-    cell._closer = lambda: _close_all(opened)  # type: ignore[attr-defined]
-    return cell
+    return CellHardware(
+        arm=arm,
+        gripper=gripper,
+        camera=camera,
+        clock=clock,
+        backend_name=BACKEND_NAME,
+        closer=lambda: _close_all(opened),
+    )
 
 
 def _close_all(closers: list[Callable[[], None]]) -> None:

@@ -1,6 +1,6 @@
 """Backends found by name through the ``cell.backends`` entry-point group.
 
-A backend is a callable ``make_backend(config: CellConfig) -> CellHardware``. A hardware
+A backend is a callable ``make_backend(config: CellSettings) -> CellHardware``. A hardware
 package registers one in its own pyproject and is then selected by ``backend = "NAME"``.
 """
 
@@ -13,14 +13,14 @@ from typing import TYPE_CHECKING, Protocol
 from robots.errors import BackendNotFoundError
 
 if TYPE_CHECKING:
-    from cell.config import CellConfig
     from robots.hal import CellHardware
+    from robots.settings import CellSettings
 
 GROUP = "cell.backends"
 
 
 class BackendFactory(Protocol):
-    def __call__(self, config: CellConfig) -> CellHardware: ...
+    def __call__(self, config: CellSettings) -> CellHardware: ...
 
 
 @dataclass(frozen=True)
@@ -57,5 +57,5 @@ def load_backend(name: str) -> BackendFactory:
         raise BackendNotFoundError(f"backend {name!r} ({eps[name].value}) failed to load: {exc}") from exc
 
 
-def make_cell(config: CellConfig) -> CellHardware:
+def make_cell(config: CellSettings) -> CellHardware:
     return load_backend(config.backend)(config)

@@ -10,18 +10,22 @@ here too, before the simulator moves.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cell.config import CellConfig
-from cell.types import ExecutionResult, FloatArray, GripperResult, JointTrajectory
-from robots.hal import Arm, CellHardware, Gripper, GripperSpecs, SafetyState
+from robots.hal import Arm, Gripper
 from robots.robotiq.calibration import RobotiqCalibration
 from robots.robotiq.gripper import registers_for_close, registers_for_open
+from robots.settings import CellSettings
+from robots.sim.backend import SimCell
+from robots.sim.backend import make_backend as make_sim
+from robots.types import ExecutionResult, FloatArray, GripperResult, GripperSpecs, JointTrajectory, SafetyState
 from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
 
@@ -49,13 +53,10 @@ class ShadowLog:
 
 
 class ShadowArm(Arm):
-    def __init__(self, inner: Arm, config: CellConfig, log: ShadowLog) -> None:
+    def __init__(self, inner: Arm, config: CellSettings, log: ShadowLog) -> None:
         self.inner, self.log = inner, log
         self.cfg = config.hardware.ur
         self.specs = ur_specs(self.cfg, config.robot)  # what the real arm would enforce
-
-    def __getattr__(self, name: str) -> Any:  # sim extras (allow_contact, ...) pass through
-        return getattr(self.inner, name)
 
     def joint_positions(self) -> FloatArray:
         return self.inner.joint_positions()
@@ -96,7 +97,7 @@ class ShadowArm(Arm):
 
 
 class ShadowGripper(Gripper):
-    def __init__(self, inner: Gripper, config: CellConfig, log: ShadowLog) -> None:
+    def __init__(self, inner: Gripper, config: CellSettings, log: ShadowLog) -> None:
         self.inner, self.log = inner, log
         rq = config.hardware.robotiq
         self.cal = RobotiqCalibration.from_config(rq)
@@ -104,9 +105,6 @@ class ShadowGripper(Gripper):
         self.specs = GripperSpecs(
             min_width=rq.closed_width, max_width=rq.open_width, max_force=rq.max_force, max_speed=rq.max_speed
         )
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
     def _send(self, regs: tuple[int, int, int]) -> None:
         pos, spe, force = regs
@@ -124,13 +122,21 @@ class ShadowGripper(Gripper):
         return self.inner.width()
 
 
-def make_backend(config: CellConfig) -> CellHardware:
-    from robots.sim.backend import make_backend as make_sim
+@dataclass
+class ShadowCell(SimCell):
+    """The simulated cell with the real drivers' checks in front of its arm and gripper; the
+    simulator's own controls stay those of the simulated arm."""
 
+    shadow_log: ShadowLog | None = None
+
+
+def make_backend(config: CellSettings) -> ShadowCell:
     cell = make_sim(config)
     log = ShadowLog(echo=config.hardware.shadow_print, path=config.hardware.shadow_log)
-    cell.arm = ShadowArm(cell.arm, config, log)
-    cell.gripper = ShadowGripper(cell.gripper, config, log)
-    cell.backend_name = BACKEND_NAME
-    cell.shadow_log = log  # type: ignore[attr-defined]
-    return cell
+    fields = {f.name: getattr(cell, f.name) for f in dataclasses.fields(SimCell)}
+    fields.update(
+        arm=ShadowArm(cell.arm, config, log),
+        gripper=ShadowGripper(cell.gripper, config, log),
+        backend_name=BACKEND_NAME,
+    )
+    return ShadowCell(**fields, shadow_log=log)

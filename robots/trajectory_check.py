@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from cell.types import FloatArray, JointTrajectory
 from robots.errors import InvalidTrajectoryError
-
-if TYPE_CHECKING:
-    from robots.hal import ArmSpecs
+from robots.types import ArmSpecs, FloatArray, JointTrajectory
 
 
 def check_trajectory(

@@ -4,14 +4,15 @@ from pathlib import Path
 
 import pytest
 
-from cell.config import CellConfig, ConfigError, config_to_toml, load_config, write_atomic
+from cell.config import CellConfig, ConfigError, config_to_toml, load_config
+from robots.fileio import write_text_atomic
 
 
 def test_defaults_validate_and_round_trip(tmp_path: Path) -> None:
     cfg = load_config()
     assert isinstance(cfg, CellConfig)
     p = tmp_path / "c.toml"
-    write_atomic(p, config_to_toml(cfg))
+    write_text_atomic(p, config_to_toml(cfg))
     assert load_config(p) == cfg
 
 
@@ -51,13 +52,13 @@ def test_override_without_equals() -> None:
 
 def test_atomic_write_keeps_old_file_on_failure(tmp_path: Path) -> None:
     p = tmp_path / "out.txt"
-    write_atomic(p, "first")
+    write_text_atomic(p, "first")
 
     class Boom:
         def __str__(self) -> str:
             raise RuntimeError("boom")
 
     with pytest.raises(TypeError):
-        write_atomic(p, Boom())  # type: ignore[arg-type]
+        write_text_atomic(p, Boom())  # type: ignore[arg-type]
     assert p.read_text() == "first"
     assert [f.name for f in tmp_path.iterdir()] == ["out.txt"]

@@ -12,11 +12,11 @@ import pytest
 import trimesh
 
 from cell.config.dataset import DatasetConfig
-from cell.config.sim import CameraConfig
 from cell.dataset.generate import generate
 from cell.dataset.store import DatasetError, load_crops
 from cell.grasping.crop import closing_area_mask
 from cell.grasping.hand import ROBOTIQ_2F85
+from robots.settings.devices import CameraConfig
 
 URDF = """<?xml version="1.0"?>
 <robot name="{name}"><link name="base_link">

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from cell.config.sim import CameraConfig
 from cell.dataset.mesh import MeshQuery, MeshRejected, prepare_mesh
 from cell.dataset.quality import antipodal_gamma, q_fc_level
 from cell.dataset.render import ObjectRenderer, apply_depth_noise, fuse
 from cell.dataset.sampling import HandCollision, grasp_frames, sample_candidates, select_balanced
 from cell.grasping.crop import closing_area_mask, grasp_crop, to_grasp_frame
 from cell.grasping.hand import ROBOTIQ_2F85 as HAND
+from robots.settings.devices import CameraConfig
 
 
 @pytest.fixture(scope="module")

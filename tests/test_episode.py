@@ -9,9 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cell.cli import app
+from cell.experiment.metrics import summarize_run
+from cell.experiment.runfolder import read_jsonl
 from cell.replay.rrd import format_attempt_table, read_recording
-from cell.supervisor.metrics import summarize_run
-from cell.supervisor.runfolder import read_jsonl
 
 
 @pytest.mark.slow
@@ -46,7 +46,8 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
     assert not warnings and 1 <= len(rows) <= 3
     for r in rows:
         assert r["scene_seed"] == 0 and r["grasp"]["score"] is not None
-        assert r["ground_truth_success"] in (True, False)
+        assert isinstance(r["ground_truth_success"], bool)
+        assert not r["ground_truth_success"] or r["extra"]["object"]  # a labelled success names what it held
         assert r["transitions"][0]["source"] == "PERCEIVE" and all(t["reason"] for t in r["transitions"])
         assert "decision_wall_s" in r["timings"] and "attempt_sim_s" in r["timings"]
     with open(out / "rounds.csv") as f:
@@ -80,7 +81,7 @@ def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
     import pybullet as p
 
     from cell.config import CellConfig
-    from cell.supervisor.sim_scene import SimGroundTruth
+    from cell.experiment.sim.oracle import SimGroundTruth
     from robots.sim.backend import make_backend
     from robots.sim.objects import list_objects
 
@@ -139,7 +140,8 @@ def test_floating_hand_round(tmp_path):
     assert res.exit_code == 0, res.output
     rows, _ = read_jsonl(out / "attempts.jsonl")
     assert rows and all(r["extra"]["planner"] == "floating" for r in rows)
-    # the hand never hits a protective stop (the parked arm is not moved)
-    assert all(t["source"] != "FAULT" for r in rows for t in r["transitions"])
+    # the hand never hits a protective stop (the parked arm is not moved): no attempt ends in FAULT
+    assert all(t["target"] != "FAULT" for r in rows for t in r["transitions"])
+    assert "FAULT" not in (out / "rounds.csv").read_text()
     res = CliRunner().invoke(app, ["replay", str(out), "--attempt", "1", "--resim"])
     assert res.exit_code != 0 and "floating" in str(res.exception)

@@ -33,7 +33,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
 
 
 def test_scorer_variants_pick_the_class_count(tmp_path):
-    from cell.supervisor.cli_run import scorer_variant
+    from cell.experiment.run import scorer_variant
 
     assert scorer_variant("pointnetgpd-3", 2) == ("pointnetgpd", 3)
     assert scorer_variant("pointnetgpd-2", None) == ("pointnetgpd", 2)

@@ -10,11 +10,11 @@ from test_fsm import BlankCamera, StillArm, StillGripper
 from test_rerun import _behaviours
 
 from cell.config import CellConfig
-from cell.supervisor.clock import ManualClock
-from cell.supervisor.episode import SKIPPED, GroundTruth, RoundSkipped, run_rounds
-from cell.supervisor.fsm import Outcome
-from cell.supervisor.metrics import summarize_run
-from cell.supervisor.runfolder import RunFolder, read_jsonl
+from cell.experiment.episode import SKIPPED, GroundTruth, RoundSkipped, run_rounds
+from cell.experiment.metrics import summarize_run
+from cell.experiment.runfolder import RunFolder, read_jsonl
+from cell.supervisor.states import Outcome
+from robots.clocks import ManualClock
 from robots.hal import CellHardware
 
 
@@ -63,7 +63,7 @@ def test_unbuildable_scene_skips_the_round_not_the_run(tmp_path) -> None:
 
 
 def test_sim_scene_turns_a_capacity_error_into_a_skipped_round() -> None:
-    from cell.supervisor.sim_scene import SimScene
+    from cell.experiment.sim.scene import SimScene
     from robots.sim.backend import make_backend
 
     cfg = CellConfig.model_validate(
@@ -73,8 +73,8 @@ def test_sim_scene_turns_a_capacity_error_into_a_skipped_round() -> None:
                 "object_set": "primitives",
                 "object_names": ["cube_50"],
                 "objects": 5,
-                "work_area_size": 0.08,
-            }
+            },
+            "world": {"work_area_size": 0.08},
         }
     )
     cell = make_backend(cfg)

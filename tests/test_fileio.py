@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from cell.fileio import atomic_path, write_bytes_atomic, write_text_atomic
+from robots.fileio import atomic_path, write_bytes_atomic, write_text_atomic
 
 
 def test_writes_replace_whole_files(tmp_path: Path) -> None:

@@ -6,19 +6,21 @@ import numpy as np
 import pytest
 
 from cell.config import CellConfig
-from cell.supervisor.clock import ManualClock
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import TABLE, FsmError, Outcome, Runner, State, check_table, to_dot
-from cell.types import CameraFrame, CameraIntrinsics, ExecutionResult, GripperResult, JointTrajectory
+from cell.supervisor.runner import Runner
+from cell.supervisor.states import TABLE, FsmError, Outcome, State, check_table, to_dot
+from robots.clocks import ManualClock
 from robots.errors import DeviceTimeoutError, SafetyStopError
-from robots.hal import (
-    Arm,
+from robots.hal import Arm, CellHardware, DepthCamera, Gripper
+from robots.types import (
     ArmSpecs,
+    CameraFrame,
+    CameraIntrinsics,
     CameraSpecs,
-    CellHardware,
-    DepthCamera,
-    Gripper,
+    ExecutionResult,
+    GripperResult,
     GripperSpecs,
+    JointTrajectory,
     SafetyState,
 )
 
@@ -145,7 +147,7 @@ def test_success_then_area_clear():
     assert res.end_state is S.DONE and res.end_reason.startswith("area_clear")
     assert len(res.attempts) == 1
     rec = res.attempts[0]
-    assert rec.attempt_index == 1 and rec.extra["success"] is True and rec.verify_outcome == "holding"
+    assert rec.attempt_index == 1 and rec.verify_success is True and rec.verify_outcome == "holding"
     assert [t["source"] for t in rec.transitions] == ["PERCEIVE", "SAMPLE", "SCORE", "PLAN", "GRASP", "VERIFY", "DROP"]
     assert all(t["reason"] for t in rec.transitions)
     assert "decision_wall_s" in rec.timings and "grasp_sim_s" in rec.timings
@@ -170,14 +172,14 @@ def test_verify_failure_reperceives_and_two_failures_end_the_round():
     p = path(res)
     assert ("VERIFY", "missed", "RECOVER") in p and ("RECOVER", "ok", "PERCEIVE") in p
     assert p[-1] == ("PERCEIVE", "max_consecutive_failures", "DONE")
-    assert len(res.attempts) == 2 and all(r.extra["success"] is False for r in res.attempts)
+    assert len(res.attempts) == 2 and all(r.verify_success is False for r in res.attempts)
     assert ctx.consecutive_failures == 2
 
 
 def test_success_resets_consecutive_failures():
     script = Script(verify=[O.MISSED, O.HOLDING, O.MISSED, O.MISSED])
     res = Runner(script.behaviours()).run_round(make_ctx(max_consecutive_failures=2))
-    assert [r.extra["success"] for r in res.attempts] == [False, True, False, False]
+    assert [r.verify_success for r in res.attempts] == [False, True, False, False]
     assert res.end_reason.startswith("max_consecutive_failures")
 
 
@@ -211,7 +213,7 @@ def test_fault_stops_the_arm_and_ends_the_round():
     assert "unexpected contact" in last.reason and "arm stopped" in last.reason
     assert ctx.hw.arm.stops == 1 and flushed
     assert res.end_state is S.FAULT
-    assert len(res.attempts) == 1 and res.attempts[0].extra["success"] is False
+    assert len(res.attempts) == 1 and res.attempts[0].verify_success is False
     assert res.attempts[0].verify_outcome == "fault in GRASP"
 
 
@@ -243,7 +245,7 @@ def test_device_timeout_in_grasp_counts_as_failed_attempt():
         perceive=[O.OK, O.OK, O.AREA_CLEAR],
     )
     res = Runner(script.behaviours()).run_round(make_ctx())
-    assert [r.extra["success"] for r in res.attempts] == [False, True]
+    assert [r.verify_success for r in res.attempts] == [False, True]
     assert res.attempts[0].verify_outcome == "timeout"
 
 
@@ -333,7 +335,7 @@ def test_a_failed_grasp_is_not_simply_repeated(avoid: bool):
     ctx = make_ctx(avoid_failed_grasps=avoid, max_attempts=2)
     ctx.stages = FixedScores()
     res = Runner(beh).run_round(ctx)
-    assert [r.extra["success"] for r in res.attempts] == [False, True]
+    assert [r.verify_success for r in res.attempts] == [False, True]
     assert chosen == ([0, 2] if avoid else [0, 0])
     assert len(ctx.failed_grasps) == 1
     if avoid:

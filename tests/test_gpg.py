@@ -345,8 +345,8 @@ def test_sim_piles_that_used_to_crash_the_sampler(seed: int) -> None:
     # `cell bench plan`'s scenes (5-object piles, seeds 0 and 3): a pull-back there ends with an
     # empty closing area, which crashed sample_grasps before the fix
     from cell.config import load_config
+    from cell.experiment.sim.scenes import capture_scene
     from cell.perception import process_frame
-    from robots.sim.backend import capture_scene
 
     cfg = load_config(overrides=["scene.objects=5", f"scene.seed={seed}"])
     frame, _ = capture_scene(cfg)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from cell.cli import app
-from cell.cli.errors import run_cli
+from cell.cli.exits import run_cli
 from cell.config import ConfigError, load_config
-from robots.object_sets import OBJECT_SETS, get_object_set
+from cell.config.object_sets import OBJECT_SETS, get_object_set
 
 
 def _manifest_ycb(split: str) -> set[str]:
@@ -39,7 +39,7 @@ def test_every_named_set_exists_in_the_ycb_folder(ycb_path):
 
 
 def test_pile_draws_only_from_the_named_set(ycb_path):
-    from robots.sim.scenes import choose_specs
+    from cell.experiment.sim.scenes import choose_specs
 
     cfg = load_config(None, ["scene.named_set=ycb-novel", f"scene.objects_dir={ycb_path}", "scene.objects=5"])
     assert cfg.scene.object_set == "ycb" and cfg.scene.object_names is None

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from cell.cli import app
 from cell.executor.probe import DIE_ONCE_ENV
-from cell.supervisor.parallel import RETRIES, round_key
-from cell.supervisor.runfolder import load_run
+from cell.experiment.parallel import RETRIES, round_key
+from cell.experiment.runfolder import load_run
 
 METRICS = (
     "rounds",

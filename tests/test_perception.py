@@ -9,7 +9,7 @@ import trimesh
 from cell.config.perception import PerceptionConfig
 from cell.perception import depth_to_camera_points, frame_to_world_points, fuse, process_frame
 from cell.perception.synthetic import intrinsics, look_at, render, table_scene
-from cell.types import CameraFrame
+from robots.types import CameraFrame
 
 EYE = (0.95, 0.0, 0.75)
 EYE2 = (0.15, 0.35, 0.65)

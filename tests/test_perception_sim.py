@@ -18,8 +18,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def pile():
+    from cell.experiment.sim.scenes import build_scene, scene_rng
     from robots.sim.backend import make_backend
-    from robots.sim.scenes import build_scene, scene_rng
 
     cfg = load_config(overrides=['scene.protocol="pile"', "scene.objects=5", "scene.seed=7"])
     cell = make_backend(cfg)
@@ -105,7 +105,7 @@ def test_cell_detect_writes_candidates(tmp_path) -> None:
     from rerun.chunk import RrdReader
 
     paths = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}
-    assert {"/world/cloud", "/world/candidates"} <= paths
+    assert {"/perception/cloud", "/grasps/candidates"} <= paths
 
 
 def test_cell_detect_rejects_bad_input() -> None:

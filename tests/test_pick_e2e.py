@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 
 from cell.config import CellConfig
+from cell.execution.run_plan import GRASP_STAGES, execute_grasp_plan
+from cell.execution.verify import verify_hold
+from cell.experiment.sim.contact import SimContactPolicy
 from cell.grasping.hand import ROBOTIQ_2F85
-from cell.planning.grasp_motion import GRASP_STAGES, execute_grasp_plan, plan_first_feasible
+from cell.planning.grasp_motion import plan_first_feasible
 from cell.planning.kinematics import kinematics_from_config
 from cell.planning.scene import scene_from_config
-from cell.planning.verify import verify_hold
-
-backend = pytest.importorskip("robots.sim.backend")
-objects = pytest.importorskip("robots.sim.objects")
+from robots.sim import backend, objects
 
 
 def _ycb_dir() -> Path | None:
@@ -75,7 +75,7 @@ def _pick(name: str, library: str, quat=(0.0, 0.0, 0.0, 1.0), attempts: int = 1,
             plan, rejections = plan_first_feasible(grasps[start : start + 10], cell.arm.joint_positions(), scene, cfg)
             assert plan is not None, [str(r) for r in rejections]
             start += len(rejections) + 1
-            res = execute_grasp_plan(plan, cell, cfg, allowed_contact_bodies=[obj.body_id])
+            res = execute_grasp_plan(plan, cell, cfg, contact=SimContactPolicy(cell.controls, lambda: [obj.body_id]))
             outcomes.append((res, _in_bin(world, obj.body_id), cell.arm.joint_positions()))
             if outcomes[-1][1]:
                 break
@@ -152,7 +152,8 @@ def test_planner_limits_match_the_sim_arm() -> None:
 def test_grasp_then_drop_stage_groups_and_a_miss() -> None:
     """The supervisor's split: GRASP_STAGES (verify after the lift), then DROP_STAGES. With the
     cube taken away before execution, verify reports the miss and nothing after the lift runs."""
-    from cell.planning.grasp_motion import DROP_STAGES, GraspPlan, plan_grasp
+    from cell.execution.run_plan import DROP_STAGES
+    from cell.planning.grasp_motion import GraspPlan, plan_grasp
     from cell.types import Grasp
 
     cfg = CellConfig()
@@ -177,7 +178,9 @@ def test_grasp_then_drop_stage_groups_and_a_miss() -> None:
             plan = plan_grasp(Grasp(T.copy(), 0.05), cell.arm.joint_positions(), scene, cfg)
             assert isinstance(plan, GraspPlan), str(plan)
             bodies = [obj.body_id] if obj is not None else []
-            first = execute_grasp_plan(plan, cell, cfg, stages=GRASP_STAGES, allowed_contact_bodies=bodies)
+            first = execute_grasp_plan(
+                plan, cell, cfg, stages=GRASP_STAGES, contact=SimContactPolicy(cell.controls, lambda b=bodies: b)
+            )
             if with_cube:
                 assert first.completed and first.verify is not None and first.verify.holding, first.reason
                 second = execute_grasp_plan(plan, cell, cfg, stages=DROP_STAGES)

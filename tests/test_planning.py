@@ -25,8 +25,8 @@ from cell.planning.scene import Box, PlanningScene, scene_from_config
 from cell.planning.timing import Limits, TimingError, check_limits, time_path
 from cell.types import Grasp
 from robots.errors import InvalidTrajectoryError
-from robots.hal import ArmSpecs
 from robots.trajectory_check import check_trajectory
+from robots.types import ArmSpecs
 
 
 @pytest.fixture(scope="module")

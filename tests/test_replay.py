@@ -7,7 +7,7 @@ from test_rerun import _run
 from typer.testing import CliRunner
 
 from cell.cli import app
-from cell.supervisor.fsm import TABLE, Outcome
+from cell.supervisor.states import TABLE, Outcome
 
 
 def test_replay_summary_prints_the_attempts(tmp_path):

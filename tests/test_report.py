@@ -7,10 +7,10 @@ import sys
 import pytest
 
 from cell.cli import app
-from cell.cli.errors import run_cli
+from cell.cli.exits import run_cli
 from cell.config import CellConfig
-from cell.supervisor.report import find_runs, report
-from cell.supervisor.runfolder import RunFolder
+from cell.experiment.report import find_runs, report
+from cell.experiment.runfolder import RunFolder
 from cell.types import AttemptRecord
 
 
@@ -18,7 +18,8 @@ def _run(folder, outcomes: list[tuple[str, bool]], placed: int, removed: int) ->
     with RunFolder(folder, CellConfig()) as rf:
         for i, (obj, ok) in enumerate(outcomes):
             rec = AttemptRecord(round_index=0, attempt_index=i + 1, scene_seed=0, ground_truth_success=ok)
-            rec.extra.update(success=ok, object=obj)
+            rec.verify_success = ok
+            rec.extra.update(object=obj)
             rec.timings["decision_wall_s"] = 1.0 + i
             rf.append_attempt(rec)
         rf.append_round({"round_index": 0, "scene_seed": 0, "objects_placed": placed, "objects_removed": removed})
@@ -43,7 +44,7 @@ def test_report_compares_runs_and_objects(tmp_path, monkeypatch, capsys):
 
 
 def test_report_plain_text_lines_up():
-    from cell.supervisor.report import _table
+    from cell.experiment.report import _table
 
     lines = _table(["run", "GSR"], [["a", "1.0%"], ["longer", "10.0%"]], markdown=False).splitlines()
     assert len({len(x) for x in lines}) == 1 and lines[2].startswith("a ") and lines[3].endswith("10.0%")
@@ -52,8 +53,8 @@ def test_report_plain_text_lines_up():
 
 
 def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
-    from cell.cli.errors import UserError
-    from cell.supervisor.object_selection import rank_objects, select_sets
+    from cell.errors import UserError
+    from cell.experiment.object_selection import rank_objects, select_sets
 
     # a: 2/2 and 1/1; b: 1/2 and 1/1; c: 1/1 and 1/2; d: never grasped by "y"; e: never tried by "y"
     _run(
@@ -64,7 +65,7 @@ def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
     )
     _run(tmp_path / "y", [("a", True), ("b", True), ("c", True), ("c", False), ("d", False)], 4, 3)
     runs = find_runs([tmp_path / "x", tmp_path / "y"])
-    from cell.supervisor.metrics import summarize_run
+    from cell.experiment.metrics import summarize_run
 
     summaries = {k: summarize_run(v) for k, v in runs.items()}
     ranked = rank_objects(summaries)
@@ -78,7 +79,7 @@ def test_sets_are_the_objects_every_scorer_grasped_easiest_first(tmp_path):
 
 
 def test_round_endings_are_counted_by_rule_and_fault_type():
-    from cell.supervisor.report import end_kind, ends_table
+    from cell.experiment.report import end_kind, ends_table
 
     assert end_kind("DONE", "area_clear: 0 object points above the table (< 50)") == "area_clear"
     assert (

@@ -9,14 +9,15 @@ import pytest
 from test_fsm import BlankCamera, StillArm, StillGripper
 
 from cell.config import CellConfig
+from cell.experiment.episode import FixedScene, run_rounds
+from cell.experiment.runfolder import RunFolder, read_jsonl
 from cell.logging.rerun_log import RerunLog, gripper_outline, score_colors
 from cell.replay.rrd import RecordingError, complete_prefix, format_attempt_table, read_recording
-from cell.supervisor.clock import ManualClock
-from cell.supervisor.episode import FixedScene, run_rounds
-from cell.supervisor.fsm import Outcome, State
-from cell.supervisor.runfolder import RunFolder, read_jsonl
-from cell.types import Grasp, JointTrajectory, PointCloud
+from cell.supervisor.states import Outcome, State
+from cell.types import Grasp, PointCloud
+from robots.clocks import ManualClock
 from robots.hal import CellHardware
+from robots.types import JointTrajectory
 
 O = Outcome
 

@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cell.cli import app
-from cell.supervisor.resume import RESUMES
-from cell.supervisor.runfolder import load_run
+from cell.experiment.resume import RESUMES
+from cell.experiment.runfolder import load_run
 
 BASE = ["run", "--protocol", "single", "--objects", "1", "--seed", "5", "--max-attempts", "2", "--no-rerun"]
 

@@ -7,10 +7,10 @@ from collections.abc import Iterator
 import pytest
 from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
 
-from cell.config.hardware import RobotiqConfig
 from robots.errors import DeviceTimeoutError, NotConnectedError
 from robots.robotiq import ObjectStatus, RobotiqCalibration, RobotiqGripper
 from robots.robotiq.protocol import ProtocolError, parse_get_reply, set_command
+from robots.settings.hardware import RobotiqConfig
 
 
 def _cfg(server: FakeRobotiqServer, **kw: object) -> RobotiqConfig:

@@ -10,8 +10,8 @@ import textwrap
 import pytest
 
 from cell.config import CellConfig, load_config
-from cell.supervisor.metrics import compute_summary, summarize_run
-from cell.supervisor.runfolder import ATTEMPTS, CONFIG, RunFolder, RunFolderError, load_run, read_jsonl
+from cell.experiment.metrics import compute_summary, summarize_run
+from cell.experiment.runfolder import ATTEMPTS, CONFIG, RunFolder, RunFolderError, load_run, read_jsonl
 from cell.types import AttemptRecord
 
 
@@ -24,7 +24,8 @@ def _rec(r: int, a: int, ok: bool, gt: bool | None, obj: str) -> AttemptRecord:
         ground_truth_success=gt,
         timings={"plan_wall_s": 0.1 * a, "attempt_sim_s": 5.0},
     )
-    rec.extra.update(success=ok, object=obj)
+    rec.verify_success = ok
+    rec.extra.update(object=obj)
     return rec
 
 
@@ -33,7 +34,7 @@ def test_rows_survive_a_crash_mid_run(tmp_path):
     code = textwrap.dedent(
         f"""
         import os
-        from cell.supervisor.runfolder import RunFolder
+        from cell.experiment.runfolder import RunFolder
         from cell.types import AttemptRecord
         from cell.config import CellConfig
         rf = RunFolder({str(tmp_path)!r}, CellConfig())

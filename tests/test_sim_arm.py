@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 
 from cell.planning.kinematics import Kinematics
-from cell.types import JointTrajectory
 from robots.errors import InvalidTrajectoryError, SafetyStopError
-from robots.hal import SafetyState
 from robots.sim.backend import SimCell
 from robots.sim.objects import find_object, list_objects
 from robots.sim.scripted import joint_move, top_down_pose
+from robots.types import JointTrajectory, SafetyState
 
 
 @pytest.fixture()

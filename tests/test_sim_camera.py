@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.config import CameraConfig, CellConfig
+from cell.config import CellConfig
 from robots.errors import HardwareError
+from robots.settings import CameraConfig
 from robots.sim.camera import SimCamera, intrinsics_from_config, look_at
 from robots.sim.objects import find_object, list_objects
 from robots.sim.world import SimWorld
@@ -40,8 +41,8 @@ def test_depth_matches_table_height(world: SimWorld) -> None:
     assert frame.depth.dtype == np.float32 and frame.rgb.dtype == np.uint8
     assert frame.depth.shape == (480, 640) and frame.rgb.shape == (480, 640, 3)
     pts = _cloud(frame)
-    cx, cy = world.config.scene.work_area_center
-    half = world.config.scene.work_area_size / 2 - 0.02  # inside the marked outline
+    cx, cy = world.config.world.work_area_center
+    half = world.config.world.work_area_size / 2 - 0.02  # inside the marked outline
     inside = (np.abs(pts[:, 0] - cx) < half) & (np.abs(pts[:, 1] - cy) < half)
     assert inside.sum() > 10000
     z = pts[inside, 2]

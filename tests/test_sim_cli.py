@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from cell.cli import app
-from cell.cli.errors import run_cli
+from cell.cli.exits import run_cli
 
 
 def _cell(monkeypatch: pytest.MonkeyPatch, *args: str) -> int:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cell.cli.errors import UserError
+from robots.errors import SetupError
 from robots.sim.objects import ObjectLibraryError, find_object, list_objects
 
 
@@ -60,7 +60,7 @@ def test_malformed_urdf(tmp_path: Path, text: str, match: str) -> None:
     (tmp_path / "bad.urdf").write_text(text)
     with pytest.raises(ObjectLibraryError, match=match) as info:
         list_objects("ycb", tmp_path)
-    assert isinstance(info.value, UserError) and "bad.urdf" in str(info.value)
+    assert isinstance(info.value, SetupError) and "bad.urdf" in str(info.value)
 
 
 def test_find_object_unknown() -> None:

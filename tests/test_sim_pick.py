@@ -95,7 +95,7 @@ def test_close_blocked_from_the_start_reports_a_stall(ycb_path: Path) -> None:
     """The right inner knuckle lands on the mug's wall beside the handle: the fingers cannot move
     at all. A real 2F-85 reports a stall (object detected) at the open width; the sim used to raise
     DeviceTimeoutError here ("did not reach or stall within 3.54 s")."""
-    from cell.planning.verify import classify_width
+    from cell.execution.verify import classify_width
 
     cfg = CellConfig()
     cell = make_backend(cfg)

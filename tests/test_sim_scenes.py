@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cell.cli.errors import UserError
 from cell.config import CellConfig, SceneConfig
-from robots.sim.scenes import SceneCapacityError, build_scene, describe_scene, scene_rng
+from cell.errors import UserError
+from cell.experiment.sim.scenes import SceneCapacityError, WorkArea, build_scene, describe_scene, scene_rng
 from robots.sim.world import SimWorld
 
 
@@ -29,8 +29,8 @@ def _build(world: SimWorld, **scene: object) -> np.ndarray:
 
 
 def _in_area(world: SimWorld, margin: float) -> bool:
-    cx, cy = world.config.scene.work_area_center
-    half = world.config.scene.work_area_size / 2 + margin
+    cx, cy = world.config.world.work_area_center
+    half = world.config.world.work_area_size / 2 + margin
     pos = np.array([T[:3, 3] for T in world.object_poses().values()])
     return bool(np.all(np.abs(pos[:, 0] - cx) < half) and np.all(np.abs(pos[:, 1] - cy) < half))
 
@@ -90,9 +90,9 @@ def test_too_many_objects_is_a_clear_error(world: SimWorld) -> None:
     with pytest.raises(SceneCapacityError, match="packed: placed at most"):
         build_scene(world, SceneConfig(protocol="packed", object_set="primitives", objects=30), scene_rng(0))
     assert not world.objects  # nothing left behind
-    small = SceneConfig(protocol="pile", object_set="primitives", objects=12, work_area_size=0.1)
+    small = SceneConfig(protocol="pile", object_set="primitives", objects=12)
     with pytest.raises(SceneCapacityError, match="exceed"):
-        build_scene(world, small, scene_rng(0))
+        build_scene(world, small, scene_rng(0), WorkArea((0.5, 0.0), 0.1))
     assert isinstance(SceneCapacityError("x"), UserError)
 
 
@@ -130,7 +130,7 @@ def _tilt_and_yaw(world: SimWorld, obj: object) -> tuple[float, float]:
     """Tilt (deg) of the object's standing axis from vertical, and its yaw (rad) about z."""
     import pybullet as p
 
-    from robots.sim.scenes import _stance
+    from cell.experiment.sim.scenes import _stance
 
     R0 = np.array(p.getMatrixFromQuaternion(_stance(world, obj).quat.tolist())).reshape(3, 3)  # type: ignore[arg-type]
     T = world.object_pose(obj.body_id)  # type: ignore[attr-defined]

@@ -8,13 +8,13 @@ import pytest
 
 from cell.config import CellConfig
 from cell.planning.kinematics import Kinematics
-from cell.types import pos_quat_from_pose
 from robots import description as D
 from robots.errors import HardwareError
 from robots.sim.backend import SimCell, make_backend
 from robots.sim.objects import find_object, list_objects
 from robots.sim.scripted import top_down_pose
 from robots.sim.world import SimStateError
+from robots.types import pos_quat_from_pose
 
 
 def test_world_owns_its_client(cell: SimCell) -> None:
@@ -36,8 +36,8 @@ def test_layout_table_work_area_bin_reachable(cell: SimCell) -> None:
     w = cell.world
     lo, hi = p.getAABB(w.table_id, physicsClientId=w.client)
     assert abs(hi[2] - w.table_height) < 1e-6
-    cx, cy = w.config.scene.work_area_center
-    half = w.config.scene.work_area_size / 2
+    cx, cy = w.config.world.work_area_center
+    half = w.config.world.work_area_size / 2
     assert lo[0] <= cx - half and hi[0] >= cx + half and lo[1] <= cy - half and hi[1] >= cy + half
     kin = Kinematics(T_world_base=w.T_world_base)
     seed = np.asarray(w.config.robot.home)

@@ -42,7 +42,7 @@ PROBE = """
 import json
 import numpy as np
 from cell.config import load_config
-from cell.types import JointTrajectory
+from robots.types import JointTrajectory
 from robots.registry import installed_backends, load_backend, make_cell
 rows = {b.name: [b.package, b.version, b.target] for b in installed_backends()}
 cell = make_cell(load_config(None, ["backend=dummy_cell"]))
@@ -80,7 +80,7 @@ def test_cell_run_loads_the_example_by_name(site_dir: Path, tmp_path: Path) -> N
     out = _run(site_dir, "-c", "from cell.cli import main; main()", "run", "--no-rerun", "--rounds", "1",
                "--out", str(tmp_path / "run"), "--backend", "dummy_cell")  # fmt: skip
     assert out.returncode == 2, out.stderr
-    assert "backend 'dummy_cell' has no simulated world" in out.stderr and "Traceback" not in out.stderr
+    assert "backend 'dummy_cell' drives a real cell" in out.stderr and "Traceback" not in out.stderr
 
 
 @pytest.mark.slow

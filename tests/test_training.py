@@ -108,7 +108,7 @@ def test_resumed_training_equals_uninterrupted(dataset: Path, tmp_path: Path) ->
     assert [r["train_loss"] for r in rows_b] == [r["train_loss"] for r in rows_a]
 
     # a resume with other options is refused, naming the checkpoint
-    from cell.cli.errors import UserError
+    from cell.errors import UserError
 
     with pytest.raises(UserError, match="checkpoint .* other options .*classes"):
         train(_opts(dataset, tmp_path / "b", classes=3, **quick))

@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 from fakes.rtde import FakeController, fake_rtde_factory
 
-from cell.config.hardware import URConfig
-from cell.config.sim import RobotConfig
-from cell.types import JointTrajectory
 from robots.errors import DeviceTimeoutError, InvalidTrajectoryError, NotConnectedError, SafetyStopError
-from robots.hal import SafetyState
+from robots.settings.devices import RobotConfig
+from robots.settings.hardware import URConfig
+from robots.types import JointTrajectory, SafetyState
 from robots.ur import URArm
 from robots.ur.kinematics import tcp_poses
 from robots.ur.streaming import resample

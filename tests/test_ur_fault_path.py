@@ -6,13 +6,13 @@ reaches the robot or the gripper. The states before GRASP are stubs (no camera h
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
 from fakes.rtde import FakeController, fake_rtde_factory
 
 from cell.config import load_config
-from cell.types import Grasp, JointTrajectory
+from cell.types import Grasp
 from robots.hardware_backend import make_backend
+from robots.types import JointTrajectory
 
 HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])
 
@@ -25,13 +25,15 @@ def _move(q0: np.ndarray, dq: np.ndarray, duration: float) -> JointTrajectory:
 
 
 def test_protective_stop_during_grasp_ends_the_round_in_fault() -> None:
-    fsm = pytest.importorskip("cell.supervisor.fsm")
     from behaviours import grasp as grasp_behaviour
-    from cell.planning.grasp_motion import GRASP_STAGES, GraspPlan, Stage, execute_grasp_plan
+    from cell.execution.run_plan import GRASP_STAGES, execute_grasp_plan
+    from cell.planning.grasp_motion import GraspPlan, Stage
     from cell.supervisor.context import Context
-    from cell.supervisor.stages import GraspExecution
+    from cell.supervisor.records import GraspExecution
+    from cell.supervisor.runner import Runner
+    from cell.supervisor.states import Outcome as O
+    from cell.supervisor.states import State as S
 
-    S, O = fsm.State, fsm.Outcome
     robot = FakeController(q=HOME.copy())
     with FakeRobotiqServer(activation_time=0.05) as server:
         cfg = load_config(
@@ -80,7 +82,7 @@ def test_protective_stop_during_grasp_ends_the_round_in_fault() -> None:
             behaviours = {s: stub(O.OK) for s in S if not s.terminal}
             behaviours[S.GRASP] = grasp_behaviour.run
             ctx = Context(hw=hw, config=cfg, stages=Stages(), rng=np.random.default_rng(0))
-            result = fsm.Runner(behaviours).run_round(ctx)
+            result = Runner(behaviours).run_round(ctx)
             gripper_cmds_at_end = server.commands()
         finally:
             hw.close()
@@ -94,4 +96,4 @@ def test_protective_stop_during_grasp_ends_the_round_in_fault() -> None:
     # the stream ended at the stop: nothing after it, the gripper never closed, no lift
     assert robot.servo_count == robot.protective_stop_at + 1
     assert not any(c.startswith("SET POS 255") for c in gripper_cmds_at_end)
-    assert len(result.attempts) == 1 and result.attempts[0].extra["success"] is False
+    assert len(result.attempts) == 1 and result.attempts[0].verify_success is False

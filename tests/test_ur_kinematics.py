@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.config.sim import RobotConfig
+from robots.settings.devices import RobotConfig
 from robots.ur import world_T_base
 from robots.ur.kinematics import flange_poses, tcp_poses
 

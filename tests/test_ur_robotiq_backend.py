@@ -13,13 +13,13 @@ from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
 from fakes.rtde import FakeController, fake_rtde_factory
 
 from cell.config import CellConfig, load_config
-from cell.config.hardware import RealSenseConfig
-from cell.types import JointTrajectory
 from robots.errors import HardwareError, NotConnectedError, SafetyStopError
 from robots.hal import CellHardware
 from robots.hardware_backend import WallClock, make_backend
 from robots.realsense import camera_pose, depth_to_metres, intrinsics_of
 from robots.realsense.camera import import_realsense
+from robots.settings.hardware import RealSenseConfig
+from robots.types import JointTrajectory
 from robots.ur.rtde_loader import MissingDriverError
 
 HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cell.config import load_config
-from cell.types import JointTrajectory
 from robots.errors import InvalidTrajectoryError
 from robots.shadow_backend import make_backend
+from robots.types import JointTrajectory
 from robots.ur.kinematics import tcp_poses
 
 

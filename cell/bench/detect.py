@@ -28,7 +28,7 @@ def _frames() -> list[tuple[str, Any, float]]:
     out: list[tuple[str, Any, float]] = []
     try:
         from cell.config import load_config
-        from robots.sim.backend import capture_scene
+        from cell.experiment.sim.scenes import capture_scene
 
         frame, table = capture_scene(load_config(overrides=["scene.objects=5", "scene.seed=7"]))
         out.append(("sim pile, 5 objects, seed 7 (640x480)", frame, table))

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cell.config.hardware import URConfig
-from cell.config.sim import RobotConfig
-from cell.types import JointTrajectory
+from robots.settings.devices import RobotConfig
+from robots.settings.hardware import URConfig
+from robots.types import JointTrajectory
 from robots.ur.checks import prepare_stream, ur_specs
 
 HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])

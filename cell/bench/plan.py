@@ -21,11 +21,11 @@ STAGE_KEYS = ("ik", "approach_path", "pre_grasp_path", "attach", "lift_path", "t
 
 def _candidates(seed: int, objects: int) -> tuple[Any, Any, list[Any]]:
     from cell.config import load_config
+    from cell.experiment.sim.scenes import capture_scene
     from cell.grasping.gpg import sample_grasps
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
     from cell.scoring import make_scorer
-    from robots.sim.backend import capture_scene
 
     cfg = load_config(overrides=[f"scene.objects={objects}", f"scene.seed={seed}"])
     frame, _ = capture_scene(cfg)

@@ -4,7 +4,7 @@ local workers, and what the measured per-unit cost implies for a Ray cluster.
 Dataset: objects (primitives + procedural) at the default DatasetConfig except the object list,
 through ``cell.dataset.generate`` with the local executor; grasps scored per hour counts the
 kept grasps (each with Q_fc + Q_gws, rendered and cropped). Evaluation: ``cell run``-equivalent
-rounds (pile, antipodal scorer, no recording) through ``cell.supervisor.parallel``. Each unit's
+rounds (pile, antipodal scorer, no recording) through ``cell.experiment.parallel``. Each unit's
 own time (measured in its worker) gives the per-unit cost used by the estimates.
 """
 
@@ -57,8 +57,8 @@ def _dataset(workers: int, out: Path, objects: int) -> dict[str, Any]:
 
 
 def _rounds(workers: int, out: Path, rounds: int) -> dict[str, Any]:
-    from cell.supervisor.cli_run import resolve_config
-    from cell.supervisor.parallel import run_parallel
+    from cell.experiment.parallel import run_parallel
+    from cell.experiment.run import resolve_config
 
     cfg = resolve_config(
         protocol="pile",

@@ -20,9 +20,9 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> float:
 
 
 def run(repeats: int = 5) -> str:
+    from cell.experiment.sim.scenes import build_scene, scene_rng
     from robots.errors import HardwareError
     from robots.sim.camera import SimCamera
-    from robots.sim.scenes import build_scene, scene_rng
     from robots.sim.world import SimWorld
 
     rows: list[tuple[str, str, str]] = []

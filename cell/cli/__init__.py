@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import importlib
 import sys
 
 import typer
+
+from cell.cli import bench, dataset, detect, info, replay, report, run, scene, train
 
 app = typer.Typer(
     name="cell",
@@ -15,29 +16,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-# Modules that add commands to ``app`` (each has ``register(app)``); imported lazily at start-up
-# so that heavy dependencies load only inside the command that needs them.
-_COMMAND_MODULES = (
-    "cell.cli.info",
-    "cell.cli.scene",
-    "cell.cli.detect",
-    "cell.cli.dataset",
-    "cell.cli.train",
-    "cell.cli.run",
-    "cell.cli.replay",
-    "cell.cli.report",
-    "cell.cli.bench",
-)
-
-for _name in _COMMAND_MODULES:
-    try:
-        importlib.import_module(_name).register(app)
-    except ModuleNotFoundError as _exc:  # a command group not written yet must not break the rest
-        if _exc.name != _name:
-            raise
+# Each command group adds its commands to ``app`` (``register(app)``); heavy dependencies load only
+# inside the command that needs them.
+for _group in (info, scene, detect, dataset, train, run, replay, report, bench):
+    _group.register(app)
 
 
 def main() -> None:
-    from cell.cli.errors import run_cli
+    from cell.cli.exits import run_cli
 
     sys.exit(run_cli(app))

@@ -6,7 +6,7 @@ import importlib
 
 import typer
 
-from cell.cli.errors import UserError
+from cell.errors import UserError
 
 BENCHES = {
     "sim": "scene build + settle, camera frames (TinyRenderer / EGL), physics steps per second",

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cell.cli.errors import UserError
+from cell.errors import UserError
 
 
 def _load_cfg(config: Path | None, overrides: list[str] | None, fields: dict[str, Any]) -> Any:

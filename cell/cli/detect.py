@@ -9,8 +9,8 @@ from typing import Annotated
 
 import typer
 
-from cell.cli.errors import UserError
 from cell.cli.options import ConfigOpt, SetOpt, build_config
+from cell.errors import UserError
 
 SCORERS = ("none", "pointnetgpd", "gpd", "antipodal", "random")
 
@@ -36,10 +36,10 @@ def register(app: typer.Typer) -> None:
         if protocol not in ("pile", "packed", "single"):
             raise UserError(f"unknown protocol {protocol!r}; choose from pile, packed, single")
         cfg = build_config(config, set_, **{"scene.protocol": protocol, "scene.objects": objects, "scene.seed": seed})
-        from cell.config import write_atomic
+        from cell.experiment.sim.scenes import build_scene, scene_rng
         from cell.perception.detect import detect, grasp_record, perception_config_for
+        from robots.fileio import write_text_atomic
         from robots.sim.backend import make_backend
-        from robots.sim.scenes import build_scene, scene_rng
 
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -81,9 +81,9 @@ def register(app: typer.Typer) -> None:
             "grasps": [grasp_record(g, include_points=points) for g in det.grasps],
         }
         if json_path is not None:
-            write_atomic(json_path, json.dumps(out))
+            write_text_atomic(json_path, json.dumps(out))
         if rerun is not None:
-            from cell.perception.rerun_log import write_detection
+            from cell.logging.rerun_log import write_detection
 
             write_detection(rerun, det, f"cell-detect-{protocol}-{cfg.scene.seed}")
         status = "ok" if det.ok else f"not ok: {det.perception.reason}"

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from cell.cli.errors import UserError
+from cell.errors import UserError
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Open a recording in the Rerun viewer, or print its attempts (--summary)."""
         if resim:
-            from cell.replay.resim import resimulate
+            from cell.experiment.sim.resim import resimulate
 
             if attempt is None:
                 raise UserError("--resim needs --attempt K")

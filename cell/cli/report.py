@@ -25,6 +25,6 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """GSR, DR and decision time of runs, recomputed from their attempts.jsonl and rounds.csv."""
-        from cell.supervisor.report import report
+        from cell.experiment.report import report
 
         typer.echo(report(list(runs), per_object=per_object, markdown=markdown, sets=sets, ends=ends))

@@ -14,7 +14,7 @@ def register(app: typer.Typer) -> None:
     @app.command("fsm")
     def fsm(dot: Annotated[bool, typer.Option("--dot", help="print Graphviz dot instead")] = False) -> None:
         """Print the supervisor's table: state -> outcome -> next state."""
-        from cell.supervisor.fsm import format_table, to_dot
+        from cell.supervisor.states import format_table, to_dot
 
         typer.echo(to_dot() if dot else format_table())
 
@@ -58,7 +58,7 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """Run clutter-removal rounds and write a run folder (attempts, rounds, summary, Rerun log)."""
-        from cell.supervisor.cli_run import resume_command, run_command
+        from cell.experiment.run import resume_command, run_command
 
         if resume is not None:
             given = {

@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from cell.cli.errors import UserError
 from cell.cli.options import ConfigOpt, SetOpt, build_config
-from cell.fileio import atomic_path
+from cell.errors import UserError
+from robots.fileio import atomic_path
 
 
 def _write_png_atomic(path: Path, image) -> None:  # type: ignore[no-untyped-def]
@@ -44,9 +44,9 @@ def register(app: typer.Typer) -> None:
 
         import numpy as np
 
-        from cell.config import write_atomic
+        from cell.experiment.sim.scenes import build_scene, describe_scene, scene_rng
+        from robots.fileio import write_text_atomic
         from robots.sim.camera import SimCamera
-        from robots.sim.scenes import build_scene, describe_scene, scene_rng
         from robots.sim.world import SimWorld
 
         fields: dict[str, object] = {
@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
                     "depth": str(depth_path_for(image)),
                 }
             if json_out is not None:
-                write_atomic(json_out, json.dumps(summary, indent=2) + "\n")
+                write_text_atomic(json_out, json.dumps(summary, indent=2) + "\n")
             for o in summary["objects"]:  # type: ignore[union-attr]
                 pos = ", ".join(f"{v:+.3f}" for v in o["position"])
                 typer.echo(f"{o['name']:24s} at ({pos})")

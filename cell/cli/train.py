@@ -69,7 +69,7 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """Table I: accuracy and best-class precision on the test split, single-view and full."""
-        from cell.cli.errors import UserError
+        from cell.errors import UserError
         from cell.training.evaluate import evaluate, table_markdown, write_results
 
         if views not in ("single", "full", "both"):

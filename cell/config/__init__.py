@@ -1,6 +1,8 @@
 """One typed, validated configuration for the whole cell: a TOML file plus `a.b=value` overrides.
 
-Each stage owns one section model in its own module here; ``CellConfig`` assembles them.
+The device sections (robot, gripper, camera, world, sim, hardware) are the device layer's own
+(``robots.settings.CellSettings``); each stage above owns one section model in its own module here,
+and ``CellConfig`` assembles them.
 """
 
 from __future__ import annotations
@@ -11,32 +13,34 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
-from pydantic import Field, ValidationError
+from pydantic import ValidationError, model_validator
 
-from cell.config.base import Section
-from cell.config.hardware import HardwareConfig
 from cell.config.perception import PerceptionConfig, SamplingConfig
 from cell.config.planning import PlanningConfig
+from cell.config.scene import SceneConfig
 from cell.config.scoring import ScoringConfig
-from cell.config.sim import CameraConfig, GripperConfig, RobotConfig, SceneConfig, SimConfig, WorldConfig
 from cell.config.supervisor import SupervisorConfig
-from cell.fileio import write_text_atomic
+from robots.settings import CellSettings
 
 
 class ConfigError(ValueError):
     """A config file or override is malformed; the message names the file, field and value."""
 
 
-class CellConfig(Section):
-    backend: str = Field("pybullet", description="name of the backend entry point (cell.backends)")
-    robot: RobotConfig = RobotConfig()
-    gripper: GripperConfig = GripperConfig()
-    camera: CameraConfig = CameraConfig()
-    extra_cameras: list[CameraConfig] = []
-    world: WorldConfig = WorldConfig()  # table, floor, pedestal, bin: what the sim builds and the planner avoids
+class CellConfig(CellSettings):
+    @model_validator(mode="before")
+    @classmethod
+    def _work_area_moved(cls, data: Any) -> Any:
+        """Run folders written before the work area moved from [scene] to [world] still load."""
+        if isinstance(data, dict) and isinstance(data.get("scene"), dict):
+            scene = dict(data["scene"])
+            moved = {k: scene.pop(k) for k in ("work_area_center", "work_area_size") if k in scene}
+            if moved:
+                world = dict(data.get("world") or {})
+                data = {**data, "scene": scene, "world": {**moved, **world}}
+        return data
+
     scene: SceneConfig = SceneConfig()
-    sim: SimConfig = SimConfig()
-    hardware: HardwareConfig = HardwareConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     planning: PlanningConfig = PlanningConfig()
     scoring: ScoringConfig = ScoringConfig()
@@ -107,22 +111,29 @@ def config_to_toml(cfg: CellConfig) -> str:
     return tomli_w.dumps(cfg.model_dump(mode="json", exclude_none=True))
 
 
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write a text file atomically (kept here for callers of the config API)."""
-    write_text_atomic(path, text)
+def build_config(config: Path | None, overrides: list[str] | None, **fields: object) -> CellConfig:
+    """Config from file + --set overrides + explicit command-line options (which win)."""
+    extra = [f"{k}={_toml_literal(v)}" for k, v in fields.items() if v is not None]
+    return load_config(config, list(overrides or []) + extra)
+
+
+def _toml_literal(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, Path):
+        v = str(v)
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
 __all__ = [
-    "CameraConfig",
     "CellConfig",
+    "build_config",
     "ConfigError",
-    "GripperConfig",
-    "RobotConfig",
     "SceneConfig",
-    "SimConfig",
     "SupervisorConfig",
     "apply_overrides",
     "config_to_toml",
     "load_config",
-    "write_atomic",
 ]

@@ -6,8 +6,8 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from cell.config.base import Section
-from cell.config.sim import CameraConfig
+from robots.settings.base import Section
+from robots.settings.devices import CameraConfig
 
 # The paper's friction sweep: gamma rises through these until the grasp is antipodal.
 PAPER_GAMMAS: tuple[float, ...] = (0.4, 0.45, 0.5, 0.8, 1.2, 1.6, 2.0)

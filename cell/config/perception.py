@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from cell.config.base import Section
+from robots.settings.base import Section
 
 Vec3 = tuple[float, float, float]
 

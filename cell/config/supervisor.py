@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from cell.config.base import Section
+from robots.settings.base import Section
 
 
 class StateTimeouts(Section):

@@ -109,9 +109,6 @@ def process_object(
     """Arrays of one object's shard (None when nothing usable) and its record."""
     from cell.dataset.mesh import MeshQuery, MeshRejected, load_object_mesh, prepare_mesh
     from cell.dataset.quality import q_fc_level, score_contacts
-    from cell.dataset.render import fuse, voxel_downsample
-    from cell.dataset.sampling import HandCollision, sample_candidates, select_balanced
-    from cell.grasping.crop import grasp_crop
 
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"unit": index, "name": entry.name, "library": entry.library, "split": entry.split}
@@ -127,56 +124,11 @@ def process_object(
     except (MeshRejected, ValueError, OSError) as exc:
         log.warning("skipping %s/%s: %s", entry.library, entry.name, exc)
         return None, {**rec, "status": "skipped", "reason": str(exc)}
-
     query = MeshQuery.build(mesh, cfg.normal_smoothing_radius)
-    coll = HandCollision(query, hand)
-    k = cfg.grasps_per_object
-    n_pairs = int(np.ceil(k * cfg.candidates_per_grasp / cfg.approach_angles_per_pair))
-    cand = sample_candidates(
-        query,
-        n_pairs,
-        cfg.approach_angles_per_pair,
-        rng,
-        hand,
-        cone_deg=cfg.contact_cone_deg,
-        contact_depth=cfg.contact_depth,
-        gammas=cfg.gammas if cfg.balance else None,
-    )
-    from cell.dataset.quality import antipodal_gamma
-
-    gamma_all = np.atleast_1d(antipodal_gamma(cand.p1, cand.p2, cand.n1, cand.n2, cfg.gammas))
-    n_levels = len(cfg.gammas) + 1
-    levels = q_fc_level(gamma_all, cfg.gammas)
-    tried = [0]
-
-    def accept(i: int) -> bool:
-        tried[0] += 1
-        centre = 0.5 * (cand.p1[i] + cand.p2[i])
-        depth = float((centre - cand.T[i, :3, 3]) @ cand.T[i, :3, 0])
-        return not coll.collides(
-            cand.T[i],
-            float(cand.width[i]),
-            cfg.approach_distance,
-            cfg.approach_steps,
-            cfg.closing_clearance,
-            depth=depth,
-            line_radius=0.001 if cfg.closing_sweep == "line" else None,
-        )
-
-    if cfg.balance:
-        chosen = select_balanced(levels, n_levels, k, accept, rng)
-    else:
-        chosen = []
-        for i in rng.permutation(len(cand)):
-            if len(chosen) >= k:
-                break
-            if accept(int(i)):
-                chosen.append(int(i))
-    rec.update(candidates=len(cand), collision_checked=tried[0], collision_free=len(chosen))
+    sel = _collision_free_grasps(query, hand, cfg, rng, rec)
     t_grasps = time.perf_counter() - t0
-    if not chosen:
+    if sel is None:
         return None, {**rec, "status": "no_grasps", "reason": "no collision-free grasp found", "rows": 0}
-    sel = cand.take(np.array(chosen))
     score = score_contacts(
         query,
         sel.p1,
@@ -188,29 +140,13 @@ def process_object(
         patch_radius=cfg.gws_patch_radius,
         patch_points=cfg.gws_patch_points,
     )
-
     t1 = time.perf_counter()
-    views = renderer.views(mesh, cfg.views, rng, cfg.view_distance, cfg.view_elevation_deg)
-    clouds: list[tuple[int, int, np.ndarray]] = [
-        (VIEW_SINGLE, i, voxel_downsample(v.points, cfg.cloud_voxel)) for i, v in enumerate(views)
-    ]
-    if cfg.full_cloud:
-        clouds.append((VIEW_FULL, -1, fuse(views, cfg.cloud_voxel)))
+    clouds = _rendered_clouds(mesh, renderer, cfg, rng)
     t_render = time.perf_counter() - t1
-
-    rows: dict[str, list[Any]] = {k_: [] for k_ in ("crops", "g", "view_index", "view_kind")}
-    for gi in range(len(sel)):
-        for kind, vi, pts in clouds:
-            crop = grasp_crop(pts, sel.T[gi], hand, cfg.n_points, rng, min_points=cfg.min_points)
-            if crop is None:
-                continue
-            rows["crops"].append(crop)
-            rows["g"].append(gi)
-            rows["view_index"].append(vi)
-            rows["view_kind"].append(kind)
+    rows = _crop_rows(sel, clouds, hand, cfg, rng)
     rec.update(
         grasps=len(sel),
-        grasp_levels=np.bincount(q_fc_level(score.gamma, cfg.gammas), minlength=n_levels).tolist(),
+        grasp_levels=np.bincount(q_fc_level(score.gamma, cfg.gammas), minlength=len(cfg.gammas) + 1).tolist(),
         seconds_grasps=round(t_grasps, 3),
         seconds_render=round(t_render, 3),
         points_per_view=[len(c[2]) for c in clouds],
@@ -234,6 +170,96 @@ def process_object(
     rec.update(status="ok", reason=None, rows=len(g), row_counts=_row_counts(arrays, cfg))
     rec["seconds"] = round(time.perf_counter() - t0, 3)
     return arrays, rec
+
+
+def _collision_free_grasps(
+    query: Any, hand: HandGeometry, cfg: DatasetConfig, rng: np.random.Generator, rec: dict[str, Any]
+) -> Any:
+    """Antipodal candidates on the mesh, ``grasps_per_object`` of them collision-free (balanced over
+    the friction levels when ``balance``); None when none is free. Counts go into ``rec``."""
+    from cell.dataset.quality import antipodal_gamma, q_fc_level
+    from cell.dataset.sampling import HandCollision, sample_candidates, select_balanced
+
+    coll = HandCollision(query, hand)
+    k = cfg.grasps_per_object
+    n_pairs = int(np.ceil(k * cfg.candidates_per_grasp / cfg.approach_angles_per_pair))
+    cand = sample_candidates(
+        query,
+        n_pairs,
+        cfg.approach_angles_per_pair,
+        rng,
+        hand,
+        cone_deg=cfg.contact_cone_deg,
+        contact_depth=cfg.contact_depth,
+        gammas=cfg.gammas if cfg.balance else None,
+    )
+    gamma_all = np.atleast_1d(antipodal_gamma(cand.p1, cand.p2, cand.n1, cand.n2, cfg.gammas))
+    levels = q_fc_level(gamma_all, cfg.gammas)
+    tried = [0]
+
+    def accept(i: int) -> bool:
+        tried[0] += 1
+        centre = 0.5 * (cand.p1[i] + cand.p2[i])
+        depth = float((centre - cand.T[i, :3, 3]) @ cand.T[i, :3, 0])
+        return not coll.collides(
+            cand.T[i],
+            float(cand.width[i]),
+            cfg.approach_distance,
+            cfg.approach_steps,
+            cfg.closing_clearance,
+            depth=depth,
+            line_radius=0.001 if cfg.closing_sweep == "line" else None,
+        )
+
+    if cfg.balance:
+        chosen = select_balanced(levels, len(cfg.gammas) + 1, k, accept, rng)
+    else:
+        chosen = []
+        for i in rng.permutation(len(cand)):
+            if len(chosen) >= k:
+                break
+            if accept(int(i)):
+                chosen.append(int(i))
+    rec.update(candidates=len(cand), collision_checked=tried[0], collision_free=len(chosen))
+    return cand.take(np.array(chosen)) if chosen else None
+
+
+def _rendered_clouds(
+    mesh: Any, renderer: Any, cfg: DatasetConfig, rng: np.random.Generator
+) -> list[tuple[int, int, np.ndarray]]:
+    """(view kind, view index, points) of every rendered single view, and the fused full cloud."""
+    from cell.dataset.render import fuse, voxel_downsample
+
+    views = renderer.views(mesh, cfg.views, rng, cfg.view_distance, cfg.view_elevation_deg)
+    clouds: list[tuple[int, int, np.ndarray]] = [
+        (VIEW_SINGLE, i, voxel_downsample(v.points, cfg.cloud_voxel)) for i, v in enumerate(views)
+    ]
+    if cfg.full_cloud:
+        clouds.append((VIEW_FULL, -1, fuse(views, cfg.cloud_voxel)))
+    return clouds
+
+
+def _crop_rows(
+    sel: Any,
+    clouds: list[tuple[int, int, np.ndarray]],
+    hand: HandGeometry,
+    cfg: DatasetConfig,
+    rng: np.random.Generator,
+) -> dict[str, list[Any]]:
+    """One row per grasp and cloud whose crop holds at least ``min_points`` points."""
+    from cell.grasping.crop import grasp_crop
+
+    rows: dict[str, list[Any]] = {k_: [] for k_ in ("crops", "g", "view_index", "view_kind")}
+    for gi in range(len(sel)):
+        for kind, vi, pts in clouds:
+            crop = grasp_crop(pts, sel.T[gi], hand, cfg.n_points, rng, min_points=cfg.min_points)
+            if crop is None:
+                continue
+            rows["crops"].append(crop)
+            rows["g"].append(gi)
+            rows["view_index"].append(vi)
+            rows["view_kind"].append(kind)
+    return rows
 
 
 def _row_counts(a: dict[str, np.ndarray], cfg: DatasetConfig) -> dict[str, dict[str, list[int]]]:

@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 from cell.grasping.hand import HandGeometry
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 class MeshRejected(ValueError):

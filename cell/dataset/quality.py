@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from cell.config.dataset import PAPER_GAMMAS
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 def _unit(v: FloatArray) -> FloatArray:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from cell.config.sim import CameraConfig
-from cell.types import FloatArray
+from robots.settings.devices import CameraConfig
+from robots.types import FloatArray
 
 
 @dataclass(frozen=True)

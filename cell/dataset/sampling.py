@@ -29,7 +29,7 @@ import numpy as np
 
 from cell.dataset.mesh import MeshQuery
 from cell.grasping.hand import HandGeometry
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 @dataclass

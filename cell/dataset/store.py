@@ -19,10 +19,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from cell.cli.errors import UserError
-from cell.config import write_atomic
 from cell.config.dataset import LabelThresholds
-from cell.fileio import write_bytes_atomic
+from cell.errors import UserError
+from robots.fileio import write_bytes_atomic, write_text_atomic
 
 FORMAT_VERSION = 1
 VIEW_SINGLE = 0
@@ -177,7 +176,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def write_json_atomic(path: Path, obj: Mapping[str, Any]) -> None:
-    write_atomic(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
 
 def check_version(obj: Mapping[str, Any], path: Path) -> None:

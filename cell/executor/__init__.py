@@ -5,6 +5,7 @@ Results never depend on the executor or the worker count: a unit carries everyth
 results by unit key. A worker that dies has its unit retried; every retry is reported.
 """
 
-from cell.executor.base import Executor, ExecutorError, UnitResult, WorkUnit, derive_seed, make_executor
+from cell.executor.base import Executor, ExecutorError, UnitResult, WorkUnit, derive_seed
+from cell.executor.factory import make_executor
 
 __all__ = ["Executor", "ExecutorError", "UnitResult", "WorkUnit", "derive_seed", "make_executor"]

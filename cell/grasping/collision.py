@@ -15,7 +15,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
-from cell.types import FloatArray, PlaneModel
+from cell.types import PlaneModel
+from robots.types import FloatArray
 
 
 @dataclass(frozen=True)

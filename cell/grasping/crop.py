@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from cell.grasping.hand import HandGeometry
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 def to_grasp_frame(points_world: FloatArray, T_world_grasp: FloatArray) -> FloatArray:

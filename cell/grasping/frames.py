@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 def rotation_from_axes(x: FloatArray, y: FloatArray) -> FloatArray:

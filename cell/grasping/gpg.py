@@ -17,6 +17,7 @@ Every kept grasp passes the exact ``HandCollisionChecker`` and carries the scori
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,8 @@ from cell.grasping.collision import HandCollisionChecker
 from cell.grasping.crop import grasp_crop
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
-from cell.types import FloatArray, Grasp, PlaneModel, PointCloud
+from cell.types import Grasp, PlaneModel, PointCloud
+from robots.types import FloatArray
 
 
 def local_frames(
@@ -100,6 +102,39 @@ def _longest_run_middle(valid: np.ndarray) -> np.ndarray:
     return np.where(length > 0, end - length + 1 + (length - 1) // 2, -1)
 
 
+@dataclass(frozen=True)
+class _Search:
+    """The hand search's fixed geometry: the hand, the push's start, the grid of rotations and
+    slides, and the region around a sample point that can touch the hand."""
+
+    hand: HandGeometry
+    b0: float  # hand bottom at the start of the push
+    angles: np.ndarray
+    slides: np.ndarray
+    pad: float
+    r_xy2: float
+    half_z: float
+
+    @classmethod
+    def of(cls, hand: HandGeometry, cfg: SamplingConfig) -> _Search:
+        w, L, t, fw = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width
+        PW, PH = hand.palm_width, hand.palm_height
+        b0 = -(L + cfg.start_back)
+        angles = (
+            np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False)
+            if cfg.num_orientations > 1
+            else np.zeros(1)
+        )
+        half_slide = max(w / 2 - 0.25 * w / 2, 0.0)
+        slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
+        # the search looks at the region the fingers sweep, [b0, L] along the approach; the palm
+        # (behind the hand bottom) is checked at the final pose by the exact checker
+        pad = 0.5 * cfg.search_voxel
+        r_xy2 = max(abs(b0), L + pad) ** 2 + (half_slide + max(PW / 2, w / 2 + t) + pad) ** 2
+        half_z = max(PH, fw) / 2 + pad
+        return cls(hand, b0, angles, slides, pad, r_xy2, half_z)
+
+
 def sample_grasps(
     cloud: PointCloud,
     plane: PlaneModel | None,
@@ -128,50 +163,65 @@ def sample_grasps(
     fine_pts = pts
     pts, normals = voxel_downsample(pts, normals, cfg.search_voxel)
     tree = cKDTree(pts)
+    sample_idx = _sample_points(pts, plane, cfg, rng, stats)  # change 1
+    if sample_idx is None:
+        return []
+    normal, axis = local_frames(pts, normals, sample_idx, cfg.frame_radius, cfg.frame_max_nn, tree)
+    hyps = _hand_search(pts, sample_idx, normal, axis, plane, _Search.of(hand, cfg), cfg, stats)  # change 2
+    timings["sampling"] = time.perf_counter() - t_start
 
-    # --- sample points (change 1) ---------------------------------------------------------
+    t_col = time.perf_counter()
+    # the exact check (and the closing-area count after a pull-back) uses the cloud as given
+    checker = HandCollisionChecker(fine_pts, hand, plane, plane_margin=cfg.plane_margin)
+    search = _Search.of(hand, cfg)
+    kept = _exact_check(hyps, pts, sample_idx, normal, axis, plane, checker, search.b0, cfg, stats)  # change 3
+    timings["collision"] = time.perf_counter() - t_col
+
+    t_crop = time.perf_counter()
+    grasps = _with_crops(kept, fine_pts, crop_cloud, checker, hand, cfg, rng, stats)
+    timings["crop"] = time.perf_counter() - t_crop
+    return grasps
+
+
+def _sample_points(
+    pts: FloatArray, plane: PlaneModel | None, cfg: SamplingConfig, rng: np.random.Generator, stats: dict[str, int]
+) -> np.ndarray | None:
+    """Indices of the sample points, sorted; points near the support are not eligible (change 1)."""
     eligible = np.arange(len(pts))
     if plane is not None and cfg.discard_near_support:
         eligible = eligible[plane.signed_distance(pts) >= cfg.support_distance]
     stats["eligible_points"] = len(eligible)
     if len(eligible) == 0:
-        return []
+        return None
     n_s = min(cfg.num_samples, len(eligible))
-    sample_idx = np.sort(rng.choice(eligible, size=n_s, replace=False))
-    normal, axis = local_frames(pts, normals, sample_idx, cfg.frame_radius, cfg.frame_max_nn, tree)
+    return np.sort(rng.choice(eligible, size=n_s, replace=False))
 
-    # --- hand search ----------------------------------------------------------------------
-    w, L, t, fw = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width
-    PW, PH = hand.palm_width, hand.palm_height
-    b0 = -(L + cfg.start_back)  # hand bottom at the start of the push
-    angles = (
-        np.linspace(-np.pi / 2, np.pi / 2, cfg.num_orientations, endpoint=False)
-        if cfg.num_orientations > 1
-        else np.zeros(1)
-    )
+
+def _hand_search(
+    pts: FloatArray,
+    sample_idx: np.ndarray,
+    normal: FloatArray,
+    axis: FloatArray,
+    plane: PlaneModel | None,
+    search: _Search,
+    cfg: SamplingConfig,
+    stats: dict[str, int],
+) -> list[tuple[int, float, float, float, int]]:
+    """Per sample: hands rotated about the curvature axis and slid along the closing axis, each
+    pushed along the approach until it touches the cloud; the middle of the longest free run per
+    angle is kept as (sample, angle, slide, bottom, points between the fingers). Approaches from
+    below the support are dropped before any work (change 2)."""
+    angles = search.angles
     ca, sa = np.cos(angles), np.sin(angles)
-    half_slide = max(w / 2 - 0.25 * w / 2, 0.0)
-    slides = np.linspace(-half_slide, half_slide, cfg.num_slides) if cfg.num_slides > 1 else np.zeros(1)
-    # the search looks at the region the fingers sweep, [b0, L] along the approach; the palm
-    # (behind the hand bottom) is checked at the final pose by the exact checker
-    pad = 0.5 * cfg.search_voxel
-    r_xy2 = max(abs(b0), L + pad) ** 2 + (half_slide + max(PW / 2, w / 2 + t) + pad) ** 2
-    half_z = max(PH, fw) / 2 + pad
-
-    ca32, sa32, slides32 = ca.astype(np.float32), sa.astype(np.float32), slides.astype(np.float32)
-    inf32, L32 = np.float32(np.inf), np.float32(L)
-    off_finger = np.float32(L + pad + 1e-6)
-    off_closing = np.float32(cfg.palm_clearance + pad)
-    off_palm = np.float32(pad + 1e-6)
-    hyps: list[tuple[int, float, float, float, int]] = []  # (sample, angle, slide, bottom, n_in)
+    hyps: list[tuple[int, float, float, float, int]] = []
     n_tried = n_below = 0
-    for si in range(n_s):
+    for si in range(len(sample_idx)):
         p = pts[sample_idx[si]]
         x0 = -normal[si]
         z0 = axis[si]
         y0 = _cross(z0, x0)  # = n x a: closing axis of the unrotated hand
         if cfg.reject_from_below and plane is not None:
-            # approach of each rotated hand: c x0 + s y0 (change 2, before any work)
+            # approach of each rotated hand: c x0 + s y0
             up = ca * (x0 @ plane.normal) + sa * (y0 @ plane.normal)
             ok_angle = up <= cfg.max_approach_up
             n_below += int(np.count_nonzero(~ok_angle))
@@ -179,49 +229,83 @@ def sample_grasps(
             ok_angle = np.ones(len(angles), dtype=bool)
         if not ok_angle.any():
             continue
-        d = pts - p
-        wz = d @ z0
-        u, v = d @ x0, d @ y0
-        near = (np.abs(wz) <= half_z) & (u * u + v * v <= r_xy2)
-        u, v, wz = u[near], v[near], wz[near]
         a_ok = np.flatnonzero(ok_angle)
-        # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
-        u32, v32 = u.astype(np.float32), v.astype(np.float32)
-        X = ca32[a_ok, None] * u32 + sa32[a_ok, None] * v32  # O x M
-        Y = -sa32[a_ok, None] * u32 + ca32[a_ok, None] * v32
-        az = np.abs(wz)
-        zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
-        Xa = np.where(b0 <= X, X, inf32)[:, None, :]  # points behind the start never stop the push
-        Yr = np.abs(Y[:, None, :] - slides32[None, :, None])  # O x K x M
-        # the boxes grow by ``pad`` (half a search voxel): the coarse points stand for finer ones
-        # up to that far away, so the exact check on the given cloud rejects few candidates
-        closing = (Yr <= w / 2) & zf
-        finger = (Yr >= w / 2 - pad) & (Yr <= w / 2 + t + pad) & (az <= fw / 2 + pad)
-        palm = Yr <= PW / 2 + pad
-        # how far the hand bottom may advance before touching each point: a fingertip may reach a
-        # finger point, the palm a closing-area point (less the clearance) or an outside point.
-        # A finger point already inside the fingers at the start gives bottom < b0 (invalid).
-        limit = np.where(
-            finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32))
-        )
-        bottom = limit.min(axis=2)
-        n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + L32), axis=2)
-        valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
+        bottom, n_in, valid = _push(pts - p, x0, y0, z0, ca[a_ok], sa[a_ok], search, cfg)
         n_tried += valid.size
         pick = _longest_run_middle(valid)
         for j, k in enumerate(pick):
             if k >= 0:
-                hyps.append((si, float(angles[a_ok[j]]), float(slides[k]), float(bottom[j, k]), int(n_in[j, k])))
+                hyps.append((si, float(angles[a_ok[j]]), float(search.slides[k]), float(bottom[j, k]), int(n_in[j, k])))
     stats["hypotheses"] = n_tried
     stats["from_below_removed"] = n_below
     stats["pushed"] = len(hyps)
-    timings["sampling"] = time.perf_counter() - t_start
+    return hyps
 
-    # --- poses, support plane (change 3) and the exact check ------------------------------
-    t_col = time.perf_counter()
-    # the exact check (and the closing-area count after a pull-back) uses the cloud as given
-    checker = HandCollisionChecker(fine_pts, hand, plane, plane_margin=cfg.plane_margin)
-    n_plane_hit = n_rescued = n_exact_hit = n_rescued_exact = 0
+
+def _push(
+    d: FloatArray,
+    x0: FloatArray,
+    y0: FloatArray,
+    z0: FloatArray,
+    ca: np.ndarray,
+    sa: np.ndarray,
+    search: _Search,
+    cfg: SamplingConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the points ``d`` around one sample (relative to it) and the hand rotations (ca, sa) x
+    slides: how far each hand bottom may advance (O x K), the points then between the fingers,
+    and which placements start free and hold enough points."""
+    hand, pad, b0 = search.hand, search.pad, search.b0
+    w, L, t, fw, PW = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width, hand.palm_width
+    wz = d @ z0
+    u, v = d @ x0, d @ y0
+    near = (np.abs(wz) <= search.half_z) & (u * u + v * v <= search.r_xy2)
+    u, v, wz = u[near], v[near], wz[near]
+    # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
+    ca32, sa32 = ca.astype(np.float32), sa.astype(np.float32)
+    slides32, inf32 = search.slides.astype(np.float32), np.float32(np.inf)
+    u32, v32 = u.astype(np.float32), v.astype(np.float32)
+    X = ca32[:, None] * u32 + sa32[:, None] * v32  # O x M
+    Y = -sa32[:, None] * u32 + ca32[:, None] * v32
+    az = np.abs(wz)
+    zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
+    Xa = np.where(b0 <= X, X, inf32)[:, None, :]  # points behind the start never stop the push
+    Yr = np.abs(Y[:, None, :] - slides32[None, :, None])  # O x K x M
+    # the boxes grow by ``pad`` (half a search voxel): the coarse points stand for finer ones
+    # up to that far away, so the exact check on the given cloud rejects few candidates
+    closing = (Yr <= w / 2) & zf
+    finger = (Yr >= w / 2 - pad) & (Yr <= w / 2 + t + pad) & (az <= fw / 2 + pad)
+    palm = Yr <= PW / 2 + pad
+    # how far the hand bottom may advance before touching each point: a fingertip may reach a
+    # finger point, the palm a closing-area point (less the clearance) or an outside point.
+    # A finger point already inside the fingers at the start gives bottom < b0 (invalid).
+    off_finger = np.float32(L + pad + 1e-6)
+    off_closing = np.float32(cfg.palm_clearance + pad)
+    off_palm = np.float32(pad + 1e-6)
+    limit = np.where(
+        finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32))
+    )
+    bottom = limit.min(axis=2)
+    n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + np.float32(L)), axis=2)
+    valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
+    return bottom, n_in, valid
+
+
+def _exact_check(
+    hyps: list[tuple[int, float, float, float, int]],
+    pts: FloatArray,
+    sample_idx: np.ndarray,
+    normal: FloatArray,
+    axis: FloatArray,
+    plane: PlaneModel | None,
+    checker: HandCollisionChecker,
+    b0: float,
+    cfg: SamplingConfig,
+    stats: dict[str, int],
+) -> list[tuple[FloatArray, dict[str, Any]]]:
+    """Hand poses of the hypotheses, the support-plane check with pull-back (change 3), then the
+    exact check on the full cloud (pulling back what it finds too, if close enough)."""
+    counts = {"plane": 0, "rescued": 0, "exact_hit": 0, "rescued_exact": 0}
     kept: list[tuple[FloatArray, dict[str, Any]]] = []
     if hyps:
         H = np.array(hyps, dtype=float)
@@ -236,43 +320,9 @@ def sample_grasps(
         Ts[:, :3, 3] = pts[sample_idx[si]] + np.einsum("mij,mj->mi", R, np.stack([bottom, slide, 0 * slide], 1))
         Ts[:, 3, 3] = 1.0
         pulled = np.zeros(len(H))
-        keep = np.ones(len(H), dtype=bool)
-        if plane is not None:
-            clearance = checker.plane_clearances(Ts)
-            hit = clearance < cfg.plane_margin
-            n_plane_hit = int(np.count_nonzero(hit))
-            if cfg.pull_back:
-                rate = -(R[:, :, 0] @ plane.normal)  # height gained per metre of pull-back
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    need = np.where(rate > 1e-9, (cfg.plane_margin - clearance) / rate + 1e-6, np.inf)
-                # the cloud was checked free for bottoms down to b0: no deeper pull-back than that
-                can = hit & (need <= cfg.max_pull_back) & (bottom - need >= b0)
-                pulled[can] = need[can]
-                Ts[can, :3, 3] -= need[can, None] * R[can, :, 0]
-                if np.any(can):
-                    n_in_all[can] = checker.closing_counts(Ts[can])
-                keep = ~hit | (can & (n_in_all >= cfg.min_points_in_hand))
-                n_rescued = int(np.count_nonzero(keep & hit))
-            else:
-                keep = ~hit
+        keep = _plane_check(Ts, R, bottom, b0, n_in_all, pulled, plane, checker, cfg, counts)
         idx = np.flatnonzero(keep)
-        hit, need = checker.collisions_and_shift(Ts[idx])
-        free = ~hit
-        n_exact_hit = int(np.count_nonzero(~free))
-        if cfg.pull_back:
-            # change 3 for what the exact check found (the palm behind the push start, the cloud at
-            # full resolution): pull back along -approach to the nearest free pose, if close enough
-            for j in np.flatnonzero(~free & (need <= cfg.max_pull_back - pulled[idx])):
-                i = idx[j]
-                d = checker.pull_back(Ts[i], cfg.max_pull_back - pulled[i])
-                if d is None:
-                    continue
-                T = Ts[i].copy()
-                T[:3, 3] -= d * T[:3, 0]
-                n = checker.points_in_closing_area(T)
-                if n >= cfg.min_points_in_hand:
-                    Ts[i], pulled[i], n_in_all[i], free[j] = T, pulled[i] + d, n, True
-                    n_rescued_exact += 1
+        free = _exact_pull_back(Ts, idx, pulled, n_in_all, checker, cfg, counts)
         for i in idx[free]:
             kept.append(
                 (
@@ -286,14 +336,92 @@ def sample_grasps(
                     },
                 )
             )
-    stats["plane_collisions"] = n_plane_hit
-    stats["rescued_by_pull_back"] = n_rescued
-    stats["exact_check_rejected"] = n_exact_hit - n_rescued_exact
-    stats["exact_check_rescued_by_pull_back"] = n_rescued_exact
-    timings["collision"] = time.perf_counter() - t_col
+    stats["plane_collisions"] = counts["plane"]
+    stats["rescued_by_pull_back"] = counts["rescued"]
+    stats["exact_check_rejected"] = counts["exact_hit"] - counts["rescued_exact"]
+    stats["exact_check_rescued_by_pull_back"] = counts["rescued_exact"]
+    return kept
 
-    # --- scoring crop -----------------------------------------------------------------------
-    t_crop = time.perf_counter()
+
+def _plane_check(
+    Ts: FloatArray,
+    R: FloatArray,
+    bottom: FloatArray,
+    b0: float,
+    n_in_all: np.ndarray,
+    pulled: FloatArray,
+    plane: PlaneModel | None,
+    checker: HandCollisionChecker,
+    cfg: SamplingConfig,
+    counts: dict[str, int],
+) -> np.ndarray:
+    """Which poses clear the support plane; with ``pull_back`` those that hit it are pulled back
+    along -approach (``Ts``, ``pulled``, ``n_in_all`` updated in place) and kept if points remain."""
+    keep = np.ones(len(Ts), dtype=bool)
+    if plane is None:
+        return keep
+    clearance = checker.plane_clearances(Ts)
+    hit = clearance < cfg.plane_margin
+    counts["plane"] = int(np.count_nonzero(hit))
+    if not cfg.pull_back:
+        return ~hit
+    rate = -(R[:, :, 0] @ plane.normal)  # height gained per metre of pull-back
+    with np.errstate(divide="ignore", invalid="ignore"):
+        need = np.where(rate > 1e-9, (cfg.plane_margin - clearance) / rate + 1e-6, np.inf)
+    # the cloud was checked free for bottoms down to b0: no deeper pull-back than that
+    can = hit & (need <= cfg.max_pull_back) & (bottom - need >= b0)
+    pulled[can] = need[can]
+    Ts[can, :3, 3] -= need[can, None] * R[can, :, 0]
+    if np.any(can):
+        n_in_all[can] = checker.closing_counts(Ts[can])
+    keep = ~hit | (can & (n_in_all >= cfg.min_points_in_hand))
+    counts["rescued"] = int(np.count_nonzero(keep & hit))
+    return keep
+
+
+def _exact_pull_back(
+    Ts: FloatArray,
+    idx: np.ndarray,
+    pulled: FloatArray,
+    n_in_all: np.ndarray,
+    checker: HandCollisionChecker,
+    cfg: SamplingConfig,
+    counts: dict[str, int],
+) -> np.ndarray:
+    """The exact check of poses ``Ts[idx]`` on the full cloud; with ``pull_back``, change 3 for what
+    it finds (the palm behind the push start, the cloud at full resolution): pull back along
+    -approach to the nearest free pose, if close enough. Returns which of ``idx`` are free."""
+    hit, need = checker.collisions_and_shift(Ts[idx])
+    free = ~hit
+    counts["exact_hit"] = int(np.count_nonzero(~free))
+    if not cfg.pull_back:
+        return free
+    for j in np.flatnonzero(~free & (need <= cfg.max_pull_back - pulled[idx])):
+        i = idx[j]
+        d = checker.pull_back(Ts[i], cfg.max_pull_back - pulled[i])
+        if d is None:
+            continue
+        T = Ts[i].copy()
+        T[:3, 3] -= d * T[:3, 0]
+        n = checker.points_in_closing_area(T)
+        if n >= cfg.min_points_in_hand:
+            Ts[i], pulled[i], n_in_all[i], free[j] = T, pulled[i] + d, n, True
+            counts["rescued_exact"] += 1
+    return free
+
+
+def _with_crops(
+    kept: list[tuple[FloatArray, dict[str, Any]]],
+    fine_pts: FloatArray,
+    crop_cloud: PointCloud | None,
+    checker: HandCollisionChecker,
+    hand: HandGeometry,
+    cfg: SamplingConfig,
+    rng: np.random.Generator,
+    stats: dict[str, int],
+) -> list[Grasp]:
+    """The scoring crop of every kept pose (poses without enough points dropped), then at most
+    ``max_candidates`` of them drawn at random."""
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
     crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
@@ -305,11 +433,10 @@ def sample_grasps(
             crop = grasp_crop(crop_pts[near], T, hand, cfg.crop_points, rng, min_points=cfg.crop_min_points)
             if crop is None:
                 continue
-            grasps.append(Grasp(T_world_grasp=T, width=w, points_in_hand=crop, info=info))
+            grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
     stats["too_few_crop_points"] = len(kept) - len(grasps)
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]
     stats["candidates"] = len(grasps)
-    timings["crop"] = time.perf_counter() - t_crop
     return grasps

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 @dataclass(frozen=True)

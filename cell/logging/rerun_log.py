@@ -1,4 +1,5 @@
-"""One Rerun recording (.rrd) per run.
+"""The one Rerun writer: a recording (.rrd) per run (``RerunLog``), and a detection's recording
+(``write_detection``, for ``cell detect --rerun``), with the same entities, gripper drawing and colours.
 
 Timelines: ``sim_time`` (the backend's clock) and ``attempt`` (grasp attempt number in the run).
 Entities:
@@ -11,6 +12,8 @@ Entities:
     fsm/state, fsm/transitions        text logs
     attempts/row              each finished attempt as a JSON text document (read by ``cell replay``)
     metrics/...               outcomes and running metrics as scalars
+A detection's recording has perception/cloud, perception/scene (the work area with the table) and
+grasps/candidates, every candidate drawn as a gripper outline coloured by score.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ import numpy as np
 from cell.config.supervisor import RerunLogConfig
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.logging.base import EpisodeLog
-from cell.supervisor.records import jsonable
+from cell.types import jsonable
+from robots.fileio import atomic_path
 
 ATTEMPT_ENTITY = "attempts/row"
 ROUND_ENTITY = "rounds/row"
@@ -242,9 +246,9 @@ class RerunLog(EpisodeLog):
         self.rec.log(ATTEMPT_ENTITY, rr.TextDocument(json.dumps(row, sort_keys=True), media_type="text/plain"))
         success = record.ground_truth_success
         if success is None:
-            success = bool(record.extra.get("success"))
+            success = bool(record.verify_success)
         self.rec.log("metrics/success", rr.Scalars(float(success)))
-        self.rec.log("metrics/verify_success", rr.Scalars(float(bool(record.extra.get("success")))))
+        self.rec.log("metrics/verify_success", rr.Scalars(float(bool(record.verify_success))))
         if record.grasp and record.grasp.get("score") is not None:
             self.rec.log("metrics/chosen_score", rr.Scalars(float(record.grasp["score"])))
         for key in ("decision_wall_s", "attempt_sim_s", "attempt_wall_s"):
@@ -289,3 +293,48 @@ class RerunLog(EpisodeLog):
         self.rec.flush(timeout_sec=30.0)
         self.rec.disconnect()
         self._closed = True
+
+
+def _points(rec: Any, entity: str, cloud: Any, max_points: int, color: Any = None, radius: float = 0.0015) -> None:
+    """A cloud, every k-th point so that at most ``max_points`` are logged (recordings stay small)."""
+    import rerun as rr
+
+    if not len(cloud):
+        return
+    step = max(1, len(cloud) // max_points)
+    colors = color
+    if colors is None and cloud.colors is not None:
+        colors = (np.asarray(cloud.colors)[::step] * 255).astype(np.uint8)
+    rec.log(entity, rr.Points3D(np.asarray(cloud.points)[::step], colors=colors, radii=radius))
+
+
+def log_detection(rec: Any, det: Any, hand: HandGeometry = ROBOTIQ_2F85, max_points: int = 20000) -> None:
+    """A ``cell.perception.detect.Detection``: the object cloud, the work-area cloud and every
+    candidate as a gripper outline coloured by score (unscored candidates in blue)."""
+    import rerun as rr
+
+    _points(rec, "perception/cloud", det.perception.cloud, max_points)
+    _points(rec, "perception/scene", det.perception.scene_cloud, max_points, color=[150, 150, 150], radius=0.001)
+    strips, colours = [], []
+    for g in det.grasps:
+        c = [40, 160, 255] if g.score is None else score_colors(np.array([g.score]))[0].tolist()
+        for s in gripper_outline(np.asarray(g.T_world_grasp, dtype=float), float(g.width), hand):
+            strips.append(s)
+            colours.append(c)
+    if strips:
+        rec.log("grasps/candidates", rr.LineStrips3D(strips, colors=colours, radii=0.0008))
+        rec.log("grasps/candidate_origins", rr.Points3D(np.array([g.position for g in det.grasps]), radii=0.002))
+
+
+def write_detection(path: str | Path, det: Any, app_id: str = "cell-detect") -> Path:
+    """Save a recording with the detection; written to a temporary name, then renamed."""
+    import rerun as rr
+
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        rec = rr.RecordingStream(app_id, recording_id=app_id)
+        rec.save(str(tmp))
+        log_detection(rec, det)
+        rec.flush()
+        rec.disconnect()
+    return p

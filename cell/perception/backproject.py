@@ -6,7 +6,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from cell.types import CameraFrame, FloatArray
+from robots.types import CameraFrame, FloatArray
 
 
 def depth_to_camera_points(

@@ -1,6 +1,7 @@
 """Frame(s) -> grasp candidates: the perceive + sample stages, timed, and their JSON form.
 
-Shared by ``cell detect``, the benchmark and the supervisor."""
+Used by ``cell detect`` and the benchmarks (the supervisor runs the same stages one by one, in
+PERCEIVE and SAMPLE)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from cell.config.perception import PerceptionConfig
 from cell.grasping.gpg import sample_grasps
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.perception.pipeline import PerceptionResult, fuse
-from cell.types import CameraFrame, Grasp, pos_quat_from_pose
+from cell.types import Grasp
+from robots.types import CameraFrame, pos_quat_from_pose
 
 
 @dataclass
@@ -37,8 +39,8 @@ def perception_config_for(cfg: CellConfig, table_height: float | None = None) ->
     p = cfg.perception
     if {"crop_min", "crop_max"} & p.model_fields_set:
         return p
-    cx, cy = cfg.scene.work_area_center
-    half = cfg.scene.work_area_size / 2 + 0.10
+    cx, cy = cfg.world.work_area_center
+    half = cfg.world.work_area_size / 2 + 0.10
     z0 = 0.0 if table_height is None else float(table_height)
     update: dict[str, Any] = {
         "crop_min": (cx - half, cy - half, z0 - 0.05),

@@ -15,7 +15,8 @@ import numpy as np
 from cell.config.perception import PerceptionConfig
 from cell.perception.backproject import frame_to_world_points
 from cell.perception.plane import find_support_plane
-from cell.types import CameraFrame, PlaneModel, PointCloud
+from cell.types import PlaneModel, PointCloud
+from robots.types import CameraFrame
 
 
 @dataclass

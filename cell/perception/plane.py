@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from cell.config.perception import PerceptionConfig
-from cell.types import FloatArray, PlaneModel
+from cell.types import PlaneModel
+from robots.types import FloatArray
 
 
 def find_support_plane(

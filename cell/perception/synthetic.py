@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cell.types import CameraFrame, CameraIntrinsics, FloatArray
+from robots.types import CameraFrame, CameraIntrinsics, FloatArray
 
 
 def look_at(eye: Sequence[float], target: Sequence[float], up: Sequence[float] = (0.0, 0.0, 1.0)) -> FloatArray:

@@ -16,6 +16,8 @@ Frames: a Grasp's T_world_grasp is the paper's hand frame (x approach, y closing
 hand bottom). The composed URDF's ``tcp`` link has the same axes with its origin between the pads,
 so T_world_tcp = T_world_grasp @ translate(hand.tcp_offset, 0, 0). A grasp turned half a turn
 about its approach axis is the same grasp; both are tried and the IK nearest the arm wins.
+
+Running a plan on the arm and gripper is ``cell.execution.run_plan``'s.
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ from cell.planning.kinematics import Kinematics
 from cell.planning.paths import PathError, PathOptions, cartesian_line, plan_joint_path
 from cell.planning.scene import Box, PlanningScene, box_from_points
 from cell.planning.timing import Limits, TimingError, check_limits, time_path
-from cell.planning.verify import VerifyResult, verify_hold
-from cell.types import FloatArray, Grasp, GripperResult, JointTrajectory
+from cell.types import Grasp
+from robots.types import FloatArray, JointTrajectory
 
 REASONS = ("no_ik", "in_collision", "planning_timeout", "limit_violation", "ik_discontinuity")
 STAGES = ("open", "pre_grasp", "approach", "close", "lift", "transit", "release", "home")
@@ -334,9 +336,47 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 def _plan_from(
     grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
-    stages: list[Stage] = [Stage("open", "gripper", gripper_command="open")]
-    # --- approach, planned backwards from the grasp so the line ends exactly on it
     t = time.perf_counter()
+    approach_path = _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg)
+    q_pre = approach_path[0]
+    timings["approach_path"] = time.perf_counter() - t
+    t = time.perf_counter()
+    pre_path = _path("pre_grasp", plan_joint_path, scene, q_current, q_pre, opts)
+    timings["pre_grasp_path"] = time.perf_counter() - t
+    t = time.perf_counter()
+    obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg)  # the target's voxels move with the hand now
+    timings["attach"] = time.perf_counter() - t
+    t = time.perf_counter()
+    T_lift = T_goal.copy()
+    T_lift[2, 3] += pcfg.lift_height
+    lift_path = _path(
+        "lift",
+        cartesian_line,
+        kin,
+        scene,
+        q_grasp,
+        T_lift,
+        step=pcfg.cartesian_step,
+        max_joint_jump=pcfg.cartesian_max_joint_jump,
+        check_from=1e-9,
+    )
+    timings["lift_path"] = time.perf_counter() - t
+    t = time.perf_counter()
+    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts)
+    timings["transit_path"] = time.perf_counter() - t
+    scene.detach_object()
+    t = time.perf_counter()
+    home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
+    timings["home_path"] = time.perf_counter() - t
+    t = time.perf_counter()
+    stages = _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg)
+    timings["timing"] = time.perf_counter() - t
+    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings)
+
+
+def _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
+    """The straight approach, planned backwards from the grasp so that the line ends exactly on
+    it; the fingers may touch the target's voxels in its last ``finger_contact_distance``."""
     T_pre = T_goal.copy()
     T_pre[:3, 3] -= approach * pcfg.approach_offset
     back = _path(
@@ -361,43 +401,27 @@ def _plan_from(
                 "in_collision", "approach", f"{hits[0][0]} vs {hits[0][1]} at {d * 100:.1f} cm before the grasp"
             )
     scene.clear_finger_contact()
-    q_pre = back[-1]
-    approach_path = back[::-1]
-    timings["approach_path"] = time.perf_counter() - t
-    # --- pre-grasp: joint space from the current configuration
-    t = time.perf_counter()
-    pre_path = _path("pre_grasp", plan_joint_path, scene, q_current, q_pre, opts)
-    timings["pre_grasp_path"] = time.perf_counter() - t
-    # --- close + attach: the target's voxels move with the hand from now on
-    t = time.perf_counter()
+    return back[::-1]
+
+
+def _attach_target(scene: PlanningScene, grasp: Grasp, T_goal: FloatArray, hand: HandGeometry, pcfg: object) -> Box:
+    """Close + attach: the observed points between the jaws become an object box that moves with
+    the hand (an object as wide as the grasp when nothing was observed there)."""
     pts = target_points(scene, grasp, hand, pcfg)
     if len(pts):
         obj_box = box_from_points(pts, T_goal, margin=0.005)
-    else:  # nothing observed between the jaws: assume an object as wide as the grasp
-        T = T_goal.copy()
-        T[:3, 3] = T_goal[:3, 3]
-        obj_box = Box(T, (hand.finger_length, max(grasp.width, 0.01), 2 * pcfg.attach_half_height))
+    else:
+        half_height = pcfg.attach_half_height  # type: ignore[attr-defined]
+        obj_box = Box(T_goal.copy(), (hand.finger_length, max(grasp.width, 0.01), 2 * half_height))
     scene.attach_object(T_goal, box=obj_box)
-    timings["attach"] = time.perf_counter() - t
-    # --- lift: straight up
-    t = time.perf_counter()
-    T_lift = T_goal.copy()
-    T_lift[2, 3] += pcfg.lift_height
-    lift_path = _path(
-        "lift",
-        cartesian_line,
-        kin,
-        scene,
-        q_grasp,
-        T_lift,
-        step=pcfg.cartesian_step,
-        max_joint_jump=pcfg.cartesian_max_joint_jump,
-        check_from=1e-9,
-    )
-    q_lift = lift_path[-1]
-    timings["lift_path"] = time.perf_counter() - t
-    # --- transit to the drop pose (nearest IK over several yaws that is free with the object)
-    t = time.perf_counter()
+    return obj_box
+
+
+def _transit_path(
+    q_lift: FloatArray, scene: PlanningScene, kin: Kinematics, cfg: object, opts: PathOptions
+) -> tuple[list[FloatArray], FloatArray]:
+    """(path, drop configuration) to the drop pose above the bin: the nearest IK over several yaws
+    that is free with the object."""
     drops = []
     for T_drop in drop_pose_candidates(cfg):
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
@@ -406,26 +430,21 @@ def _plan_from(
     q_drop = next((q for _, q in drops if scene.is_valid(q)), None)
     if q_drop is None:
         raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
-    transit_path = _path("transit", plan_joint_path, scene, q_lift, q_drop, opts)
-    timings["transit_path"] = time.perf_counter() - t
-    scene.detach_object()
-    # --- home
-    t = time.perf_counter()
-    home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
-    timings["home_path"] = time.perf_counter() - t
-    # --- timing (TOPP-RA), each checked against the limits
-    t = time.perf_counter()
-    stages.append(Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)))
-    stages.append(
-        Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg, pcfg.approach_speed_scale))
-    )
-    stages.append(Stage("close", "gripper", gripper_command="close"))
-    stages.append(Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg, pcfg.approach_speed_scale)))
-    stages.append(Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg, pcfg.carry_speed_scale)))
-    stages.append(Stage("release", "gripper", gripper_command="open"))
-    stages.append(Stage("home", "arm", _time("home", home_path, lim, False, pcfg)))
-    timings["timing"] = time.perf_counter() - t
-    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings)
+    return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop
+
+
+def _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg) -> list[Stage]:  # type: ignore[no-untyped-def]
+    """Every stage in order, each arm stage timed by TOPP-RA and checked against the limits."""
+    return [
+        Stage("open", "gripper", gripper_command="open"),
+        Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)),
+        Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg, pcfg.approach_speed_scale)),
+        Stage("close", "gripper", gripper_command="close"),
+        Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg, pcfg.approach_speed_scale)),
+        Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg, pcfg.carry_speed_scale)),
+        Stage("release", "gripper", gripper_command="open"),
+        Stage("home", "arm", _time("home", home_path, lim, False, pcfg)),
+    ]
 
 
 def plan_first_feasible(
@@ -450,115 +469,6 @@ def plan_first_feasible(
             return res, rejections
         rejections.append(res)
     return None, rejections
-
-
-# ---------------------------------------------------------------------- execution
-GRASP_STAGES = ("open", "pre_grasp", "approach", "close", "lift")
-DROP_STAGES = ("transit", "release", "home")
-
-
-@dataclass
-class StageExecution:
-    """What running (some of) a plan's stages gave. Field names follow the supervisor's record."""
-
-    completed: bool
-    reason: str = ""
-    gripper: GripperResult | None = None  # the close command's result (width, object detected)
-    trajectories: dict[str, JointTrajectory] = field(default_factory=dict)  # executed arm stages
-    results: dict[str, object] = field(default_factory=dict)  # stage -> ExecutionResult / GripperResult
-    failed_stage: str | None = None
-    verify: VerifyResult | None = None
-    error: Exception | None = None
-
-
-def execute_grasp_plan(
-    plan: GraspPlan,
-    cell: object,
-    cfg: object | None = None,
-    *,
-    stages: tuple[str, ...] | None = None,
-    verify: bool = True,
-    allowed_contact_bodies: list[int] | None = None,
-    raise_errors: bool = False,
-    bridge_tolerance: float = 0.005,
-    end_tolerance: float = 0.01,
-) -> StageExecution:
-    """Run the plan's stages (all, or the named ones in plan order) on a ``CellHardware``: arm
-    stages through ``arm.execute`` (which validates each trajectory first), gripper stages through
-    ``gripper.open/close``. After ``lift``, when ``verify`` and ``cfg`` are given, the grasp is
-    checked with ``verify_hold``; a failed check stops before the transit. In simulation,
-    ``allowed_contact_bodies`` are passed to ``arm.allow_contact`` for the approach and cleared
-    after the release. An arm stage that ends more than ``end_tolerance`` rad off its planned end
-    (pressed against something the camera did not see) stops the run. Hardware errors stop the
-    run and are returned (or raised) and clear the allowed contacts; after a blocked stage or a
-    failed verify they stay set, so that a retreat may leave the contact (the caller clears them)."""
-    from robots.errors import HardwareError
-
-    arm, gripper = cell.arm, cell.gripper  # type: ignore[attr-defined]
-    wanted = set(stages) if stages is not None else None
-    out = StageExecution(completed=False)
-    allow = getattr(arm, "allow_contact", None)
-    clear = getattr(arm, "clear_allowed_contacts", None)
-    for st in plan.stages:
-        if wanted is not None and st.name not in wanted:
-            continue
-        try:
-            if st.name == "approach" and allowed_contact_bodies and allow is not None:
-                allow(allowed_contact_bodies)
-            if st.kind == "arm":
-                assert st.trajectory is not None
-                bridge = _bridge(arm, st.trajectory, bridge_tolerance)
-                if bridge is not None:  # the arm was pushed off the plan (contact, grip): rejoin it
-                    out.results[f"{st.name}_bridge"] = arm.execute(bridge)
-                    out.trajectories[f"{st.name}_bridge"] = bridge
-                res = arm.execute(st.trajectory)
-                out.results[st.name] = res
-                out.trajectories[st.name] = st.trajectory
-                gap = float(np.max(np.abs(np.asarray(res.final_positions) - st.trajectory.positions[-1])))
-                if gap > end_tolerance:  # held off the plan's end: blocked by something unseen
-                    out.failed_stage = st.name
-                    out.reason = f"{st.name}: the arm stopped {gap:.3f} rad short of the planned end (blocked)"
-                    return out
-            elif st.gripper_command == "close":
-                out.gripper = gripper.close()
-                out.results[st.name] = out.gripper
-            else:
-                out.results[st.name] = gripper.open(st.gripper_width if st.gripper_width is not None else None)
-                if st.name == "release" and clear is not None:
-                    clear()
-        except (HardwareError, ValueError) as exc:
-            out.failed_stage, out.error = st.name, exc
-            out.reason = f"{st.name}: {type(exc).__name__}: {exc}"
-            if clear is not None:  # whatever comes next must not touch objects unchecked
-                clear()
-            if raise_errors:
-                raise
-            return out
-        if st.name == "lift" and verify and cfg is not None:
-            out.verify = verify_hold(gripper, cell.clock, out.gripper, cfg.planning)  # type: ignore[attr-defined]
-            if not out.verify.holding:
-                out.failed_stage = "verify"
-                out.reason = f"verify: {out.verify.reason}"
-                return out
-    out.completed = True
-    out.reason = "all stages ran"
-    return out
-
-
-def _bridge(arm: object, traj: JointTrajectory, tolerance: float) -> JointTrajectory | None:
-    """A short, slow straight joint move from where the arm is to where ``traj`` starts, when they
-    differ by more than ``tolerance`` rad (e.g. after the close pulled the wrist), else None. Only
-    small gaps are bridged (the move is not collision-checked): a big one is left to the arm's
-    own start check."""
-    q_now = np.asarray(arm.joint_positions(), float)  # type: ignore[attr-defined]
-    q0 = np.asarray(traj.positions[0], float)
-    gap = float(np.max(np.abs(q_now - q0)))
-    if gap <= tolerance or gap > 0.1:
-        return None
-    specs = arm.specs  # type: ignore[attr-defined]
-    rate = 1.0 / float(traj.times[1] - traj.times[0])
-    lim = Limits(np.asarray(specs.velocity_limits) * 0.1, np.asarray(specs.acceleration_limits) * 0.1, rate)
-    return time_path(np.stack([q_now, q0]), lim, joint_names=traj.joint_names)
 
 
 def plan_joint_motion(scene: PlanningScene, q_start: FloatArray, q_goal: FloatArray, cfg: object) -> JointTrajectory:

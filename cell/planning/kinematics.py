@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from cell.types import FloatArray
+from robots import description
 from robots.description import ARM_JOINTS
+from robots.types import FloatArray
 
 # Fallback TCP (no composed URDF): the 2F-85 pad centre sits 0.1303 m out of tool0 (the airo-models
 # finger chain at open, as robots.description measures it). TCP axes: x = approach = tool0 z, y = closing = tool0 x.
@@ -42,17 +43,9 @@ def _erd_share_dir() -> Path:
 
 
 def default_model_source() -> tuple[Path, list[str], str, bool]:
-    """(urdf, package_dirs, tcp_frame, composed): the composed UR5+2F-85 if SIM provides it."""
-    try:
-        from robots import description  # type: ignore[attr-defined]
-
-        urdf = Path(description.ur5_2f85_urdf())
-        dirs = [str(d) for d in description.ur5_package_dirs()]
-        return urdf, dirs, getattr(description, "TCP_LINK", "tcp"), True
-    except (ImportError, AttributeError):
-        share = _erd_share_dir()
-        urdf = share / "example-robot-data" / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf"
-        return urdf, [str(share)], "tool0", False
+    """(urdf, package_dirs, tcp_frame, composed): the composed UR5 + 2F-85 of ``robots.description``."""
+    urdf = Path(description.ur5_2f85_urdf())
+    return urdf, [str(d) for d in description.ur5_package_dirs()], description.TCP_LINK, True
 
 
 def base_pose_from_config(robot_cfg: object) -> FloatArray:
@@ -287,14 +280,12 @@ class Kinematics:
 
 
 def kinematics_from_config(cfg: object) -> Kinematics:
-    """Kinematics placed by ``cfg.robot`` with IK options from ``cfg.planning`` when present."""
-    pcfg = getattr(cfg, "planning", None)
-    opts = IKOptions()
-    if pcfg is not None:
-        opts = IKOptions(
-            position_tolerance=pcfg.ik_position_tolerance,
-            rotation_tolerance=pcfg.ik_rotation_tolerance,
-            dls_seeds=pcfg.ik_dls_seeds,
-            dls_iterations=pcfg.ik_dls_iterations,
-        )
+    """Kinematics placed by ``cfg.robot`` with IK options from ``cfg.planning``."""
+    pcfg = cfg.planning  # type: ignore[attr-defined]
+    opts = IKOptions(
+        position_tolerance=pcfg.ik_position_tolerance,
+        rotation_tolerance=pcfg.ik_rotation_tolerance,
+        dls_seeds=pcfg.ik_dls_seeds,
+        dls_iterations=pcfg.ik_dls_iterations,
+    )
     return Kinematics(T_world_base=base_pose_from_config(cfg.robot), options=opts)  # type: ignore[attr-defined]

@@ -10,7 +10,7 @@ import numpy as np
 
 from cell.planning.kinematics import Kinematics
 from cell.planning.scene import PlanningScene
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 
 class PathError(RuntimeError):

@@ -24,7 +24,8 @@ import numpy as np
 import pinocchio as pin
 
 from cell.planning.kinematics import Kinematics
-from cell.types import FloatArray, PointCloud
+from cell.types import PointCloud
+from robots.types import FloatArray
 
 ARM_LINKS = (
     "base_link",
@@ -448,10 +449,10 @@ def never_colliding_pairs(scene: PlanningScene, pairs: list[tuple[int, int]]) ->
         remaining -= scene._self_hits(rng.uniform(lo, hi), sorted(remaining))
     import contextlib
 
-    from cell.config import write_atomic
+    from robots.fileio import write_text_atomic
 
     with contextlib.suppress(OSError):  # a read-only home: recompute next time
-        write_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
+        write_text_atomic(cache, json.dumps(sorted(n for p, n in zip(pairs, names, strict=True) if p in remaining)))
     return remaining
 
 

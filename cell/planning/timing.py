@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cell.types import FloatArray, JointTrajectory
 from robots.errors import InvalidTrajectoryError
+from robots.types import FloatArray, JointTrajectory
 
 logging.getLogger("toppra").setLevel(logging.WARNING)
 

@@ -170,7 +170,7 @@ def state_sequence(row: dict[str, Any]) -> str:
 
 
 def attempt_outcome(row: dict[str, Any]) -> str:
-    ok = row.get("extra", {}).get("success")
+    ok = row["verify_success"] if "verify_success" in row else row.get("extra", {}).get("success")
     return f"{'success' if ok else 'failure'} ({row.get('verify_outcome') or '-'})"
 
 

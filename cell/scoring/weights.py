@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from cell.cli.errors import UserError
+from cell.errors import UserError
 
 FORMAT = "cell.scoring.weights/1"
 MODEL_KINDS = ("pointnetgpd", "pointnet-notnet", "gpd3", "gpd12")

@@ -1,36 +1,63 @@
 """What the behaviours share during a round: the hardware, the config, the stages, the blackboard
-of the current perceive -> grasp cycle, and the counters behind the termination guards."""
+of the current perceive -> grasp cycle, and the counters behind the termination guards.
+
+Only what a real robot knows is here: the HAL devices and what the stages computed from them. The
+simulator's truth lives in the experiment layer (``cell.experiment``), never on the context."""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from cell.logging.base import EpisodeLog, NullLog
-from cell.types import AttemptRecord, CameraFrame, Grasp
+from cell.types import AttemptRecord, Grasp, PointCloud
+from robots.types import CameraFrame, ExecutionResult
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
-    from cell.supervisor.fsm import State
+    from cell.perception.pipeline import PerceptionResult
+    from cell.supervisor.records import GraspExecution, PlanResult
+    from cell.supervisor.states import State
     from robots.hal import CellHardware
 
 # Stages whose sum is the decision latency (perceive + sample + score + plan).
 DECISION_STAGES = ("perceive", "sample", "score", "plan")
 
 
+class Stages(Protocol):
+    """What the behaviours ask of the algorithms and of motion; tests give fakes of it."""
+
+    def perceive(self, frame: CameraFrame) -> PerceptionResult: ...
+
+    def sample(self, perception: PerceptionResult, rng: np.random.Generator) -> list[Grasp]: ...
+
+    def score(self, grasps: list[Grasp], cloud: PointCloud | None) -> np.ndarray: ...
+
+    def plan(self, grasp: Grasp, ctx: Context) -> PlanResult: ...
+
+    def execute(self, plan: Any, ctx: Context) -> GraspExecution: ...
+
+    def verify(self, ctx: Context) -> dict[str, Any]: ...
+
+    def move_to_drop(self, ctx: Context) -> ExecutionResult: ...
+
+    def release_and_home(self, ctx: Context) -> ExecutionResult: ...
+
+    def retreat_home(self, ctx: Context) -> ExecutionResult: ...
+
+
 @dataclass
 class Context:
     hw: CellHardware
     config: CellConfig
-    stages: Any  # cell.supervisor.stages.Stages (or a test's own object with the same methods)
+    stages: Stages
     rng: np.random.Generator
     round_index: int = 0
     scene_seed: int = 0
     log: EpisodeLog = field(default_factory=NullLog)
-    oracle: Any = None  # ground truth for experiments (sim only); never read by VERIFY
 
     # set by the runner
     state: State | None = None
@@ -47,8 +74,9 @@ class Context:
     failed_grasps: list[np.ndarray] = field(default_factory=list)  # 4x4 poses of this round's failed grasps
 
     # blackboard of the current cycle
+    grasp_started: bool = False  # GRASP was entered: the cycle is an attempt
     frame: CameraFrame | None = None
-    perception: Any = None
+    perception: PerceptionResult | None = None
     candidates: list[Grasp] = field(default_factory=list)
     scores: np.ndarray | None = None
     order: list[int] = field(default_factory=list)  # candidate indices best first
@@ -57,7 +85,7 @@ class Context:
     chosen_index: int | None = None
     plan: Any = None
     plan_rejections: list[str] = field(default_factory=list)
-    execution: Any = None
+    execution: GraspExecution | None = None
     verify: dict[str, Any] = field(default_factory=dict)
     _stage_clock: dict[str, float] = field(default_factory=dict)
     _stage_wall: dict[str, float] = field(default_factory=dict)
@@ -75,6 +103,7 @@ class Context:
         self.failed_grasps = []
 
     def begin_cycle(self) -> None:
+        self.grasp_started = False
         self.frame = self.perception = self.scores = self.chosen = self.chosen_index = None
         self.plan = self.execution = None
         self.candidates, self.order, self.plan_rejections = [], [], []

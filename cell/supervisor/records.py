@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from cell.types import Grasp, GripperResult, JointTrajectory, pos_quat_from_pose
+from cell.types import Grasp
+from robots.types import GripperResult, JointTrajectory, pos_quat_from_pose
 
 
 @dataclass
@@ -37,18 +38,3 @@ def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:
     }
     out.update(extra)
     return out
-
-
-def jsonable(value: Any) -> Any:
-    """numpy scalars/arrays and tuples to plain JSON types (for records written by any stage)."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value

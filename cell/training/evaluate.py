@@ -8,10 +8,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cell.config import write_atomic
 from cell.scoring.weights import load_weights
 from cell.training.data import load_split, select_points
 from cell.training.metrics import accuracy_metrics, predict
+from robots.fileio import write_text_atomic
 
 # The paper's Table I (accuracy %, 1-view / full).
 PAPER_TABLE_I: dict[str, dict[str, float]] = {
@@ -95,6 +95,6 @@ def write_results(results: dict[str, Any], out_dir: str | Path) -> tuple[Path, P
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     j, md = out / "table1.json", out / "table1.md"
-    write_atomic(j, json.dumps(_no_nan(results), indent=1, default=str, allow_nan=False) + "\n")
-    write_atomic(md, "# Table I (test objects unseen in training)\n\n" + table_markdown(results))
+    write_text_atomic(j, json.dumps(_no_nan(results), indent=1, default=str, allow_nan=False) + "\n")
+    write_text_atomic(md, "# Table I (test objects unseen in training)\n\n" + table_markdown(results))
     return j, md

@@ -23,12 +23,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from cell.cli.errors import UserError
-from cell.config import write_atomic
+from cell.errors import UserError
 from cell.scoring.pointnet import count_parameters, gaussian_init
 from cell.scoring.weights import MODEL_KINDS, build_model, save_weights
 from cell.training.data import load_split, point_indices, random_offsets, select_points, to_input
 from cell.training.metrics import accuracy_metrics, predict
+from robots.fileio import write_text_atomic
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
@@ -112,7 +112,7 @@ def write_history(out: Path, history: list[dict[str, float]]) -> None:
     w.writeheader()
     for row in history:
         w.writerow(row)
-    write_atomic(out / HISTORY, buf.getvalue())
+    write_text_atomic(out / HISTORY, buf.getvalue())
 
 
 def write_plot(out: Path, history: list[dict[str, float]], title: str) -> None:
@@ -145,54 +145,22 @@ def _epoch_rng(seed: int, epoch: int) -> tuple[np.random.Generator, torch.Genera
 
 def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     """Run (or continue) a training; returns a summary (best epoch, accuracies, paths)."""
-    from tqdm import tqdm
-
     opts.check()
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
-
-    train_set = load_split(opts.dataset, "train", opts.views, opts.classes)
-    test_set = load_split(opts.dataset, "test", opts.views, opts.classes)
-    if len(train_set) < opts.batch_size:
-        raise UserError(f"dataset {opts.dataset}: {len(train_set)} training rows, fewer than one batch")
-    if opts.max_train is not None and len(train_set) > opts.max_train:
-        keep = np.random.default_rng(opts.seed).choice(len(train_set), opts.max_train, replace=False)
-        train_set.crops, train_set.labels = train_set.crops[keep], train_set.labels[keep]
-    if opts.max_test is not None and len(test_set) > opts.max_test:
-        keep = np.random.default_rng(opts.seed + 2).choice(len(test_set), opts.max_test, replace=False)
-        test_set.crops, test_set.labels = test_set.crops[keep], test_set.labels[keep]
-    test_crops = select_points(test_set.crops, opts.points, opts.seed + 1)
-    test_set.crops = test_crops  # the full-size copy is no longer needed
-
+    train_set, test_set = _load_sets(opts)
     model = build_model(opts.model, opts.classes, opts.dropout)
     gaussian_init(model, opts.seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=opts.step, gamma=opts.lr_gamma)
-    loss_fn = nn.CrossEntropyLoss()
     history: list[dict[str, float]] = []
     best: dict[str, Any] = {"epoch": 0, "test_acc": -1.0}
     start = 0
-
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
-        try:
-            ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise UserError(f"checkpoint {ckpt_path} is corrupt ({type(exc).__name__}); delete it to restart") from None
-        saved = ck["options"]
-        diff = [k for k in _RESUME_KEYS if k in saved and saved[k] != getattr(opts, k)]
-        if diff:
-            raise UserError(
-                f"checkpoint {ckpt_path} was written with other options ({', '.join(diff)}); "
-                "use another --out folder or the same options"
-            )
-        model.load_state_dict(ck["model"])
-        optimizer.load_state_dict(ck["optimizer"])
-        scheduler.load_state_dict(ck["scheduler"])
-        history, best, start = list(ck["history"]), dict(ck["best"]), int(ck["epoch"])
-
+        history, best, start = _resume(ckpt_path, opts, model, optimizer, scheduler)
     n_params = count_parameters(model)
     meta_base = {
         "model": opts.model,
@@ -205,45 +173,17 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "dataset": str(opts.dataset),
         "seed": opts.seed,
     }
-    n_train = len(train_set)
     for epoch in range(start + 1, opts.epochs + 1):
         t0 = time.time()
-        rng, tgen = _epoch_rng(opts.seed, epoch)
-        model.train()
-        order = torch.randperm(n_train, generator=tgen).numpy()
-        n_batches = n_train // opts.batch_size  # drop the last partial batch (BatchNorm wants > 1)
-        loss_sum, correct, seen = 0.0, 0, 0
-        bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{opts.epochs}", leave=False, disable=not opts.progress)
-        for b in bar:
-            idx = order[b * opts.batch_size : (b + 1) * opts.batch_size]
-            crops = train_set.crops[idx]
-            crops = crops[:, point_indices(crops.shape[1], opts.points, rng)]
-            if opts.augment:
-                crops = random_offsets(crops, rng, max_offset=opts.max_offset)
-            x = to_input(crops, opts.model)
-            y = torch.from_numpy(train_set.labels[idx])
-            optimizer.zero_grad(set_to_none=True)
-            logits = model(x)
-            loss = loss_fn(logits, y)
-            loss.backward()
-            optimizer.step()
-            loss_sum += float(loss.detach()) * len(idx)
-            correct += int((logits.argmax(1) == y).sum())
-            seen += len(idx)
-            bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
         lr = optimizer.param_groups[0]["lr"]
+        loss, acc = _train_epoch(model, optimizer, train_set, opts, epoch)
         scheduler.step()
-        probs = predict(model, test_crops, opts.model)
-        m = (
-            accuracy_metrics(probs.argmax(1), test_set.labels, opts.classes)
-            if len(test_set)
-            else {"accuracy": float("nan"), "best_class_precision": float("nan")}
-        )
+        m = _test_metrics(model, test_set, opts)
         row = {
             "epoch": epoch,
             "lr": lr,
-            "train_loss": loss_sum / max(seen, 1),
-            "train_acc": correct / max(seen, 1),
+            "train_loss": loss,
+            "train_acc": acc,
             "test_acc": float(m["accuracy"]),
             "test_best_precision": float(m["best_class_precision"]),
             "seconds": time.time() - t0,
@@ -252,18 +192,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         if not (row["test_acc"] <= best["test_acc"]):  # also true for NaN with no test split
             best = {"epoch": epoch, "test_acc": row["test_acc"], "test_best_precision": row["test_best_precision"]}
             save_weights(out / BEST, model, {**meta_base, "epoch": epoch, "test_acc": row["test_acc"]})
-        _torch_save_atomic(
-            {
-                "options": {k: getattr(opts, k) for k in _RESUME_KEYS},
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "history": history,
-                "best": best,
-                "epoch": epoch,
-            },
-            ckpt_path,
-        )
+        _checkpoint(ckpt_path, opts, model, optimizer, scheduler, history, best, epoch)
         write_history(out, history)
         write_plot(out, history, f"{opts.model} {opts.classes}-class, {opts.points} points")
         if opts.progress:
@@ -276,14 +205,115 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "options": asdict(opts),
         "seconds": sum(h["seconds"] for h in history),
         "parameters": n_params,
-        "train_rows": n_train,
+        "train_rows": len(train_set),
         "test_rows": len(test_set),
         "best": best,
         "epochs_done": len(history),
         "weights": str(out / BEST),
     }
-    write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
+
+
+def _load_sets(opts: TrainOptions) -> tuple[Any, Any]:
+    """The training and test rows (subsets when --max-train / --max-test), test crops at the
+    model's point count."""
+    train_set = load_split(opts.dataset, "train", opts.views, opts.classes)
+    test_set = load_split(opts.dataset, "test", opts.views, opts.classes)
+    if len(train_set) < opts.batch_size:
+        raise UserError(f"dataset {opts.dataset}: {len(train_set)} training rows, fewer than one batch")
+    if opts.max_train is not None and len(train_set) > opts.max_train:
+        keep = np.random.default_rng(opts.seed).choice(len(train_set), opts.max_train, replace=False)
+        train_set.crops, train_set.labels = train_set.crops[keep], train_set.labels[keep]
+    if opts.max_test is not None and len(test_set) > opts.max_test:
+        keep = np.random.default_rng(opts.seed + 2).choice(len(test_set), opts.max_test, replace=False)
+        test_set.crops, test_set.labels = test_set.crops[keep], test_set.labels[keep]
+    test_set.crops = select_points(test_set.crops, opts.points, opts.seed + 1)  # the full-size copy goes
+    return train_set, test_set
+
+
+def _resume(ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: Any, scheduler: Any) -> tuple:
+    """Load a checkpoint into the model and optimizer; (history, best, last epoch)."""
+    try:
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise UserError(f"checkpoint {ckpt_path} is corrupt ({type(exc).__name__}); delete it to restart") from None
+    saved = ck["options"]
+    diff = [k for k in _RESUME_KEYS if k in saved and saved[k] != getattr(opts, k)]
+    if diff:
+        raise UserError(
+            f"checkpoint {ckpt_path} was written with other options ({', '.join(diff)}); "
+            "use another --out folder or the same options"
+        )
+    model.load_state_dict(ck["model"])
+    optimizer.load_state_dict(ck["optimizer"])
+    scheduler.load_state_dict(ck["scheduler"])
+    return list(ck["history"]), dict(ck["best"]), int(ck["epoch"])
+
+
+def _train_epoch(
+    model: nn.Module, optimizer: Any, train_set: Any, opts: TrainOptions, epoch: int
+) -> tuple[float, float]:
+    """One pass over the training rows in a seeded order; (mean loss, accuracy)."""
+    from tqdm import tqdm
+
+    loss_fn = nn.CrossEntropyLoss()
+    rng, tgen = _epoch_rng(opts.seed, epoch)
+    model.train()
+    n_train = len(train_set)
+    order = torch.randperm(n_train, generator=tgen).numpy()
+    n_batches = n_train // opts.batch_size  # drop the last partial batch (BatchNorm wants > 1)
+    loss_sum, correct, seen = 0.0, 0, 0
+    bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{opts.epochs}", leave=False, disable=not opts.progress)
+    for b in bar:
+        idx = order[b * opts.batch_size : (b + 1) * opts.batch_size]
+        crops = train_set.crops[idx]
+        crops = crops[:, point_indices(crops.shape[1], opts.points, rng)]
+        if opts.augment:
+            crops = random_offsets(crops, rng, max_offset=opts.max_offset)
+        x = to_input(crops, opts.model)
+        y = torch.from_numpy(train_set.labels[idx])
+        optimizer.zero_grad(set_to_none=True)
+        logits = model(x)
+        loss = loss_fn(logits, y)
+        loss.backward()
+        optimizer.step()
+        loss_sum += float(loss.detach()) * len(idx)
+        correct += int((logits.argmax(1) == y).sum())
+        seen += len(idx)
+        bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
+    return loss_sum / max(seen, 1), correct / max(seen, 1)
+
+
+def _test_metrics(model: nn.Module, test_set: Any, opts: TrainOptions) -> dict[str, float]:
+    if not len(test_set):
+        return {"accuracy": float("nan"), "best_class_precision": float("nan")}
+    probs = predict(model, test_set.crops, opts.model)
+    return accuracy_metrics(probs.argmax(1), test_set.labels, opts.classes)
+
+
+def _checkpoint(
+    path: Path,
+    opts: TrainOptions,
+    model: nn.Module,
+    optimizer: Any,
+    scheduler: Any,
+    history: list[dict[str, float]],
+    best: dict[str, Any],
+    epoch: int,
+) -> None:
+    _torch_save_atomic(
+        {
+            "options": {k: getattr(opts, k) for k in _RESUME_KEYS},
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "history": history,
+            "best": best,
+            "epoch": epoch,
+        },
+        path,
+    )
 
 
 def load_thresholds(dataset: str | Path) -> dict[str, Any]:

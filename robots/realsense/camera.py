@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from cell.config.hardware import RealSenseConfig
-from cell.types import CameraFrame
 from robots.errors import DeviceTimeoutError, NotConnectedError
-from robots.hal import CameraSpecs, Clock, DepthCamera
+from robots.hal import Clock, DepthCamera
 from robots.realsense.frames import camera_pose, depth_to_metres, intrinsics_of
+from robots.settings.hardware import RealSenseConfig
+from robots.types import CameraFrame, CameraSpecs
 from robots.ur.rtde_loader import MissingDriverError
 
 

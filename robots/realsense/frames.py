@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cell.config.hardware import RealSenseConfig
-from cell.types import CameraIntrinsics, FloatArray, pose_from_pos_quat
 from robots.errors import HardwareError
+from robots.settings.hardware import RealSenseConfig
+from robots.types import CameraIntrinsics, FloatArray, pose_from_pos_quat
 
 
 def depth_to_metres(

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cell.config.hardware import RobotiqConfig
+from robots.settings.hardware import RobotiqConfig
 
 
 @dataclass(frozen=True)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from cell.config.hardware import RobotiqConfig
-from cell.types import GripperResult
 from robots.errors import DeviceTimeoutError, HardwareError
-from robots.hal import Gripper, GripperSpecs
+from robots.hal import Gripper
 from robots.robotiq.calibration import RobotiqCalibration
 from robots.robotiq.client import RobotiqSocket
 from robots.robotiq.protocol import STA_ACTIVE, ObjectStatus
+from robots.settings.hardware import RobotiqConfig
+from robots.types import GripperResult, GripperSpecs
 
 
 class RobotiqGripper(Gripper):

@@ -15,12 +15,12 @@ from collections.abc import Iterable
 import numpy as np
 import pybullet as p
 
-from cell.config import CellConfig
-from cell.types import ExecutionResult, FloatArray, JointTrajectory
 from robots import description as D
 from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
-from robots.hal import Arm, ArmSpecs, SafetyState
+from robots.hal import Arm
+from robots.settings import CellSettings
 from robots.sim.world import ARM_EFFORTS, ARM_KD, ARM_KP, SimWorld
+from robots.types import ArmSpecs, ExecutionResult, FloatArray, JointTrajectory, SafetyState
 
 SETTLE_TOLERANCE = 1e-3  # rad; after the last sample the arm settles to within this (at most SETTLE_MAX_S)
 SETTLE_MAX_S = 0.25
@@ -42,7 +42,7 @@ def hermite(times: FloatArray, q: FloatArray, qd: FloatArray, t: FloatArray) -> 
 
 
 class SimArm(Arm):
-    def __init__(self, world: SimWorld, config: CellConfig) -> None:
+    def __init__(self, world: SimWorld, config: CellSettings) -> None:
         self.world = world
         self.config = config
         scale = float(config.robot.velocity_scale)

@@ -10,11 +10,11 @@ import numpy as np
 import pybullet as p
 from numpy.typing import NDArray
 
-from cell.config import CameraConfig
-from cell.types import CameraFrame, CameraIntrinsics, FloatArray
 from robots.errors import HardwareError
-from robots.hal import CameraSpecs, DepthCamera
+from robots.hal import DepthCamera
+from robots.settings import CameraConfig
 from robots.sim.world import SimWorld
+from robots.types import CameraFrame, CameraIntrinsics, CameraSpecs, FloatArray
 
 BACKGROUND_FRACTION = 0.999  # depth at or beyond this fraction of `far` counts as no return
 

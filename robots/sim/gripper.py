@@ -11,12 +11,12 @@ import math
 
 import numpy as np
 
-from cell.config import GripperConfig, SimConfig
-from cell.types import GripperResult
 from robots import description as D
 from robots.errors import DeviceTimeoutError
-from robots.hal import Gripper, GripperSpecs
+from robots.hal import Gripper
+from robots.settings import GripperConfig, SimConfig
 from robots.sim.world import SimWorld
+from robots.types import GripperResult, GripperSpecs
 
 STALL_WINDOW_S = 0.05  # no progress towards the target over this long counts as a stall
 STALL_EPS_RAD = 2e-4

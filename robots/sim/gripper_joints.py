@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from cell.types import FloatArray, pose_from_pos_quat
 from robots import description as D
+from robots.types import FloatArray, pose_from_pos_quat
 
 GRIPPER_DRIVER_TORQUE = 3.0  # N m on finger_joint: field notes, about 55-60 N grip
 

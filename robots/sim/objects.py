@@ -10,13 +10,13 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-from cell.cli.errors import UserError
+from robots.errors import SetupError
 
 LIBRARIES = ("procedural", "primitives", "ycb")
 DEFAULT_FRICTION = 1.0  # field notes: 0.5 lets every YCB object slip out of the pads
 
 
-class ObjectLibraryError(UserError):
+class ObjectLibraryError(SetupError):
     """An object set is unknown, its folder is missing or empty, or one of its URDFs is malformed."""
 
 
@@ -116,15 +116,15 @@ def _primitive_urdf(name: str, tag: str, attrs: dict[str, str], mass: float, rgb
 
 def primitives_dir() -> Path:
     """Generate the primitive URDFs (once per content hash) and return their folder."""
-    from cell.config import write_atomic
     from robots.description import cache_dir
+    from robots.fileio import write_text_atomic
 
     h = hashlib.sha256((_PRIMITIVES_VERSION + repr(_PRIMITIVES)).encode()).hexdigest()[:12]
     out = cache_dir().parent / "objects" / f"primitives-{h}"
     for name, tag, attrs, mass, rgba in _PRIMITIVES:
         p = out / f"{name}.urdf"
         if not p.is_file():
-            write_atomic(p, _primitive_urdf(name, tag, attrs, mass, rgba))
+            write_text_atomic(p, _primitive_urdf(name, tag, attrs, mass, rgba))
     return out
 
 

@@ -11,8 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cell.types import ExecutionResult, FloatArray, GripperResult, JointTrajectory
-from robots.hal import ArmSpecs
+from robots.types import ArmSpecs, ExecutionResult, FloatArray, GripperResult, JointTrajectory
 
 SAMPLE_RATE_HZ = 125.0  # the rate a real UR controller takes samples at (RTDE servoj)
 LIMIT_MARGIN = 0.9

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from cell.config import CellConfig
-from cell.types import FloatArray, pose_from_pos_quat
 from robots import description as D
 from robots.errors import HardwareError
+from robots.settings import CellSettings
 from robots.sim.gripper_joints import GripperJoints, link_pose
 from robots.sim.objects import ObjectSpec
+from robots.types import FloatArray, pose_from_pos_quat
 
 PAD_LATERAL_FRICTION_DEFAULT = 1.5
 
@@ -42,7 +42,7 @@ class SimObject:
 class SimWorld:
     """One PyBullet simulation of the cell. DIRECT by default, GUI with ``config.sim.gui``."""
 
-    def __init__(self, config: CellConfig, *, gui: bool | None = None) -> None:
+    def __init__(self, config: CellSettings, *, gui: bool | None = None) -> None:
         self.config = config
         self.gui = config.sim.gui if gui is None else gui
         if self.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -109,8 +109,8 @@ class SimWorld:
         ps = max(geo.pedestal_size, 0.02) / 2  # the sim always stands the robot on something
         self.pedestal_id = self._box((ps, ps, ped_h / 2), (bx, by, top - ped_h / 2), (0.3, 0.3, 0.32, 1))
         # work area: a marked square outline, visual only (no collision), flush with the table
-        cx, cy = cfg.scene.work_area_center
-        s, w, h = cfg.scene.work_area_size, 0.006, 0.0005
+        cx, cy = cfg.world.work_area_center
+        s, w, h = cfg.world.work_area_size, 0.006, 0.0005
         self.work_area_ids = [
             self._box(
                 (s / 2 + w, w / 2, h), (cx, cy + sgn * (s / 2 + w / 2), t0 + h), (0.1, 0.1, 0.1, 1), collide=False

@@ -16,9 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from cell.config.hardware import URConfig
-from cell.config.sim import RobotConfig
-from cell.types import ExecutionResult, FloatArray, JointTrajectory
 from robots.errors import (
     DeviceTimeoutError,
     HardwareError,
@@ -26,7 +23,10 @@ from robots.errors import (
     SafetyStopError,
     TrackingError,
 )
-from robots.hal import Arm, SafetyState
+from robots.hal import Arm
+from robots.settings.devices import RobotConfig
+from robots.settings.hardware import URConfig
+from robots.types import ExecutionResult, FloatArray, JointTrajectory, SafetyState
 from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
 from robots.ur.rtde_loader import RTDEFactory, rtde_interfaces

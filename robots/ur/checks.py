@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from cell.config.hardware import URConfig
-from cell.config.sim import RobotConfig
-from cell.types import FloatArray, JointTrajectory
 from robots.description import ARM_JOINTS as JOINT_NAMES
 from robots.errors import InvalidTrajectoryError
-from robots.hal import ArmSpecs
+from robots.settings.devices import RobotConfig
+from robots.settings.hardware import URConfig
 from robots.trajectory_check import check_trajectory
+from robots.types import ArmSpecs, FloatArray, JointTrajectory
 from robots.ur.streaming import ServoStream, check_stream, resample
 
 

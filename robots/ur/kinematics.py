@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cell.types import FloatArray
+from robots.types import FloatArray
 
 # model -> (d, a, alpha), metres / radians, standard DH (Rz(theta) Tz(d) Tx(a) Rx(alpha))
 DH_PARAMS: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]] = {

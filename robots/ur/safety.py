@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from robots.hal import SafetyState
+from robots.types import SafetyState
 
 SAFETY_MODES = {
     1: "NORMAL",

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cell.types import FloatArray, JointTrajectory
 from robots.errors import InvalidTrajectoryError
+from robots.types import FloatArray, JointTrajectory
 from robots.ur.kinematics import flange_poses, tcp_poses
 
 

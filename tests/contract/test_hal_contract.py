@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.types import CameraFrame, ExecutionResult, GripperResult, JointTrajectory
 from robots.errors import InvalidTrajectoryError
-from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper, SafetyState
+from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper
+from robots.types import CameraFrame, ExecutionResult, GripperResult, JointTrajectory, SafetyState
 
 
 def _rigid(T: np.ndarray) -> bool:

@@ -6,21 +6,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cell.types import CameraFrame, CameraIntrinsics, ExecutionResult, GripperResult, JointTrajectory
-from robots.hal import (
-    Arm,
+from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper
+from robots.types import (
     ArmSpecs,
+    CameraFrame,
+    CameraIntrinsics,
     CameraSpecs,
-    CellHardware,
-    Clock,
-    DepthCamera,
-    Gripper,
+    ExecutionResult,
+    GripperResult,
     GripperSpecs,
+    JointTrajectory,
     SafetyState,
 )
 
 if TYPE_CHECKING:
-    from cell.config import CellConfig
+    from robots.settings import CellSettings
 
 __version__ = "0.1.0"
 
@@ -117,7 +117,7 @@ class TableCamera(DepthCamera):
         )
 
 
-def make_backend(config: CellConfig) -> CellHardware:
+def make_backend(config: CellSettings) -> CellHardware:
     clock = StepClock()
     return CellHardware(
         arm=DummyArm(np.asarray(config.robot.home, dtype=float), clock),

@@ -15,11 +15,11 @@ import pybullet as p
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
-from cell.cli.errors import UserError
-from cell.config import SceneConfig
-from cell.types import FloatArray, pos_quat_from_pose
+from cell.config import CellConfig, SceneConfig
+from cell.errors import UserError
 from robots.sim.objects import ObjectSpec, find_object, list_objects
 from robots.sim.world import SimObject, SimWorld
+from robots.types import CameraFrame, FloatArray, pos_quat_from_pose
 
 PILE_CAPACITY = 1.5  # pile: summed lying footprints may cover this multiple of the area (objects stack)
 PACKED_GAP = 0.005  # m between the footprint circles of packed objects
@@ -56,7 +56,7 @@ def choose_specs(cfg: SceneConfig, rng: np.random.Generator, n: int | None = Non
     )
     n = cfg.objects if n is None else n
     if cfg.named_set and not cfg.object_names:  # draw from the named set only
-        from robots.object_sets import get_object_set
+        from cell.config.object_sets import get_object_set
 
         specs = [find_object(specs, name) for name in get_object_set(cfg.named_set).names]
     if cfg.object_names:
@@ -102,15 +102,32 @@ def _park(world: SimWorld, objs: list[SimObject]) -> None:
         _freeze(world, o, np.array([STAGING[0] + 0.5 * k, STAGING[1], STAGING[2]]), np.array([0.0, 0, 0, 1]))
 
 
-def build_scene(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator) -> list[SimObject]:
-    """Add and settle the scene's objects; returns them (also in ``world.objects``)."""
+@dataclass(frozen=True)
+class WorkArea:
+    """The square on the table where a scene's objects go (``[world]`` work_area_*)."""
+
+    center: tuple[float, float]
+    size: float
+
+    @classmethod
+    def of(cls, world: SimWorld) -> WorkArea:
+        w = world.config.world
+        return cls(tuple(w.work_area_center), float(w.work_area_size))  # type: ignore[arg-type]
+
+
+def build_scene(
+    world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, area: WorkArea | None = None
+) -> list[SimObject]:
+    """Add and settle the scene's objects in ``area`` (default: the world's work area); returns them
+    (also in ``world.objects``)."""
+    area = area or WorkArea.of(world)
     if world.objects:
         raise UserError(f"the world already holds {len(world.objects)} objects; clear_objects() first")
     specs = choose_specs(cfg, rng, n=1) if cfg.protocol == "single" else choose_specs(cfg, rng)
     builder = {"pile": _pile, "packed": _packed, "single": _single}[cfg.protocol]
     objs = _load_staged(world, specs)
     try:
-        builder(world, cfg, rng, objs)
+        builder(world, cfg, area, rng, objs)
     except BaseException:
         world.clear_objects()
         raise
@@ -121,8 +138,10 @@ def _settle(world: SimWorld, seconds: float) -> None:
     world.step(round(seconds / world.time_step))
 
 
-def _pile(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: list[SimObject]) -> None:
-    size, (cx, cy) = cfg.work_area_size, cfg.work_area_center
+def _pile(
+    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
+) -> None:
+    size, (cx, cy) = area.size, area.center
     ext = [np.sort(_extents(world, o)) for o in objs]
     footprint = sum(float(e[1] * e[2]) for e in ext)
     if footprint > PILE_CAPACITY * size * size:
@@ -324,8 +343,10 @@ def _packed_layout(
     return [], best
 
 
-def _packed(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: list[SimObject]) -> None:
-    size, center = cfg.work_area_size, np.array(cfg.work_area_center, dtype=float)
+def _packed(
+    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
+) -> None:
+    size, center = area.size, np.array(area.center, dtype=float)
     stances = [_stance(world, o) for o in objs]
     _park(world, objs)
     for _ in range(PACKED_REDRAWS + 1):
@@ -365,8 +386,10 @@ def _packed(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: l
     _settle(world, cfg_settle(world))
 
 
-def _single(world: SimWorld, cfg: SceneConfig, rng: np.random.Generator, objs: list[SimObject]) -> None:
-    (cx, cy) = cfg.work_area_center
+def _single(
+    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
+) -> None:
+    (cx, cy) = area.center
     o = objs[0]
     r = float(np.linalg.norm(_extents(world, o))) / 2
     xy = np.array([cx, cy]) + rng.uniform(-0.03, 0.03, 2)
@@ -394,10 +417,23 @@ def describe_scene(world: SimWorld) -> dict[str, object]:
                 "aabb_max": hi.tolist(),
             }
         )
-    cfg = world.config.scene
+    area = WorkArea.of(world)
     return {
         "table_height": world.table_height,
-        "work_area": {"center": list(cfg.work_area_center), "size": cfg.work_area_size},
+        "work_area": {"center": list(area.center), "size": area.size},
         "bin_pose": world.bin_pose.tolist(),
         "objects": out,
     }
+
+
+def capture_scene(config: CellConfig) -> tuple[CameraFrame, float]:
+    """Build the configured scene (seeded by ``config.scene.seed``) in a fresh simulated cell,
+    capture one frame from the main camera and close the cell: (frame, table height)."""
+    from robots.sim.backend import make_backend
+
+    cell = make_backend(config)
+    try:
+        build_scene(cell.world, config.scene, scene_rng(config.scene.seed))
+        return cell.camera.capture(), cell.world.table_height
+    finally:
+        cell.close()

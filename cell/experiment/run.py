@@ -1,5 +1,6 @@
-"""What `cell run` does: resolve the config, build the cell and the scene, run the rounds with a
-progress bar into a run folder (one per scorer when several are compared), print the results."""
+"""What `cell run` does: resolve the config, run the rounds into a run folder (one per scorer when
+several are compared; in this process, or as executor units with ``--workers``), print the results;
+and `cell run --resume`."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any
 
-from cell.cli.errors import UserError
 from cell.config import CellConfig
+from cell.errors import UserError
 
 DEFAULT_EPISODE = {"objects": 3, "rounds": 1, "max_attempts": 5}
 
@@ -48,7 +49,7 @@ def resolve_config(
     object_names: str | None = None,
     object_set: str | None = None,
 ) -> CellConfig:
-    from cell.cli.options import build_config
+    from cell.config import build_config
 
     fields: dict[str, Any] = {
         "scene.protocol": protocol,
@@ -77,90 +78,6 @@ def resolve_config(
         names = [n.strip() for n in object_names.split(",") if n.strip()]
         extra.append(f"scene.object_names={json.dumps(names)}")
     return build_config(config, extra, **fields)
-
-
-def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
-    from cell.logging.rerun_log import RerunLog
-
-    urdf, joints, gripper_joint, fk = None, (), None, None
-    try:
-        from robots import description as D
-
-        urdf, joints, gripper_joint = D.ur5_2f85_urdf(), D.ARM_JOINTS, D.GRIPPER_DRIVE_JOINT
-    except Exception:  # no robot model installed: the recording goes without the robot
-        pass
-    try:
-        from cell.planning.kinematics import kinematics_from_config
-
-        fk = kinematics_from_config(config).fk
-    except Exception:
-        pass
-    return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
-
-
-def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool = True) -> dict[str, Any]:
-    """All rounds of one config into run folder ``out``; returns the summary."""
-    from tqdm import tqdm
-
-    from cell.logging.base import NullLog
-    from cell.supervisor.episode import run_rounds
-    from cell.supervisor.runfolder import RunFolder
-    from cell.supervisor.sim_scene import SimScene
-    from cell.supervisor.stages import RealStages
-    from robots.registry import make_cell
-
-    folder = RunFolder(out, config)
-    hw = make_cell(config)
-    log = None
-    try:
-        if getattr(hw, "world", None) is None:
-            raise UserError(f"backend {config.backend!r} has no simulated world; `cell run` builds scenes in sim")
-        if config.supervisor.hand == "floating":
-            from cell.supervisor.floating import PARK_Q, FloatingStages, make_floating
-
-            hw, hand_body = make_floating(hw, config)
-            scene = SimScene(hw, config, home_q=PARK_Q, after_reset=hand_body.park)
-            stages = FloatingStages(config, hw, hand_body)
-        else:
-            scene = SimScene(hw, config)
-            stages = RealStages(config, hw)
-        log = (
-            _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
-        )
-        rounds = config.supervisor.rounds
-        bar = tqdm(total=rounds, desc=f"{config.scoring.scorer}", unit="round", disable=not progress, leave=False)
-        tally = {"attempts": 0, "successes": 0}
-
-        def on_attempt(rec: Any) -> None:
-            tally["attempts"] += 1
-            tally["successes"] += bool(rec.ground_truth_success)
-            bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
-
-        summary = run_rounds(
-            config,
-            hw,
-            stages,
-            scene,
-            folder=folder,
-            log=log,
-            on_attempt=on_attempt,
-            on_round=lambda row: bar.update(1),
-            scorer_name=config.scoring.scorer,
-        )
-        bar.close()
-        size = log.size_bytes()
-        static = getattr(log, "static_bytes", 0)
-        summary["rrd_bytes"] = size
-        summary["rrd_bytes_static"] = static  # robot model, logged once
-        summary["rrd_bytes_per_attempt"] = (size - static) / summary["attempts"] if summary.get("attempts") else None
-        summary["run_folder"] = str(out)
-        folder.write_summary(summary)
-        return summary
-    finally:
-        if log is not None:
-            log.close()
-        folder.close()
-        hw.close()
 
 
 def scorer_variant(name: str, classes: int | None) -> tuple[str, int | None]:
@@ -233,20 +150,23 @@ def run_command(
             object_set=object_set,
         )
     if len(names) > 1:  # every scorer's config up front, so `--resume` can finish the comparison
-        from cell.config import config_to_toml, write_atomic
-        from cell.supervisor.runfolder import CONFIG
+        from cell.config import config_to_toml
+        from cell.experiment.runfolder import CONFIG
+        from robots.fileio import write_text_atomic
 
         for n, cfg in configs.items():
             (out / n).mkdir(parents=True, exist_ok=True)
-            write_atomic(out / n / CONFIG, config_to_toml(cfg))
+            write_text_atomic(out / n / CONFIG, config_to_toml(cfg))
     summaries: dict[str, dict[str, Any]] = {}
     for n, cfg in configs.items():
         folder = out / n if len(names) > 1 else out
-        if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.supervisor.parallel)
-            from cell.supervisor.parallel import run_parallel
+        if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.experiment.parallel)
+            from cell.experiment.parallel import run_parallel
 
             summaries[n] = run_parallel(cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun)
         else:
+            from cell.experiment.inprocess import run_one
+
             summaries[n] = run_one(cfg, folder, rerun=rerun)
     _print_results(summaries)
 
@@ -254,7 +174,7 @@ def run_command(
 def _print_results(summaries: dict[str, dict[str, Any]]) -> None:
     import typer
 
-    from cell.supervisor.report import overall_table
+    from cell.experiment.report import overall_table
 
     typer.echo(overall_table(summaries))
     for n, s in summaries.items():
@@ -276,12 +196,12 @@ def resume_command(
     rerun: bool,
     conflicting: list[str],
 ) -> None:
-    """Finish the run(s) in ``out`` (``cell.supervisor.resume``): the rounds not yet in rounds.csv."""
+    """Finish the run(s) in ``out`` (``cell.experiment.resume``): the rounds not yet in rounds.csv."""
     import typer
 
-    from cell.supervisor import resume as R
-    from cell.supervisor.parallel import RECORDINGS, run_parallel
-    from cell.supervisor.runfolder import RECORDING
+    from cell.experiment import resume as R
+    from cell.experiment.parallel import RECORDINGS, run_parallel
+    from cell.experiment.runfolder import RECORDING
 
     if conflicting:
         raise UserError(

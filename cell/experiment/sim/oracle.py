@@ -1,29 +1,30 @@
-"""Scenes and ground truth in the PyBullet cell (experiment labels; the supervisor never decides
-with them).
+"""The simulator's truth about an attempt: the experiment's labels, never the supervisor's.
 
 Ground-truth success (the label): after VERIFY, an object has risen more than ``lift_threshold``
 since the attempt began, is clear of the table by ``table_clearance`` (out of the work area where the
 pile lies) and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
-objects in the bin or off the table are removed.
+objects in the bin or off the table are removed (tidying).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cell.experiment.episode import Tidied
+from robots.types import pos_quat_from_pose
+
 if TYPE_CHECKING:
     from cell.config import CellConfig
     from cell.supervisor.context import Context
-    from cell.supervisor.episode import Tidied
+    from robots.sim.backend import SimCell
 
 
 class SimGroundTruth:
     def __init__(
         self,
-        cell: Any,
+        cell: SimCell,
         config: CellConfig,
         *,
         lift_threshold: float = 0.05,
@@ -49,7 +50,6 @@ class SimGroundTruth:
 
     def scene_state(self) -> dict[str, Any]:
         """What ``cell replay --resim`` needs to rebuild this moment: objects, arm, gripper."""
-        from cell.types import pos_quat_from_pose
 
         objects = []
         for o in self.world.objects:
@@ -75,8 +75,8 @@ class SimGroundTruth:
         }
 
     def _in_area_xy(self, p: np.ndarray) -> bool:
-        cx, cy = self.config.scene.work_area_center
-        h = self.config.scene.work_area_size / 2.0
+        cx, cy = self.config.world.work_area_center
+        h = self.config.world.work_area_size / 2.0
         return abs(p[0] - cx) <= h and abs(p[1] - cy) <= h
 
     def label_held(self, ctx: Context | None) -> tuple[bool, str | None]:
@@ -104,8 +104,6 @@ class SimGroundTruth:
 
     def after_attempt(self, ctx: Context | None = None) -> Tidied:
         """Remove objects that left the table top (in the bin, on the floor, off the edge)."""
-        from cell.supervisor.episode import Tidied
-
         in_bin, off = [], []
         table = float(self.world.table_height)
         geo = self.world.config.world
@@ -131,83 +129,3 @@ class SimGroundTruth:
             if self._in_area_xy((lo + hi) / 2.0) and lo[2] > table - 0.02 and lo[2] < table + self.area_height:
                 n += 1
         return n
-
-
-class SimScene:
-    """Builds the round's scene in the backend's world: ``robots.sim.scenes.build_scene`` when it
-    exists, else a simple pile dropped over the work area."""
-
-    def __init__(
-        self,
-        cell: Any,
-        config: CellConfig,
-        *,
-        home_q: Any = None,
-        after_reset: Any = None,
-    ) -> None:
-        self.cell = cell
-        self.config = config
-        self.home_q = np.asarray(config.robot.home if home_q is None else home_q, dtype=float)
-        self.after_reset = after_reset  # e.g. park the floating hand
-        self.oracle = SimGroundTruth(cell, config)
-        self._resets = -1
-        from robots.sim.objects import list_objects
-
-        scfg = config.scene
-        objects_dir = None if scfg.objects_dir is None else Path(scfg.objects_dir)
-        specs = list_objects(scfg.object_set, objects_dir)
-        if scfg.object_names:
-            from robots.sim.objects import find_object
-
-            specs = [find_object(specs, n) for n in scfg.object_names]
-        self.specs = specs
-
-    def reset(self, seed: int) -> int:
-        self._resets += 1
-        world, arm = self.cell.world, self.cell.arm
-        world.clear_objects()
-        if hasattr(arm, "reset_safety"):
-            arm.reset_safety()
-        if hasattr(arm, "clear_allowed_contacts"):
-            arm.clear_allowed_contacts()
-        arm.move_to(self.home_q)
-        if self.after_reset is not None:
-            self.after_reset()
-        self.cell.gripper.open()
-        rng = np.random.default_rng(seed)
-        try:
-            from robots.sim.scenes import build_scene
-        except ModuleNotFoundError:
-            build_scene = None
-        if build_scene is not None:
-            scfg = self.config.scene.model_copy(update={"seed": seed})
-            names = scfg.object_names or []
-            if scfg.protocol == "single" and len(names) > 1:  # Table II: the listed objects in turn
-                scfg = scfg.model_copy(update={"object_names": [names[self._resets % len(names)]]})
-            from robots.sim.scenes import SceneCapacityError
-
-            try:
-                build_scene(world, scfg, rng)
-            except SceneCapacityError as exc:  # this seed's objects do not fit: skip the round, not the run
-                from cell.supervisor.episode import RoundSkipped
-
-                raise RoundSkipped(str(exc)) from exc
-        else:
-            self._drop_pile(rng)
-        self.oracle.after_attempt()  # anything that fell off while settling does not count
-        return len(world.objects)
-
-    def _drop_pile(self, rng: np.random.Generator) -> None:
-        from scipy.spatial.transform import Rotation
-
-        scfg = self.config.scene
-        world = self.cell.world
-        picks = rng.choice(len(self.specs), size=scfg.objects, replace=len(self.specs) < scfg.objects)
-        cx, cy = scfg.work_area_center
-        h = scfg.work_area_size / 2.0 * 0.6
-        for k, i in enumerate(picks):
-            pos = (cx + rng.uniform(-h, h), cy + rng.uniform(-h, h), world.table_height + 0.05 + 0.06 * k)
-            quat = Rotation.random(random_state=int(rng.integers(1 << 31))).as_quat()
-            world.add_object(self.specs[int(i)], pos, quat)
-            world.step(int(0.15 / world.time_step))
-        world.step(int(self.config.sim.settle_time / world.time_step))

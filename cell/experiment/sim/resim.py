@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from cell.cli.errors import UserError
-from cell.types import JointTrajectory
+from cell.errors import UserError
+from robots.types import JointTrajectory
 
 
 @dataclass
@@ -43,7 +43,7 @@ class ResimResult:
 
 
 def _find_attempt(run_dir: Path, round_index: int, attempt: int) -> dict[str, Any]:
-    from cell.supervisor.runfolder import ATTEMPTS, read_jsonl
+    from cell.experiment.runfolder import ATTEMPTS, read_jsonl
 
     rows, _ = read_jsonl(run_dir / ATTEMPTS)
     for r in rows:
@@ -65,9 +65,9 @@ def _load_execution(path: Path) -> tuple[list[str], dict[str, JointTrajectory]]:
 
 def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
     from cell.config import load_config
-    from cell.planning.verify import verify_hold
-    from cell.supervisor.runfolder import CONFIG
-    from cell.supervisor.sim_scene import SimGroundTruth
+    from cell.execution.verify import verify_hold
+    from cell.experiment.runfolder import CONFIG
+    from cell.experiment.sim.oracle import SimGroundTruth
     from robots.errors import HardwareError
     from robots.sim.backend import make_backend
     from robots.sim.objects import ObjectSpec

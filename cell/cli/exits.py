@@ -1,4 +1,5 @@
-"""Turn expected errors (bad config, bad input files, hardware faults) into one clear line."""
+"""Turn expected errors (bad config, bad input files, hardware faults) into one clear line and an
+exit code."""
 
 from __future__ import annotations
 
@@ -7,19 +8,16 @@ import sys
 import typer
 
 
-class UserError(Exception):
-    """Bad input from the user: a missing file, an unknown name, an impossible request."""
-
-
 def run_cli(app: typer.Typer) -> int:
     from cell.config import ConfigError
-    from robots.errors import HardwareError
+    from cell.errors import UserError
+    from robots.errors import HardwareError, SetupError
 
     try:
         app(standalone_mode=False)
     except SystemExit as exc:
         return int(exc.code or 0)
-    except (UserError, ConfigError, HardwareError, FileNotFoundError) as exc:
+    except (UserError, ConfigError, HardwareError, SetupError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,6 +1,6 @@
-"""``--hand floating``: the Robotiq 2F-85 alone, moved without the arm, as in the VGN/GIGA
-simulation protocol, so that grasp detection can be compared apart from reachability and motion
-planning.
+"""The floating hand, a simulated device: the Robotiq 2F-85 alone, moved without the arm, as in the
+VGN/GIGA simulation protocol, so that grasp detection can be compared apart from reachability and
+motion planning (``cell run --hand floating``; the experiment layer moves it).
 
 The hand is the gripper part of the composed URDF (same links, inertials and meshes as on the
 arm), loaded as its own body into the backend's world and moved by a fixed constraint along
@@ -14,17 +14,28 @@ from __future__ import annotations
 import hashlib
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as p
 
-from cell.config import CellConfig
-from cell.supervisor.records import GraspExecution, PlanResult
-from cell.supervisor.stages import RealStages
-from cell.types import ExecutionResult, Grasp, pos_quat_from_pose, pose_from_pos_quat
 from robots import description as D
+from robots.errors import HardwareError
+from robots.hal import Arm
+from robots.settings import CellSettings
 from robots.sim.gripper_joints import GripperJoints
+from robots.types import (
+    ArmSpecs,
+    ExecutionResult,
+    FloatArray,
+    JointTrajectory,
+    SafetyState,
+    pos_quat_from_pose,
+    pose_from_pos_quat,
+)
+
+if TYPE_CHECKING:
+    from robots.sim.backend import SimCell
 
 PARK_Q = (np.pi, -1.2, 0.6, -1.57, -1.57, 0.0)  # the UR5 turned away from the work area
 HAND_PARK = (0.0, 0.6, 0.8)  # m, where the floating hand waits (out of the camera's view of the area)
@@ -57,9 +68,9 @@ def floating_hand_urdf() -> Path:
             robot.append(link)
     for j in keep_joints:
         robot.append(j)
-    from cell.config import write_atomic
+    from robots.fileio import write_text_atomic
 
-    write_atomic(out, ET.tostring(robot, encoding="unicode"))
+    write_text_atomic(out, ET.tostring(robot, encoding="unicode"))
     return out
 
 
@@ -182,87 +193,40 @@ class FloatingHand:
         return float(np.linalg.norm(self.tcp_pose()[:3, 3] - T_goal[:3, 3]))
 
 
-class _HandAsArm:
-    """Stands in for ``hw.arm`` where the supervisor reads the TCP or stops the arm."""
+class FloatingArm(Arm):
+    """``hw.arm`` of a floating-hand cell: the parked UR5's joints, the hand's TCP. It never moves:
+    the hand is moved by the experiment layer (``FloatingHand.move_tcp``), so ``execute`` refuses."""
 
-    def __init__(self, arm: Any, hand: FloatingHand) -> None:
-        self._arm, self._hand = arm, hand
-        self.specs = arm.specs
+    def __init__(self, parked: Arm, hand: FloatingHand) -> None:
+        self.parked, self.hand = parked, hand
+        self.specs: ArmSpecs = parked.specs
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._arm, name)
+    def joint_positions(self) -> FloatArray:
+        return self.parked.joint_positions()
 
-    def tcp_pose(self) -> np.ndarray:
-        return self._hand.tcp_pose()
+    def joint_velocities(self) -> FloatArray:
+        return self.parked.joint_velocities()
+
+    def tcp_pose(self) -> FloatArray:
+        return self.hand.tcp_pose()
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        raise HardwareError("the floating hand has no arm to run a joint trajectory on")
 
     def stop(self) -> None:
-        self._hand._hold_base(self._hand._base_pose())
+        self.hand._hold_base(self.hand._base_pose())
+
+    def safety_state(self) -> SafetyState:
+        return self.parked.safety_state()
 
 
-def make_floating(cell: Any, config: CellConfig) -> tuple[Any, FloatingHand]:
-    """The backend's cell with the arm parked and a floating hand as its gripper."""
+def make_floating(cell: SimCell, settings: CellSettings) -> tuple[SimCell, FloatingHand]:
+    """The simulated cell with the arm parked and a floating hand as its gripper (and ``arm``)."""
+    from dataclasses import replace
+
     from robots.sim.gripper import SimGripper
 
-    cell.arm.move_to(np.asarray(PARK_Q, dtype=float))
+    cell.controls.move_to(np.asarray(PARK_Q, dtype=float))
     hand = FloatingHand(cell.world)
-    cell.arm_parked = cell.arm  # type: ignore[attr-defined]
-    cell.gripper = SimGripper(hand, config.gripper, config.sim)  # type: ignore[arg-type]
-    cell.arm = _HandAsArm(cell.arm_parked, hand)  # type: ignore[assignment]
-    return cell, hand
-
-
-class FloatingStages(RealStages):
-    """RealStages' perception, sampling and scoring; motion by the floating hand."""
-
-    def __init__(self, config: CellConfig, hw: Any, hand: FloatingHand, scorer: Any = None) -> None:
-        super().__init__(config, hw, scorer)
-        self.hand_body = hand
-        self.approach = float(config.planning.approach_offset)
-        self.lift = float(config.planning.lift_height)
-
-    def plan(self, grasp: Grasp, ctx: Any) -> PlanResult:
-        from cell.planning.grasp_motion import grasp_tcp_pose
-
-        T_tcp = grasp_tcp_pose(grasp, self.hand)
-        if T_tcp[2, 0] > 0.0:
-            return PlanResult(False, reason="approach from below the table plane")
-        T_pre = T_tcp.copy()
-        T_pre[:3, 3] -= T_tcp[:3, 0] * self.approach
-        if ctx.record is not None:
-            ctx.record.extra["planner"] = "floating"
-        return PlanResult(True, plan={"pre": T_pre, "grasp": T_tcp})
-
-    def execute(self, plan: Any, ctx: Any) -> GraspExecution:
-        h, g = self.hand_body, self.hw.gripper
-        h.teleport_tcp(plan["pre"])
-        g.open()
-        err = h.move_tcp(plan["grasp"])
-        closed = g.close()
-        up = h.tcp_pose()
-        up[:3, 3] += (0.0, 0.0, self.lift)
-        h.move_tcp(up)
-        ctx.record.extra["approach_error_m"] = round(err, 4) if ctx.record is not None else None
-        return GraspExecution(True, gripper=closed, sequence=["open", "approach", "close", "lift"])
-
-    def move_to_drop(self, ctx: Any) -> ExecutionResult:
-        w = ctx.config.world
-        T = self.hand_body.tcp_pose()
-        T[:3, 3] = (w.bin_center[0], w.bin_center[1], max(T[2, 3], w.bin_center[2] + w.bin_size[2] + 0.2))
-        self.hand_body.move_tcp(T, speed=0.3)
-        return ExecutionResult(True, 0.0, np.zeros(6), 0.0)
-
-    def release_and_home(self, ctx: Any) -> ExecutionResult:
-        self.hw.gripper.open()
-        self.hand_body.step(round(0.5 / self.hand_body.time_step))
-        return self._park()
-
-    def retreat_home(self, ctx: Any) -> ExecutionResult:
-        self.hw.gripper.open()
-        up = self.hand_body.tcp_pose()
-        up[:3, 3] += (0.0, 0.0, 0.1)
-        self.hand_body.move_tcp(up)
-        return self._park()
-
-    def _park(self) -> ExecutionResult:
-        self.hand_body.park()
-        return ExecutionResult(True, 0.0, np.zeros(6), 0.0)
+    gripper = SimGripper(hand, settings.gripper, settings.sim)  # type: ignore[arg-type]
+    return replace(cell, arm=FloatingArm(cell.arm, hand), gripper=gripper), hand

@@ -1,4 +1,5 @@
-"""Config of the simulated cell: robot placement, gripper, camera(s), scene and physics."""
+"""Settings of the cell's devices and fixed parts: robot placement and limits, gripper, camera(s),
+table/bin geometry and work area, and the simulator's physics."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from cell.config.base import Section
+from robots.settings.base import Section
 
 Vec3 = tuple[float, float, float]
 
@@ -75,9 +76,10 @@ class CameraConfig(Section):
 
 
 class WorldConfig(Section):
-    """The cell's fixed parts: table, floor, robot pedestal and drop-off bin. The one description of
-    them: the simulator builds its world from it and the planner plans against it (on a real cell,
-    measure them and set this section)."""
+    """The cell's fixed parts: table, floor, robot pedestal, drop-off bin and the work area where
+    objects are presented. The one description of them: the simulator builds its world from it, the
+    planner plans against it and perception crops to the work area (on a real cell, measure them and
+    set this section)."""
 
     table_top_z: float = Field(0.0, description="m, world; the table surface the robot and objects stand on")
     table_extent: tuple[float, float, float, float] = Field(
@@ -90,6 +92,10 @@ class WorldConfig(Section):
     )
     bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin (x, y, height)")
     bin_wall: float = Field(0.01, gt=0.0, description="m; thickness of the bin's floor and walls")
+    work_area_center: tuple[float, float] = Field(
+        (0.5, 0.0), description="m, world; centre of the square on the table where objects are presented"
+    )
+    work_area_size: float = Field(0.30, gt=0.05, le=1.0, description="m; side of that square")
 
     @field_validator("table_extent")
     @classmethod
@@ -104,42 +110,6 @@ class WorldConfig(Section):
         if min(v) <= 0:
             raise ValueError(f"bin_size {v} must be positive")
         return v
-
-
-class SceneConfig(Section):
-    @model_validator(mode="before")
-    @classmethod
-    def _named_set(cls, data: Any) -> Any:
-        """A named set fixes the library; with the single protocol its objects are taken in turn."""
-        if not isinstance(data, dict) or data.get("named_set") is None:
-            return data
-        from robots.object_sets import get_object_set
-
-        named = get_object_set(str(data["named_set"]))  # ValueError -> a config error naming the field
-        lib = data.get("object_set")
-        if lib is not None and lib != named.library:
-            raise ValueError(f"named_set {named.name!r} holds {named.library} objects, not object_set {lib!r}")
-        data = {**data, "object_set": named.library}
-        if data.get("protocol", "pile") == "single" and not data.get("object_names"):
-            data["object_names"] = list(named.names)
-        return data
-
-    protocol: Literal["pile", "packed", "single"] = "pile"
-    objects: int = Field(5, ge=1, le=30)
-    object_set: Literal["procedural", "primitives", "ycb"] = "procedural"
-    objects_dir: str | None = None
-    object_names: list[str] | None = None
-    named_set: str | None = Field(
-        None, description="a named object set (robots/object_sets.py, e.g. ycb-train): objects are drawn from it"
-    )
-    seed: int = 0
-    work_area_center: tuple[float, float] = (0.5, 0.0)
-    work_area_size: float = Field(0.30, gt=0.05, le=1.0)
-    object_friction: float | None = Field(
-        None, gt=0.0, description="lateral friction of every object; None: each URDF's <contact>, else 1.0"
-    )
-    object_mass: float | None = Field(None, gt=0.0, description="kg; None keeps each URDF's mass")
-    object_scale: float = Field(1.0, gt=0.0)
 
 
 class SimConfig(Section):

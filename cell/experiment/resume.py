@@ -3,7 +3,7 @@
 A round is done when its row is in rounds.csv (written after its last attempt). The attempt and
 transition rows of a round that had started but not finished are dropped (files rewritten
 atomically, their execution files deleted) and that round runs again from its scene seed, so each
-round counts once. The remaining rounds run as ``cell.supervisor.parallel`` units: a fresh cell
+round counts once. The remaining rounds run as ``cell.experiment.parallel`` units: a fresh cell
 and world per round, the scene seed ``scene.seed + r``, the same as in an uninterrupted run (a
 round never depends on the rounds before it). The config is the run folder's own config.toml;
 ``--rounds`` may raise the round count to extend a finished run. Every resume appends a row to
@@ -17,16 +17,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from cell.config import CellConfig, ConfigError, load_config, write_atomic
-from cell.supervisor.runfolder import (
-    ATTEMPTS,
-    CONFIG,
-    ROUNDS,
-    TRANSITIONS,
-    RunFolderError,
-    read_jsonl,
-    read_rounds,
-)
+from cell.config import CellConfig, ConfigError, load_config
+from cell.experiment.runfolder import ATTEMPTS, CONFIG, ROUNDS, TRANSITIONS, RunFolderError, read_jsonl, read_rounds
+from robots.fileio import write_text_atomic
 
 RESUMES = "resumes.jsonl"
 
@@ -70,7 +63,7 @@ def load_run_config(folder: Path, rounds: int | None = None) -> CellConfig:
 
 
 def _rewrite_jsonl(path: Path, keep: list[dict]) -> None:
-    write_atomic(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
+    write_text_atomic(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
 
 
 def _round_index(row: dict, path: Path, i: int) -> int:

@@ -13,17 +13,20 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from cell.supervisor.runfolder import SUMMARY, load_run
+from cell.experiment.runfolder import load_run
 
 
 def attempt_success(row: dict[str, Any]) -> bool:
     gt = row.get("ground_truth_success")
     if gt is not None:
         return bool(gt)
-    return bool(row.get("extra", {}).get("success"))
+    return verify_success(row)
 
 
 def verify_success(row: dict[str, Any]) -> bool:
+    """VERIFY's verdict (rows written before it had its own field kept it in ``extra.success``)."""
+    if "verify_success" in row:
+        return bool(row["verify_success"])
     return bool(row.get("extra", {}).get("success"))
 
 
@@ -123,13 +126,3 @@ def summarize_run(path: str | Path) -> dict[str, Any]:
     if warnings:
         summary["warnings"] = warnings
     return summary
-
-
-def read_summary(path: str | Path) -> dict[str, Any]:
-    import json
-
-    return json.loads((Path(path) / SUMMARY).read_text())
-
-
-def format_pct(x: float | None) -> str:
-    return "   -  " if x is None else f"{100.0 * x:5.1f}%"

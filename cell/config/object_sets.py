@@ -68,7 +68,7 @@ _YCB_NOVEL = (
     "tennis_ball",
 )
 
-# The paper's Set 1 / Set 2 procedure (cell.supervisor.object_selection) applied to single-object
+# The paper's Set 1 / Set 2 procedure (cell.experiment.object_selection) applied to single-object
 # trials of the 41 objects above (3 trials each, seed 300, all five scorers with the shipped weights):
 #   cell run --protocol single --rounds 123 --seed 300 --objects-dir ../shared/ycb \
 #     --object-names <ycb-train,ycb-novel> --scorer pointnetgpd-2,pointnetgpd-3,gpd,antipodal,random --out R

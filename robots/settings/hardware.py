@@ -11,7 +11,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from cell.config.base import Section
+from robots.settings.base import Section
 
 Vec3 = tuple[float, float, float]
 Joint6 = tuple[float, float, float, float, float, float]

@@ -7,9 +7,9 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from cell.cli.errors import UserError
-from cell.supervisor.metrics import summarize_run
-from cell.supervisor.runfolder import ATTEMPTS
+from cell.errors import UserError
+from cell.experiment.metrics import summarize_run
+from cell.experiment.runfolder import ATTEMPTS
 
 
 def find_runs(paths: list[Path]) -> dict[str, Path]:
@@ -107,8 +107,8 @@ def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> 
 
 
 def sets_table(summaries: dict[str, dict[str, Any]], size: int, markdown: bool = False) -> str:
-    """Objects ranked for Set 1 / Set 2 (``cell.supervisor.object_selection``), and the two sets."""
-    from cell.supervisor.object_selection import rank_objects, select_sets
+    """Objects ranked for Set 1 / Set 2 (``cell.experiment.object_selection``), and the two sets."""
+    from cell.experiment.object_selection import rank_objects, select_sets
 
     sets = select_sets(summaries, size)
     where = {n: f"set {i + 1}" for i, s in enumerate(sets) for n in s}

@@ -3,7 +3,7 @@
 A unit is one round: (config incl. protocol and scorer, round index r, scene seed). Round r uses
 the scene seed ``scene.seed + r``, as the in-process loop (``episode.run_rounds``) does, so the
 seed depends only on the run seed and r, never on the worker. Each unit builds a fresh cell and
-world in its worker, runs its one round through ``cli_run.run_one`` into a private temporary run
+world in its worker, runs its one round through ``inprocess.run_one`` into a private temporary run
 folder, and returns that folder's rows (and execution files) relabelled to round r. The parent
 appends them to the run folder in round order (each flushed as it lands), records retries in
 ``retries.jsonl`` and recomputes summary.json from the rows, so each round counts once whatever
@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cell.cli.errors import UserError
 from cell.config import CellConfig
-from cell.supervisor.runfolder import RECORDING, TRANSITIONS, RunFolder, load_run, read_jsonl
+from cell.errors import UserError
+from cell.experiment.runfolder import RECORDING, TRANSITIONS, RunFolder, load_run, read_jsonl
 
 RETRIES = "retries.jsonl"
 RECORDINGS = "recordings"  # one Rerun file per round (a run.rrd cannot be merged across workers)
@@ -66,7 +66,7 @@ def _exec_name(name: str, r: int) -> str:
 def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any]:
     """Run round ``round_index`` of the run in this worker; return its rows and files."""
     from cell.executor.probe import die_if_asked
-    from cell.supervisor.cli_run import run_one
+    from cell.experiment.inprocess import run_one
 
     die_if_asked(round_key(round_index))
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -126,7 +126,7 @@ class _OrderedWriter:
             self._skip_written()
 
     def _write(self, r: int, v: dict[str, Any]) -> None:
-        from cell.supervisor.metrics import summarize_run
+        from cell.experiment.metrics import summarize_run
 
         folder = self.folder
         for name, data in v["files"].items():
@@ -152,6 +152,67 @@ def _mean_max(xs: list[float]) -> dict[str, float] | None:
     return {"mean": sum(xs) / len(xs), "max": max(xs), "n": len(xs)} if xs else None
 
 
+def _check_executor_options(
+    config: CellConfig, executor: str | None, address: str | None, workers: int, threads_per_worker: int | None
+) -> str:
+    """The executor kind, after refusing what cannot work (before the run folder exists)."""
+    from cell.executor import ExecutorError
+    from cell.executor.base import thread_budget
+
+    if config.sim.gui:
+        raise UserError("--gui shows one world; it cannot be used with --workers/--executor")
+    kind = executor or "local"
+    if kind not in ("local", "ray"):
+        raise UserError(f"--executor {kind!r}: expected local or ray")
+    if address is not None and kind != "ray":
+        raise UserError("--address names a Ray cluster: use it with --executor ray")
+    if kind == "local":  # refuse oversubscription
+        try:
+            thread_budget(workers, threads_per_worker)
+        except ExecutorError as exc:
+            raise UserError(str(exc)) from None
+    return kind
+
+
+class _Collector:
+    """Receives the executor's results and retries: writes rounds in order, keeps the progress bar
+    and the per-unit costs, logs retries to retries.jsonl."""
+
+    def __init__(self, folder: RunFolder, scorer: str, bar: Any, done: frozenset[int]) -> None:
+        self.folder, self.bar = folder, bar
+        self.tally = {"attempts": 0, "successes": 0}
+        self.writer = _OrderedWriter(folder, scorer, self._on_round, done)
+        self.unit_s: list[float] = []
+        self.unit_cpu_s: list[float] = []
+        self.retries: list[dict[str, Any]] = []
+
+    def _on_round(self, v: dict[str, Any]) -> None:
+        self.tally["attempts"] += int(v["round"]["attempts"])
+        self.tally["successes"] += int(v["round"]["successes"])
+        self.bar.update(1)
+        if self.tally["attempts"]:
+            self.bar.set_postfix(
+                attempts=self.tally["attempts"], gsr=f"{self.tally['successes'] / self.tally['attempts']:.2f}"
+            )
+
+    def on_result(self, res: Any) -> None:
+        self.unit_s.append(float(res.value["unit_s"]))
+        self.unit_cpu_s.append(float(res.value["unit_cpu_s"]))
+        self.writer.add(int(res.key.rsplit("-", 1)[1]), res.value)
+
+    def on_retry(self, key: str, attempt: int, reason: str) -> None:
+        row = {
+            "unit": key,
+            "round_index": int(key.rsplit("-", 1)[1]),
+            "failed_attempt": attempt,
+            "reason": reason,
+            "time": _dt.datetime.now(_dt.UTC).isoformat(),
+        }
+        self.retries.append(row)
+        with open(self.folder.path / RETRIES, "a", encoding="utf-8") as f:
+            _append_line(f, row)
+
+
 def run_parallel(
     config: CellConfig,
     out: Path,
@@ -165,27 +226,14 @@ def run_parallel(
     done: frozenset[int] | None = None,
 ) -> dict[str, Any]:
     """All rounds of one config as executor units into run folder ``out``; returns the summary.
-    ``done``: a resumed run (``cell.supervisor.resume``): these rounds are in the folder already,
+    ``done``: a resumed run (``cell.experiment.resume``): these rounds are in the folder already,
     only the others run."""
     from tqdm import tqdm
 
     from cell.executor import ExecutorError, WorkUnit, make_executor
-    from cell.supervisor.metrics import summarize_run
+    from cell.experiment.metrics import summarize_run
 
-    if config.sim.gui:
-        raise UserError("--gui shows one world; it cannot be used with --workers/--executor")
-    kind = executor or "local"
-    if kind not in ("local", "ray"):
-        raise UserError(f"--executor {kind!r}: expected local or ray")
-    if address is not None and kind != "ray":
-        raise UserError("--address names a Ray cluster: use it with --executor ray")
-    if kind == "local":  # refuse oversubscription before the run folder exists
-        from cell.executor.base import thread_budget
-
-        try:
-            thread_budget(workers, threads_per_worker)
-        except ExecutorError as exc:
-            raise UserError(str(exc)) from None
+    kind = _check_executor_options(config, executor, address, workers, threads_per_worker)
     folder = RunFolder(out, config, resume=done is not None)
     done = done or frozenset()
     n = config.supervisor.rounds
@@ -195,49 +243,18 @@ def run_parallel(
     units = [
         WorkUnit(
             round_key(r),
-            "cell.supervisor.parallel:round_task",
+            "cell.experiment.parallel:round_task",
             {"config_json": cfg_json, "round_index": r, "rerun": rerun},
         )
         for r in range(n)
         if r not in done
     ]
     bar = tqdm(total=n, initial=len(done), desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
-    tally = {"attempts": 0, "successes": 0}
-
-    def on_round(v: dict[str, Any]) -> None:
-        tally["attempts"] += int(v["round"]["attempts"])
-        tally["successes"] += int(v["round"]["successes"])
-        bar.update(1)
-        if tally["attempts"]:
-            bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
-
-    writer = _OrderedWriter(folder, scorer, on_round, done)
-    unit_s: list[float] = []
-    unit_cpu_s: list[float] = []
-
-    def on_result(res: Any) -> None:
-        unit_s.append(float(res.value["unit_s"]))
-        unit_cpu_s.append(float(res.value["unit_cpu_s"]))
-        writer.add(int(res.key.rsplit("-", 1)[1]), res.value)
-
-    retries: list[dict[str, Any]] = []
-
-    def on_retry(key: str, attempt: int, reason: str) -> None:
-        row = {
-            "unit": key,
-            "round_index": int(key.rsplit("-", 1)[1]),
-            "failed_attempt": attempt,
-            "reason": reason,
-            "time": _dt.datetime.now(_dt.UTC).isoformat(),
-        }
-        retries.append(row)
-        with open(folder.path / RETRIES, "a", encoding="utf-8") as f:
-            _append_line(f, row)
-
+    got = _Collector(folder, scorer, bar, done)
     try:
         if units:  # a resumed run may have none left
             with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
-                ex.map(units, on_result=on_result, on_retry=on_retry)
+                ex.map(units, on_result=got.on_result, on_retry=got.on_retry)
     except ExecutorError as exc:
         raise UserError(f"{out}: {exc}") from None
     finally:
@@ -249,9 +266,9 @@ def run_parallel(
         run_folder=str(out),
         executor=kind,
         workers=workers,
-        retries=len(retries),
-        unit_wall_s=_mean_max(unit_s),  # per round in its worker, cell construction included
-        unit_cpu_s=_mean_max(unit_cpu_s),
+        retries=len(got.retries),
+        unit_wall_s=_mean_max(got.unit_s),  # per round in its worker, cell construction included
+        unit_cpu_s=_mean_max(got.unit_cpu_s),
         rrd_bytes=None,
         rrd_bytes_static=None,
         rrd_bytes_per_attempt=None,

@@ -1,4 +1,5 @@
-"""Base model of every config section: unknown fields are errors, values are validated."""
+"""Base model of every settings/config section (the device layer's and the cell's): unknown fields
+are errors, values are validated."""
 
 from __future__ import annotations
 

@@ -20,11 +20,10 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from cell.cli.errors import UserError
-from cell.config import CellConfig, config_to_toml, write_atomic
-from cell.fileio import atomic_path
-from cell.supervisor.records import jsonable
-from cell.types import AttemptRecord
+from cell.config import CellConfig, config_to_toml
+from cell.errors import UserError
+from cell.types import AttemptRecord, jsonable
+from robots.fileio import atomic_path, write_text_atomic
 
 ATTEMPTS = "attempts.jsonl"
 TRANSITIONS = "transitions.jsonl"
@@ -64,7 +63,7 @@ class RunFolder:
         if not resume and (self.path / ATTEMPTS).exists():
             raise RunFolderError(f"{self.path} already holds a run ({ATTEMPTS} exists); choose another --out")
         if config is not None:
-            write_atomic(self.path / CONFIG, config_to_toml(config))
+            write_text_atomic(self.path / CONFIG, config_to_toml(config))
         self._attempts = open(self.path / ATTEMPTS, "a", encoding="utf-8")  # noqa: SIM115
         self._transitions = open(self.path / TRANSITIONS, "a", encoding="utf-8")  # noqa: SIM115
         new_rounds = not (self.path / ROUNDS).exists()
@@ -112,7 +111,7 @@ class RunFolder:
         return name
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        write_atomic(self.path / SUMMARY, json.dumps(jsonable(summary), indent=2, sort_keys=True) + "\n")
+        write_text_atomic(self.path / SUMMARY, json.dumps(jsonable(summary), indent=2, sort_keys=True) + "\n")
 
     def close(self) -> None:
         for f in (self._attempts, self._transitions, self._rounds):

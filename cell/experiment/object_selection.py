@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cell.cli.errors import UserError
+from cell.errors import UserError
 
 
 @dataclass(frozen=True)

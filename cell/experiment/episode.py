@@ -11,11 +11,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from cell.config import CellConfig
+from cell.experiment.metrics import summarize_run
+from cell.experiment.runfolder import RunFolder
 from cell.logging.base import EpisodeLog, NullLog
 from cell.supervisor.context import Context
-from cell.supervisor.fsm import Behaviour, Runner, State, Transition
-from cell.supervisor.metrics import summarize_run
-from cell.supervisor.runfolder import RunFolder
+from cell.supervisor.runner import Behaviour, Runner, Transition
+from cell.supervisor.states import State
 from cell.types import AttemptRecord
 from robots.hal import CellHardware
 
@@ -27,6 +28,9 @@ class GroundTruth(Protocol):
         """An attempt begins (after PERCEIVE): remember the scene to compare against."""
 
     def object_body_ids(self) -> list[int]: ...
+
+    def scene_state(self) -> dict[str, Any]:
+        """What ``cell replay --resim`` needs to rebuild the scene as the attempt began."""
 
     def label_held(self, ctx: Context) -> tuple[bool, str | None]:
         """After VERIFY: is an object lifted clear of the table and the work area, and which."""
@@ -77,40 +81,52 @@ class FixedScene:
 
 
 class EpisodeObserver:
-    def __init__(self, folder: RunFolder | None, on_attempt: Callable[[AttemptRecord], None] | None = None) -> None:
+    """Writes every transition and attempt to the run folder and the log; where the experiment has
+    a ground truth (the simulator), labels each attempt with it. The supervisor never sees the
+    oracle: it is consulted here, after the supervisor's own decisions."""
+
+    def __init__(
+        self,
+        folder: RunFolder | None,
+        on_attempt: Callable[[AttemptRecord], None] | None = None,
+        oracle: GroundTruth | None = None,
+    ) -> None:
         self.folder = folder
         self.callback = on_attempt
+        self.oracle = oracle
 
     def on_transition(self, ctx: Context, transition: Transition) -> None:
         if self.folder is not None:
             self.folder.append_transition(transition.as_dict())
         ctx.log.transition(ctx, transition)
-        rec = ctx.record
-        if transition.source == State.PERCEIVE.value and ctx.oracle is not None:
-            ctx.oracle.mark(ctx)
-            state = getattr(ctx.oracle, "scene_state", None)
-            if state is not None and rec is not None:
-                rec.extra["scene_start"] = state()
-        if transition.source == State.VERIFY.value and ctx.oracle is not None and rec is not None:
-            held, name = ctx.oracle.label_held(ctx)
+        rec, oracle = ctx.record, self.oracle
+        if oracle is None:
+            return
+        if transition.source == State.PERCEIVE.value:
+            oracle.mark(ctx)
+            if rec is not None:
+                rec.extra["scene_start"] = oracle.scene_state()
+        if transition.source == State.VERIFY.value and rec is not None:
+            held, name = oracle.label_held(ctx)
             rec.ground_truth_success = bool(held)
             if name:
                 rec.extra["object"] = name
 
     def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
-        if ctx.oracle is not None:
+        oracle = self.oracle
+        if oracle is not None:
             if "object" not in record.extra and ctx.chosen is not None:
-                record.extra["object"] = ctx.oracle.target_object(ctx)
+                record.extra["object"] = oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
-            tidied = ctx.oracle.after_attempt(ctx)
+            tidied = oracle.after_attempt(ctx)
             if tidied.in_bin:
                 record.extra["delivered_to_bin"] = list(tidied.in_bin)
             if tidied.off_table:
                 record.extra["fell_off_table"] = list(tidied.off_table)
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
-            if ctx.execution is not None and getattr(ctx.execution, "trajectories", None):
+            if ctx.execution is not None and ctx.execution.trajectories:
                 name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
                 record.extra["execution_file"] = name
             self.folder.append_attempt(record)
@@ -135,11 +151,11 @@ def run_rounds(
 ) -> dict[str, Any]:
     """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
     if behaviours is None:
-        from cell.supervisor.fsm import default_behaviours
+        from cell.supervisor.runner import default_behaviours
 
         behaviours = default_behaviours()
     log = log or NullLog()
-    runner = Runner(behaviours, observers=[EpisodeObserver(folder, on_attempt)])
+    runner = Runner(behaviours, observers=[EpisodeObserver(folder, on_attempt, scene.oracle)])
     n_rounds = rounds if rounds is not None else config.supervisor.rounds
     base_seed = config.scene.seed if seed is None else seed
     summary: dict[str, Any] = {}
@@ -160,13 +176,12 @@ def run_rounds(
                 round_index=r,
                 scene_seed=scene_seed,
                 log=log,
-                oracle=scene.oracle,
             )
             t_clock, t_wall = hw.clock.now(), time.perf_counter()
             result = runner.run_round(ctx)
             left = scene.oracle.objects_in_area() if scene.oracle is not None else None
             successes = sum(
-                bool(a.ground_truth_success if a.ground_truth_success is not None else a.extra.get("success"))
+                bool(a.ground_truth_success if a.ground_truth_success is not None else a.verify_success)
                 for a in result.attempts
             )
             # Removed = delivered to the bin. Not the success count: a grasp that held but that
@@ -181,7 +196,7 @@ def run_rounds(
                 "objects_left": left,
                 "attempts": len(result.attempts),
                 "successes": successes,
-                "verify_successes": sum(bool(a.extra.get("success")) for a in result.attempts),
+                "verify_successes": sum(bool(a.verify_success) for a in result.attempts),
                 "end_state": result.end_state.value,
                 "end_reason": result.end_reason,
                 "sim_s": round(hw.clock.now() - t_clock, 6),

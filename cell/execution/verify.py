@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cell.types import GripperResult
+from robots.types import GripperResult
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Clocks that are not a backend's: a manual clock (time passes only when told) and wall time."""
+"""Clocks of the HAL that need no simulator: wall time (hardware) and a manual clock (time passes only
+when told: dry runs and tests)."""
 
 from __future__ import annotations
 
@@ -25,8 +26,11 @@ class ManualClock(Clock):
 
 
 class WallClock(Clock):
+    """Monotonic wall time: the hardware runs in real time, so sleeping is just waiting."""
+
     def now(self) -> float:
         return time.monotonic()
 
     def sleep(self, seconds: float) -> None:
-        time.sleep(max(0.0, seconds))
+        if seconds > 0:
+            time.sleep(seconds)

@@ -1,0 +1,66 @@
+"""Scenes of the simulated experiment: each round clears the world, resets the arm (safety, allowed
+contacts, home pose) and builds the protocol's scene (``cell.experiment.sim.scenes``) from the
+round's seed; the simulator's truth about it is the ``SimGroundTruth`` oracle."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cell.experiment.episode import RoundSkipped
+from cell.experiment.sim.oracle import SimGroundTruth
+from cell.experiment.sim.scenes import SceneCapacityError, build_scene
+from robots.sim.objects import find_object, list_objects
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
+    from robots.sim.backend import SimCell
+
+
+class SimScene:
+    """Builds each round's scene in the simulated cell's world."""
+
+    def __init__(
+        self,
+        cell: SimCell,
+        config: CellConfig,
+        *,
+        home_q: Any = None,
+        after_reset: Any = None,
+    ) -> None:
+        self.cell = cell
+        self.config = config
+        self.home_q = np.asarray(config.robot.home if home_q is None else home_q, dtype=float)
+        self.after_reset = after_reset  # e.g. park the floating hand
+        self.oracle = SimGroundTruth(cell, config)
+        self._resets = -1
+        scfg = config.scene
+        objects_dir = None if scfg.objects_dir is None else Path(scfg.objects_dir)
+        specs = list_objects(scfg.object_set, objects_dir)
+        if scfg.object_names:
+            specs = [find_object(specs, n) for n in scfg.object_names]
+        self.specs = specs
+
+    def reset(self, seed: int) -> int:
+        self._resets += 1
+        world, controls = self.cell.world, self.cell.controls
+        world.clear_objects()
+        controls.reset_safety()
+        controls.clear_allowed_contacts()
+        controls.move_to(self.home_q)
+        if self.after_reset is not None:
+            self.after_reset()
+        self.cell.gripper.open()
+        rng = np.random.default_rng(seed)
+        scfg = self.config.scene.model_copy(update={"seed": seed})
+        names = scfg.object_names or []
+        if scfg.protocol == "single" and len(names) > 1:  # Table II: the listed objects in turn
+            scfg = scfg.model_copy(update={"object_names": [names[self._resets % len(names)]]})
+        try:
+            build_scene(world, scfg, rng)
+        except SceneCapacityError as exc:  # this seed's objects do not fit: skip the round, not the run
+            raise RoundSkipped(str(exc)) from exc
+        self.oracle.after_attempt()  # anything that fell off while settling does not count
+        return len(world.objects)
