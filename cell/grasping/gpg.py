@@ -282,9 +282,7 @@ def _push(
     off_finger = np.float32(L + pad + 1e-6)
     off_closing = np.float32(cfg.palm_clearance + pad)
     off_palm = np.float32(pad + 1e-6)
-    limit = np.where(
-        finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32))
-    )
+    limit = np.where(finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32)))
     bottom = limit.min(axis=2)
     n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + np.float32(L)), axis=2)
     valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)

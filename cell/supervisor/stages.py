@@ -101,9 +101,7 @@ class RealStages:
         return PlanResult(True, plan=res, trajectory=pre)
 
     def execute(self, plan: GraspPlan, ctx: Context) -> GraspExecution:
-        ex = execute_grasp_plan(
-            plan, self.hw, self.config, stages=GRASP_STAGES, verify=False, contact=self.contact
-        )
+        ex = execute_grasp_plan(plan, self.hw, self.config, stages=GRASP_STAGES, verify=False, contact=self.contact)
         seq = list(ex.results)
         trajectories = dict(ex.trajectories)
         if ex.failed_stage and ex.failed_stage in {st.name for st in plan.stages}:

@@ -99,6 +99,7 @@ FAILED_GRASP_OUTCOMES = {
 
 START = S.PERCEIVE
 
+
 class FsmError(RuntimeError):
     """The machine itself is wrong: a behaviour returned an outcome its state does not declare."""
 

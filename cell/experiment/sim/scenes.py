@@ -138,9 +138,7 @@ def _settle(world: SimWorld, seconds: float) -> None:
     world.step(round(seconds / world.time_step))
 
 
-def _pile(
-    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
-) -> None:
+def _pile(world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]) -> None:
     size, (cx, cy) = area.size, area.center
     ext = [np.sort(_extents(world, o)) for o in objs]
     footprint = sum(float(e[1] * e[2]) for e in ext)
@@ -343,9 +341,7 @@ def _packed_layout(
     return [], best
 
 
-def _packed(
-    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
-) -> None:
+def _packed(world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]) -> None:
     size, center = area.size, np.array(area.center, dtype=float)
     stances = [_stance(world, o) for o in objs]
     _park(world, objs)
@@ -386,9 +382,7 @@ def _packed(
     _settle(world, cfg_settle(world))
 
 
-def _single(
-    world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]
-) -> None:
+def _single(world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]) -> None:
     (cx, cy) = area.center
     o = objs[0]
     r = float(np.linalg.norm(_extents(world, o))) / 2
