@@ -1,4 +1,8 @@
-"""Pre-motion validation of joint trajectories against an arm's specs (every backend uses it)."""
+"""Pre-motion validation of joint trajectories against an arm's specs (every backend uses it).
+
+Every comparison is written so that a non-finite value fails it: a bound is checked as
+``not (value <= bound)``, never ``value > bound`` (false against NaN), and limits, tolerances and
+the measured start position must be finite before anything else is looked at."""
 
 from __future__ import annotations
 
@@ -17,6 +21,10 @@ def check_trajectory(
     start_tolerance: float = 0.02,
 ) -> None:
     """Raise InvalidTrajectoryError naming the first violated limit (joint, sample, value)."""
+    require_finite_specs(specs)
+    for name, v in (("tolerance", tolerance), ("start_tolerance", start_tolerance)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InvalidTrajectoryError(f"{name} = {v} is not finite and >= 0: refusing to check against it")
     n = specs.dof
     q, qd = np.asarray(traj.positions), np.asarray(traj.velocities)
     t = np.asarray(traj.times)
@@ -39,21 +47,48 @@ def check_trajectory(
         )
 
     lo, hi = specs.lower_limits, specs.upper_limits
-    bad = (q < lo - tolerance) | (q > hi + tolerance)
+    bad = ~((q >= lo - tolerance) & (q <= hi + tolerance))
     if bad.any():
         _fail("position", bad, np.where(q < lo - tolerance, lo, hi)[np.argwhere(bad)[0][0]], "rad")
-    vbad = np.abs(qd) > specs.velocity_limits * (1 + tolerance) + tolerance
+    vbad = ~(np.abs(qd) <= specs.velocity_limits * (1 + tolerance) + tolerance)
     if vbad.any():
         _fail("velocity", vbad, specs.velocity_limits, "rad/s")
     if traj.accelerations is not None:
         qdd = np.asarray(traj.accelerations)
-        abad = np.abs(qdd) > specs.acceleration_limits * (1 + tolerance) + tolerance
+        if qdd.shape != q.shape or not np.all(np.isfinite(qdd)):
+            raise InvalidTrajectoryError(f"accelerations {qdd.shape} are not finite values shaped like the positions")
+        abad = ~(np.abs(qdd) <= specs.acceleration_limits * (1 + tolerance) + tolerance)
         if abad.any():
             _fail("acceleration", abad, specs.acceleration_limits, "rad/s^2")
     if current is not None:
-        gap = np.abs(q[0] - current)
-        if gap.max() > start_tolerance:
-            j = int(np.argmax(gap))
-            raise InvalidTrajectoryError(
-                f"trajectory starts {gap[j]:.4f} rad away from the current position on joint {names[j]}"
-            )
+        check_start(q[0], current, start_tolerance, names)
+
+
+def check_start(q0: FloatArray, current: FloatArray, tolerance: float, names: tuple[str, ...]) -> None:
+    """The first sample must be within ``tolerance`` rad of the measured joints (all finite)."""
+    cur = np.asarray(current, dtype=float)
+    if cur.shape != q0.shape or not np.all(np.isfinite(cur)):
+        raise InvalidTrajectoryError(f"the current joint positions {cur.tolist()} are not finite: no motion")
+    gap = np.abs(q0 - cur)
+    if not (gap.max() <= tolerance):
+        j = int(np.argmax(gap))
+        raise InvalidTrajectoryError(
+            f"trajectory starts {gap[j]:.4f} rad away from the current position on joint {names[j]}"
+        )
+
+
+def require_finite_specs(specs: ArmSpecs) -> None:
+    """Refuse specs whose limits could not bound anything: a non-finite or non-positive limit (a
+    NaN makes every comparison false), or lower limits not below the upper ones."""
+    for name in ("lower_limits", "upper_limits", "velocity_limits", "acceleration_limits"):
+        arr = np.asarray(getattr(specs, name), dtype=float)
+        if arr.shape != (specs.dof,) or not np.all(np.isfinite(arr)):
+            raise InvalidTrajectoryError(f"arm specs: {name} {arr.tolist()} is not finite: refusing to move")
+    if not np.all(np.asarray(specs.velocity_limits) > 0) or not np.all(np.asarray(specs.acceleration_limits) > 0):
+        raise InvalidTrajectoryError("arm specs: velocity and acceleration limits must be > 0")
+    if not np.all(np.asarray(specs.lower_limits) < np.asarray(specs.upper_limits)):
+        raise InvalidTrajectoryError("arm specs: lower_limits must be below upper_limits")
+    if not (np.isfinite(specs.max_tracking_error) and specs.max_tracking_error > 0):
+        raise InvalidTrajectoryError(
+            f"arm specs: max_tracking_error = {specs.max_tracking_error} is not finite and > 0: refusing to move"
+        )

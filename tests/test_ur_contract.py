@@ -62,6 +62,9 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
                 f"hardware.robotiq.port={server.port}",
                 f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
                 'hardware.ur.host="ur-fake"',
+                # the fake controller shares this Python process (and a loaded CI machine): its loop is
+                # not real-time, so the client watchdog gets 0.5 s here (tests/test_ur.py tests it)
+                "hardware.ur.watchdog_timeout_s=0.5",
             ],
         )
         cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))

@@ -22,8 +22,8 @@ class PlanningConfig(Section):
     table_clearance: float = Field(0.005, ge=0.0, description="m; observed points this close to the table are table")
     # paths
     planner: Literal["rrtconnect", "rrt", "prm"] = "rrtconnect"
-    planner_timeout: float = Field(1.0, gt=0.0, description="s of wall time per joint-space query")
-    simplify_time: float = Field(0.05, ge=0.0, description="s of wall time for OMPL path simplification")
+    planner_timeout: float = Field(1.0, gt=0.0, le=60.0, description="s of wall time per joint-space query")
+    simplify_time: float = Field(0.05, ge=0.0, le=10.0, description="s of wall time for OMPL path simplification")
     edge_resolution: float = Field(
         0.04, gt=0.0, description="rad; max joint step between checked states (about 4 cm at 1 m reach)"
     )
@@ -31,10 +31,12 @@ class PlanningConfig(Section):
     cartesian_max_joint_jump: float = Field(0.3, gt=0.0, description="rad; bigger IK jumps break a line")
     planner_seed: int = 0
     # grasp motion
-    approach_offset: float = Field(0.10, gt=0.0, description="m behind the grasp along its approach axis")
-    finger_contact_distance: float = Field(0.03, ge=0.0, description="m of the approach where fingers may touch")
-    lift_height: float = Field(0.15, gt=0.0, description="m straight up after closing")
-    drop_height: float = Field(0.25, gt=0.0, description="m above the bin's rim for the TCP at the drop")
+    approach_offset: float = Field(0.10, gt=0.0, le=0.5, description="m behind the grasp along its approach axis")
+    finger_contact_distance: float = Field(
+        0.03, ge=0.0, le=0.2, description="m of the approach where fingers may touch"
+    )
+    lift_height: float = Field(0.15, gt=0.0, le=1.0, description="m straight up after closing")
+    drop_height: float = Field(0.25, gt=0.0, le=1.0, description="m above the bin's rim for the TCP at the drop")
     tip_clearance: float = Field(
         0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"
     )
@@ -51,10 +53,10 @@ class PlanningConfig(Section):
     approach_speed_scale: float = Field(
         0.25, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits for approach and lift"
     )
-    control_rate_hz: float = Field(240.0, gt=0.0, description="sample rate of the planned trajectories")
+    control_rate_hz: float = Field(240.0, gt=0.0, le=2000.0, description="sample rate of the planned trajectories")
     gridpoints_per_segment: int = Field(20, ge=2, description="TOPP-RA grid density")
     # verify (what a real robot knows)
     verify_closed_margin: float = Field(0.004, ge=0.0, description="m over fully closed that still means empty")
     verify_open_margin: float = Field(0.003, ge=0.0, description="m under the commanded opening that still means empty")
-    verify_hold_time: float = Field(0.5, ge=0.0, description="s to hold before re-checking the width")
+    verify_hold_time: float = Field(0.5, ge=0.0, le=10.0, description="s to hold before re-checking the width")
     verify_slip_tolerance: float = Field(0.003, ge=0.0, description="m of width change during the hold that means slip")

@@ -39,7 +39,7 @@ class SceneConfig(Section):
     named_set: str | None = Field(
         None, description="a named object set (cell/config/object_sets.py, e.g. ycb-train): objects are drawn from it"
     )
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the first scene (round r uses seed + r)")
     object_friction: float | None = Field(
         None, gt=0.0, description="lateral friction of every object; None: each URDF's <contact>, else 1.0"
     )

@@ -12,14 +12,14 @@ from robots.settings.base import Section
 class StateTimeouts(Section):
     """Seconds on the backend's clock (sim time in simulation) each state may take."""
 
-    perceive: float = Field(10.0, gt=0.0)
-    sample: float = Field(30.0, gt=0.0)
-    score: float = Field(30.0, gt=0.0)
-    plan: float = Field(30.0, gt=0.0)
-    grasp: float = Field(40.0, gt=0.0)
-    verify: float = Field(10.0, gt=0.0)
-    drop: float = Field(30.0, gt=0.0)
-    recover: float = Field(30.0, gt=0.0)
+    perceive: float = Field(10.0, gt=0.0, le=3600.0)
+    sample: float = Field(30.0, gt=0.0, le=3600.0)
+    score: float = Field(30.0, gt=0.0, le=3600.0)
+    plan: float = Field(30.0, gt=0.0, le=3600.0)
+    grasp: float = Field(40.0, gt=0.0, le=3600.0)
+    verify: float = Field(10.0, gt=0.0, le=3600.0)
+    drop: float = Field(30.0, gt=0.0, le=3600.0)
+    recover: float = Field(30.0, gt=0.0, le=3600.0)
 
 
 class RerunLogConfig(Section):
@@ -32,8 +32,8 @@ class RerunLogConfig(Section):
 
 class SupervisorConfig(Section):
     hand: Literal["arm", "floating"] = "arm"
-    rounds: int = Field(1, ge=1)
-    max_attempts: int = Field(10, ge=1, description="grasp attempts per round before it ends")
+    rounds: int = Field(1, ge=1, le=100_000)
+    max_attempts: int = Field(10, ge=1, le=1000, description="grasp attempts per round before it ends")
     max_consecutive_failures: int = Field(2, ge=1, description="failed grasps in a row that end a round")
     max_plan_candidates: int = Field(10, ge=1, description="candidates tried by PLAN before giving up")
     min_score: float = Field(0.0, ge=0.0, le=1.0, description="candidates scoring below are dropped")

@@ -3,24 +3,27 @@ table/bin geometry and work area, and the simulator's physics."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import math
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from robots.settings.base import Section
 
 Vec3 = tuple[float, float, float]
+JointAccel = Annotated[float, Field(gt=0.0, le=40.0)]  # rad/s^2; no UR joint accelerates faster
+JointAngle = Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi)]
 
 
 class RobotConfig(Section):
     base_position: Vec3 = (0.0, 0.0, 0.0)
-    base_yaw: float = 0.0
-    pedestal_height: float = Field(0.0, ge=0.0, description="extra height of the robot pedestal (m)")
-    home: tuple[float, float, float, float, float, float] = Field(
+    base_yaw: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi, description="rad about world z")
+    pedestal_height: float = Field(0.0, ge=0.0, le=3.0, description="extra height of the robot pedestal (m)")
+    home: tuple[JointAngle, JointAngle, JointAngle, JointAngle, JointAngle, JointAngle] = Field(
         default=(0.525, -1.744, 1.604, -1.431, -1.571, 0.0),
         description="rad; TCP about (0.30, 0.30, 0.35) pointing down, beside the camera's view",
     )
-    acceleration_limits: tuple[float, float, float, float, float, float] = Field(
+    acceleration_limits: tuple[JointAccel, JointAccel, JointAccel, JointAccel, JointAccel, JointAccel] = Field(
         default=(5.0, 5.0, 5.0, 8.0, 8.0, 8.0), description="rad/s^2; chosen, the URDF has none"
     )
     velocity_scale: float = Field(0.5, gt=0.0, le=1.0, description="fraction of the URDF velocity limits used")
@@ -32,7 +35,7 @@ class GripperConfig(Section):
     close_force: float = Field(
         30.0, gt=0.0, le=235.0, description="N, grip force per jaw (sim: 30 N -> 3 N m driver, what held in picks)"
     )
-    pad_friction: float = Field(1.5, gt=0.0)
+    pad_friction: float = Field(1.5, gt=0.0, le=10.0)
 
 
 # Depth-sensor presets: Kinect v2 depth 512 x 424, 70.6 x 60 deg, 0.5-4.5 m; the RealSense D435
@@ -49,14 +52,14 @@ class CameraConfig(Section):
     width: int = Field(640, ge=16, le=4096)
     height: int = Field(480, ge=16, le=4096)
     fov_y_deg: float = Field(42.5, gt=1.0, lt=170.0)
-    near: float = Field(0.1, gt=0.0)
-    far: float = Field(3.0, gt=0.0)
+    near: float = Field(0.1, gt=0.0, le=20.0)
+    far: float = Field(3.0, gt=0.0, le=50.0)
     eye: Vec3 = (0.95, 0.0, 0.75)
     target: Vec3 = (0.5, 0.0, 0.0)
     depth_noise: bool = False
-    depth_noise_std: float = Field(0.001, ge=0.0, description="m, per-pixel Gaussian at 1 m, grows with z^2")
-    depth_quantisation: float = Field(0.001, ge=0.0, description="m, depth step; 0 disables")
-    noise_seed: int = Field(0, description="seed of the depth-noise stream (each capture draws the next)")
+    depth_noise_std: float = Field(0.001, ge=0.0, le=0.1, description="m, per-pixel Gaussian at 1 m, grows with z^2")
+    depth_quantisation: float = Field(0.001, ge=0.0, le=0.1, description="m, depth step; 0 disables")
+    noise_seed: int = Field(0, ge=0, description="seed of the depth-noise stream (each capture draws the next)")
 
     @model_validator(mode="before")
     @classmethod
@@ -85,13 +88,13 @@ class WorldConfig(Section):
     table_extent: tuple[float, float, float, float] = Field(
         (0.15, 1.05, -0.6, 0.6), description="m, world; xmin, xmax, ymin, ymax of the table top (robot side first)"
     )
-    floor_depth: float = Field(0.72, gt=0.0, description="m; the floor lies this far below the table top")
-    pedestal_size: float = Field(0.2, ge=0.0, description="m; square pedestal under the robot base (0: none)")
+    floor_depth: float = Field(0.72, gt=0.0, le=5.0, description="m; the floor lies this far below the table top")
+    pedestal_size: float = Field(0.2, ge=0.0, le=2.0, description="m; square pedestal under the robot base (0: none)")
     bin_center: Vec3 = Field(
         (0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside), on the table within reach"
     )
     bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin (x, y, height)")
-    bin_wall: float = Field(0.01, gt=0.0, description="m; thickness of the bin's floor and walls")
+    bin_wall: float = Field(0.01, gt=0.0, le=0.2, description="m; thickness of the bin's floor and walls")
     work_area_center: tuple[float, float] = Field(
         (0.5, 0.0), description="m, world; centre of the square on the table where objects are presented"
     )
@@ -116,11 +119,14 @@ class SimConfig(Section):
     gui: bool = False
     renderer: Literal["tiny", "egl", "auto"] = "tiny"
     time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.02)
-    solver_iterations: int = Field(150, ge=10)
-    settle_time: float = Field(1.5, ge=0.0, description="s of sim time to let a scene settle")
+    solver_iterations: int = Field(150, ge=10, le=10000)
+    settle_time: float = Field(1.5, ge=0.0, le=60.0, description="s of sim time to let a scene settle")
     contact_force_limit: float = Field(
-        30.0, gt=0.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
+        30.0, gt=0.0, le=500.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
     )
     gripper_torque_per_newton: float = Field(
-        0.1, gt=0.0, description="N m of finger_joint torque per N of grip; measured: 3 N m gives 26-31 N per pad"
+        0.1,
+        gt=0.0,
+        le=10.0,
+        description="N m of finger_joint torque per N of grip; measured: 3 N m gives 26-31 N per pad",
     )

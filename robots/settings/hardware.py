@@ -7,16 +7,21 @@ limit here is checked by the driver before anything is sent to the robot (see do
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
 from robots.settings.base import Section
 
-Vec3 = tuple[float, float, float]
-Joint6 = tuple[float, float, float, float, float, float]
-
 _TWO_PI = 2.0 * math.pi
+# bounds that no UR reaches, so that a typo (or 1e9) is refused rather than obeyed
+JointAngle = Annotated[float, Field(ge=-_TWO_PI, le=_TWO_PI)]
+JointSpeed = Annotated[float, Field(gt=0.0, le=_TWO_PI)]  # rad/s; the fastest UR joints turn 360 deg/s
+Coordinate = Annotated[float, Field(ge=-2.0, le=2.0)]  # m in the robot base frame (UR reach <= 1.3 m)
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
+Joint6 = tuple[JointAngle, JointAngle, JointAngle, JointAngle, JointAngle, JointAngle]
+Speed6 = tuple[JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed]
+
 
 
 class URConfig(Section):
@@ -25,19 +30,19 @@ class URConfig(Section):
     control_rate_hz: float = Field(500.0, ge=10.0, le=1000.0, description="servoJ rate: 500 e-Series, 125 CB3")
     servo_lookahead_s: float = Field(0.1, ge=0.03, le=0.2, description="servoJ lookahead_time (0.03-0.2 s)")
     servo_gain: float = Field(300.0, ge=100.0, le=2000.0, description="servoJ gain (100-2000)")
-    servo_stop_deceleration: float = Field(10.0, gt=0.0, description="rad/s^2 for servoStop")
-    stop_deceleration: float = Field(2.0, gt=0.0, description="rad/s^2 for stopJ")
+    servo_stop_deceleration: float = Field(10.0, gt=0.0, le=40.0, description="rad/s^2 for servoStop")
+    stop_deceleration: float = Field(2.0, gt=0.0, le=40.0, description="rad/s^2 for stopJ")
     watchdog_timeout_s: float = Field(
         0.05, gt=0.0, le=1.0, description="client watchdog: stop the arm when no command went out for this long"
     )
     robot_watchdog_min_hz: float = Field(
-        10.0, gt=0.0, description="controller-side watchdog (setWatchdog): the robot stops below this rate"
+        10.0, gt=0.0, le=500.0, description="controller-side watchdog (setWatchdog): the robot stops below this rate"
     )
     connect_attempts: int = Field(3, ge=1, le=20)
     reconnect_wait_s: float = Field(0.5, ge=0.0, le=10.0)
     lower_limits: Joint6 = (-_TWO_PI, -_TWO_PI, -math.pi, -_TWO_PI, -_TWO_PI, -_TWO_PI)
     upper_limits: Joint6 = (_TWO_PI, _TWO_PI, math.pi, _TWO_PI, _TWO_PI, _TWO_PI)
-    velocity_limits: Joint6 = Field(
+    velocity_limits: Speed6 = Field(
         (math.pi,) * 6, description="rad/s before robot.velocity_scale (UR5/UR5e: 180 deg/s)"
     )
     workspace_min: Vec3 = Field(
@@ -48,8 +53,8 @@ class URConfig(Section):
     tracking_lag_s: float = Field(
         0.12, ge=0.0, le=1.0, description="tracking error = distance to the commands of this last window"
     )
-    max_tracking_error: float = Field(0.05, gt=0.0, description="rad")
-    start_tolerance: float = Field(0.02, gt=0.0, description="rad: trajectory start vs current position")
+    max_tracking_error: float = Field(0.05, gt=0.0, le=0.5, description="rad")
+    start_tolerance: float = Field(0.02, gt=0.0, le=0.2, description="rad: trajectory start vs current position")
 
     @model_validator(mode="after")
     def _ordered(self) -> URConfig:
@@ -74,10 +79,10 @@ class RobotiqConfig(Section):
     closed_count: int = Field(227, ge=0, le=255, description="POS register value fully closed (calibrate)")
     open_width: float = Field(0.085, gt=0.0, le=0.2, description="m at open_count")
     closed_width: float = Field(0.0, ge=0.0, le=0.2, description="m at closed_count")
-    min_speed: float = Field(0.02, gt=0.0, description="m/s at SPE 0")
-    max_speed: float = Field(0.15, gt=0.0, description="m/s at SPE 255")
-    min_force: float = Field(20.0, gt=0.0, description="N at FOR 0")
-    max_force: float = Field(235.0, gt=0.0, description="N at FOR 255")
+    min_speed: float = Field(0.02, gt=0.0, le=1.0, description="m/s at SPE 0")
+    max_speed: float = Field(0.15, gt=0.0, le=1.0, description="m/s at SPE 255")
+    min_force: float = Field(20.0, gt=0.0, le=500.0, description="N at FOR 0")
+    max_force: float = Field(235.0, gt=0.0, le=500.0, description="N at FOR 255")
 
     @model_validator(mode="after")
     def _ordered(self) -> RobotiqConfig:
@@ -95,14 +100,14 @@ class RealSenseConfig(Section):
     width: int = Field(640, ge=16, le=4096)
     height: int = Field(480, ge=16, le=4096)
     fps: int = Field(30, ge=1, le=300)
-    min_depth: float = Field(0.1, gt=0.0)
-    max_depth: float = Field(3.0, gt=0.0)
+    min_depth: float = Field(0.1, gt=0.0, le=20.0)
+    max_depth: float = Field(3.0, gt=0.0, le=20.0)
     warmup_frames: int = Field(15, ge=0, le=300, description="frames dropped at start (auto exposure)")
-    frame_timeout_s: float = Field(2.0, gt=0.0)
+    frame_timeout_s: float = Field(2.0, gt=0.0, le=60.0)
     extrinsics_file: str | None = Field(
         None, description="JSON file with a 4x4 T_world_camera (hand-eye calibration); wins over the fields"
     )
-    position: Vec3 | None = Field(None, description="m, optical frame origin in the world")
+    position: tuple[float, float, float] | None = Field(None, description="m, optical frame origin in the world")
     quat_xyzw: tuple[float, float, float, float] | None = Field(
         None, description="optical frame orientation in the world (z forward, x right, y down)"
     )

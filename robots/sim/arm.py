@@ -118,7 +118,7 @@ class SimArm(Arm):
                 continue
             forces[(other, link)] = forces.get((other, link), 0.0) + cp[9]
         for (other, link), f in sorted(forces.items()):
-            if f > self.contact_force_limit:
+            if not (f <= self.contact_force_limit):
                 names = {i: n for n, i in w.link_index.items()}
                 what = {w.table_id: "table", w.bin_id: "bin", w.pedestal_id: "pedestal", w.floor_id: "floor"}.get(other)
                 if what is None:
@@ -169,7 +169,7 @@ class SimArm(Arm):
                 w.step(round(STOP_BACKOFF_S / w.time_step))
                 self._state = SafetyState.PROTECTIVE_STOP
                 raise SafetyStopError(f"protective stop at t={w.time - t0:.3f}s: {reason}")
-            if err > self.specs.max_tracking_error:
+            if not (err <= self.specs.max_tracking_error):  # NaN fails too
                 self.stop()
                 raise TrackingError(
                     f"tracking error {err:.4f} rad exceeds {self.specs.max_tracking_error} rad at t={w.time - t0:.3f}s"

@@ -10,8 +10,10 @@ flange against the workspace box. Only then does the loop stream one servoJ targ
 from __future__ import annotations
 
 import contextlib
+import gc
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -49,6 +51,21 @@ def world_T_base(robot: RobotConfig) -> FloatArray:
     T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     T[:3, 3] = (x, y, z + robot.pedestal_height)
     return T
+
+
+@contextlib.contextmanager
+def _no_gc_pauses() -> Iterator[None]:
+    """No garbage collection while a trajectory streams: a full collection of a large heap takes
+    about 0.1 s, longer than the client watchdog allows, and would stop the arm mid-trajectory. It
+    runs after the stream instead. (Not a collection before it either: holding the interpreter that
+    long would starve the thread that kicks the controller's watchdog.)"""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 class URArm(Arm):
@@ -197,15 +214,29 @@ class URArm(Arm):
         stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
         self._ensure_ready()
         self.last_stream = stream
-        c, cfg, dt = self.control, self.cfg, stream.dt
-        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
         wd = self._watchdog
         assert wd is not None
-        max_err = 0.0
-        t_start = time.monotonic()
-        stopped = False
         self._stop_requested.clear()
-        wd.start_stream()
+        with _no_gc_pauses():
+            t_start = time.monotonic()
+            wd.start_stream()
+            max_err = self._stream(stream, wd)
+        final = self.joint_positions()
+        interrupted = self._stop_requested.is_set()
+        return ExecutionResult(
+            completed=not interrupted,
+            stop_reason="stopped by stop()" if interrupted else None,
+            max_tracking_error=max_err,
+            final_positions=final,
+            duration=time.monotonic() - t_start,
+        )
+
+    def _stream(self, stream: ServoStream, wd: ServoWatchdog) -> float:
+        """One servoJ target per period, the safety state and the tracking error checked every
+        period; returns the largest tracking error (rad)."""
+        c, cfg, dt = self.control, self.cfg, stream.dt
+        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
+        max_err, stopped = 0.0, False
         try:
             with self._lock:
                 for k, q in enumerate(stream.positions):
@@ -223,7 +254,7 @@ class URArm(Arm):
                     recent = stream.positions[max(0, k - lag) : k + 1]
                     err = float(np.min(np.max(np.abs(recent - actual), axis=1)))
                     max_err = max(max_err, err)
-                    if err > cfg.max_tracking_error:
+                    if not (err <= cfg.max_tracking_error):  # NaN fails too
                         raise TrackingError(
                             f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
                             f"exceeds {cfg.max_tracking_error} rad"
@@ -242,15 +273,7 @@ class URArm(Arm):
             wd.end_stream()
             if not stopped:
                 self._quiet_servo_stop()
-        final = self.joint_positions()
-        interrupted = self._stop_requested.is_set()
-        return ExecutionResult(
-            completed=not interrupted,
-            stop_reason="stopped by stop()" if interrupted else None,
-            max_tracking_error=max_err,
-            final_positions=final,
-            duration=time.monotonic() - t_start,
-        )
+        return max_err
 
     def stop(self) -> None:
         """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop

@@ -56,9 +56,21 @@ def check_stream(
     tcp_offset: float,
     tolerance: float = 1e-3,
 ) -> None:
-    """Raise InvalidTrajectoryError naming the first target that leaves a limit or the box."""
+    """Raise InvalidTrajectoryError naming the first target that leaves a limit or the box. Every
+    comparison fails on a non-finite value (``not (x <= bound)``), and the bounds must be finite."""
     q = stream.positions
-    bad = (q < lower - tolerance) | (q > upper + tolerance)
+    for name, arr in (
+        ("joint lower limits", lower),
+        ("joint upper limits", upper),
+        ("velocity limits", velocity_limits),
+        ("workspace_min", workspace_min),
+        ("workspace_max", workspace_max),
+    ):
+        if not np.all(np.isfinite(np.asarray(arr, dtype=float))):
+            raise InvalidTrajectoryError(f"{name} {np.asarray(arr).tolist()} are not finite: refusing to stream")
+    if not np.all(np.isfinite(q)):
+        raise InvalidTrajectoryError("servo targets contain NaN or inf")
+    bad = ~((q >= lower - tolerance) & (q <= upper + tolerance))
     if bad.any():
         k, j = np.argwhere(bad)[0]
         raise InvalidTrajectoryError(
@@ -67,7 +79,7 @@ def check_stream(
         )
     if len(q) > 1:
         vel = np.abs(np.diff(q, axis=0)) / stream.dt
-        vbad = vel > velocity_limits * (1 + tolerance) + tolerance
+        vbad = ~(vel <= velocity_limits * (1 + tolerance) + tolerance)
         if vbad.any():
             k, j = np.argwhere(vbad)[0]
             raise InvalidTrajectoryError(
@@ -80,7 +92,7 @@ def check_stream(
         ("flange", flange_poses(q, model)),
     ):
         p = poses[:, :3, 3]
-        out = np.any((p < lo - tolerance) | (p > hi + tolerance), axis=1)
+        out = np.any(~((p >= lo - tolerance) & (p <= hi + tolerance)), axis=1)
         if out.any():
             k = int(np.argmax(out))
             raise InvalidTrajectoryError(

@@ -57,7 +57,7 @@ class ServoWatchdog:
             now = time.monotonic()
             if self._streaming:
                 gap = now - self._last
-                if gap > self.timeout and not self.tripped:
+                if not (gap <= self.timeout) and not self.tripped:  # a NaN timeout trips at once
                     self.tripped, self.stall_s = True, gap
                     # no lock: the loop that holds it is the one that stalled
                     self.stop_arm()
