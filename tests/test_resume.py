@@ -3,6 +3,7 @@ same rows as an uncut run; a finished run can be extended; bad resumes are refus
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -44,10 +45,20 @@ def _metrics(run: Path) -> dict:
 
 def _cut_after_first_round(src: Path, dst: Path) -> None:
     """dst = src as if the run had been killed during round 1: its round row gone, its attempt
-    rows left behind, the last one torn mid-line."""
+    rows left behind, the last one torn mid-line, and summary.json as round 0 left it (it counts
+    round 0's rows only)."""
     shutil.copytree(src, dst)
     lines = (dst / "rounds.csv").read_text().splitlines(keepends=True)
     (dst / "rounds.csv").write_text("".join(lines[:2]))  # header + round 0
+    summary = json.loads((dst / "summary.json").read_text())
+    digests = {}
+    for name in ("attempts.jsonl", "transitions.jsonl", "rounds.csv"):
+        data = (dst / name).read_bytes()
+        ends = [i + 1 for i, b in enumerate(data) if b == ord("\n")]
+        rows = [json.loads(ln) for ln in data.splitlines()] if name.endswith(".jsonl") else None
+        n = len(data) if rows is None else max([e for e, r in zip(ends, rows, strict=False) if r["round_index"] == 0])
+        digests[name] = {"bytes": n, "sha256": hashlib.sha256(data[:n]).hexdigest()}
+    (dst / "summary.json").write_text(json.dumps({**summary, "file_digests": digests}))
     data = (dst / "attempts.jsonl").read_bytes()
     (dst / "attempts.jsonl").write_bytes(data[:-25])
 

@@ -14,9 +14,10 @@ def run_cli(app: typer.Typer) -> int:
     from robots.errors import HardwareError, SetupError
 
     try:
-        app(standalone_mode=False)
+        # without standalone mode, click returns the code of a ``typer.Exit(code)`` instead of exiting
+        code = app(standalone_mode=False)
     except SystemExit as exc:
-        return int(exc.code or 0)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except (UserError, ConfigError, HardwareError, SetupError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -29,7 +30,9 @@ def run_cli(app: typer.Typer) -> int:
         if callable(getattr(exc, "show", None)) and isinstance(getattr(exc, "exit_code", None), int):
             exc.show()
             return int(exc.exit_code)
-        if type(exc).__name__ == "Abort":
-            return 1
+        if type(exc).__name__ == "Abort":  # click turns Ctrl-C into Abort: 130, as the shell would
+            interrupted = isinstance(exc.__context__, KeyboardInterrupt)
+            print("interrupted" if interrupted else "aborted", file=sys.stderr)
+            return 130 if interrupted else 1
         raise
-    return 0
+    return code if isinstance(code, int) else 0

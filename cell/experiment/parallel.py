@@ -48,9 +48,13 @@ def round_config(config: CellConfig, r: int) -> CellConfig:
 
 
 def _relabel(row: dict[str, Any], r: int) -> dict[str, Any]:
+    """A row of a unit's one-round folder as round ``r`` of the run: its round index, the round
+    index of the transitions it carries, its execution file name."""
     row = dict(row)
     if "round_index" in row:
         row["round_index"] = r
+    if isinstance(row.get("transitions"), list):
+        row["transitions"] = [{**t, "round_index": r} if isinstance(t, dict) else t for t in row["transitions"]]
     extra = row.get("extra")
     if isinstance(extra, dict) and isinstance(extra.get("execution_file"), str):
         row["extra"] = {**extra, "execution_file": _exec_name(extra["execution_file"], r)}

@@ -18,8 +18,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cell.config import CellConfig, ConfigError, load_config
-from cell.experiment.runfolder import ATTEMPTS, CONFIG, ROUNDS, TRANSITIONS, RunFolderError, read_jsonl, read_rounds
-from robots.fileio import write_text_atomic
+from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of
+from cell.experiment.runfolder import (
+    ATTEMPTS,
+    CONFIG,
+    EXECUTIONS,
+    ROUNDS,
+    TRANSITIONS,
+    RunFolderError,
+    folder_lock,
+    read_jsonl,
+    read_rounds,
+)
 
 RESUMES = "resumes.jsonl"
 
@@ -62,49 +72,56 @@ def load_run_config(folder: Path, rounds: int | None = None) -> CellConfig:
     return cfg
 
 
-def _rewrite_jsonl(path: Path, keep: list[dict]) -> None:
-    write_text_atomic(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep))
-
-
-def _round_index(row: dict, path: Path, i: int) -> int:
-    try:
-        return int(row["round_index"])
-    except (KeyError, TypeError, ValueError):
-        raise RunFolderError(f"{path}: row {i + 1} has no valid round_index ({row.get('round_index')!r})") from None
+def _own_file(folder: Path, name: object, where: str) -> Path | None:
+    """The execution file a row names, which must lie in the folder's executions/ (a row that
+    points anywhere else is refused: a resume deletes these files)."""
+    if not isinstance(name, str):
+        return None
+    target = (folder / name).resolve()
+    if not target.is_relative_to((folder / EXECUTIONS).resolve()):
+        raise RunFolderError(f"{folder / ATTEMPTS}: {where}: execution_file {name!r} points outside the run folder")
+    return target
 
 
 def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
-    """Read the folder, drop the rows of its unfinished round, say which rounds are left."""
+    """Read the folder, drop the rows of its unfinished round, say which rounds are left (holding the
+    folder's lock: no other process may write it meanwhile)."""
     cfg = load_run_config(folder, rounds)
-    try:
-        done_rows = read_rounds(folder / ROUNDS)
-    except ValueError as exc:
-        raise RunFolderError(f"{folder / ROUNDS}: {exc}") from None
-    done = frozenset(_round_index(r, folder / ROUNDS, i) for i, r in enumerate(done_rows))
-    dropped_a = dropped_t = 0
-    if (folder / ATTEMPTS).is_file():
-        attempts, _ = read_jsonl(folder / ATTEMPTS)  # a torn last line is dropped here too
-        rounds_of = [_round_index(a, folder / ATTEMPTS, i) for i, a in enumerate(attempts)]
-        keep = [a for a, r in zip(attempts, rounds_of, strict=True) if r in done]
-        dropped_a = len(attempts) - len(keep)
-        for a, r in zip(attempts, rounds_of, strict=True):
-            name = (a.get("extra") or {}).get("execution_file")
-            if r not in done and isinstance(name, str):
-                (folder / name).unlink(missing_ok=True)
-        if dropped_a or not (folder / ATTEMPTS).read_bytes().endswith(b"\n"):
-            _rewrite_jsonl(folder / ATTEMPTS, keep)
-    if (folder / TRANSITIONS).is_file():
-        trans, _ = read_jsonl(folder / TRANSITIONS)
-        keep_t = [
-            t
-            for i, t in enumerate(trans)
-            if t.get("round_index") is None or _round_index(t, folder / TRANSITIONS, i) in done
-        ]
-        dropped_t = len(trans) - len(keep_t)
-        if dropped_t:
-            _rewrite_jsonl(folder / TRANSITIONS, keep_t)
+    with folder_lock(folder):
+        done = frozenset(int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0])
+        dropped_a = _drop_unfinished_attempts(folder, done)
+        dropped_t = _drop_unfinished_transitions(folder, done)
     todo = tuple(r for r in range(cfg.supervisor.rounds) if r not in done)
     return ResumePlan(folder, cfg, done, todo, dropped_a, dropped_t)
+
+
+def _drop_unfinished_attempts(folder: Path, done: frozenset[int]) -> int:
+    if not (folder / ATTEMPTS).is_file():
+        return 0
+    attempts, _ = read_jsonl(folder / ATTEMPTS)  # a torn last line is dropped here too
+    check_attempts(attempts, folder / ATTEMPTS)
+    stale = [(i, a) for i, a in enumerate(attempts) if a["round_index"] not in done]
+    files = [_own_file(folder, a.get("extra", {}).get("execution_file"), f"row {i + 1}") for i, a in stale]
+    for f in files:  # every name checked before any file is deleted
+        if f is not None:
+            f.unlink(missing_ok=True)
+    if stale or not (folder / ATTEMPTS).read_bytes().endswith(b"\n"):
+        rewrite_jsonl(folder / ATTEMPTS, lambda a: a["round_index"] in done)
+    return len(stale)
+
+
+def _drop_unfinished_transitions(folder: Path, done: frozenset[int]) -> int:
+    if not (folder / TRANSITIONS).is_file():
+        return 0
+    path = folder / TRANSITIONS
+    trans, _ = read_jsonl(path)
+    for i, t in enumerate(trans):
+        if t.get("round_index") is not None:
+            round_index_of(t, path, i)
+    stale = sum(t.get("round_index") is not None and t["round_index"] not in done for t in trans)
+    if stale or not path.read_bytes().endswith(b"\n"):
+        rewrite_jsonl(path, lambda t: t.get("round_index") is None or t["round_index"] in done)
+    return stale
 
 
 def record(plan: ResumePlan) -> None:

@@ -5,63 +5,119 @@ being written.
     attempts.jsonl     one AttemptRecord per grasp attempt, appended, flushed and fsynced each
     transitions.jsonl  every FSM transition with its reason, appended and flushed
     rounds.csv         one row per finished round, appended and flushed
-    summary.json       metrics computed from the rows above (atomic, rewritten after each round)
+    summary.json       metrics computed from the rows above (atomic, rewritten after each round), and
+                       each file's length and SHA-256 at that moment (readers check them)
+    .lock              held by the one process writing the folder (its pid)
     run.rrd            the Rerun recording (cell.logging.rerun_log)
     executions/        the executed grasp stages of each attempt (npz, for `cell replay --resim`)
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from cell.config import CellConfig, config_to_toml
-from cell.errors import UserError
+from cell.experiment.rows import (
+    ATTEMPTS,
+    ROUND_FIELDS,
+    ROUNDS,
+    SUMMARY,
+    TRANSITIONS,
+    RunFolderError,
+    file_digests,
+    load_run,
+    read_jsonl,
+    read_rounds,
+    repair_tail,
+)
 from cell.types import AttemptRecord, jsonable
 from robots.fileio import atomic_path, write_text_atomic
 
-ATTEMPTS = "attempts.jsonl"
-TRANSITIONS = "transitions.jsonl"
-ROUNDS = "rounds.csv"
-SUMMARY = "summary.json"
 CONFIG = "config.toml"
 RECORDING = "run.rrd"
 EXECUTIONS = "executions"
+LOCK = ".lock"  # held (flock) by the one process writing the folder; holds its pid
+APPENDED = (ATTEMPTS, TRANSITIONS, ROUNDS, "retries.jsonl", "resumes.jsonl")
 
-# rounds.csv: its columns in order, each with the type read_rounds gives it back (str: as written)
-ROUND_COLUMNS: dict[str, type] = {
-    "round_index": int,
-    "scene_seed": int,
-    "scorer": str,
-    "objects_placed": int,
-    "objects_removed": int,
-    "objects_left": int,
-    "attempts": int,
-    "successes": int,
-    "verify_successes": int,
-    "end_state": str,
-    "end_reason": str,
-    "sim_s": float,
-    "wall_s": float,
-}
-ROUND_FIELDS = tuple(ROUND_COLUMNS)
+__all__ = [
+    "ATTEMPTS",
+    "CONFIG",
+    "EXECUTIONS",
+    "RECORDING",
+    "ROUNDS",
+    "SUMMARY",
+    "TRANSITIONS",
+    "RunFolder",
+    "RunFolderError",
+    "folder_lock",
+    "load_run",
+    "read_jsonl",
+    "read_rounds",
+]
+
+def _check_out_path(path: Path) -> None:
+    for parent in [path, *path.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                hint = " (choose another --out)" if parent == path else ""
+                raise RunFolderError(f"run folder {path}: {parent} is a file, not a folder{hint}")
+            return
 
 
-class RunFolderError(UserError, ValueError):
-    """A run folder or one of its files is missing or malformed (the message names which)."""
+@contextlib.contextmanager
+def folder_lock(path: Path) -> Iterator[IO[str]]:
+    """Hold the run folder's lock: one process at a time writes a folder (a second ``cell run
+    --resume`` on it, or a resume while the run still goes, is refused naming the holder)."""
+    _check_out_path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    f = open(path / LOCK, "a+", encoding="utf-8")  # noqa: SIM115
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "?"
+        f.close()
+        raise RunFolderError(
+            f"{path} is being written by another process (pid {holder}); wait for it or stop it"
+        ) from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    try:
+        yield f
+    finally:
+        f.close()  # releases the lock
 
 
 class RunFolder:
+    """The writer of one run folder; holds its lock while open. ``resume``: append to a folder that
+    holds rows already (torn last lines are cut first)."""
+
     def __init__(self, path: str | Path, config: CellConfig | None = None, *, resume: bool = False) -> None:
         self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
+        self._lock_cm = folder_lock(self.path)
+        self._lock_cm.__enter__()
+        try:
+            self._open(config, resume)
+        except BaseException:
+            self._lock_cm.__exit__(None, None, None)
+            raise
+
+    def _open(self, config: CellConfig | None, resume: bool) -> None:
         if not resume and (self.path / ATTEMPTS).exists():
             raise RunFolderError(f"{self.path} already holds a run ({ATTEMPTS} exists); choose another --out")
+        for name in APPENDED:
+            repair_tail(self.path / name)
         if config is not None:
             write_text_atomic(self.path / CONFIG, config_to_toml(config))
         self._attempts = open(self.path / ATTEMPTS, "a", encoding="utf-8")  # noqa: SIM115
@@ -111,62 +167,22 @@ class RunFolder:
         return name
 
     def write_summary(self, summary: dict[str, Any]) -> None:
+        """summary.json, with each append-only file's length and SHA-256 now: the rows it counted
+        (readers refuse a file whose first bytes changed since)."""
+        for f in (self._attempts, self._transitions, self._rounds):
+            if not f.closed:
+                f.flush()
+        summary = {**summary, "file_digests": file_digests(self.path)}
         write_text_atomic(self.path / SUMMARY, json.dumps(jsonable(summary), indent=2, sort_keys=True) + "\n")
 
     def close(self) -> None:
         for f in (self._attempts, self._transitions, self._rounds):
             if not f.closed:
                 f.close()
+        self._lock_cm.__exit__(None, None, None)
 
     def __enter__(self) -> RunFolder:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def read_jsonl(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """Rows of a JSON-lines file and warnings; a torn last line (crash mid-write) is skipped with a
-    warning, a bad line elsewhere is an error naming the line."""
-    if not path.is_file():
-        raise RunFolderError(f"{path} does not exist")
-    lines = path.read_text(encoding="utf-8").split("\n")
-    rows, warnings = [], []
-    last = max((i for i, ln in enumerate(lines) if ln.strip()), default=-1)
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError as exc:
-            if i == last and not path.read_bytes().endswith(b"\n"):
-                warnings.append(f"{path.name}: line {i + 1} is incomplete (the run stopped mid-write); skipped")
-                continue
-            raise RunFolderError(f"{path}: line {i + 1} is not valid JSON: {exc}") from None
-    return rows, warnings
-
-
-def read_rounds(path: Path) -> list[dict[str, Any]]:
-    if not path.is_file():
-        return []
-    with open(path, encoding="utf-8", newline="") as f:
-        rows = list(csv.DictReader(f))
-    out = []
-    for r in rows:
-        if None in r.values():  # torn last row
-            continue
-        row: dict[str, Any] = dict(r)
-        for k, kind in ROUND_COLUMNS.items():
-            if kind is not str:
-                row[k] = kind(row[k]) if row.get(k) not in (None, "") else None
-        out.append(row)
-    return out
-
-
-def load_run(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
-    """(attempt rows, round rows, warnings) of a run folder."""
-    p = Path(path)
-    if not p.is_dir():
-        raise RunFolderError(f"run folder {p} does not exist")
-    attempts, warnings = read_jsonl(p / ATTEMPTS)
-    return attempts, read_rounds(p / ROUNDS), warnings

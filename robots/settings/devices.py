@@ -69,6 +69,12 @@ class CameraConfig(Section):
             return {**CAMERA_PRESETS[data["model"]], **data}
         return data
 
+    @model_validator(mode="after")
+    def _looks_somewhere(self) -> CameraConfig:
+        if math.dist(self.eye, self.target) < 1e-6:
+            raise ValueError(f"eye {list(self.eye)} and target {list(self.target)} coincide: the camera looks nowhere")
+        return self
+
     @field_validator("far")
     @classmethod
     def _far_after_near(cls, v: float, info):  # type: ignore[no-untyped-def]

@@ -1,0 +1,71 @@
+"""Exit codes say what happened (issue #19, finding 4): 130 on Ctrl-C (in process and with
+--workers), the code of a command's own ``typer.Exit``, 2 for a named error."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cell.cli import app
+from cell.cli.exits import run_cli
+
+CELL = [sys.executable, "-c", "from cell.cli import main; main()"]
+
+
+def test_a_commands_own_exit_code_is_kept(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    # `cell detect` with the camera looking away from the table finds no table: it exits 1
+    args = ["cell", "detect", "--objects", "1", "--scorer", "none", "--set", "camera.target=[0.9, 3.0, 0.75]"]
+    monkeypatch.setattr(sys, "argv", args)
+    assert run_cli(app) == 1
+    assert "not ok" in capsys.readouterr().out
+
+
+def test_a_camera_looking_nowhere_is_a_named_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    monkeypatch.setattr(sys, "argv", ["cell", "detect", "--set", "camera.eye=[0.5, 0.0, 0.0]"])
+    assert run_cli(app) == 2
+    assert "camera" in capsys.readouterr().err
+
+
+def _interrupt(args: list[str], tmp_path: Path) -> tuple[int, str]:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [*CELL, "run", *args, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        t = out / "transitions.jsonl"
+        if t.is_file() and t.stat().st_size > 0 or (out / "retries.jsonl").exists():
+            break
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground group
+    text, _ = proc.communicate(timeout=120)
+    return proc.returncode, text
+
+
+BASE = ["--protocol", "pile", "--objects", "3", "--rounds", "4", "--seed", "1", "--scorer", "antipodal", "--no-rerun"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_process_exits_130(tmp_path: Path) -> None:
+    rc, text = _interrupt(BASE, tmp_path)
+    assert rc == 130, text[-2000:]
+    assert "Traceback" not in text
+
+
+@pytest.mark.slow
+def test_ctrl_c_with_workers_exits_130(tmp_path: Path) -> None:
+    rc, text = _interrupt([*BASE, "--workers", "2"], tmp_path)
+    assert rc == 130, text[-2000:]

@@ -1,0 +1,223 @@
+"""Run folders stay inside themselves, repair what they tolerate and refuse what they cannot read,
+with the file and row named (issue #19, findings 2, 3, 5 and the run-folder inputs)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cell.config import CellConfig
+from cell.experiment import resume as R
+from cell.experiment.metrics import summarize_run
+from cell.experiment.parallel import _relabel
+from cell.experiment.report import report
+from cell.experiment.runfolder import ATTEMPTS, ROUNDS, TRANSITIONS, RunFolder, RunFolderError, load_run
+from cell.types import AttemptRecord
+
+
+def _folder(path: Path, rounds_done: int = 1, attempts_per_round: int = 2, cut: bool = True) -> Path:
+    """A run folder of 2 rounds: ``rounds_done`` finished, round ``rounds_done`` cut mid-way."""
+    cfg = CellConfig.model_validate({"supervisor": {"rounds": 2}})
+    with RunFolder(path, cfg) as rf:
+        for r in range(rounds_done + (1 if cut else 0)):
+            for a in range(1, attempts_per_round + 1):
+                rec = AttemptRecord(round_index=r, attempt_index=a, scene_seed=r, ground_truth_success=a == 1)
+                rec.verify_success = a == 1
+                rec.transitions = [{"round_index": r, "source": "PERCEIVE", "target": "SAMPLE"}]
+                rf.append_attempt(rec)
+                rf.append_transition({"round_index": r, "attempt_index": a, "source": "PERCEIVE"})
+            if r < rounds_done:
+                rf.append_round({"round_index": r, "scene_seed": r, "objects_placed": 2, "objects_removed": 1})
+                rf.write_summary(summarize_run(path))  # as a run does after each round
+    return path
+
+
+# --- finding 2: a resume deletes only what is inside the run folder ------------------------------
+@pytest.mark.parametrize("target", ["../victim.txt", "ABSOLUTE", "executions/../../victim.txt"])
+def test_resume_never_deletes_outside_the_run_folder(tmp_path: Path, target: str) -> None:
+    run = _folder(tmp_path / "run")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    name = str(victim) if target == "ABSOLUTE" else target
+    rows = [json.loads(x) for x in (run / ATTEMPTS).read_text().splitlines()]
+    rows[-1]["extra"]["execution_file"] = name  # a row of the unfinished round
+    (run / ATTEMPTS).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(RunFolderError, match="outside the run folder"):
+        R.prepare(run)
+    assert victim.read_text() == "keep me"
+
+
+def test_resume_deletes_the_unfinished_rounds_own_execution_files(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run")
+    (run / "executions").mkdir()
+    own = run / "executions" / "r001_a002.npz"
+    own.write_bytes(b"x")
+    rows = [json.loads(x) for x in (run / ATTEMPTS).read_text().splitlines()]
+    rows[-1]["extra"]["execution_file"] = "executions/r001_a002.npz"
+    (run / ATTEMPTS).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    R.prepare(run)
+    assert not own.exists()
+
+
+# --- finding 3: torn last rows are repaired before anything is appended ------------------------
+def test_a_torn_rounds_csv_is_repaired_before_the_next_row(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run")
+    with open(run / ROUNDS, "a") as f:
+        f.write("1,1,antip")  # the run was killed while writing round 1's row
+    with open(run / TRANSITIONS, "ab") as f:
+        f.write(b'{"round_index": 1, "sou')
+    plan = R.prepare(run)
+    assert plan.done == frozenset({0})
+    with RunFolder(run, resume=True) as rf:
+        rf.append_round({"round_index": 1, "scene_seed": 1, "objects_placed": 2, "objects_removed": 2})
+        rf.append_transition({"round_index": 1, "source": "PERCEIVE"})
+    _, rounds, warnings = load_run(run)
+    assert [r["round_index"] for r in rounds] == [0, 1] and rounds[1]["objects_removed"] == 2
+    assert json.loads((run / TRANSITIONS).read_text().splitlines()[-1]) == {"round_index": 1, "source": "PERCEIVE"}
+    assert summarize_run(run)["rounds"] == 2 and not warnings
+
+
+@pytest.mark.parametrize("name", [ATTEMPTS, TRANSITIONS])
+def test_opening_a_folder_to_append_repairs_a_torn_jsonl(tmp_path: Path, name: str) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    with open(run / name, "ab") as f:
+        f.write(b'{"round_index": 0, "attem')
+    with RunFolder(run, resume=True):
+        pass
+    for line in (run / name).read_text().splitlines():
+        json.loads(line)
+
+
+# --- finding 5: nested round indices follow the row ---------------------------------------------
+def test_relabelled_rows_relabel_their_nested_transitions() -> None:
+    row = {"round_index": 0, "attempt_index": 1, "transitions": [{"round_index": 0, "source": "PERCEIVE"}] * 3}
+    out = _relabel(row, 7)
+    assert out["round_index"] == 7 and {t["round_index"] for t in out["transitions"]} == {7}
+    assert row["transitions"][0]["round_index"] == 0  # the input is not changed
+
+
+# --- malformed rows are named errors, never tracebacks or silent metrics -------------------------
+BAD_ATTEMPT_LINES = {
+    "a list": "[1, 2, 3]",
+    "a number": "42",
+    "no round_index": '{"attempt_index": 1}',
+    "round_index not an integer": '{"round_index": "x", "attempt_index": 1}',
+    "extra a string": '{"round_index": 0, "attempt_index": 3, "extra": "oops"}',
+}
+
+
+@pytest.mark.parametrize("what", BAD_ATTEMPT_LINES)
+def test_malformed_attempt_rows_are_named(tmp_path: Path, what: str) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    (run / "summary.json").unlink()  # a hand-made folder: only the rows themselves to check
+    lines = (run / ATTEMPTS).read_text().splitlines()
+    lines.insert(1, BAD_ATTEMPT_LINES[what])
+    (run / ATTEMPTS).write_text("\n".join(lines) + "\n")
+    for reader in (summarize_run, R.prepare, lambda p: report([p])):
+        with pytest.raises(RunFolderError, match=r"attempts\.jsonl.*(line|row) 2"):
+            reader(run)
+
+
+def test_non_utf8_rows_are_named(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    with open(run / ATTEMPTS, "ab") as f:
+        f.write(b'{"round_index": 0, "x": "\xff\xfe"}\n')
+    with pytest.raises(RunFolderError, match=r"attempts\.jsonl.*UTF-8"):
+        summarize_run(run)
+
+
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("", "no header"),
+        ("0,0,antipodal\n", "header"),
+        ("round_index,objects_placed\nzero,2\n", r"row 2.*round_index"),
+        ("round_index,objects_placed\n0,many\n", r"row 2.*objects_placed"),
+    ],
+)
+def test_malformed_rounds_csv_is_named(tmp_path: Path, text: str, match: str) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    (run / "summary.json").unlink()  # a hand-made folder: only the rows themselves to check
+    (run / ROUNDS).write_text(text)
+    with pytest.raises(RunFolderError, match=match):
+        summarize_run(run)
+
+
+def test_duplicate_rows_are_refused_not_counted_twice(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    with open(run / ROUNDS, newline="") as f:
+        last = list(csv.reader(f))[-1]
+    with open(run / ROUNDS, "a", newline="") as f:
+        csv.writer(f).writerow(last)
+    with pytest.raises(RunFolderError, match=r"rounds\.csv.*round 0.*twice"):
+        summarize_run(run)
+    run2 = _folder(tmp_path / "run2", cut=False)
+    first = (run2 / ATTEMPTS).read_text().splitlines()[0]
+    with open(run2 / ATTEMPTS, "a") as f:
+        f.write(first + "\n")
+    with pytest.raises(RunFolderError, match=r"attempts\.jsonl.*round 0, attempt 1.*twice"):
+        summarize_run(run2)
+
+
+@pytest.mark.parametrize(
+    "name,old,new", [(ROUNDS, b",2,1,", b",2,2,"), (ATTEMPTS, b'"round_index": 0', b'"round_index": 1')]
+)
+def test_a_changed_counted_row_is_refused(tmp_path: Path, name: str, old: bytes, new: bytes) -> None:
+    """A corrupted digit is still a number: only the summary's digest of the counted rows sees it."""
+    run = _folder(tmp_path / "run", cut=False)
+    data = (run / name).read_bytes()
+    assert old in data
+    (run / name).write_bytes(data.replace(old, new, 1))
+    with pytest.raises(RunFolderError, match="not those summary.json counted"):
+        summarize_run(run)
+
+
+def test_a_folder_without_attempts_is_reported_with_a_warning(tmp_path: Path) -> None:
+    run = tmp_path / "empty"
+    with RunFolder(run, CellConfig()):
+        pass
+    assert "no attempt rows" in report([run])
+
+
+# --- one writer per folder ----------------------------------------------------------------------
+def test_a_second_writer_is_refused_while_the_first_holds_the_folder(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run")
+    with RunFolder(run, resume=True):
+        with pytest.raises(RunFolderError, match=f"being written by another process.*pid {os.getpid()}"):
+            RunFolder(run, resume=True)
+        with pytest.raises(RunFolderError, match="being written"):
+            R.prepare(run)
+    with RunFolder(run, resume=True):  # released on close
+        pass
+
+
+# --- random truncation and corruption: a named error or a repaired file, never a traceback ------
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    which=st.sampled_from([ATTEMPTS, TRANSITIONS, ROUNDS]),
+    cut=st.floats(0.0, 1.0),
+    flip=st.one_of(st.none(), st.tuples(st.floats(0.0, 1.0), st.binary(min_size=1, max_size=4))),
+)
+def test_readers_survive_any_truncation_or_corruption(tmp_path: Path, which: str, cut: float, flip) -> None:  # type: ignore[no-untyped-def]
+    run = tmp_path / f"run-{abs(hash((which, cut, flip)))}"
+    _folder(run, rounds_done=2, cut=False)
+    full = summarize_run(run)
+    data = (run / which).read_bytes()
+    data = data[: int(len(data) * cut)]
+    if flip is not None and data:
+        at = int(len(data) * flip[0]) % len(data)
+        data = data[:at] + flip[1] + data[at + len(flip[1]) :]
+    (run / which).write_bytes(data)
+    try:
+        got = summarize_run(run)
+    except RunFolderError:
+        return  # a named error
+    # read without complaint: then the metrics are those of the rows that are there, never more
+    assert got["attempts"] <= full["attempts"] and got["rounds"] <= full["rounds"]
+    assert got["objects_removed"] <= full["objects_removed"]
