@@ -10,7 +10,7 @@ from test_fsm import BlankCamera, StillArm, StillGripper
 from test_rerun import _behaviours
 
 from cell.config import CellConfig
-from cell.experiment.episode import SKIPPED, GroundTruth, RoundSkipped, run_rounds
+from cell.experiment.episode import SKIPPED, GroundTruth, RoundSkipped, run_rounds, same_parts
 from cell.experiment.metrics import summarize_run
 from cell.experiment.runfolder import RunFolder, read_jsonl
 from cell.supervisor.states import Outcome
@@ -36,9 +36,7 @@ def test_unbuildable_scene_skips_the_round_not_the_run(tmp_path) -> None:
     rows_seen: list[dict] = []
     summary = run_rounds(
         cfg,
-        hw,
-        None,
-        FirstSceneFails(),
+        same_parts(hw, None, FirstSceneFails()),
         folder=folder,
         behaviours=_behaviours([Outcome.HOLDING, Outcome.MISSED, Outcome.HOLDING]),
         rounds=2,

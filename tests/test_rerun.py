@@ -9,7 +9,7 @@ import pytest
 from test_fsm import BlankCamera, StillArm, StillGripper
 
 from cell.config import CellConfig
-from cell.experiment.episode import FixedScene, run_rounds
+from cell.experiment.episode import FixedScene, run_rounds, same_parts
 from cell.experiment.runfolder import RunFolder, read_jsonl
 from cell.logging.rerun_log import RerunLog, gripper_outline, score_colors
 from cell.replay.rrd import RecordingError, complete_prefix, format_attempt_table, read_recording
@@ -89,9 +89,7 @@ def _run(tmp_path, verify_outcomes):
     log = RerunLog(folder.recording_path, cfg.supervisor.rerun)
     summary = run_rounds(
         cfg,
-        hw,
-        None,
-        FixedScene(objects=3),
+        same_parts(hw, None, FixedScene(objects=3)),
         folder=folder,
         log=log,
         behaviours=_behaviours(verify_outcomes),

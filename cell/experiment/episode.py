@@ -134,11 +134,27 @@ class EpisodeObserver:
             self.callback(record)
 
 
+@dataclass
+class RoundParts:
+    """What one round runs on: the devices, the stages bound to them, the scene provider."""
+
+    hw: CellHardware
+    stages: Any
+    scene: SceneProvider
+
+
+PartsFor = Callable[[int], RoundParts]  # round index -> the parts that round runs on
+
+
+def same_parts(hw: CellHardware, stages: Any, scene: SceneProvider) -> PartsFor:
+    """Every round on the same devices (a real cell; tests). The caller closes them."""
+    parts = RoundParts(hw, stages, scene)
+    return lambda r: parts
+
+
 def run_rounds(
     config: CellConfig,
-    hw: CellHardware,
-    stages: Any,
-    scene: SceneProvider,
+    parts_for: PartsFor,
     *,
     folder: RunFolder | None,
     log: EpisodeLog | None = None,
@@ -149,64 +165,75 @@ def run_rounds(
     on_round: Callable[[dict[str, Any]], None] | None = None,
     scorer_name: str | None = None,
 ) -> dict[str, Any]:
-    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
+    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...), round r on ``parts_for(r)``,
+    and return the summary."""
     if behaviours is None:
         from cell.supervisor.runner import default_behaviours
 
         behaviours = default_behaviours()
     log = log or NullLog()
-    runner = Runner(behaviours, observers=[EpisodeObserver(folder, on_attempt, scene.oracle)])
+    observer = EpisodeObserver(folder, on_attempt)
+    runner = Runner(behaviours, observers=[observer])
     n_rounds = rounds if rounds is not None else config.supervisor.rounds
     base_seed = config.scene.seed if seed is None else seed
+    scorer = scorer_name or config.scoring.scorer
     summary: dict[str, Any] = {}
     try:
         for r in range(n_rounds):
-            scene_seed = base_seed + r
-            try:
-                placed = scene.reset(scene_seed)
-            except RoundSkipped as exc:
-                row = _skipped_row(r, scene_seed, scorer_name or config.scoring.scorer, str(exc))
-                summary = _record_round(row, folder, on_round, summary)
-                continue
-            ctx = Context(
-                hw=hw,
-                config=config,
-                stages=stages,
-                rng=np.random.default_rng(scene_seed),
-                round_index=r,
-                scene_seed=scene_seed,
-                log=log,
-            )
-            t_clock, t_wall = hw.clock.now(), time.perf_counter()
-            result = runner.run_round(ctx)
-            left = scene.oracle.objects_in_area() if scene.oracle is not None else None
-            successes = sum(
-                bool(a.ground_truth_success if a.ground_truth_success is not None else a.verify_success)
-                for a in result.attempts
-            )
-            # Removed = delivered to the bin. Not the success count: a grasp that held but that
-            # VERIFY judged missed drops its object back on the pile, to be picked again.
-            delivered = {n for a in result.attempts for n in a.extra.get("delivered_to_bin", ())}
-            row = {
-                "round_index": r,
-                "scene_seed": scene_seed,
-                "scorer": scorer_name or config.scoring.scorer,
-                "objects_placed": placed,
-                "objects_removed": len(delivered),
-                "objects_left": left,
-                "attempts": len(result.attempts),
-                "successes": successes,
-                "verify_successes": sum(bool(a.verify_success) for a in result.attempts),
-                "end_state": result.end_state.value,
-                "end_reason": result.end_reason,
-                "sim_s": round(hw.clock.now() - t_clock, 6),
-                "wall_s": round(time.perf_counter() - t_wall, 6),
-            }
-            log.round_end(ctx, row)
+            parts = parts_for(r)
+            observer.oracle = parts.scene.oracle
+            row = _one_round(config, parts, runner, r, base_seed + r, scorer, log)
             summary = _record_round(row, folder, on_round, summary)
     finally:
         log.flush()
     return summary
+
+
+def _one_round(
+    config: CellConfig, parts: RoundParts, runner: Runner, r: int, scene_seed: int, scorer: str, log: EpisodeLog
+) -> dict[str, Any]:
+    """Set round r's scene and run the machine to DONE/FAULT; its rounds.csv row."""
+    hw, scene = parts.hw, parts.scene
+    try:
+        placed = scene.reset(scene_seed)
+    except RoundSkipped as exc:
+        return _skipped_row(r, scene_seed, scorer, str(exc))
+    ctx = Context(
+        hw=hw,
+        config=config,
+        stages=parts.stages,
+        rng=np.random.default_rng(scene_seed),
+        round_index=r,
+        scene_seed=scene_seed,
+        log=log,
+    )
+    t_clock, t_wall = hw.clock.now(), time.perf_counter()
+    result = runner.run_round(ctx)
+    left = scene.oracle.objects_in_area() if scene.oracle is not None else None
+    successes = sum(
+        bool(a.ground_truth_success if a.ground_truth_success is not None else a.verify_success)
+        for a in result.attempts
+    )
+    # Removed = delivered to the bin. Not the success count: a grasp that held but that
+    # VERIFY judged missed drops its object back on the pile, to be picked again.
+    delivered = {n for a in result.attempts for n in a.extra.get("delivered_to_bin", ())}
+    row = {
+        "round_index": r,
+        "scene_seed": scene_seed,
+        "scorer": scorer,
+        "objects_placed": placed,
+        "objects_removed": len(delivered),
+        "objects_left": left,
+        "attempts": len(result.attempts),
+        "successes": successes,
+        "verify_successes": sum(bool(a.verify_success) for a in result.attempts),
+        "end_state": result.end_state.value,
+        "end_reason": result.end_reason,
+        "sim_s": round(hw.clock.now() - t_clock, 6),
+        "wall_s": round(time.perf_counter() - t_wall, 6),
+    }
+    log.round_end(ctx, row)
+    return row
 
 
 def _skipped_row(r: int, scene_seed: int, scorer: str, reason: str) -> dict[str, Any]:

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from cell.config import CellConfig
-from cell.errors import UserError
 
 
-def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
+def _make_logger(config: CellConfig, path: Path) -> Any:
     from cell.logging.rerun_log import RerunLog
 
     urdf, joints, gripper_joint, fk = None, (), None, None
@@ -35,26 +34,21 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
 
     from cell.experiment.episode import run_rounds
     from cell.experiment.runfolder import RunFolder
+    from cell.experiment.sim.setup import SimRounds
     from cell.logging.base import NullLog
-    from robots.registry import make_cell
-    from robots.sim.backend import SimCell
 
-    folder = RunFolder(out, config)
-    hw = make_cell(config)
+    parts_for = SimRounds(config)
+    # the first round's cell and stages (scorer weights included) before the run folder: a start
+    # that fails leaves no half-made folder behind
+    parts_for(0)
+    try:
+        folder = RunFolder(out, config)
+    except BaseException:
+        parts_for.close()
+        raise
     log = None
     try:
-        if not isinstance(hw, SimCell):
-            raise UserError(
-                f"backend {config.backend!r} drives a real cell: simulated scenes and their ground truth need the "
-                "simulator. A real cell needs an operator who sets each round's scene and VERIFY's labels instead "
-                "(hardware runs; see docs/hardware.md)"
-            )
-        from cell.experiment.sim.setup import sim_parts
-
-        hw, scene, stages = sim_parts(hw, config)
-        log = (
-            _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
-        )
+        log = _make_logger(config, folder.recording_path) if rerun and config.supervisor.rerun.enabled else NullLog()
         rounds = config.supervisor.rounds
         bar = tqdm(total=rounds, desc=f"{config.scoring.scorer}", unit="round", disable=not progress, leave=False)
         tally = {"attempts": 0, "successes": 0}
@@ -64,11 +58,10 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
             tally["successes"] += bool(rec.ground_truth_success)
             bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
 
+        first = parts_for.current
         summary = run_rounds(
             config,
-            hw,
-            stages,
-            scene,
+            lambda r: first if r == 0 else parts_for(r),
             folder=folder,
             log=log,
             on_attempt=on_attempt,
@@ -88,4 +81,4 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
         if log is not None:
             log.close()
         folder.close()
-        hw.close()
+        parts_for.close()
