@@ -5,7 +5,7 @@ from __future__ import annotations
 import abc
 import importlib
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -86,11 +86,21 @@ def thread_budget(workers: int, threads_per_worker: int | None, *, allow_oversub
 
 
 class Executor(abc.ABC):
-    """Maps units to results; ``on_result`` is called as each unit finishes (in finish order)."""
+    """Runs units; ``on_result`` is called as each unit finishes (in finish order)."""
 
     name: str = "?"
 
     @abc.abstractmethod
+    def run(
+        self,
+        units: Iterable[WorkUnit],
+        *,
+        on_result: ResultCallback | None = None,
+        on_retry: RetryCallback | None = None,
+    ) -> int:
+        """Run every unit exactly once to success, drawing them from ``units`` lazily (a bounded
+        number in flight, so a huge run never sits in memory); returns how many ran."""
+
     def map(
         self,
         units: Sequence[WorkUnit],
@@ -98,7 +108,17 @@ class Executor(abc.ABC):
         on_result: ResultCallback | None = None,
         on_retry: RetryCallback | None = None,
     ) -> list[UnitResult]:
-        """Run every unit exactly once to success; return results in the order of ``units``."""
+        """``run``, keeping every result; returned in the order of ``units``."""
+        keys = unit_keys(units)
+        got: dict[str, UnitResult] = {}
+
+        def keep(res: UnitResult) -> None:
+            got[res.key] = res
+            if on_result:
+                on_result(res)
+
+        self.run(units, on_result=keep, on_retry=on_retry)
+        return [got[k] for k in keys]
 
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
@@ -108,3 +128,16 @@ class Executor(abc.ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class KeyCheck:
+    """Refuses a unit key seen before (a key names one result in the run folder)."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+
+    def __call__(self, u: WorkUnit) -> WorkUnit:
+        if u.key in self.seen:
+            raise ExecutorError(f"work unit keys must be unique; repeated: {u.key}")
+        self.seen.add(u.key)
+        return u

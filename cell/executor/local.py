@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Iterator, Sequence
+from collections import deque
+from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -13,14 +14,15 @@ from typing import Any
 from cell.executor.base import (
     Executor,
     ExecutorError,
+    KeyCheck,
     ResultCallback,
     RetryCallback,
     UnitResult,
     WorkUnit,
     limit_threads,
     resolve,
-    unit_keys,
 )
+from cell.executor.orphans import watch_parent
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -41,8 +43,9 @@ def _thread_env(threads: int) -> Iterator[None]:
                 os.environ[v] = old
 
 
-def _init_worker(threads: int) -> None:
+def _init_worker(threads: int, parent: int) -> None:
     limit_threads(threads)
+    watch_parent(parent)
 
 
 def _run_unit(fn: str, kwargs: dict[str, Any]) -> tuple[Any, str]:
@@ -63,53 +66,62 @@ class LocalExecutor(Executor):
             max_workers=self.workers,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(self.threads,),
+            initargs=(self.threads, os.getpid()),
         )
 
-    def map(
+    def run(
         self,
-        units: Sequence[WorkUnit],
+        units: Iterable[WorkUnit],
         *,
         on_result: ResultCallback | None = None,
         on_retry: RetryCallback | None = None,
-    ) -> list[UnitResult]:
-        keys = unit_keys(units)
-        attempts = {u.key: 0 for u in units}
-        done: dict[str, UnitResult] = {}
-        pending = list(units)
-        while pending:
+    ) -> int:
+        fresh = map(KeyCheck(), iter(units))
+        retry: deque[WorkUnit] = deque()
+        attempts: dict[str, int] = {}
+        window = 2 * self.workers  # units in flight: enough to keep every worker busy
+        n_done = 0
+        exhausted = False
+        while not exhausted or retry:
             pool = self._pool()
             futures: dict[Future[tuple[Any, str]], WorkUnit] = {}
             try:
-                with _thread_env(self.threads):  # spawn starts the workers during submit
-                    for u in pending:
-                        attempts[u.key] += 1
-                        futures[pool.submit(_run_unit, u.fn, u.kwargs)] = u
-                broken = False
-                not_done = set(futures)
-                while not_done:
-                    finished, not_done = wait(not_done, return_when=FIRST_COMPLETED)
+                while True:
+                    with _thread_env(self.threads):  # spawn starts the workers during submit
+                        while len(futures) < window and (retry or not exhausted):
+                            u = retry.popleft() if retry else next(fresh, None)
+                            if u is None:
+                                exhausted = True
+                                break
+                            attempts[u.key] = attempts.get(u.key, 0) + 1
+                            futures[pool.submit(_run_unit, u.fn, u.kwargs)] = u
+                    if not futures:
+                        break
+                    finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+                    broken = False
                     for fut in finished:
-                        u = futures[fut]
+                        u = futures.pop(fut)
                         try:
                             value, worker = fut.result()
                         except BrokenProcessPool:
                             broken = True
+                            retry.append(u)
                             continue
                         except Exception as exc:
                             raise ExecutorError(f"unit {u.key} failed: {type(exc).__name__}: {exc}") from exc
-                        res = UnitResult(u.key, value, attempts[u.key], worker)
-                        done[u.key] = res
+                        n_done += 1
                         if on_result:
-                            on_result(res)
-                    if broken:
+                            on_result(UnitResult(u.key, value, attempts[u.key], worker))
+                        attempts.pop(u.key)
+                    if broken:  # every unit still in flight went down with the pool
+                        retry.extend(futures.values())
+                        futures.clear()
                         break
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
-            pending = [u for u in units if u.key not in done]
-            for u in pending:
+            for u in retry:
                 if attempts[u.key] > self.max_retries:
                     raise ExecutorError(f"unit {u.key} lost its worker {attempts[u.key]} times; giving up")
                 if on_retry:
                     on_retry(u.key, attempts[u.key], "worker process died")
-        return [done[k] for k in keys]
+        return n_done

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 from typing import Any
 
 from cell.executor.base import (
     Executor,
     ExecutorError,
+    KeyCheck,
     ResultCallback,
     RetryCallback,
     UnitResult,
     WorkUnit,
     limit_threads,
     resolve,
-    unit_keys,
 )
 
 
@@ -52,25 +52,32 @@ class RayExecutor(Executor):
         # retries are ours (max_retries=0) so that each one is seen and recorded in the run folder
         self._remote = self.ray.remote(num_cpus=threads_per_worker, max_retries=0)(_run_unit)
 
-    def map(
+    def run(
         self,
-        units: Sequence[WorkUnit],
+        units: Iterable[WorkUnit],
         *,
         on_result: ResultCallback | None = None,
         on_retry: RetryCallback | None = None,
-    ) -> list[UnitResult]:
+    ) -> int:
         ray = self.ray
-        keys = unit_keys(units)
-        attempts = {k: 0 for k in keys}
-        done: dict[str, UnitResult] = {}
+        fresh = map(KeyCheck(), iter(units))
+        attempts: dict[str, int] = {}
         in_flight: dict[Any, WorkUnit] = {}
+        window = 2 * self.workers
+        n_done = 0
 
         def submit(u: WorkUnit) -> None:
-            attempts[u.key] += 1
+            attempts[u.key] = attempts.get(u.key, 0) + 1
             in_flight[self._remote.remote(u.fn, u.kwargs, self.threads)] = u
 
-        for u in units:
-            submit(u)
+        def fill() -> None:
+            while len(in_flight) < window:
+                u = next(fresh, None)
+                if u is None:
+                    return
+                submit(u)
+
+        fill()
         while in_flight:
             ready, _ = ray.wait(list(in_flight), num_returns=1)
             ref = ready[0]
@@ -91,11 +98,11 @@ class RayExecutor(Executor):
                 continue
             except ray.exceptions.RayTaskError as exc:
                 raise ExecutorError(f"unit {u.key} failed: {exc}") from exc
-            res = UnitResult(u.key, value, attempts[u.key], worker)
-            done[u.key] = res
+            n_done += 1
             if on_result:
-                on_result(res)
-        return [done[k] for k in keys]
+                on_result(UnitResult(u.key, value, attempts.pop(u.key), worker))
+            fill()
+        return n_done
 
     def close(self) -> None:
         if self._started:

@@ -67,15 +67,43 @@ def _exec_name(name: str, r: int) -> str:
     return f"{head}/r{r:03d}_{tail}" if tail else name
 
 
+TMP_PREFIX = "cell-round-"  # a unit's private run folder: cell-round-<pid>-<random>
+
+
+def sweep_stale_round_dirs(root: Path | None = None) -> list[Path]:
+    """Remove the private folders that units killed with their worker left behind (the worker's
+    pid, in the name, no longer runs); returns what was removed."""
+    import shutil
+
+    removed = []
+    for d in Path(root or tempfile.gettempdir()).glob(f"{TMP_PREFIX}*"):
+        pid = d.name[len(TMP_PREFIX) :].split("-", 1)[0]
+        if d.is_dir() and pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
 def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any]:
     """Run round ``round_index`` of the run in this worker; return its rows and files."""
     from cell.executor.probe import die_if_asked
     from cell.experiment.inprocess import run_one
 
+    sweep_stale_round_dirs()
     die_if_asked(round_key(round_index))
     t0, cpu0 = time.perf_counter(), time.process_time()
     cfg = round_config(CellConfig.model_validate_json(config_json), round_index)
-    with tempfile.TemporaryDirectory(prefix=f"cell-{round_key(round_index)}-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"{TMP_PREFIX}{os.getpid()}-") as tmp:
         run = Path(tmp) / "run"
         run_one(cfg, run, rerun=rerun, progress=False)
         attempts, rounds, warnings = load_run(run)
@@ -244,7 +272,7 @@ def run_parallel(
     scorer = config.scoring.scorer
     rerun = rerun and config.supervisor.rerun.enabled
     cfg_json = config.model_dump_json()
-    units = [
+    units = (  # drawn lazily by the executor: a long run never lists its rounds up front
         WorkUnit(
             round_key(r),
             "cell.experiment.parallel:round_task",
@@ -252,13 +280,13 @@ def run_parallel(
         )
         for r in range(n)
         if r not in done
-    ]
+    )
     bar = tqdm(total=n, initial=len(done), desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
     got = _Collector(folder, scorer, bar, done)
     try:
-        if units:  # a resumed run may have none left
+        if len(done) < n:  # a resumed run may have none left
             with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
-                ex.map(units, on_result=got.on_result, on_retry=got.on_retry)
+                ex.run(units, on_result=got.on_result, on_retry=got.on_retry)
     except ExecutorError as exc:
         raise UserError(f"{out}: {exc}") from None
     finally:
