@@ -279,7 +279,7 @@ def test_grasp_plan_stages_and_frames(kin: Kinematics, cfg: CellConfig, cube_sce
     for st in plan.stages:
         if st.trajectory is None:
             continue
-        check_trajectory(st.trajectory, lim, current=q)  # each stage starts where the last ended
+        check_limits(st.trajectory, lim, current=q)  # each stage starts where the last ended
         q = st.trajectory.positions[-1]
     assert np.allclose(q, cfg.robot.home, atol=1e-6)
     # the approach ends on the grasp: TCP = grasp frame shifted tcp_offset along approach, backed

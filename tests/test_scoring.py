@@ -154,7 +154,8 @@ def test_gpd_scorer_and_images(tmp_path: Path) -> None:
     net = GPDNet(12, 3, dropout=True).eval()
     f = tmp_path / "g.pt"
     save_weights(f, net, {"model": "gpd12", "classes": 3, "points": 400, "dropout": True})
-    q = make_scorer("gpd", ScoringConfig(weights=str(f), threads=1))([_grasp(crop)], PointCloud(np.zeros((0, 3))))
+    cfg = ScoringConfig(weights=str(f), threads=1, classes=3)
+    q = make_scorer("gpd", cfg)([_grasp(crop)], PointCloud(np.zeros((0, 3))))
     assert q.shape == (1,) and 0.0 <= q[0] <= 1.0
 
 

@@ -123,7 +123,10 @@ def run_command(
     if default_episode:
         objects, rounds, max_attempts = (DEFAULT_EPISODE[k] for k in ("objects", "rounds", "max_attempts"))
     default_classes = classes or ScoringConfig().classes
-    names = [s.strip() for s in (scorer or "").split(",") if s.strip()] or [_shipped_scorer(default_classes)]
+    names = [s.strip() for s in (scorer or "").split(",") if s.strip()]
+    if scorer is not None and not names:
+        raise UserError(f"--scorer {scorer!r} names no scorer")
+    names = names or [_shipped_scorer(default_classes)]
     variants = {n: scorer_variant(n, classes) for n in names}  # checks every name before anything runs
     if hand not in (None, "arm", "floating"):
         raise UserError(f"--hand {hand!r}: expected arm or floating")

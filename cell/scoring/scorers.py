@@ -47,7 +47,7 @@ class NetworkScorer:
         from cell.scoring.weights import load_weights
 
         set_threads(cfg.threads)
-        net, meta = load_weights(weights, points=cfg.points or None)
+        net, meta = load_weights(weights, classes=cfg.classes, points=cfg.points or None)
         if expect_model == "gpd" and meta["model"] not in ("gpd3", "gpd12"):
             from cell.scoring.weights import WeightsError
 

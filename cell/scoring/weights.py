@@ -74,7 +74,21 @@ def read_weights(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tens
         raise WeightsError(f"weights file {p} lacks 'meta' or 'state_dict'")
     if meta.get("model") not in MODEL_KINDS:
         raise WeightsError(f"weights file {p}: unknown model kind {meta.get('model')!r}")
+    _check_meta(p, meta)
+    for name, t in state.items():
+        if not isinstance(t, torch.Tensor):
+            raise WeightsError(f"weights file {p}: state_dict entry {name!r} is not a tensor")
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise WeightsError(f"weights file {p}: {name} holds NaN or inf values")
     return meta, state
+
+
+def _check_meta(p: Path, meta: dict[str, Any]) -> None:
+    """The fields a scorer relies on, with their types and ranges."""
+    for key, lo, hi in (("classes", 2, 3), ("points", 1, 100_000)):
+        v = meta.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise WeightsError(f"weights file {p}: metadata {key} = {v!r} is not an integer in [{lo}, {hi}]")
 
 
 def load_weights(

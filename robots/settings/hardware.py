@@ -23,7 +23,6 @@ Joint6 = tuple[JointAngle, JointAngle, JointAngle, JointAngle, JointAngle, Joint
 Speed6 = tuple[JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed]
 
 
-
 class URConfig(Section):
     host: str = Field("192.168.1.10", description="IP address of the UR controller")
     model: Literal["ur5", "ur5e"] = Field("ur5e", description="selects the nominal DH kinematics")

@@ -32,7 +32,29 @@ class ObjectSpec:
     friction: float = DEFAULT_FRICTION  # lateral friction set after loading
 
 
-def _parse_urdf(path: Path, library: str, scale: float, mass: float | None, friction: float | None) -> ObjectSpec:
+def check_mesh_file(p: Path) -> None:
+    """A mesh the simulator can build a body from: an OBJ with vertices and faces, an STL with
+    triangles (binary or ASCII). Anything else is refused naming the file: a body without geometry
+    would leave nothing on the table and a round that looks cleared."""
+    suffix = p.suffix.lower()
+    size = p.stat().st_size
+    if suffix == ".stl":
+        with open(p, "rb") as f:
+            head = f.read(84)
+        binary = size >= 84 and size == 84 + 50 * int.from_bytes(head[80:84], "little") > 84
+        ok = binary or (head.lstrip().startswith(b"solid") and p.read_bytes().count(b"vertex") >= 3)
+    elif suffix == ".obj":
+        lines = p.read_bytes().split(b"\n")
+        ok = sum(ln.startswith(b"v ") for ln in lines) >= 3 and any(ln.startswith(b"f ") for ln in lines)
+    else:
+        ok = size > 0
+    if not ok:
+        raise ObjectLibraryError(f"mesh {p} is empty or not a {suffix or 'mesh'} file with triangles")
+
+
+def _parse_urdf(
+    path: Path, library: str, scale: float, mass: float | None, friction: float | None, root_dir: Path
+) -> ObjectSpec:
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError) as exc:
@@ -40,17 +62,25 @@ def _parse_urdf(path: Path, library: str, scale: float, mass: float | None, fric
     if root.tag != "robot" or root.find("link") is None:
         raise ObjectLibraryError(f"malformed object URDF {path}: expected <robot> with at least one <link>")
 
-    def _mesh(kind: str) -> Path | None:
-        el = root.find(f"link/{kind}/geometry/mesh")
-        if el is None:
-            return None
+    def _mesh_path(el: ET.Element, kind: str) -> Path:
+        # every mesh must lie in the objects folder; the collision meshes (what the simulator
+        # builds the body from) are also checked for content
         fn = el.get("filename", "")
         if not fn:
             raise ObjectLibraryError(f"malformed object URDF {path}: <{kind}> mesh without filename")
-        p = Path(fn) if Path(fn).is_absolute() else (path.parent / fn)
+        p = (Path(fn) if Path(fn).is_absolute() else (path.parent / fn)).resolve()
+        if not p.is_relative_to(root_dir):
+            raise ObjectLibraryError(f"object URDF {path}: {kind} mesh {fn} lies outside the objects folder {root_dir}")
         if not p.is_file():
             raise ObjectLibraryError(f"object URDF {path}: {kind} mesh {fn} does not exist")
+        if kind == "collision":
+            check_mesh_file(p)
         return p
+
+    meshes = {k: [_mesh_path(el, k) for el in root.findall(f"link/{k}/geometry/mesh")] for k in ("collision", "visual")}
+
+    def _mesh(kind: str) -> Path | None:
+        return meshes[kind][0] if meshes[kind] else None
 
     coll = _mesh("collision")
     if coll is None and root.find("link/collision/geometry") is None:
@@ -141,7 +171,7 @@ def _scan(
     files = sorted(folder.glob("*/*.urdf")) if library == "procedural" else sorted(folder.glob("*.urdf"))
     if not files:
         raise ObjectLibraryError(f"object set {library!r}: folder {folder} holds no *.urdf files")
-    return tuple(_parse_urdf(f, library, scale, mass, friction) for f in files)
+    return tuple(_parse_urdf(f, library, scale, mass, friction, folder) for f in files)
 
 
 def list_objects(

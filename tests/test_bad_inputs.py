@@ -1,0 +1,131 @@
+"""Bad input gets an error naming the file, field or value, never a traceback, never silent
+acceptance (issue #19, the list of inputs found by a hostile user)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from cell.cli import app
+from cell.cli.exits import run_cli
+from cell.config import ConfigError, load_config
+from cell.scoring.pointnet import PointNetGPD
+from cell.scoring.weights import WeightsError, load_weights, save_weights
+from robots.errors import SetupError
+from robots.sim.objects import list_objects
+
+
+def _cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["cell", *args])
+    rc = run_cli(app)
+    out = capsys.readouterr()
+    return rc, out.out + out.err
+
+
+def test_a_non_utf8_config_file_is_named(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_bytes(b"[scene]\nobjects = 3 # \xff\xfe\n")
+    with pytest.raises(ConfigError, match=r"bad\.toml.*UTF-8"):
+        load_config(f)
+
+
+def test_an_out_path_that_is_a_file_is_named(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    for out in (f, f / "under"):
+        rc, text = _cli(monkeypatch, capsys, "run", "--scorer", "random", "--no-rerun", "--out", str(out))
+        assert rc == 2 and "is a file, not a folder" in text and "Traceback" not in text
+
+
+def test_an_empty_scorer_list_is_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    rc, text = _cli(monkeypatch, capsys, "run", "--scorer", ",", "--out", str(tmp_path / "r"))
+    assert rc == 2 and "--scorer" in text
+    assert not (tmp_path / "r").exists()
+
+
+# --- weights -------------------------------------------------------------------------------------
+def _weights(tmp_path: Path, meta: dict, nan: bool = False) -> Path:
+    net = PointNetGPD(int(meta.get("classes", 2)) if isinstance(meta.get("classes"), int) else 2)
+    if nan:
+        with torch.no_grad():
+            next(net.parameters()).fill_(float("nan"))
+    f = tmp_path / "w.pt"
+    state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    torch.save({"format": "cell.scoring.weights/1", "meta": meta, "state_dict": state}, f)
+    return f
+
+
+@pytest.mark.parametrize(
+    "meta,match",
+    [
+        ({"model": "pointnetgpd", "classes": 2, "points": "many"}, "points = 'many'"),
+        ({"model": "pointnetgpd", "points": 256}, "classes = None"),
+        ({"model": "pointnetgpd", "classes": 2, "points": -5}, "points = -5"),
+    ],
+)
+def test_bad_weights_metadata_is_named(tmp_path: Path, meta: dict, match: str) -> None:
+    with pytest.raises(WeightsError, match=match):
+        load_weights(_weights(tmp_path, meta))
+
+
+def test_nan_weights_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(WeightsError, match="NaN or inf"):
+        load_weights(_weights(tmp_path, {"model": "pointnetgpd", "classes": 2, "points": 256}, nan=True))
+
+
+def test_a_3_class_file_under_a_2_class_config_is_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    f = tmp_path / "p3.pt"
+    save_weights(f, PointNetGPD(3), {"model": "pointnetgpd", "classes": 3, "points": 256})
+    rc, text = _cli(monkeypatch, capsys, "run", "--scorer", "pointnetgpd-2", "--no-rerun", "--out",
+                    str(tmp_path / "r"), "--set", f'scoring.weights="{f}"')  # fmt: skip
+    assert rc == 2 and "3-class model, 2 classes were asked for" in text
+    assert not (tmp_path / "r").exists()  # a failed start leaves no half-made run folder
+
+
+# --- object models -----------------------------------------------------------------------------
+def _urdf(folder: Path, name: str, mesh: str) -> None:
+    (folder / f"{name}.urdf").write_text(
+        f'<robot name="{name}"><link name="l"><collision><geometry><mesh filename="{mesh}"/></geometry>'
+        f'</collision><visual><geometry><mesh filename="{mesh}"/></geometry></visual></link></robot>'
+    )
+
+
+@pytest.mark.parametrize("content", [b"", b"this is not a mesh\x00\x01", b"v 0 0 0\nv 1 0 0\n"])
+def test_garbage_or_empty_meshes_are_named(tmp_path: Path, content: bytes) -> None:
+    (tmp_path / "junk.obj").write_bytes(content)
+    _urdf(tmp_path, "junk", "junk.obj")
+    with pytest.raises(SetupError, match=r"junk\.obj"):
+        list_objects("ycb", tmp_path)
+
+
+def test_a_mesh_path_escaping_the_objects_folder_is_refused(tmp_path: Path) -> None:
+    objs = tmp_path / "objs"
+    objs.mkdir()
+    (tmp_path / "outside.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    _urdf(objs, "sneaky", "../outside.obj")
+    with pytest.raises(SetupError, match="outside the objects folder"):
+        list_objects("ycb", objs)
+
+
+class _Bomb:
+    """Unpickling this runs code (writes a marker file): what a malicious weights file would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        return (Path.write_text, (self.marker, "pwned"))
+
+
+def test_malicious_weights_are_refused_without_running(tmp_path: Path) -> None:
+    marker = tmp_path / "ran"
+    f = tmp_path / "evil.pt"
+    state = {k: v for k, v in PointNetGPD(2).state_dict().items()}
+    torch.save({"format": "cell.scoring.weights/1", "meta": {"model": "pointnetgpd", "classes": 2, "points": 256,
+                "x": _Bomb(marker)}, "state_dict": state}, f)  # fmt: skip
+    with pytest.raises(WeightsError, match="corrupt or not a torch weights file"):
+        load_weights(f)
+    assert not marker.exists()
