@@ -28,6 +28,13 @@ class SafetyStopError(HardwareError):
         self.kind = kind
 
 
+class WatchdogStopError(SafetyStopError):
+    """The client's watchdog stopped the arm: the control loop stalled (a fault, never a retry)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, kind="watchdog")
+
+
 class InvalidTrajectoryError(HardwareError):
     """A trajectory was refused before motion: wrong joint count, limits exceeded, bad timing."""
 

@@ -1,15 +1,21 @@
 """The ``ur_robotiq`` backend: a real cell of a UR arm (RTDE), a Robotiq 2F-85 (URCap socket) and a
 RealSense camera, with a wall clock. Selected by ``backend = "ur_robotiq"``; settings in
 ``[hardware]`` (see robots/settings/hardware.py and docs/backends.md).
+
+``hardware.drivers = "module:function"`` names what the drivers connect to instead of the real
+devices (``function(settings) -> HardwareDrivers``): the virtual cell (``robots.virtual:drivers``),
+or a test's fakes. The arm, gripper and camera are still this backend's own drivers.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from robots.clocks import WallClock
-from robots.errors import HardwareError
+from robots.errors import HardwareError, SetupError
 from robots.hal import CellHardware, Clock, DepthCamera
 from robots.robotiq import RobotiqGripper
 from robots.settings import CellSettings
@@ -18,6 +24,34 @@ from robots.ur import URArm
 from robots.ur.rtde_loader import RTDEFactory
 
 BACKEND_NAME = "ur_robotiq"
+CameraFactory = Callable[[CellSettings, Clock], DepthCamera]
+
+
+@dataclass
+class HardwareDrivers:
+    """What a ``hardware.drivers`` function hands the backend; None keeps the real device."""
+
+    rtde_factory: RTDEFactory | None = None
+    robotiq_address: tuple[str, int] | None = None  # the URCap socket to connect to
+    camera_factory: CameraFactory | None = None
+    clock: Clock | None = None  # a cell that keeps its own time (the virtual cell's simulator)
+    closer: Callable[[], None] | None = None  # after the drivers disconnected: stop what was started
+
+
+def load_drivers(target: str, config: CellSettings) -> HardwareDrivers:
+    """Import ``module:function`` from ``hardware.drivers`` and call it; errors name the field."""
+    where = f"hardware.drivers = {target!r}"
+    module, _, name = target.partition(":")
+    try:
+        fn = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise SetupError(f"{where}: cannot load it ({type(exc).__name__}: {exc})") from None
+    if not callable(fn):
+        raise SetupError(f"{where}: {name} is not a function")
+    drivers = fn(config)
+    if not isinstance(drivers, HardwareDrivers):
+        raise SetupError(f"{where}: returned {type(drivers).__name__}, not robots.hardware_backend.HardwareDrivers")
+    return drivers
 
 
 class NoCamera(DepthCamera):
@@ -36,30 +70,28 @@ def make_backend(
     config: CellSettings,
     *,
     rtde_factory: RTDEFactory | None = None,
-    camera_factory: Callable[[CellSettings, Clock], DepthCamera] | None = None,
+    camera_factory: CameraFactory | None = None,
 ) -> CellHardware:
     """Connect to every device of the cell; on a failure, disconnect the ones already opened.
 
-    ``rtde_factory`` / ``camera_factory`` replace the real drivers' connections (tests, shadow runs)."""
+    ``rtde_factory`` / ``camera_factory`` replace the real drivers' connections (tests, shadow
+    runs); so does ``hardware.drivers``."""
     hw = config.hardware
-    clock = WallClock()
-    opened: list[Callable[[], None]] = []
+    drivers = load_drivers(hw.drivers, config) if hw.drivers else HardwareDrivers()
+    opened: list[Callable[[], None]] = [drivers.closer] if drivers.closer is not None else []
+    clock = drivers.clock or WallClock()
+    robotiq = hw.robotiq
+    if drivers.robotiq_address is not None:
+        robotiq = robotiq.model_copy(update=dict(zip(("host", "port"), drivers.robotiq_address, strict=True)))
+    camera_factory = camera_factory or drivers.camera_factory
     try:
-        arm = URArm(hw.ur, config.robot, rtde_factory=rtde_factory)
+        arm = URArm(hw.ur, config.robot, rtde_factory=rtde_factory or drivers.rtde_factory)
         opened.append(arm.disconnect)
         gripper = RobotiqGripper(
-            hw.robotiq, default_speed=config.gripper.close_speed, default_force=config.gripper.close_force
+            robotiq, default_speed=config.gripper.close_speed, default_force=config.gripper.close_force
         )
         opened.append(gripper.disconnect)
-        camera: DepthCamera
-        if camera_factory is not None:
-            camera = camera_factory(config, clock)
-        elif hw.camera == "realsense":
-            from robots.realsense import RealSenseCamera
-
-            camera = RealSenseCamera(hw.realsense, clock, name=config.camera.name)
-        else:
-            camera = NoCamera()
+        camera = _camera(config, clock, camera_factory)
         cam_close = getattr(camera, "close", None)
         if callable(cam_close):
             opened.append(cam_close)
@@ -74,6 +106,16 @@ def make_backend(
         backend_name=BACKEND_NAME,
         closer=lambda: _close_all(opened),
     )
+
+
+def _camera(config: CellSettings, clock: Clock, factory: CameraFactory | None) -> DepthCamera:
+    if factory is not None:
+        return factory(config, clock)
+    if config.hardware.camera == "realsense":
+        from robots.realsense import RealSenseCamera
+
+        return RealSenseCamera(config.hardware.realsense, clock, name=config.camera.name)
+    return NoCamera()
 
 
 def _close_all(closers: list[Callable[[], None]]) -> None:

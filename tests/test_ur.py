@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fakes.rtde import FakeController, fake_rtde_factory
 
-from robots.errors import DeviceTimeoutError, InvalidTrajectoryError, NotConnectedError, SafetyStopError
+from robots.errors import InvalidTrajectoryError, NotConnectedError, SafetyStopError, WatchdogStopError
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
 from robots.types import JointTrajectory, SafetyState
@@ -202,7 +202,8 @@ def test_trajectory_not_starting_at_the_arm_is_refused(arm: URArm, robot: FakeCo
 
 def test_stalled_loop_is_stopped_by_the_watchdog(arm: URArm, robot: FakeController) -> None:
     robot.stall_at = (20, 0.25)  # the 21st servoJ blocks 250 ms: the client stalls
-    with pytest.raises(DeviceTimeoutError, match="stalled .* the watchdog stopped the arm"):
+    # a safety stop (the round ends in FAULT), not a timeout the supervisor would retry
+    with pytest.raises(WatchdogStopError, match="stalled .* the watchdog stopped the arm"):
         arm.execute(line_trajectory(HOME, HOME + 0.2, 0.5))
     servo = robot.named("servoJ")
     stops = [c for c in robot.named("servoStop") if c.thread == "ur-watchdog"]

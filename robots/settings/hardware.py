@@ -50,6 +50,13 @@ class URConfig(Section):
     )
     max_tracking_error: float = Field(0.05, gt=0.0, description="rad")
     start_tolerance: float = Field(0.02, gt=0.0, description="rad: trajectory start vs current position")
+    speed_scaling: float = Field(
+        1.0, gt=0.0, le=1.0, description="fraction of the arm's speed (and its square of the acceleration) planned"
+        " for this cell, on top of robot.velocity_scale; the pendant's speed slider slows the stream further"
+    )
+    speed_pause_timeout_s: float = Field(
+        30.0, gt=0.0, le=600.0, description="s a trajectory may stay paused (speed slider or scaling at 0)"
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> URConfig:
@@ -115,5 +122,11 @@ class HardwareConfig(Section):
     ur: URConfig = URConfig()
     robotiq: RobotiqConfig = RobotiqConfig()
     realsense: RealSenseConfig = RealSenseConfig()
+    drivers: str | None = Field(
+        None,
+        pattern=r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$",
+        description="module:function giving what the drivers connect to instead of the real devices "
+        "(robots.hardware_backend.HardwareDrivers); 'robots.virtual:drivers' is the virtual cell",
+    )
     shadow_print: bool = Field(True, description="shadow backend: print each command it would send (stderr)")
     shadow_log: str | None = Field(None, description="shadow backend: also append the commands to this JSONL file")

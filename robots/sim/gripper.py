@@ -112,10 +112,18 @@ class SimGripper(Gripper):
         return GripperResult(width=self.width(), object_detected=abs(a - target) > 0.02)
 
     def close(self, speed: float | None = None, force: float | None = None) -> GripperResult:
+        return self.move_to_angle(D.GRIPPER_DRIVE_RANGE[1], speed, force)
+
+    def move_to_width(self, width: float, speed: float | None = None, force: float | None = None) -> GripperResult:
+        """Drive the fingers towards a jaw opening (closing or opening) with the given force, as a
+        gripper's position register does; ``object_detected``: stopped short of it."""
+        return self.move_to_angle(self.angle_for_width(width), speed, force)
+
+    def move_to_angle(self, target: float, speed: float | None = None, force: float | None = None) -> GripperResult:
         f = self.cfg.close_force if force is None else float(force)
         if not (0 < f <= self.specs.max_force) or math.isnan(f):
             raise ValueError(f"gripper force {f} N outside (0, {self.specs.max_force}]")
-        closed = D.GRIPPER_DRIVE_RANGE[1]
-        a = self._move(closed, self._speed(speed), f * self.torque_per_newton)
-        # stalled short of fully closed: the real gripper's "object detected" status
-        return GripperResult(width=self.width(), object_detected=closed - a > 0.03)
+        closing = target >= self.world.gripper_angle()
+        a = self._move(target, self._speed(speed), f * self.torque_per_newton)
+        # stalled short of the target: the real gripper's "object detected" status
+        return GripperResult(width=self.width(), object_detected=abs(target - a) > (0.03 if closing else 0.02))

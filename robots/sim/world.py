@@ -201,12 +201,16 @@ class SimWorld:
         self.hold_arm(q)
 
     def hold_arm(self, q: FloatArray) -> None:
+        self.command_arm(q, np.zeros(6))
+
+    def command_arm(self, q: FloatArray, qd: FloatArray) -> None:
+        """Position-control the arm towards ``q`` moving at ``qd`` (held until the next command)."""
         p.setJointMotorControlArray(
             self.robot,
             self.arm_joints,
             p.POSITION_CONTROL,
             targetPositions=[float(v) for v in q],
-            targetVelocities=[0.0] * 6,
+            targetVelocities=[float(v) for v in qd],
             forces=list(ARM_EFFORTS),
             positionGains=[ARM_KP] * 6,
             velocityGains=[ARM_KD] * 6,

@@ -22,6 +22,7 @@ from robots.errors import (
     NotConnectedError,
     SafetyStopError,
     TrackingError,
+    WatchdogStopError,
 )
 from robots.hal import Arm
 from robots.settings.devices import RobotConfig
@@ -192,55 +193,36 @@ class URArm(Arm):
                 f"UR arm at {self.cfg.host}: the RTDE control script is not running (remote control on?)"
             )
 
+    def speed_fraction(self) -> float:
+        """The controller's speed now: the pendant's slider (target speed fraction) times its runtime
+        scaling, in [0, 1]. Anything else (NaN included) is an error: it must never pass a check."""
+        self._require()
+        slider = float(self._call(self.receive.getTargetSpeedFraction))
+        runtime = float(self._call(self.receive.getSpeedScaling))
+        f = slider * runtime
+        if not (0.0 <= slider <= 1.0 and 0.0 <= runtime <= 1.0 and np.isfinite(f)):
+            raise HardwareError(
+                f"UR arm at {self.cfg.host}: speed slider {slider!r} x speed scaling {runtime!r} is not in [0, 1]"
+            )
+        return f
+
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         self._ensure_connected()
         stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
         self._ensure_ready()
         self.last_stream = stream
-        c, cfg, dt = self.control, self.cfg, stream.dt
-        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
         wd = self._watchdog
         assert wd is not None
-        max_err = 0.0
         t_start = time.monotonic()
         stopped = False
         self._stop_requested.clear()
         wd.start_stream()
         try:
             with self._lock:
-                for k, q in enumerate(stream.positions):
-                    if wd.tripped or self._stop_requested.is_set():
-                        break
-                    t_cycle = c.initPeriod()
-                    ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
-                    self._call(c.kickWatchdog)
-                    if not ok or self.safety_state() is not SafetyState.NORMAL:
-                        self._raise_if_stopped(f"during the trajectory (servo target {k} of {len(stream)})")
-                        if wd.tripped:
-                            break
-                        raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} of {len(stream)}")
-                    actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
-                    recent = stream.positions[max(0, k - lag) : k + 1]
-                    err = float(np.min(np.max(np.abs(recent - actual), axis=1)))
-                    max_err = max(max_err, err)
-                    if err > cfg.max_tracking_error:
-                        raise TrackingError(
-                            f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
-                            f"exceeds {cfg.max_tracking_error} rad"
-                        )
-                    wd.kick()
-                    c.waitPeriod(t_cycle)
-                if wd.tripped:
-                    stopped = True
-                    raise DeviceTimeoutError(
-                        f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
-                        f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
-                    )
-                self._call(c.servoStop, cfg.servo_stop_deceleration)
-                stopped = True
+                max_err, stopped = self._stream(stream, wd)
         finally:
             wd.end_stream()
-            if not stopped:
+            if not (stopped or wd.tripped):  # a tripped watchdog has sent servoStop already
                 self._quiet_servo_stop()
         final = self.joint_positions()
         interrupted = self._stop_requested.is_set()
@@ -251,6 +233,55 @@ class URArm(Arm):
             final_positions=final,
             duration=time.monotonic() - t_start,
         )
+
+    def _stream(self, stream: ServoStream, wd: ServoWatchdog) -> tuple[float, bool]:
+        """One servoJ per period along the checked targets, advancing by the controller's speed
+        fraction each period (a slider at 30% walks the same path at 30% speed, between targets
+        that were checked); returns (max tracking error, whether servoStop went out)."""
+        c, cfg, dt = self.control, self.cfg, stream.dt
+        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
+        targets, last = stream.positions, len(stream) - 1
+        sent = np.empty((lag + 1, targets.shape[1]))  # ring buffer of the last targets sent
+        max_err, s, k, paused = 0.0, 0.0, 0, 0.0
+        while not (wd.tripped or self._stop_requested.is_set()):
+            t_cycle = c.initPeriod()
+            i = min(int(s), last)
+            q = targets[i] + (s - i) * (targets[min(i + 1, last)] - targets[i])
+            ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
+            self._call(c.kickWatchdog)
+            if not ok or self.safety_state() is not SafetyState.NORMAL:
+                self._raise_if_stopped(f"during the trajectory (servo target {k}, {s:.0f} of {last})")
+                if wd.tripped:
+                    break
+                raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} ({s:.0f} of {last})")
+            sent[k % (lag + 1)] = q
+            actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
+            err = float(np.min(np.max(np.abs(sent[: min(k + 1, lag + 1)] - actual), axis=1)))
+            max_err = max(max_err, err)
+            if err > cfg.max_tracking_error:
+                raise TrackingError(
+                    f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
+                    f"exceeds {cfg.max_tracking_error} rad"
+                )
+            wd.kick()
+            c.waitPeriod(t_cycle)
+            if s >= last:
+                break
+            f = self.speed_fraction()
+            paused = paused + dt if f <= 0.0 else 0.0
+            if paused > cfg.speed_pause_timeout_s:
+                raise DeviceTimeoutError(
+                    f"UR arm at {cfg.host}: paused (speed slider or scaling at 0) for {paused:.1f} s "
+                    f"(limit hardware.ur.speed_pause_timeout_s = {cfg.speed_pause_timeout_s} s)"
+                )
+            s, k = min(float(last), s + f), k + 1
+        if wd.tripped:
+            raise WatchdogStopError(
+                f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
+                f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
+            )
+        self._call(c.servoStop, cfg.servo_stop_deceleration)
+        return max_err, True
 
     def stop(self) -> None:
         """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop

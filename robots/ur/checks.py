@@ -15,13 +15,15 @@ from robots.ur.streaming import ServoStream, check_stream, resample
 
 
 def ur_specs(cfg: URConfig, robot: RobotConfig) -> ArmSpecs:
-    """The arm's specs as this project uses it: velocity limits scaled by robot.velocity_scale."""
+    """The arm's specs as this project uses it: velocity limits scaled by robot.velocity_scale, and
+    velocity and acceleration by hardware.ur.speed_scaling (as if time ran 1/speed_scaling slower)."""
+    s = cfg.speed_scaling
     return ArmSpecs(
         joint_names=JOINT_NAMES,
         lower_limits=np.asarray(cfg.lower_limits, dtype=float),
         upper_limits=np.asarray(cfg.upper_limits, dtype=float),
-        velocity_limits=np.asarray(cfg.velocity_limits, dtype=float) * robot.velocity_scale,
-        acceleration_limits=np.asarray(robot.acceleration_limits, dtype=float),
+        velocity_limits=np.asarray(cfg.velocity_limits, dtype=float) * robot.velocity_scale * s,
+        acceleration_limits=np.asarray(robot.acceleration_limits, dtype=float) * s * s,
         control_rate_hz=cfg.control_rate_hz,
         max_tracking_error=cfg.max_tracking_error,
     )

@@ -1,18 +1,18 @@
 """A loopback stand-in for the Robotiq URCap socket server (port 63352 on a UR controller).
 
-It speaks the same ASCII protocol (``SET VAR v ...`` -> ``ack``, ``GET VAR`` -> ``VAR v``) and
+The socket and the protocol are ``robots.virtual.urcap.URCapServer``'s; this model
 simulates the 2F-85's register behaviour over wall time: activation (STA 0 -> 1 -> 3), finger
 travel at the commanded speed, object contact (OBJ 2 at ``object_at``), PRE echo, faults when
 moved before activation. Failure injection: ``slow`` (delay a reply), ``drop_on`` (close the
-connection instead of replying). Binds 127.0.0.1 only; every loop is bounded by a stop event.
+connection instead of replying), from the server. Binds 127.0.0.1 only.
 """
 
 from __future__ import annotations
 
-import socket
-import threading
 import time
 from dataclasses import dataclass, field
+
+from robots.virtual.urcap import URCapServer
 
 PHYSICAL_CLOSED = 227  # counts where the empty 2F-85 stops when asked for 255
 COUNTS_PER_M = PHYSICAL_CLOSED / 0.085
@@ -43,7 +43,9 @@ class FakeRobotiqState:
     extra: dict[str, int] = field(default_factory=dict)
 
 
-class FakeRobotiqServer:
+class FakeRobotiqServer(URCapServer):
+    """The URCap socket (``robots.virtual.urcap``) over the wall-time register model below."""
+
     def __init__(
         self,
         *,
@@ -55,103 +57,25 @@ class FakeRobotiqServer:
         self.object_at = object_at  # count at which closing fingers meet an object
         self.time_scale = time_scale  # > 1 runs the gripper faster than real (short tests)
         self.activation_time = activation_time
-        self.slow: dict[str, float] = {}  # command prefix -> reply delay (s)
-        self.drop_on: str | None = None  # command prefix: close the connection instead of replying (once)
-        self.log: list[tuple[float, str]] = []
-        self.connections = 0
         self.state = FakeRobotiqState()
         if start_active:
             self.state.act, self.state.sta = 1, 3
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._srv.bind(("127.0.0.1", 0))
-        self._srv.listen(4)
-        self._srv.settimeout(0.05)
-        self.host, self.port = self._srv.getsockname()
-        self._threads: list[threading.Thread] = []
-        self._accept = threading.Thread(target=self._accept_loop, name="fake-robotiq-accept", daemon=True)
+        super().__init__(self)
 
-    # --- lifecycle ------------------------------------------------------------------------------
     def __enter__(self) -> FakeRobotiqServer:
-        self._accept.start()
+        self.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    def update(self) -> None:
+        self._update(time.monotonic())
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._accept.join(timeout=2.0)
-        for t in self._threads:
-            t.join(timeout=2.0)
-        self._srv.close()
+    def set(self, name: str, value: int) -> None:
+        self._set(name, value)
 
-    def commands(self) -> list[str]:
-        with self._lock:
-            return [c for _, c in self.log]
-
-    # --- networking -----------------------------------------------------------------------------
-    def _accept_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._srv.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.connections += 1
-            t = threading.Thread(target=self._serve, args=(conn,), name="fake-robotiq-conn", daemon=True)
-            self._threads.append(t)
-            t.start()
-
-    def _serve(self, conn: socket.socket) -> None:
-        conn.settimeout(0.05)
-        buf = b""
-        with conn:
-            while not self._stop.is_set():
-                try:
-                    chunk = conn.recv(1024)
-                except TimeoutError:
-                    continue
-                except OSError:
-                    return
-                if not chunk:
-                    return
-                buf += chunk
-                while b"\n" in buf:
-                    raw, buf = buf.split(b"\n", 1)
-                    line = raw.decode("ascii").strip()
-                    with self._lock:
-                        self.log.append((time.monotonic(), line))
-                        drop = self.drop_on is not None and line.startswith(self.drop_on)
-                        if drop:
-                            self.drop_on = None
-                    if drop:
-                        return  # closes the connection without a reply
-                    delay = next((d for p, d in self.slow.items() if line.startswith(p)), 0.0)
-                    if delay and self._stop.wait(delay):
-                        return
-                    try:
-                        conn.sendall((self._handle(line) + "\n").encode("ascii"))
-                    except OSError:
-                        return
+    def get(self, name: str) -> int:
+        return self._get(name)
 
     # --- register model -------------------------------------------------------------------------
-    def _handle(self, line: str) -> str:
-        parts = line.split()
-        with self._lock:
-            self._update(time.monotonic())
-            if len(parts) >= 3 and parts[0] == "SET" and len(parts) % 2 == 1:
-                pairs = list(zip(parts[1::2], parts[2::2], strict=True))
-                for name, value in pairs:
-                    self._set(name, int(value))
-                return "ack"
-            if len(parts) == 2 and parts[0] == "GET":
-                return f"{parts[1]} {self._get(parts[1])}"
-            return "?"
-
     def _set(self, name: str, v: int) -> None:
         s, now = self.state, time.monotonic()
         if name == "ACT":

@@ -39,6 +39,8 @@ class FakeController:
     emergency_stop_at: int | None = None
     stall_at: tuple[int, float] | None = None  # (servoJ index, seconds the call blocks)
     lag_periods: int = 1
+    target_speed_fraction: float = 1.0  # the pendant's speed slider
+    speed_scaling: float = 1.0  # the controller's runtime speed scaling
     commands: list[Command] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
     watchdog_min_hz: float | None = None
@@ -223,6 +225,14 @@ class FakeRTDEReceive:
     def getRobotMode(self) -> int:
         self._live()
         return self.robot.robot_mode
+
+    def getSpeedScaling(self) -> float:
+        self._live()
+        return self.robot.speed_scaling
+
+    def getTargetSpeedFraction(self) -> float:
+        self._live()
+        return self.robot.target_speed_fraction
 
     def isConnected(self) -> bool:
         return self.robot.connected

@@ -1,0 +1,38 @@
+"""The virtual cell: the ``ur_robotiq`` backend's own drivers talking to a simulated UR5, 2F-85 and
+RealSense (``robots.virtual.cell``). Select it with ``hardware.drivers = "robots.virtual:drivers"``
+(examples/virtual_cell.toml); docs/hardware.md says what it is for.
+
+It lives in the device layer because it is a device: a stand-in for the controller, the URCap and
+the camera, below the drivers, speaking their protocols. Nothing above ``robots`` imports it (the
+backend loads it by name from the config), so the supervisor and execution run on it exactly as on
+a real cell.
+"""
+
+from __future__ import annotations
+
+from robots.hardware_backend import HardwareDrivers
+from robots.settings import CellSettings
+from robots.virtual.cell import VirtualCell
+from robots.virtual.rtde import VirtualFaults
+
+
+def drivers(settings: CellSettings, faults: VirtualFaults | None = None) -> HardwareDrivers:
+    """Start a virtual cell and say how the real drivers reach it (``hardware.drivers``)."""
+    from robots.realsense.camera import RealSenseCamera
+    from robots.virtual.realsense import VirtualRealSense
+
+    cell = VirtualCell(settings, faults)
+
+    def camera(cfg: CellSettings, clock: object) -> RealSenseCamera:
+        return RealSenseCamera(cfg.hardware.realsense, clock, name=cfg.camera.name, sdk=VirtualRealSense(cell))  # type: ignore[arg-type]
+
+    return HardwareDrivers(
+        rtde_factory=cell.controller.factory,
+        robotiq_address=(cell.urcap.host, cell.urcap.port),
+        camera_factory=camera,
+        clock=cell.clock,
+        closer=cell.close,
+    )
+
+
+__all__ = ["VirtualCell", "VirtualFaults", "drivers"]

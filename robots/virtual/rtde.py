@@ -1,0 +1,281 @@
+"""ur-rtde's ``RTDEControlInterface`` / ``RTDEReceiveInterface`` (same method names, arguments and
+return types) over the virtual cell's simulated UR5.
+
+Every ``servoJ`` is one control period of the controller: the simulated arm is position-controlled
+towards the target (moving at the speed the stream implies) for ``1 / frequency`` s of simulated
+time, with the controller's checks after every physics step: a robot link pressing on the table,
+the bin, the pedestal or (except the fingers) an object harder than ``sim.contact_force_limit``,
+or a target outside the joint limits, is a protective stop, as on a UR. The receive side reports
+the simulated joint state, the safety and robot modes and the speed scaling (``speed_fraction``:
+the pendant's slider). The virtual cell runs in simulated time, so ``waitPeriod`` does not sleep;
+the controller-side watchdog (``setWatchdog``) runs on wall time, like the network it guards.
+
+``VirtualFaults`` injects what the safety tests need: a protective or emergency stop, a dropped
+link or a blocking call at the Nth servoJ.
+"""
+
+from __future__ import annotations
+
+import datetime
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from robots import description as D
+from robots.errors import NotConnectedError
+
+if TYPE_CHECKING:
+    from robots.virtual.cell import VirtualCell
+
+SAFETY_NORMAL, SAFETY_PROTECTIVE, SAFETY_ROBOT_EMERGENCY = 1, 3, 7
+ROBOT_MODE_RUNNING = 7
+
+
+@dataclass
+class VirtualFaults:
+    """Failures injected at the Nth servoJ call (0-based, counted over the whole connection)."""
+
+    protective_stop_at: int | None = None
+    emergency_stop_at: int | None = None
+    disconnect_at: int | None = None
+    stall_at: tuple[int, float] | None = None  # (index, wall seconds the call blocks)
+
+
+@dataclass
+class ControllerState:
+    safety_mode: int = SAFETY_NORMAL
+    robot_mode: int = ROBOT_MODE_RUNNING
+    program_running: bool = True
+    connected: bool = True
+    speed_fraction: float = 1.0  # the pendant's speed slider (getTargetSpeedFraction)
+    speed_scaling: float = 1.0  # the controller's runtime scaling (getSpeedScaling)
+    watchdog_min_hz: float | None = None
+    last_kick: float | None = None  # wall time
+    servo_count: int = 0
+    events: list[str] = field(default_factory=list)  # why the controller stopped, in order
+
+
+class VirtualController:
+    def __init__(self, cell: VirtualCell, faults: VirtualFaults | None = None) -> None:
+        self.cell = cell
+        self.faults = faults or VirtualFaults()
+        self.state = ControllerState()
+        self._target = cell.world.arm_state()[0]
+        self._debt = 0.0  # physics steps owed to the controller's time
+        self._lower = np.asarray(D.ARM_LOWER_LIMITS, dtype=float)
+        self._upper = np.asarray(D.ARM_UPPER_LIMITS, dtype=float)
+        self._lock = threading.Lock()
+
+    def factory(self, host: str, frequency: float) -> tuple[VirtualRTDEControl, VirtualRTDEReceive]:
+        """A ``robots.ur.rtde_loader.RTDEFactory``: both interfaces onto this controller."""
+        if not self.state.connected and self.state.events and self.state.events[-1] == "link dropped":
+            raise NotConnectedError(f"cannot connect to the UR controller at {host}: the link is down")
+        self.state.connected = True
+        return VirtualRTDEControl(self, frequency), VirtualRTDEReceive(self)
+
+    # --- the controller's side -------------------------------------------------------------------
+    def live(self) -> None:
+        if not self.state.connected:
+            raise RuntimeError("RTDE interface is not connected")
+        self.check_watchdog()
+
+    def check_watchdog(self) -> None:
+        s = self.state
+        if s.watchdog_min_hz and s.last_kick is not None and s.program_running:
+            if time.monotonic() - s.last_kick > 1.0 / s.watchdog_min_hz:
+                self.stop_script("controller watchdog: no kick in time")
+
+    def stop_script(self, why: str) -> None:
+        self.state.program_running = False
+        self.state.events.append(why)
+        self.hold()
+
+    def kick(self) -> None:
+        with self._lock:
+            self.state.last_kick = time.monotonic()
+
+    def hold(self) -> None:
+        with self.cell.lock:
+            q = self.cell.world.arm_state()[0]
+            self._target = q
+            self.cell.world.hold_arm(q)
+
+    def inject(self, index: int) -> None:
+        f, s = self.faults, self.state
+        if f.stall_at is not None and f.stall_at[0] == index:
+            time.sleep(f.stall_at[1])  # the call blocks: the client's loop stalls
+            self.check_watchdog()
+        if index == f.disconnect_at:
+            s.connected = False
+            s.events.append("link dropped")
+            self.hold()  # the controller-side watchdog stops the arm when the link goes
+            raise RuntimeError("RTDE control interface: connection lost")
+        if index == f.protective_stop_at:
+            s.safety_mode = SAFETY_PROTECTIVE
+            self.stop_script("protective stop (injected)")
+        if index == f.emergency_stop_at:
+            s.safety_mode = SAFETY_ROBOT_EMERGENCY
+            self.stop_script("emergency stop (injected)")
+
+    def servo(self, q: list[float], period: float) -> bool:
+        """One control period towards ``q``; False when the control script is not running."""
+        s = self.state
+        index = s.servo_count
+        s.servo_count += 1
+        self.inject(index)
+        if not s.program_running:
+            return False
+        q_new = np.asarray(q, dtype=float)
+        if q_new.shape != (6,) or not np.all(np.isfinite(q_new)):
+            self.protective(f"servoJ target {q!r} is not 6 finite joint positions")
+            return False
+        if np.any(q_new < self._lower) or np.any(q_new > self._upper):
+            self.protective(f"servoJ target {np.round(q_new, 4).tolist()} outside the joint limits")
+            return False
+        self._step_towards(q_new, period)
+        return s.program_running
+
+    def protective(self, why: str) -> None:
+        self.state.safety_mode = SAFETY_PROTECTIVE
+        self.stop_script(f"protective stop: {why}")
+
+    def _step_towards(self, q_new: np.ndarray, period: float) -> None:
+        cell = self.cell
+        w = cell.world
+        with cell.lock:
+            q_old = self._target
+            qd = (q_new - q_old) / period
+            self._debt += period / w.time_step
+            n = int(self._debt + 1e-9)
+            self._debt -= n
+            for k in range(n):
+                w.command_arm(q_old + (q_new - q_old) * (k + 1) / n, qd)
+                w.step(1)
+                reason = cell.unexpected_contact()
+                if reason is not None:
+                    self._target = q_new
+                    self.protective(reason)
+                    return
+            self._target = q_new
+
+
+class VirtualRTDEControl:
+    """The control interface: servoJ streaming, stops, the script and its watchdog."""
+
+    def __init__(self, controller: VirtualController, frequency: float = -1.0) -> None:
+        self.controller = controller
+        self._dt = 1.0 / frequency if frequency > 0 else 0.002
+
+    def servoJ(
+        self, q: list[float], speed: float, acceleration: float, t: float, lookahead: float, gain: float
+    ) -> bool:
+        self.controller.live()
+        return self.controller.servo(q, t if t > 0 else self._dt)
+
+    def servoStop(self, a: float = 10.0) -> bool:
+        self.controller.live()
+        self.controller.hold()
+        return self.controller.state.program_running
+
+    def stopJ(self, a: float = 2.0, asynchronous: bool = False) -> None:
+        self.controller.live()
+        self.controller.hold()
+
+    def initPeriod(self) -> datetime.timedelta:
+        return datetime.timedelta(seconds=time.monotonic())
+
+    def waitPeriod(self, t_start: datetime.timedelta) -> None:
+        """Simulated time: servoJ already ran the period, nothing to wait for."""
+
+    def setWatchdog(self, min_frequency: float = 10.0) -> bool:
+        self.controller.live()
+        self.controller.state.watchdog_min_hz = min_frequency
+        self.controller.kick()
+        return True
+
+    def kickWatchdog(self) -> bool:
+        self.controller.live()
+        self.controller.kick()
+        return True
+
+    def isConnected(self) -> bool:
+        return self.controller.state.connected
+
+    def reconnect(self) -> bool:
+        return self.controller.state.connected
+
+    def disconnect(self) -> None:
+        self.controller.hold()
+
+    def isProgramRunning(self) -> bool:
+        self.controller.live()
+        return self.controller.state.program_running
+
+    def isSteady(self) -> bool:
+        return True
+
+    def reuploadScript(self) -> bool:
+        s = self.controller.state
+        if s.connected and s.safety_mode == SAFETY_NORMAL and not s.program_running:
+            s.program_running, s.last_kick = True, None
+        return s.program_running
+
+    def stopScript(self) -> None:
+        self.controller.stop_script("stopScript")
+
+
+class VirtualRTDEReceive:
+    """The receive interface: the simulated joint state, modes and speed scaling."""
+
+    def __init__(self, controller: VirtualController) -> None:
+        self.controller = controller
+
+    def _live(self) -> None:
+        if not self.controller.state.connected:
+            raise RuntimeError("RTDE receive interface is not connected")
+
+    def getActualQ(self) -> list[float]:
+        self._live()
+        with self.controller.cell.lock:
+            return self.controller.cell.world.arm_state()[0].tolist()
+
+    def getActualQd(self) -> list[float]:
+        self._live()
+        with self.controller.cell.lock:
+            return self.controller.cell.world.arm_state()[1].tolist()
+
+    def getSafetyMode(self) -> int:
+        self._live()
+        return self.controller.state.safety_mode
+
+    def isProtectiveStopped(self) -> bool:
+        self._live()
+        return self.controller.state.safety_mode == SAFETY_PROTECTIVE
+
+    def isEmergencyStopped(self) -> bool:
+        self._live()
+        return self.controller.state.safety_mode in (6, SAFETY_ROBOT_EMERGENCY)
+
+    def getRobotMode(self) -> int:
+        self._live()
+        return self.controller.state.robot_mode
+
+    def getSpeedScaling(self) -> float:
+        self._live()
+        return self.controller.state.speed_scaling
+
+    def getTargetSpeedFraction(self) -> float:
+        self._live()
+        return self.controller.state.speed_fraction
+
+    def isConnected(self) -> bool:
+        return self.controller.state.connected
+
+    def reconnect(self) -> bool:
+        return self.controller.state.connected
+
+    def disconnect(self) -> None:
+        pass
