@@ -10,8 +10,10 @@ flange against the workspace box. Only then does the loop stream one servoJ targ
 from __future__ import annotations
 
 import contextlib
+import gc
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -50,6 +52,21 @@ def world_T_base(robot: RobotConfig) -> FloatArray:
     T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     T[:3, 3] = (x, y, z + robot.pedestal_height)
     return T
+
+
+@contextlib.contextmanager
+def _no_gc_pauses() -> Iterator[None]:
+    """No garbage collection while a trajectory streams: a full collection of a large heap takes
+    about 0.1 s, longer than the client watchdog allows, and would stop the arm mid-trajectory. It
+    runs after the stream instead. (Not a collection before it either: holding the interpreter that
+    long would starve the thread that kicks the controller's watchdog.)"""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 class URArm(Arm):
@@ -193,6 +210,28 @@ class URArm(Arm):
                 f"UR arm at {self.cfg.host}: the RTDE control script is not running (remote control on?)"
             )
 
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        self._ensure_connected()
+        stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
+        self._ensure_ready()
+        self.last_stream = stream
+        wd = self._watchdog
+        assert wd is not None
+        self._stop_requested.clear()
+        with _no_gc_pauses():
+            t_start = time.monotonic()
+            wd.start_stream()
+            max_err = self._stream(stream, wd)
+        final = self.joint_positions()
+        interrupted = self._stop_requested.is_set()
+        return ExecutionResult(
+            completed=not interrupted,
+            stop_reason="stopped by stop()" if interrupted else None,
+            max_tracking_error=max_err,
+            final_positions=final,
+            duration=time.monotonic() - t_start,
+        )
+
     def speed_fraction(self) -> float:
         """The controller's speed now: the pendant's slider (target speed fraction) times its runtime
         scaling, in [0, 1]. Anything else (NaN included) is an error: it must never pass a check."""
@@ -206,38 +245,25 @@ class URArm(Arm):
             )
         return f
 
-    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
-        self._ensure_connected()
-        stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
-        self._ensure_ready()
-        self.last_stream = stream
-        wd = self._watchdog
-        assert wd is not None
-        t_start = time.monotonic()
+    def _stream(self, stream: ServoStream, wd: ServoWatchdog) -> float:
+        """Stream the targets (``_servo_loop``) holding the control lock; whatever happens, the arm
+        gets a servoStop. Returns the largest tracking error (rad)."""
         stopped = False
-        self._stop_requested.clear()
-        wd.start_stream()
         try:
             with self._lock:
-                max_err, stopped = self._stream(stream, wd)
+                max_err = self._servo_loop(stream, wd)
+                self._call(self.control.servoStop, self.cfg.servo_stop_deceleration)
+                stopped = True
         finally:
             wd.end_stream()
             if not (stopped or wd.tripped):  # a tripped watchdog has sent servoStop already
                 self._quiet_servo_stop()
-        final = self.joint_positions()
-        interrupted = self._stop_requested.is_set()
-        return ExecutionResult(
-            completed=not interrupted,
-            stop_reason="stopped by stop()" if interrupted else None,
-            max_tracking_error=max_err,
-            final_positions=final,
-            duration=time.monotonic() - t_start,
-        )
+        return max_err
 
-    def _stream(self, stream: ServoStream, wd: ServoWatchdog) -> tuple[float, bool]:
-        """One servoJ per period along the checked targets, advancing by the controller's speed
-        fraction each period (a slider at 30% walks the same path at 30% speed, between targets
-        that were checked); returns (max tracking error, whether servoStop went out)."""
+    def _servo_loop(self, stream: ServoStream, wd: ServoWatchdog) -> float:
+        """One servoJ per period along the checked targets, the safety state and the tracking error
+        checked every period. Each period advances along the targets by the controller's speed
+        fraction (a slider at 30% walks the same checked path at 30% speed)."""
         c, cfg, dt = self.control, self.cfg, stream.dt
         lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
         targets, last = stream.positions, len(stream) - 1
@@ -258,7 +284,7 @@ class URArm(Arm):
             actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
             err = float(np.min(np.max(np.abs(sent[: min(k + 1, lag + 1)] - actual), axis=1)))
             max_err = max(max_err, err)
-            if err > cfg.max_tracking_error:
+            if not (err <= cfg.max_tracking_error):  # NaN fails too
                 raise TrackingError(
                     f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
                     f"exceeds {cfg.max_tracking_error} rad"
@@ -280,8 +306,7 @@ class URArm(Arm):
                 f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
                 f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
             )
-        self._call(c.servoStop, cfg.servo_stop_deceleration)
-        return max_err, True
+        return max_err
 
     def stop(self) -> None:
         """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop
