@@ -61,6 +61,11 @@ class Arm(abc.ABC):
     @abc.abstractmethod
     def safety_state(self) -> SafetyState: ...
 
+    def speed_fraction(self) -> float:
+        """The fraction of its commanded speed the arm runs at now (a UR's speed slider times its
+        speed scaling); 1.0 for an arm without one."""
+        return 1.0
+
     def validate(self, trajectory: JointTrajectory, *, tolerance: float = 1e-3) -> None:
         """Refuse a trajectory that does not fit this arm (shared by every backend)."""
         check_trajectory(trajectory, self.specs, current=self.joint_positions(), tolerance=tolerance)

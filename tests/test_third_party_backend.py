@@ -75,12 +75,14 @@ def test_cell_backends_lists_the_example(site_dir: Path) -> None:
 
 
 def test_cell_run_loads_the_example_by_name(site_dir: Path, tmp_path: Path) -> None:
-    """`cell run` builds its scenes in a simulated world, so on a world-less backend it stops with
-    one clear line, after loading the backend by name (which is what is checked here)."""
+    """`cell run` on a world-less backend is a hardware run: after loading the backend by name
+    (which is what is checked here) its start checks refuse the simulated cell's defaults with
+    clear lines naming the fields, before anything moves."""
     out = _run(site_dir, "-c", "from cell.cli import main; main()", "run", "--no-rerun", "--rounds", "1",
                "--out", str(tmp_path / "run"), "--backend", "dummy_cell")  # fmt: skip
     assert out.returncode == 2, out.stderr
-    assert "backend 'dummy_cell' drives a real cell" in out.stderr and "Traceback" not in out.stderr
+    assert "cannot run on the cell" in out.stderr and "robot.home is not set" in out.stderr
+    assert "Traceback" not in out.stderr
 
 
 @pytest.mark.slow

@@ -54,6 +54,17 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option("--resume", help="finish the run in this folder (its config; --rounds may add rounds)"),
         ] = None,
+        yes: Annotated[
+            bool, typer.Option("--yes", help="hardware: take each round's scene as set, ask nothing (scripts)")
+        ] = False,
+        reset: Annotated[
+            str | None,
+            typer.Option(
+                "--reset",
+                help="hardware: each-round (the operator sets every round's scene) | none (set once, "
+                "keep picking until the area is clear)",
+            ),
+        ] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -75,6 +86,7 @@ def register(app: typer.Typer) -> None:
                 "--gui": gui or None,
                 "--max-attempts": max_attempts,
                 "--backend": backend,
+                "--reset": reset,
                 "--config": config,
                 "--set": set_ or None,
             }
@@ -86,6 +98,7 @@ def register(app: typer.Typer) -> None:
                 address=address,
                 rerun=not no_rerun,
                 conflicting=[k for k, v in given.items() if v is not None],
+                yes=yes,
             )
             return
         run_command(
@@ -104,8 +117,19 @@ def register(app: typer.Typer) -> None:
             max_attempts=max_attempts,
             rerun=not no_rerun,
             config=config,
-            overrides=list(set_ or []) + ([f"backend={backend}"] if backend else []),
+            overrides=list(set_ or []) + ([f"backend={backend}"] if backend else []) + _reset_override(reset),
             workers=workers,
             executor=executor,
             address=address,
+            yes=yes,
         )
+
+
+def _reset_override(reset: str | None) -> list[str]:
+    if reset is None:
+        return []
+    if reset not in ("each-round", "none"):
+        from cell.errors import UserError
+
+        raise UserError(f"--reset {reset!r}: expected each-round or none")
+    return [f'scene.reset="{reset.replace("-", "_")}"']

@@ -45,3 +45,9 @@ class SceneConfig(Section):
     )
     object_mass: float | None = Field(None, gt=0.0, description="kg; None keeps each URDF's mass")
     object_scale: float = Field(1.0, gt=0.0)
+    reset: Literal["each_round", "none"] = Field(
+        "each_round",
+        description="each_round: every round starts on a new scene (built from its seed in simulation, set by the "
+        "operator on hardware); none (hardware runs): the scene is set once, later rounds go on with what is left "
+        "and the run ends when the area is clear",
+    )

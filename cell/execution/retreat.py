@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cell.execution.contact import ContactPolicy
-from cell.planning.grasp_motion import plan_joint_motion
+from cell.planning.grasp_motion import arm_limits_from_specs, plan_joint_motion
 from cell.planning.paths import PathError
 from cell.planning.scene import PlanningScene
 from cell.planning.timing import TimingError
@@ -50,7 +50,7 @@ def retreat_home(
         return Retreat(ExecutionResult(True, 0.0, q, 0.0))
     fallback = None
     try:
-        traj = plan_joint_motion(scene, q, home, cfg)
+        traj = plan_joint_motion(scene, q, home, cfg, limits=arm_limits_from_specs(arm.specs))
     except (PathError, TimingError) as exc:
         if unplanned_home is None:
             return Retreat(ExecutionResult(False, 0.0, q, 0.0, stop_reason=f"no checked path home: {exc}"))

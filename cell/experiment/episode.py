@@ -54,6 +54,7 @@ class Tidied:
 
 
 SKIPPED = "SKIPPED"  # end_state of a round whose scene could not be built
+RELEASED = "released_over_bin"  # without a ground truth: DROP released a held object over the bin
 
 
 class RoundSkipped(Exception):
@@ -101,6 +102,8 @@ class EpisodeObserver:
         ctx.log.transition(ctx, transition)
         rec, oracle = ctx.record, self.oracle
         if oracle is None:
+            if rec is not None and (transition.source, transition.outcome) == (State.DROP.value, "ok"):
+                rec.extra[RELEASED] = True  # the robot's own account: it let go of a held object over the bin
             return
         if transition.source == State.PERCEIVE.value:
             oracle.mark(ctx)
@@ -148,8 +151,13 @@ def run_rounds(
     on_attempt: Callable[[AttemptRecord], None] | None = None,
     on_round: Callable[[dict[str, Any]], None] | None = None,
     scorer_name: str | None = None,
+    done: frozenset[int] = frozenset(),
+    stop_after: Callable[[dict[str, Any]], str | None] | None = None,
 ) -> dict[str, Any]:
-    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
+    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary.
+    ``done``: rounds already in the run folder (a resumed run), not run again. ``stop_after(row)``:
+    a reason to end the run after this round (a hardware run stops at a FAULT), kept in the
+    summary as ``stopped``."""
     if behaviours is None:
         from cell.supervisor.runner import default_behaviours
 
@@ -161,6 +169,8 @@ def run_rounds(
     summary: dict[str, Any] = {}
     try:
         for r in range(n_rounds):
+            if r in done:
+                continue
             scene_seed = base_seed + r
             try:
                 placed = scene.reset(scene_seed)
@@ -187,6 +197,8 @@ def run_rounds(
             # Removed = delivered to the bin. Not the success count: a grasp that held but that
             # VERIFY judged missed drops its object back on the pile, to be picked again.
             delivered = {n for a in result.attempts for n in a.extra.get("delivered_to_bin", ())}
+            if scene.oracle is None:  # no ground truth: what the robot released over the bin
+                delivered = {f"attempt {a.attempt_index}" for a in result.attempts if a.extra.get(RELEASED)}
             row = {
                 "round_index": r,
                 "scene_seed": scene_seed,
@@ -204,6 +216,12 @@ def run_rounds(
             }
             log.round_end(ctx, row)
             summary = _record_round(row, folder, on_round, summary)
+            why = stop_after(row) if stop_after is not None else None
+            if why:
+                summary["stopped"] = why
+                if folder is not None:
+                    folder.write_summary(summary)
+                break
     finally:
         log.flush()
     return summary

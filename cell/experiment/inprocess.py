@@ -1,13 +1,16 @@
 """All rounds of one config into one run folder, in this process: build the cell, its scene and
-stages, run the rounds with a progress bar, and add the recording's size to the summary."""
+stages (a simulated cell's, or a real cell's with an operator), run the rounds with a progress bar,
+and add the recording's size to the summary."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cell.config import CellConfig
 from cell.errors import UserError
+from robots.hal import CellHardware
 
 
 def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
@@ -29,53 +32,61 @@ def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
     return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
 
 
-def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool = True) -> dict[str, Any]:
-    """All rounds of one config into run folder ``out``; returns the summary."""
-    from tqdm import tqdm
-
-    from cell.experiment.episode import run_rounds
-    from cell.experiment.runfolder import RunFolder
-    from cell.logging.base import NullLog
-    from robots.registry import make_cell
+def _parts(hw: CellHardware, config: CellConfig, *, yes: bool, allow_hardware: bool) -> tuple[Any, ...]:
+    """(cell, scene, stages, stop_after): the simulator's harness for a simulated cell; for a real
+    one the hardware harness with an operator (the virtual cell's stand-in behind virtual devices)."""
     from robots.sim.backend import SimCell
 
-    folder = RunFolder(out, config)
-    hw = make_cell(config)
-    log = None
-    try:
-        if not isinstance(hw, SimCell):
-            raise UserError(
-                f"backend {config.backend!r} drives a real cell: simulated scenes and their ground truth need the "
-                "simulator. A real cell needs an operator who sets each round's scene and VERIFY's labels instead "
-                "(hardware runs; see docs/hardware.md)"
-            )
+    if isinstance(hw, SimCell):
         from cell.experiment.sim.setup import sim_parts
 
-        hw, scene, stages = sim_parts(hw, config)
-        log = (
-            _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
+        if config.scene.reset != "each_round":
+            raise UserError(f"scene.reset = {config.scene.reset!r} is for hardware runs; a simulated round resets")
+        return (*sim_parts(hw, config), None)
+    if not allow_hardware:
+        raise UserError(
+            f"backend {config.backend!r} drives a real cell: its rounds run one after another in this process "
+            "(drop --workers / --executor)"
         )
-        rounds = config.supervisor.rounds
-        bar = tqdm(total=rounds, desc=f"{config.scoring.scorer}", unit="round", disable=not progress, leave=False)
-        tally = {"attempts": 0, "successes": 0}
+    from cell.experiment.hardware.operator import TerminalOperator
+    from cell.experiment.hardware.setup import hardware_parts
+    from cell.experiment.sim.virtual import VirtualOperator, virtual_cell_of
 
-        def on_attempt(rec: Any) -> None:
-            tally["attempts"] += 1
-            tally["successes"] += bool(rec.ground_truth_success)
-            bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
+    virtual = virtual_cell_of(hw)
+    operator = VirtualOperator(virtual, config) if virtual is not None else TerminalOperator(yes=yes)
+    return (hw, *hardware_parts(hw, config, operator))
 
-        summary = run_rounds(
-            config,
-            hw,
-            stages,
-            scene,
-            folder=folder,
-            log=log,
-            on_attempt=on_attempt,
-            on_round=lambda row: bar.update(1),
-            scorer_name=config.scoring.scorer,
-        )
-        bar.close()
+
+def run_one(
+    config: CellConfig,
+    out: Path,
+    *,
+    rerun: bool = True,
+    progress: bool = True,
+    hw: CellHardware | None = None,
+    done: frozenset[int] = frozenset(),
+    yes: bool = False,
+    allow_hardware: bool = True,
+    recording: str | None = None,
+) -> dict[str, Any]:
+    """All rounds of one config into run folder ``out``; returns the summary. ``hw``: a cell built
+    already; ``done``: rounds already in the folder (a resumed hardware run); ``yes``: the operator
+    is not asked (scripted hardware runs); ``recording``: the Rerun file's name in the folder (else
+    run.rrd)."""
+    from cell.logging.base import NullLog
+    from robots.registry import make_cell
+
+    hw = hw or make_cell(config)
+    log, folder = None, None
+    try:
+        hw, scene, stages, stop_after = _parts(hw, config, yes=yes, allow_hardware=allow_hardware)
+        from cell.experiment.runfolder import RunFolder
+
+        folder = RunFolder(out, config, resume=bool(done))
+        rrd = folder.path / recording if recording else folder.recording_path
+        rrd.parent.mkdir(parents=True, exist_ok=True)
+        log = _make_logger(config, rrd, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
+        summary = _run(config, hw, scene, stages, folder, log, progress, done, stop_after)
         size = log.size_bytes()
         static = getattr(log, "static_bytes", 0)
         summary["rrd_bytes"] = size
@@ -87,5 +98,50 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
     finally:
         if log is not None:
             log.close()
-        folder.close()
+        if folder is not None:
+            folder.close()
         hw.close()
+
+
+def _run(
+    config: CellConfig,
+    hw: CellHardware,
+    scene: Any,
+    stages: Any,
+    folder: Any,
+    log: Any,
+    progress: bool,
+    done: frozenset[int],
+    stop_after: Callable[[dict[str, Any]], str | None] | None,
+) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    from cell.experiment.episode import run_rounds
+
+    rounds = config.supervisor.rounds
+    name = config.scoring.scorer
+    bar = tqdm(total=rounds, initial=len(done), desc=name, unit="round", disable=not progress, leave=False)
+    tally = {"attempts": 0, "successes": 0}
+
+    def on_attempt(rec: Any) -> None:
+        tally["attempts"] += 1
+        ok = rec.ground_truth_success if rec.ground_truth_success is not None else rec.verify_success
+        tally["successes"] += bool(ok)
+        bar.set_postfix(attempts=tally["attempts"], gsr=f"{tally['successes'] / tally['attempts']:.2f}")
+
+    try:
+        return run_rounds(
+            config,
+            hw,
+            stages,
+            scene,
+            folder=folder,
+            log=log,
+            on_attempt=on_attempt,
+            on_round=lambda row: bar.update(1),
+            scorer_name=config.scoring.scorer,
+            done=done,
+            stop_after=stop_after,
+        )
+    finally:
+        bar.close()

@@ -3,7 +3,8 @@ summary.json can always be recomputed from attempts.jsonl and rounds.csv).
 
 GSR (grasp success rate) = successful attempts / attempts. DR (declutter rate, the paper's
 completion rate) = objects removed / objects placed. A success is the ground-truth label where the
-backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported.
+backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported, and
+``label_source`` says which the GSR is (a hardware run has no ground truth: ``verify``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,17 @@ def verify_success(row: dict[str, Any]) -> bool:
     if "verify_success" in row:
         return bool(row["verify_success"])
     return bool(row.get("extra", {}).get("success"))
+
+
+GROUND_TRUTH, VERIFY, MIXED = "ground truth", "verify", "mixed"
+
+
+def label_source_of(labelled: int, attempts: int) -> str | None:
+    """Where the successes come from: the simulator's ground truth (every attempt labelled), the
+    supervisor's VERIFY (none labelled: a real cell), or both (a mix of runs); None without attempts."""
+    if attempts == 0:
+        return None
+    return GROUND_TRUTH if labelled == attempts else VERIFY if labelled == 0 else MIXED
 
 
 def _rate(num: int, den: int) -> float | None:
@@ -85,6 +97,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
     n_succ = sum(attempt_success(a) for a in attempts)
     n_ver = sum(verify_success(a) for a in attempts)
     labelled = [a for a in attempts if a.get("ground_truth_success") is not None]
+    label_source = label_source_of(len(labelled), n_att)
     agree = sum(bool(a["ground_truth_success"]) == verify_success(a) for a in labelled)
 
     per_object: dict[str, dict[str, Any]] = {}
@@ -106,6 +119,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         # rounds whose scene could not be built (end_state SKIPPED): no objects, no attempts
         "rounds_skipped": sum(r.get("end_state") == "SKIPPED" for r in rounds),
         "attempts": n_att,
+        "label_source": label_source,
         "successes": n_succ,
         "gsr": _rate(n_succ, n_att),
         "gsr_verify": _rate(n_ver, n_att),

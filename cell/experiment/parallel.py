@@ -73,7 +73,7 @@ def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any
     cfg = round_config(CellConfig.model_validate_json(config_json), round_index)
     with tempfile.TemporaryDirectory(prefix=f"cell-{round_key(round_index)}-") as tmp:
         run = Path(tmp) / "run"
-        run_one(cfg, run, rerun=rerun, progress=False)
+        run_one(cfg, run, rerun=rerun, progress=False, allow_hardware=False)
         attempts, rounds, warnings = load_run(run)
         transitions, _ = read_jsonl(run / TRANSITIONS)
         files = {}

@@ -46,7 +46,7 @@ def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
 
 
 def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "median decision s"]
+    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "labels", "median decision s"]
     rows = []
     for label, s in summaries.items():
         dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("median")
@@ -59,6 +59,7 @@ def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) 
                 _pct(s["gsr"]),
                 _pct(s["dr"]),
                 _pct(s["gsr_verify"]),
+                s.get("label_source") or "-",
                 "-" if dec is None else f"{dec:.2f}",
             ]
         )

@@ -116,6 +116,7 @@ def run_command(
     workers: int = 1,
     executor: str | None = None,
     address: str | None = None,
+    yes: bool = False,
 ) -> None:
     from cell.config.scoring import ScoringConfig
 
@@ -167,8 +168,21 @@ def run_command(
         else:
             from cell.experiment.inprocess import run_one
 
-            summaries[n] = run_one(cfg, folder, rerun=rerun)
+            summaries[n] = run_one(cfg, folder, rerun=rerun, yes=yes)
     _print_results(summaries)
+    _raise_if_stopped_by_fault(summaries)
+
+
+def _raise_if_stopped_by_fault(summaries: dict[str, dict[str, Any]]) -> None:
+    """A hardware run that stopped at a FAULT exits non-zero, saying what is kept and how to go on."""
+    for s in summaries.values():
+        rows = s.get("per_round") or []
+        if s.get("stopped") and rows and rows[-1].get("end_state") == "FAULT":
+            folder = s.get("run_folder")
+            raise UserError(
+                f"the run stopped: {s['stopped']}. Everything written so far is kept in {folder}; "
+                f"once the cause is cleared: cell run --resume {folder}"
+            )
 
 
 def _print_results(summaries: dict[str, dict[str, Any]]) -> None:
@@ -195,12 +209,16 @@ def resume_command(
     address: str | None,
     rerun: bool,
     conflicting: list[str],
+    yes: bool = False,
 ) -> None:
-    """Finish the run(s) in ``out`` (``cell.experiment.resume``): the rounds not yet in rounds.csv."""
+    """Finish the run(s) in ``out`` (``cell.experiment.resume``): the rounds not yet in rounds.csv.
+    A simulated run's rounds run as executor units (a fresh world each); a hardware run's in this
+    process, on the one cell."""
     import typer
 
     from cell.experiment import resume as R
-    from cell.experiment.parallel import RECORDINGS, run_parallel
+    from cell.experiment.inprocess import run_one
+    from cell.experiment.parallel import RECORDINGS, round_key, run_parallel
     from cell.experiment.runfolder import RECORDING
 
     if conflicting:
@@ -222,6 +240,17 @@ def resume_command(
         name = plan.folder.name if len(plans) > 1 else plan.config.scoring.scorer
         # a run started with --no-rerun has attempts but no recording: keep it that way
         recorded = (plan.folder / RECORDING).exists() or (plan.folder / RECORDINGS).is_dir() or not plan.done
+        hw = _real_cell(plan.config)
+        if hw is not None:
+            if workers > 1 or executor is not None:
+                hw.close()
+                raise UserError(f"{plan.folder} ran on a real cell: resume it without --workers / --executor")
+            # run.rrd holds the rounds before the cut: the resumed ones get their own recording
+            rec = f"{RECORDINGS}/from-{round_key(plan.todo[0])}.rrd" if plan.todo else None
+            summaries[name] = run_one(
+                plan.config, plan.folder, rerun=rerun and recorded, hw=hw, done=plan.done, yes=yes, recording=rec
+            )
+            continue
         summaries[name] = run_parallel(
             plan.config,
             plan.folder,
@@ -232,3 +261,16 @@ def resume_command(
             done=plan.done,
         )
     _print_results(summaries)
+    _raise_if_stopped_by_fault(summaries)
+
+
+def _real_cell(config: CellConfig) -> Any:
+    """The config's cell when it is a real one (connected, for the resumed rounds), else None."""
+    from robots.registry import make_cell
+    from robots.sim.backend import SimCell
+
+    hw = make_cell(config)
+    if isinstance(hw, SimCell):
+        hw.close()
+        return None
+    return hw

@@ -471,11 +471,14 @@ def plan_first_feasible(
     return None, rejections
 
 
-def plan_joint_motion(scene: PlanningScene, q_start: FloatArray, q_goal: FloatArray, cfg: object) -> JointTrajectory:
-    """A collision-free, TOPP-RA-timed joint motion (e.g. back home after a failed verify).
-    Raises PathError or TimingError."""
+def plan_joint_motion(
+    scene: PlanningScene, q_start: FloatArray, q_goal: FloatArray, cfg: object, limits: ArmLimits | None = None
+) -> JointTrajectory:
+    """A collision-free, TOPP-RA-timed joint motion (e.g. back home after a failed verify), within
+    ``limits`` (the arm's own, ``arm_limits_from_specs``) or else the config's. Raises PathError or
+    TimingError."""
     pcfg = cfg.planning  # type: ignore[attr-defined]
-    lim = arm_limits_from_config(scene.kin, cfg)
+    lim = limits or arm_limits_from_config(scene.kin, cfg)
     opts = PathOptions(pcfg.edge_resolution, pcfg.planner_timeout, seed=pcfg.planner_seed, planner=pcfg.planner)
     path = plan_joint_path(scene, q_start, q_goal, opts)
     limits = Limits(lim.velocity_limits, lim.acceleration_limits, lim.control_rate_hz)

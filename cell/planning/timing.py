@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.errors import InvalidTrajectoryError
-from robots.types import FloatArray, JointTrajectory
+from robots.trajectory_check import check_trajectory
+from robots.types import ArmSpecs, FloatArray, JointTrajectory
 
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
@@ -131,12 +132,20 @@ def time_path(
     return JointTrajectory(np.arange(len(q)) * dt, q, v, a, joint_names)
 
 
-def check_limits(traj: JointTrajectory, specs: object, current: FloatArray | None = None) -> None:
-    """Refuse a trajectory that violates ``specs`` (raises TimingError with the check's message)."""
-    from robots.trajectory_check import check_trajectory
-
+def check_limits(traj: JointTrajectory, limits: object, current: FloatArray | None = None) -> None:
+    """Refuse a trajectory that violates the planner's ``ArmLimits`` (the same check the arm runs
+    before motion; raises TimingError with its message)."""
+    lim = limits
+    specs = ArmSpecs(
+        joint_names=tuple(lim.joint_names),  # type: ignore[attr-defined]
+        lower_limits=np.asarray(lim.lower_limits, float),  # type: ignore[attr-defined]
+        upper_limits=np.asarray(lim.upper_limits, float),  # type: ignore[attr-defined]
+        velocity_limits=np.asarray(lim.velocity_limits, float),  # type: ignore[attr-defined]
+        acceleration_limits=np.asarray(lim.acceleration_limits, float),  # type: ignore[attr-defined]
+        control_rate_hz=float(lim.control_rate_hz),  # type: ignore[attr-defined]
+    )
     try:
-        check_trajectory(traj, specs, current=current)  # type: ignore[arg-type]
+        check_trajectory(traj, specs, current=current)
     except InvalidTrajectoryError as exc:
         raise TimingError(f"limit violation: {exc}") from exc
 

@@ -23,7 +23,6 @@ Joint6 = tuple[JointAngle, JointAngle, JointAngle, JointAngle, JointAngle, Joint
 Speed6 = tuple[JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed, JointSpeed]
 
 
-
 class URConfig(Section):
     host: str = Field("192.168.1.10", description="IP address of the UR controller")
     model: Literal["ur5", "ur5e"] = Field("ur5e", description="selects the nominal DH kinematics")
@@ -56,8 +55,11 @@ class URConfig(Section):
     max_tracking_error: float = Field(0.05, gt=0.0, le=0.5, description="rad")
     start_tolerance: float = Field(0.02, gt=0.0, le=0.2, description="rad: trajectory start vs current position")
     speed_scaling: float = Field(
-        1.0, gt=0.0, le=1.0, description="fraction of the arm's speed (and its square of the acceleration) planned"
-        " for this cell, on top of robot.velocity_scale; the pendant's speed slider slows the stream further"
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description="fraction of the arm's speed (and its square of the acceleration) planned"
+        " for this cell, on top of robot.velocity_scale; the pendant's speed slider slows the stream further",
     )
     speed_pause_timeout_s: float = Field(
         30.0, gt=0.0, le=600.0, description="s a trajectory may stay paused (speed slider or scaling at 0)"

@@ -84,9 +84,9 @@ class VirtualController:
 
     def check_watchdog(self) -> None:
         s = self.state
-        if s.watchdog_min_hz and s.last_kick is not None and s.program_running:
-            if time.monotonic() - s.last_kick > 1.0 / s.watchdog_min_hz:
-                self.stop_script("controller watchdog: no kick in time")
+        late = s.watchdog_min_hz and s.last_kick is not None and time.monotonic() - s.last_kick > 1 / s.watchdog_min_hz
+        if late and s.program_running:
+            self.stop_script("controller watchdog: no kick in time")
 
     def stop_script(self, why: str) -> None:
         self.state.program_running = False

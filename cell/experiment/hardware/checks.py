@@ -1,0 +1,129 @@
+"""What a hardware run checks before the first motion, each problem naming its config field.
+
+The cell's geometry has one description (``[robot]``, ``[world]``: the planner plans against it)
+and the arm's limits are ``[hardware.ur]``'s. On a real cell the simulator's defaults describe the
+wrong cell, so a hardware run needs the home pose, the bin, the workspace box and the speed
+scaling set in its config, and then checks that they fit together: home inside the joint limits
+and the box, the drop pose above the bin inside the box and reachable, the work area inside the
+box, the state timeouts long enough at that speed, and the controller ready (no stop, the speed
+slider not at 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.config import CellConfig
+from cell.config.supervisor import StateTimeouts
+from cell.errors import UserError
+from cell.planning.grasp_motion import drop_pose_candidates
+from cell.planning.kinematics import Kinematics
+from robots.hal import CellHardware
+from robots.types import SafetyState
+from robots.ur.arm import world_T_base
+from robots.ur.kinematics import flange_poses, tcp_poses
+
+# fields a hardware run must have set (in the config file or with --set): their defaults are the simulated cell's
+REQUIRED = (
+    ("robot", "home"),
+    ("world", "bin_center"),
+    ("hardware.ur", "workspace_min"),
+    ("hardware.ur", "workspace_max"),
+    ("hardware.ur", "speed_scaling"),
+)
+MOTION_STATES = ("grasp", "drop", "recover")  # their time grows as the speed drops
+WORK_AREA_CHECK_HEIGHT = 0.05  # m above the table: the TCP must be able to be there over the whole work area
+
+
+def _section(config: CellConfig, path: str) -> object:
+    node: object = config
+    for part in path.split("."):
+        node = getattr(node, part)
+    return node
+
+
+def missing_fields(config: CellConfig) -> list[str]:
+    return [
+        f"{path}.{name} is not set: its default describes the simulated cell; measure yours and set it"
+        for path, name in REQUIRED
+        if name not in _section(config, path).model_fields_set  # type: ignore[attr-defined]
+    ]
+
+
+def _in_box(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    return bool(np.all(p >= lo) and np.all(p <= hi))
+
+
+def geometry_problems(config: CellConfig, kin: Kinematics) -> list[str]:
+    ur, out = config.hardware.ur, []
+    lo, hi = np.asarray(ur.workspace_min, float), np.asarray(ur.workspace_max, float)
+    box = f"the workspace box hardware.ur.workspace_min/max {tuple(lo)} .. {tuple(hi)} (robot base frame)"
+    home = np.asarray(config.robot.home, float)
+    lower, upper = np.asarray(ur.lower_limits), np.asarray(ur.upper_limits)
+    for j in np.flatnonzero((home < lower) | (home > upper)):
+        out.append(f"robot.home[{j}] = {home[j]:.4f} rad is outside hardware.ur limits [{lower[j]}, {upper[j]}]")
+    for what, T in (("TCP", tcp_poses(home, ur.model, ur.tcp_offset)), ("flange", flange_poses(home, ur.model))):
+        if not _in_box(T[:3, 3], lo, hi):
+            out.append(f"robot.home: the {what} at {tuple(np.round(T[:3, 3], 3))} m leaves {box}")
+    base_T_world = np.linalg.inv(world_T_base(config.robot))
+    drops = drop_pose_candidates(config)
+    p_drop = (base_T_world @ drops[0])[:3, 3]
+    if not _in_box(p_drop, lo, hi):
+        out.append(
+            f"world.bin_center: the drop pose {config.planning.drop_height} m above the bin (planning.drop_height) "
+            f"is at {tuple(np.round(p_drop, 3))} m, outside {box}"
+        )
+    elif not any(kin.ik_nearest(T, home) is not None for T in drops):
+        out.append(f"world.bin_center: no IK for the drop pose above the bin at {config.world.bin_center}")
+    cx, cy = config.world.work_area_center
+    h, z = config.world.work_area_size / 2, config.world.table_top_z + WORK_AREA_CHECK_HEIGHT
+    for dx, dy in ((-h, -h), (-h, h), (h, -h), (h, h)):
+        p = (base_T_world @ np.array([cx + dx, cy + dy, z, 1.0]))[:3]
+        if not _in_box(p, lo, hi):
+            out.append(
+                f"world.work_area_center/size: the corner ({cx + dx:.3f}, {cy + dy:.3f}) m, "
+                f"{WORK_AREA_CHECK_HEIGHT} m above the table, is outside {box}"
+            )
+            break
+    return out
+
+
+def timeout_problems(config: CellConfig, speed: float) -> list[str]:
+    """A motion state's timeout must cover its motions at ``speed`` (speed scaling x slider)."""
+    t, default = config.supervisor.timeouts, StateTimeouts()
+    out = []
+    for name in MOTION_STATES:
+        need = getattr(default, name) / speed
+        have = getattr(t, name)
+        if have < need - 1e-9:
+            out.append(
+                f"supervisor.timeouts.{name} = {have:g} s is too short at {100 * speed:.0f}% speed "
+                f"(motions take {1 / speed:.1f}x longer): set it to at least {need:g}"
+            )
+    return out
+
+
+def check_config(config: CellConfig, kin: Kinematics) -> None:
+    """Before anything connects or moves; raises UserError listing every problem."""
+    problems = missing_fields(config)
+    if config.hardware.camera == "none":
+        problems.append("hardware.camera = 'none': a hardware run perceives the scene; set 'realsense'")
+    problems += geometry_problems(config, kin)
+    problems += timeout_problems(config, config.hardware.ur.speed_scaling)
+    if problems:
+        raise UserError("this config cannot run on the cell:\n  " + "\n  ".join(problems))
+
+
+def check_cell(hw: CellHardware, config: CellConfig) -> float:
+    """After connecting, before the first motion: the arm is not stopped and its speed slider lets
+    it move at a speed the timeouts cover. Returns the speed fraction read."""
+    state = hw.arm.safety_state()
+    if state is not SafetyState.NORMAL:
+        raise UserError(f"the arm is in {state.value}: clear it on the teach pendant, then start again")
+    slider = hw.arm.speed_fraction()
+    if not slider > 0.0:
+        raise UserError("the arm's speed slider (x speed scaling) reads 0%: nothing would move; raise it")
+    problems = timeout_problems(config, config.hardware.ur.speed_scaling * slider)
+    if problems:
+        raise UserError(f"with the speed slider at {100 * slider:.0f}%:\n  " + "\n  ".join(problems))
+    return slider

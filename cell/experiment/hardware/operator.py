@@ -1,0 +1,115 @@
+"""The rounds of a hardware run: the operator sets each round's scene; the arm goes home first.
+
+There is no simulator to build a scene from a seed, and no ground truth: an ``Operator`` says when
+the scene is set and how many objects were placed (a prompt on the terminal, ``--yes`` for scripted
+runs, or the virtual cell's stand-in, ``cell.experiment.sim.virtual``). With ``scene.reset = none``
+the scene is set once and the later rounds go on with what is left.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from cell.config import CellConfig
+from cell.errors import UserError
+from cell.execution.contact import NoContactPolicy
+from cell.execution.retreat import AT_HOME, retreat_home
+from cell.planning.scene import scene_from_config
+from cell.supervisor.stages import RealStages
+from robots.hal import CellHardware
+
+
+class Operator(Protocol):
+    def scene_set(self, round_index: int, seed: int, objects: int) -> int:
+        """Wait until the round's scene is set; return the number of objects placed."""
+
+    def say(self, text: str) -> None: ...
+
+
+class TerminalOperator:
+    """Asks on the terminal; ``yes``: asks nothing and takes ``objects`` as placed (scripted runs)."""
+
+    def __init__(
+        self,
+        *,
+        yes: bool = False,
+        ask: Callable[[str], str] = input,
+        say: Callable[[str], None] | None = None,
+    ) -> None:
+        self.yes, self.ask = yes, ask
+        self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+
+    def say(self, text: str) -> None:
+        self._say(text)
+
+    def scene_set(self, round_index: int, seed: int, objects: int) -> int:
+        if self.yes:
+            self.say(f"round {round_index}: scene taken as set with {objects} objects (--yes)")
+            return objects
+        question = (
+            f"round {round_index}: place the objects in the work area, keep the bin empty enough and the arm's "
+            f"way clear; then enter how many objects you placed [{objects}]: "
+        )
+        for _ in range(5):
+            try:
+                answer = self.ask(question).strip()
+            except EOFError:
+                raise UserError("no answer at the prompt (standard input is closed): use --yes for scripts") from None
+            if not answer:
+                return objects
+            if answer.isdigit() and 0 <= int(answer) <= 30:
+                return int(answer)
+            self.say(f"{answer!r} is not a count of objects (0-30)")
+        raise UserError("no valid object count entered at the prompt")
+
+
+class OperatorScene:
+    """A ``SceneProvider`` for a real cell: the arm goes home (planned and checked, against the
+    table and the bin), the gripper opens, then the operator sets the scene."""
+
+    oracle = None  # no ground truth on hardware: VERIFY labels the attempts
+
+    def __init__(self, hw: CellHardware, config: CellConfig, stages: RealStages, operator: Operator) -> None:
+        self.hw, self.config, self.stages, self.operator = hw, config, stages, operator
+        self.rounds_started = 0
+
+    def reset(self, seed: int) -> int:
+        r = seed - self.config.scene.seed
+        first = self.rounds_started == 0
+        self.rounds_started += 1
+        self.go_home()
+        if self.config.scene.reset == "none" and not first:
+            self.operator.say(f"round {r}: going on with what is left in the work area (scene.reset = none)")
+            return 0
+        return self.operator.scene_set(r, seed, self.config.scene.objects)
+
+    def go_home(self) -> None:
+        hw = self.hw
+        hw.gripper.open()
+        home = np.asarray(self.config.robot.home, dtype=float)
+        if float(np.max(np.abs(hw.arm.joint_positions() - home))) < AT_HOME:
+            return
+        self.operator.say("the arm moves home (planned against the table and the bin only)")
+        scene = scene_from_config(self.stages.kin, self.config, None)
+        r = retreat_home(hw.arm, scene, home, self.config, contact=NoContactPolicy())
+        if not r.result.completed:
+            hw.arm.stop()
+            raise UserError(f"the arm could not go home before the round: {r.result.stop_reason}; arm stopped")
+
+
+def stop_after(config: CellConfig) -> Callable[[dict[str, object]], str | None]:
+    """When a hardware run ends early: a round that ended in FAULT (a stop, a lost link, a stalled
+    loop, an object lost: the operator must look), or with ``scene.reset = none`` a clear area."""
+
+    def why(row: dict[str, object]) -> str | None:
+        if row.get("end_state") == "FAULT":
+            return f"round {row.get('round_index')} ended in FAULT: {row.get('end_reason')}"
+        if config.scene.reset == "none" and str(row.get("end_reason", "")).startswith("area_clear"):
+            return "the work area is clear"
+        return None
+
+    return why

@@ -1,0 +1,49 @@
+"""The virtual cell's stand-in for the operator: when a hardware run asks for a round's scene, the
+simulator behind the virtual devices builds it from the round's seed (the same builders and seeds
+as a simulated run), so one command clears a pile through the real backend's drivers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.config import CellConfig
+from cell.experiment.episode import RoundSkipped
+from cell.experiment.sim.scenes import SceneCapacityError, build_scene
+from robots.hal import CellHardware
+from robots.ur import URArm
+from robots.virtual.cell import VirtualCell
+from robots.virtual.rtde import VirtualRTDEControl
+
+
+def virtual_cell_of(hw: CellHardware) -> VirtualCell | None:
+    """The virtual cell behind a ``ur_robotiq`` cell's arm, or None on a real one."""
+    arm = hw.arm
+    if isinstance(arm, URArm) and isinstance(arm.control, VirtualRTDEControl):
+        return arm.control.controller.cell
+    return None
+
+
+class VirtualOperator:
+    def __init__(self, cell: VirtualCell, config: CellConfig) -> None:
+        self.cell, self.config = cell, config
+
+    def say(self, text: str) -> None:
+        pass  # nobody is there to read it
+
+    def scene_set(self, round_index: int, seed: int, objects: int) -> int:
+        """Clear the table and the bin, build the round's scene, take away what fell off."""
+        world = self.cell.world
+        scfg = self.config.scene.model_copy(update={"seed": seed, "objects": objects})
+        with self.cell.lock:
+            world.clear_objects()
+            try:
+                build_scene(world, scfg, np.random.default_rng(seed))
+            except SceneCapacityError as exc:  # as in a simulated run: skip the round, not the run
+                raise RoundSkipped(str(exc)) from exc
+            x0, x1, y0, y1 = self.config.world.table_extent
+            for o in list(world.objects):
+                lo, hi = world.aabb(o.body_id)
+                c = (lo + hi) / 2
+                if c[2] < world.table_height - 0.02 or not (x0 <= c[0] <= x1 and y0 <= c[1] <= y1):
+                    world.remove_object(o.body_id)
+            return len(world.objects)
