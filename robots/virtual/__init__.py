@@ -10,6 +10,7 @@ a real cell.
 
 from __future__ import annotations
 
+from robots.hal import Clock
 from robots.hardware_backend import HardwareDrivers
 from robots.settings import CellSettings
 from robots.virtual.cell import VirtualCell
@@ -18,13 +19,15 @@ from robots.virtual.rtde import VirtualFaults
 
 def drivers(settings: CellSettings, faults: VirtualFaults | None = None) -> HardwareDrivers:
     """Start a virtual cell and say how the real drivers reach it (``hardware.drivers``)."""
+    return drivers_for(VirtualCell(settings, faults))
+
+
+def drivers_for(cell: VirtualCell) -> HardwareDrivers:
     from robots.realsense.camera import RealSenseCamera
     from robots.virtual.realsense import VirtualRealSense
 
-    cell = VirtualCell(settings, faults)
-
-    def camera(cfg: CellSettings, clock: object) -> RealSenseCamera:
-        return RealSenseCamera(cfg.hardware.realsense, clock, name=cfg.camera.name, sdk=VirtualRealSense(cell))  # type: ignore[arg-type]
+    def camera(cfg: CellSettings, clock: Clock) -> RealSenseCamera:
+        return RealSenseCamera(cfg.hardware.realsense, clock, name=cfg.camera.name, sdk=VirtualRealSense(cell))
 
     return HardwareDrivers(
         rtde_factory=cell.controller.factory,
@@ -35,4 +38,4 @@ def drivers(settings: CellSettings, faults: VirtualFaults | None = None) -> Hard
     )
 
 
-__all__ = ["VirtualCell", "VirtualFaults", "drivers"]
+__all__ = ["VirtualCell", "VirtualFaults", "drivers", "drivers_for"]

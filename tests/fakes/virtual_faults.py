@@ -1,0 +1,66 @@
+"""``hardware.drivers`` targets for the tests: the virtual cell (robots.virtual) with a failure
+injected at a given servoJ, and a record of where its objects ended when it closed (the tests'
+ground truth about the real backend's run; the run itself never sees it)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from robots.hardware_backend import HardwareDrivers
+from robots.settings import CellSettings
+from robots.virtual import VirtualCell, VirtualFaults, drivers_for
+
+FAULT_AT = 40  # servoJ index: within the first grasp's pre-grasp motion
+CLOSED: list[dict[str, Any]] = []  # one entry per virtual cell closed: objects in the bin / on the table, events
+
+
+def _recorded(settings: CellSettings, faults: VirtualFaults | None = None) -> HardwareDrivers:
+    cell = VirtualCell(settings, faults)
+    d = drivers_for(cell)
+
+    def close() -> None:
+        CLOSED.append(_where_things_are(cell))
+        cell.close()
+
+    d.closer = close
+    return d
+
+
+def _where_things_are(cell: VirtualCell) -> dict[str, Any]:
+    w, geo = cell.world, cell.settings.world
+    bx, by, _ = geo.bin_center
+    in_bin, other = [], []
+    for o in w.objects:
+        lo, hi = w.aabb(o.body_id)
+        c = (np.asarray(lo) + np.asarray(hi)) / 2
+        inside = abs(c[0] - bx) < geo.bin_size[0] / 2 and abs(c[1] - by) < geo.bin_size[1] / 2
+        (in_bin if inside and hi[2] < w.table_height + 0.3 else other).append(o.name)
+    return {
+        "in_bin": in_bin,
+        "elsewhere": other,
+        "events": list(cell.controller.state.events),
+        "servo_count": cell.controller.state.servo_count,
+    }
+
+
+def recorded(settings: CellSettings) -> HardwareDrivers:
+    return _recorded(settings)
+
+
+def protective_stop(settings: CellSettings) -> HardwareDrivers:
+    return _recorded(settings, VirtualFaults(protective_stop_at=FAULT_AT))
+
+
+def emergency_stop(settings: CellSettings) -> HardwareDrivers:
+    return _recorded(settings, VirtualFaults(emergency_stop_at=FAULT_AT))
+
+
+def lost_connection(settings: CellSettings) -> HardwareDrivers:
+    return _recorded(settings, VirtualFaults(disconnect_at=FAULT_AT))
+
+
+def stalled_loop(settings: CellSettings) -> HardwareDrivers:
+    # the call blocks longer than hardware.ur.watchdog_timeout_s (the tests set 0.2 s)
+    return _recorded(settings, VirtualFaults(stall_at=(FAULT_AT, 0.6)))

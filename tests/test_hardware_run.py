@@ -1,0 +1,137 @@
+"""Hardware runs (``cell run --backend ur_robotiq``) through the real backend's own drivers, on the
+virtual cell (robots/virtual: ur-rtde's interfaces, the URCap socket and the RealSense pipeline
+over a simulated UR5 + 2F-85 + camera), selected by configuration only.
+
+- a 3-object pile is cleared into the bin: the run's own account (VERIFY labels, releases over the
+  bin) is compared with where the objects physically ended (the virtual world, read as it closes);
+  the run folder, ``cell report`` and ``cell replay --summary`` work as in simulation;
+- a protective stop, an emergency stop, a lost connection and a stalled control loop each stop the
+  run at once (FAULT, arm stopped, log flushed, nothing more streamed, the next round not run) and
+  everything written so far is kept and readable.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from fakes import virtual_faults
+from typer.testing import CliRunner
+
+from cell.cli import app
+from cell.experiment.runfolder import load_run
+from cell.replay.rrd import read_recording
+
+REPO = Path(__file__).resolve().parents[1]
+VIRTUAL = REPO / "examples" / "virtual_cell.toml"
+
+
+def _run(out: Path, drivers: str, *args: str) -> tuple[int, str]:
+    argv = ["run", "--config", str(VIRTUAL), "--backend", "ur_robotiq", "--yes", "--scorer", "antipodal"]
+    argv += ["--set", f'hardware.drivers="{drivers}"', "--out", str(out), *args]
+    res = CliRunner().invoke(app, argv)
+    return res.exit_code, f"{res.output}\n{res.exception!r}"
+
+
+@pytest.mark.slow
+def test_virtual_cell_clears_a_pile_through_the_real_backend(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    n = len(virtual_faults.CLOSED)
+    code, text = _run(out, "fakes.virtual_faults:recorded", "--objects", "3", "--rounds", "1", "--seed", "1")
+    assert code == 0, text
+    where = virtual_faults.CLOSED[n]
+    attempts, rounds, _ = load_run(out)
+    summary = json.loads((out / "summary.json").read_text())
+    row = rounds[0]
+    # nothing pretends there is a ground truth: VERIFY labels every attempt, and the folder says so
+    assert summary["label_source"] == "verify" and all(a["ground_truth_success"] is None for a in attempts)
+    assert row["objects_placed"] == 3 and row["attempts"] == len(attempts) >= 3
+    # the pile is cleared into the bin, and the run's account of it is what physically happened
+    assert sorted(where["in_bin"]) and not where["elsewhere"], where
+    assert len(where["in_bin"]) == 3 == row["objects_removed"]
+    assert row["end_reason"].startswith("area_clear"), row
+    released = [a for a in attempts if a["extra"].get("released_over_bin")]
+    assert len(released) == 3 and all(a["verify_success"] for a in released)
+    # the same run folder, recording and tools as in simulation
+    assert "verify" in CliRunner().invoke(app, ["report", str(out)]).output
+    rrd = read_recording(out / "run.rrd")
+    assert len(rrd.attempts) == len(attempts)
+    replay = CliRunner().invoke(app, ["replay", str(out), "--summary"])
+    assert replay.exit_code == 0 and "3/3 removed" in replay.output, replay.output
+
+
+FAULTS = {
+    "protective_stop": ("SafetyStopError", "PROTECTIVE_STOP"),
+    "emergency_stop": ("SafetyStopError", "EMERGENCY_STOP"),
+    "lost_connection": ("NotConnectedError", "connection lost"),
+    "stalled_loop": ("WatchdogStopError", "stalled"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_a_fault_stops_the_run_and_keeps_what_was_written(tmp_path: Path, fault: str) -> None:
+    out = tmp_path / "run"
+    n = len(virtual_faults.CLOSED)
+    code, text = _run(
+        out,
+        f"fakes.virtual_faults:{fault}",
+        *("--objects", "2", "--rounds", "2", "--seed", "3"),
+        *("--set", "hardware.ur.watchdog_timeout_s=0.2"),
+    )
+    kind, words = FAULTS[fault]
+    assert code != 0 and "the run stopped: round 0 ended in FAULT" in text, text
+    assert f"cell run --resume {out}" in text
+    where = virtual_faults.CLOSED[n]
+    # nothing more was streamed after the fault (the fault's own servoJ is the last)
+    assert where["servo_count"] == virtual_faults.FAULT_AT + 1, where
+    attempts, rounds, _ = load_run(out)
+    assert [r["end_state"] for r in rounds] == ["FAULT"]  # round 1 never started
+    assert len(attempts) == 1 and attempts[0]["verify_success"] is False
+    last = attempts[0]["transitions"][-1]
+    assert (last["source"], last["target"]) == ("GRASP", "FAULT")
+    assert kind in last["reason"] and words in last["reason"], last["reason"]
+    assert "log flushed" in last["reason"]
+    assert ("arm stopped" if fault != "lost_connection" else "arm.stop() failed") in last["reason"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["attempts"] == 1 and summary["stopped"].startswith("round 0 ended in FAULT")
+    assert len(read_recording(out / "run.rrd").attempts) == 1  # the recording was closed cleanly
+
+
+def test_start_checks_name_the_fields(tmp_path: Path) -> None:
+    """The simulated cell's defaults are not a real cell's: refused before anything moves."""
+    code, text = _run(
+        tmp_path / "run",
+        "fakes.virtual_faults:recorded",
+        *("--set", "hardware.ur.speed_scaling=0.1", "--set", "hardware.ur.workspace_max=[0.85, 0.85, 0.3]"),
+        *("--set", "hardware.ur.upper_limits=[6.28, 6.28, 3.14, 6.28, 6.28, -0.5]"),
+    )
+    assert code != 0
+    assert "robot.home[5] = 0.0000 rad is outside hardware.ur limits [-6.28" in text
+    assert "robot.home: the TCP at" in text and "leaves the workspace box hardware.ur.workspace_min/max" in text
+    assert "supervisor.timeouts.grasp = 40 s is too short at 10% speed" in text
+    assert not (tmp_path / "run" / "attempts.jsonl").exists()  # no run folder for a refused start
+    assert virtual_faults.CLOSED[-1]["servo_count"] == 0  # nothing moved
+
+
+def test_required_fields_and_drivers_are_checked() -> None:
+    from cell.config import load_config
+    from cell.experiment.hardware.checks import missing_fields
+
+    missing = missing_fields(load_config(None, ["backend=ur_robotiq"]))
+    assert [m.split(" ")[0] for m in missing] == [
+        "robot.home",
+        "world.bin_center",
+        "hardware.ur.workspace_min",
+        "hardware.ur.workspace_max",
+        "hardware.ur.speed_scaling",
+    ]
+    assert missing_fields(load_config(VIRTUAL)) == []
+    from robots.errors import SetupError
+    from robots.hardware_backend import make_backend
+
+    with pytest.raises(SetupError, match=r"hardware.drivers = 'nope.nothing:drivers': cannot load it"):
+        make_backend(load_config(VIRTUAL, ['hardware.drivers="nope.nothing:drivers"']))
+    with pytest.raises(SetupError, match=r"hardware.ur.model = 'ur5e': the virtual cell simulates a UR5"):
+        make_backend(load_config(VIRTUAL, ['hardware.ur.model="ur5e"']))
