@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from fakes.rtde import FakeController, fake_rtde_factory
 
-from robots.errors import InvalidTrajectoryError, NotConnectedError, SafetyStopError, WatchdogStopError
+from robots.errors import (
+    DeviceTimeoutError,
+    HardwareError,
+    InvalidTrajectoryError,
+    NotConnectedError,
+    SafetyStopError,
+    WatchdogStopError,
+)
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
 from robots.types import JointTrajectory, SafetyState
@@ -286,3 +293,32 @@ def test_fake_speaks_the_real_ur_rtde_api() -> None:
         public = [n for n in vars(fake) if not n.startswith("_") and callable(getattr(fake, n))]
         missing = [n for n in public if not hasattr(real, n)]
         assert not missing, f"{fake.__name__} has methods the real {real.__name__} lacks: {missing}"
+
+
+def test_speed_slider_slows_the_stream_along_the_checked_path(arm: URArm, robot: FakeController) -> None:
+    traj = line_trajectory(HOME, HOME + 0.1, 0.2)
+    full = len(arm.prepare(traj))
+    robot.target_speed_fraction, robot.speed_scaling = 0.5, 0.8  # slider 50%, runtime scaling 80%
+    arm.execute(traj)
+    q = np.array([c.args[0] for c in robot.named("servoJ")])
+    assert len(q) == pytest.approx(full / 0.4, abs=2)  # 40% speed: 2.5x the periods
+    steps = np.abs(np.diff(q, axis=0)).max()
+    assert steps <= np.abs(np.diff(arm.last_stream.positions, axis=0)).max() * 0.4 + 1e-9
+    np.testing.assert_allclose(q[-1], HOME + 0.1, atol=1e-12)  # the same end, reached slower
+
+
+@pytest.mark.parametrize("reading", [float("nan"), 1.5, -0.1])
+def test_a_bad_speed_reading_stops_the_stream(arm: URArm, robot: FakeController, reading: float) -> None:
+    robot.target_speed_fraction = reading
+    with pytest.raises(HardwareError, match="speed slider"):
+        arm.execute(line_trajectory(HOME, HOME + 0.1, 0.2))
+    assert robot.servo_count == 1 and robot.named("servoStop")  # one period, then stopped
+
+
+def test_a_paused_slider_times_out(robot: FakeController) -> None:
+    arm = URArm(URConfig(host="ur-fake", speed_pause_timeout_s=0.05), rtde_factory=fake_rtde_factory(robot))
+    robot.target_speed_fraction = 0.0
+    with pytest.raises(DeviceTimeoutError, match="paused .*speed_pause_timeout_s"):
+        arm.execute(line_trajectory(HOME, HOME + 0.1, 0.2))
+    assert robot.named("servoStop")
+    arm.disconnect()

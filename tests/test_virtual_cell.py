@@ -69,9 +69,7 @@ def test_servoj_stream_drives_the_simulated_arm(hw: CellHardware) -> None:
     assert ctl.state.servo_count - n0 == len(stream)  # one servoJ per control period (125 Hz)
     assert hw.clock.now() - t0 == pytest.approx(len(stream) / 125.0, abs=0.01)  # simulated time
     # the TCP the driver reports (nominal DH model) is where the simulator has it
-    np.testing.assert_allclose(
-        hw.arm.tcp_pose()[:3, 3], _controller(hw).cell.world.link_pose("tcp")[:3, 3], atol=2e-3
-    )
+    np.testing.assert_allclose(hw.arm.tcp_pose()[:3, 3], _controller(hw).cell.world.link_pose("tcp")[:3, 3], atol=2e-3)
     back = hw.arm.execute(_move(hw.arm.joint_positions(), q0 - hw.arm.joint_positions(), 1.0))
     assert back.completed
 

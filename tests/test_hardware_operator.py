@@ -1,0 +1,152 @@
+"""The pieces of a hardware run around the supervisor: the operator's prompt, the rounds of
+``scene.reset = none``, the home move that cannot be planned (FAULT, never an unchecked move), and
+``--resume`` of a hardware run (in this process, its own recording)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from fakes import virtual_faults
+from typer.testing import CliRunner
+
+from cell.cli import app
+from cell.config import CellConfig, load_config
+from cell.errors import UserError
+from cell.experiment.hardware.operator import TerminalOperator, stop_after
+from cell.experiment.hardware.setup import hardware_parts
+from cell.experiment.runfolder import load_run
+from cell.types import PointCloud
+from robots.hal import CellHardware
+from robots.hardware_backend import make_backend
+from robots.types import JointTrajectory
+
+VIRTUAL = Path(__file__).resolve().parents[1] / "examples" / "virtual_cell.toml"
+
+
+def test_the_operator_is_asked_until_the_answer_is_a_count() -> None:
+    answers, said = iter(["three", "", "2"]), []
+    op = TerminalOperator(ask=lambda q: next(answers), say=said.append)
+    assert op.scene_set(0, 5, 4) == 4  # an empty answer takes the default after one bad one
+    assert said == ["'three' is not a count of objects (0-30)"]
+    assert op.scene_set(1, 6, 4) == 2
+    assert TerminalOperator(yes=True, say=said.append).scene_set(2, 7, 3) == 3
+
+    def closed(q: str) -> str:
+        raise EOFError
+
+    with pytest.raises(UserError, match="use --yes"):
+        TerminalOperator(ask=closed).scene_set(0, 0, 3)
+
+
+def test_when_a_hardware_run_stops() -> None:
+    each, once = load_config(VIRTUAL), load_config(VIRTUAL, ['scene.reset="none"'])
+    fault = {"round_index": 0, "end_state": "FAULT", "end_reason": "fault: SafetyStopError: ..."}
+    clear = {"round_index": 1, "end_state": "DONE", "end_reason": "area_clear: 0 object points"}
+    failures = {"round_index": 1, "end_state": "DONE", "end_reason": "max_consecutive_failures: 2"}
+    assert stop_after(each)(fault) and stop_after(once)(fault).startswith("round 0 ended in FAULT")
+    assert stop_after(each)(clear) is None  # the next round gets a new scene
+    assert stop_after(once)(clear) == "the work area is clear"
+    assert stop_after(once)(failures) is None  # no new scene: go on picking what is left
+
+
+class Operator:
+    def __init__(self) -> None:
+        self.asked: list[int] = []
+
+    def say(self, text: str) -> None:
+        pass
+
+    def scene_set(self, round_index: int, seed: int, objects: int) -> int:
+        self.asked.append(round_index)
+        return objects
+
+
+@pytest.fixture
+def virtual() -> Iterator[tuple[CellHardware, CellConfig]]:
+    cfg = load_config(VIRTUAL, ["supervisor.max_recovers=1", "scoring.scorer=antipodal"])
+    hw = make_backend(cfg)
+    yield hw, cfg
+    hw.close()
+
+
+def test_reset_none_asks_once_and_the_arm_goes_home_first(virtual: tuple[CellHardware, CellConfig]) -> None:
+    hw, cfg = virtual
+    cfg = cfg.model_copy(update={"scene": cfg.scene.model_copy(update={"reset": "none", "objects": 3})})
+    op = Operator()
+    scene, _, _ = hardware_parts(hw, cfg, op)
+    q = hw.arm.joint_positions()
+    away = q + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    t = np.linspace(0, 1.0, 30)
+    hw.arm.execute(JointTrajectory(t, q + np.outer(t, away - q), np.tile(away - q, (30, 1))))
+    assert scene.reset(cfg.scene.seed) == 3 and op.asked == [0]
+    np.testing.assert_allclose(hw.arm.joint_positions(), cfg.robot.home, atol=2e-3)  # planned home first
+    assert scene.reset(cfg.scene.seed + 1) == 0 and op.asked == [0]  # nothing new placed, nobody asked
+
+
+def test_a_home_move_that_cannot_be_planned_ends_in_fault(virtual: tuple[CellHardware, CellConfig]) -> None:
+    """On hardware there is no unchecked fallback: RECOVER gives up, the runner stops the arm and
+    flushes the log, and nothing moves."""
+    from behaviours import recover
+    from cell.logging.base import NullLog
+    from cell.supervisor.context import Context
+    from cell.supervisor.runner import Runner
+    from cell.supervisor.states import Outcome as O
+    from cell.supervisor.states import State as S
+
+    hw, cfg = virtual
+    _, stages, _ = hardware_parts(hw, cfg, Operator())
+    assert stages.unplanned_home is None
+    q = hw.arm.joint_positions()
+    away = q + np.array([0.0, 0.25, -0.25, 0.0, 0.0, 0.0])
+    t = np.linspace(0, 1.0, 30)
+    hw.arm.execute(JointTrajectory(t, q + np.outer(t, away - q), np.tile(away - q, (30, 1))))
+    tcp = hw.arm.tcp_pose()[:3, 3]
+    # the last perceived scene has points all around the gripper: no checked path leaves it
+    rng = np.random.default_rng(0)
+    blob = PointCloud(points=tcp + rng.uniform(-0.12, 0.12, size=(4000, 3)))
+    ctl = hw.arm.control.controller  # type: ignore[attr-defined]
+
+    class Flushes(NullLog):
+        n = 0
+
+        def flush(self) -> None:
+            Flushes.n += 1
+
+    def perceive(ctx: Context) -> O:
+        ctx.perception = SimpleNamespace(scene_cloud=blob, cloud=blob)  # type: ignore[assignment]
+        return O.PERCEPTION_FAILED
+
+    behaviours = {s: (lambda ctx: O.OK) for s in S if not s.terminal}
+    behaviours[S.PERCEIVE], behaviours[S.RECOVER] = perceive, recover.run
+    ctx = Context(hw=hw, config=cfg, stages=stages, rng=np.random.default_rng(0), log=Flushes())
+    n0 = ctl.state.servo_count
+    result = Runner(behaviours).run_round(ctx)
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("RECOVER", "give_up", "FAULT")
+    assert "no checked path home" in last.reason and "arm stopped" in last.reason and "log flushed" in last.reason
+    assert ctl.state.servo_count == n0  # nothing was streamed
+    np.testing.assert_allclose(hw.arm.joint_positions(), away, atol=2e-3)
+    assert Flushes.n >= 1
+
+
+@pytest.mark.slow
+def test_resume_a_hardware_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "2", "--rounds", "2"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:protective_stop"', "--out", str(out)]
+    first = CliRunner().invoke(app, argv)
+    assert first.exit_code != 0 and "round 0 ended in FAULT" in str(first.exception)
+    again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    # the folder's own config: the same fault at the same servoJ of the new connection, in round 1
+    assert again.exit_code != 0 and "round 1 ended in FAULT" in str(again.exception), again.output
+    assert "1 of 2 rounds done" in again.output
+    attempts, rounds, _ = load_run(out)
+    assert [r["round_index"] for r in rounds] == [0, 1] and len(attempts) == 2
+    assert (out / "run.rrd").is_file() and (out / "recordings" / "from-round-00001.rrd").is_file()
+    assert len(json.loads((out / "resumes.jsonl").read_text().splitlines()[0])["rounds_to_run"]) == 1
+    assert virtual_faults.CLOSED[-1]["servo_count"] == virtual_faults.FAULT_AT + 1
