@@ -6,7 +6,7 @@ import sys
 
 import typer
 
-from cell.cli import bench, dataset, detect, info, replay, report, run, scene, train
+from cell.cli import bench, calibrate, dataset, detect, info, replay, report, run, scene, train
 
 app = typer.Typer(
     name="cell",
@@ -18,7 +18,7 @@ app = typer.Typer(
 
 # Each command group adds its commands to ``app`` (``register(app)``); heavy dependencies load only
 # inside the command that needs them.
-for _group in (info, scene, detect, dataset, train, run, replay, report, bench):
+for _group in (info, scene, detect, dataset, train, run, calibrate, replay, report, bench):
     _group.register(app)
 
 

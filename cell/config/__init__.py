@@ -15,6 +15,7 @@ from typing import Any
 import tomli_w
 from pydantic import ValidationError, model_validator
 
+from cell.config.calibration import CalibrationConfig
 from cell.config.perception import PerceptionConfig, SamplingConfig
 from cell.config.planning import PlanningConfig
 from cell.config.scene import SceneConfig
@@ -46,6 +47,7 @@ class CellConfig(CellSettings):
     scoring: ScoringConfig = ScoringConfig()
     perception: PerceptionConfig = PerceptionConfig()
     sampling: SamplingConfig = SamplingConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

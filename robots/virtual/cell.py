@@ -17,6 +17,9 @@ from __future__ import annotations
 import math
 import threading
 
+import numpy as np
+from numpy.typing import NDArray
+
 from robots import description as D
 from robots.errors import SetupError
 from robots.hal import Clock
@@ -25,6 +28,8 @@ from robots.sim.arm import SimArm
 from robots.sim.camera import SimCamera
 from robots.sim.gripper import SimGripper
 from robots.sim.world import SimWorld
+from robots.types import FloatArray
+from robots.virtual.board import MountedBoard
 from robots.virtual.gripper import VirtualGripperModel
 from robots.virtual.rtde import VirtualController, VirtualFaults
 from robots.virtual.urcap import URCapServer
@@ -78,6 +83,18 @@ class VirtualCell:
             self.world.close()
             raise
         self.clock = VirtualClock(self)
+        self.boards: list[MountedBoard] = []
+
+    def mount_board(self, image: NDArray[np.uint8], size: tuple[float, float], T_tcp_board: FloatArray) -> MountedBoard:
+        """Clamp a printed board in the gripper (the operator's part of a hand-eye calibration)."""
+        board = MountedBoard(self, image, size, T_tcp_board)
+        self.boards.append(board)
+        return board
+
+    def before_frame(self) -> None:
+        """What the camera sees is where things are now: mounted boards follow the TCP."""
+        for b in self.boards:
+            b.place()
 
     def unexpected_contact(self) -> str | None:
         """A contact a UR's force monitoring would stop on. The fingers may touch the objects (the
@@ -87,6 +104,8 @@ class VirtualCell:
         return self.sim_arm.unexpected_contact()
 
     def close(self) -> None:
+        for b in self.boards:
+            b.close()
         self.urcap.stop()
         with self.lock:
             self.world.close()

@@ -117,6 +117,7 @@ class _Pipeline:
         if not self.running:
             raise RuntimeError("wait_for_frames cannot be called before start()")
         with self.cell.lock:
+            self.cell.before_frame()
             frame = self.cell.camera.capture()
         depth = np.asarray(frame.depth, dtype=np.float64)
         z16 = np.clip(np.round(np.nan_to_num(depth, nan=0.0) / DEPTH_SCALE), 0, 65535).astype(np.uint16)

@@ -66,6 +66,22 @@ class TerminalOperator:
             self.say(f"{answer!r} is not a count of objects (0-30)")
         raise UserError("no valid object count entered at the prompt")
 
+    def mount_board(self, image: object, size: tuple[float, float], T_tcp_board: object) -> None:
+        """``cell calibrate``: the operator clamps the printed board in the fingers."""
+        w, h = size
+        text = (
+            f"clamp the ChArUco board ({w * 1000:.0f} x {h * 1000:.0f} mm, printed flat) in the gripper, its "
+            "printed face across the fingers' closing direction and its top edge at the fingertips; the arm then "
+            "moves through the calibration poses"
+        )
+        if self.yes:
+            self.say(text + " (--yes: taken as done)")
+            return
+        try:
+            self.ask(text + " [Enter when done] ")
+        except EOFError:
+            raise UserError("no answer at the prompt (standard input is closed): use --yes for scripts") from None
+
 
 class OperatorScene:
     """A ``SceneProvider`` for a real cell: the arm goes home (planned and checked, against the

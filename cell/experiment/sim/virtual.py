@@ -23,12 +23,25 @@ def virtual_cell_of(hw: CellHardware) -> VirtualCell | None:
     return None
 
 
+MOUNT_ERROR_M = (0.004, -0.003, 0.0)  # the board clamped this far off its nominal place (board frame) ...
+MOUNT_ERROR_DEG = 2.0  # ... and turned this much in its plane
+
+
 class VirtualOperator:
     def __init__(self, cell: VirtualCell, config: CellConfig) -> None:
         self.cell, self.config = cell, config
 
     def say(self, text: str) -> None:
         pass  # nobody is there to read it
+
+    def mount_board(self, image: np.ndarray, size: tuple[float, float], T_tcp_board: np.ndarray) -> None:
+        """``cell calibrate``: the board, textured on a thin plate, rides on the simulated TCP, clamped
+        a little off the nominal mount (as a hand would: the calibration measures the mount)."""
+        off = np.eye(4)
+        a = np.radians(MOUNT_ERROR_DEG)
+        off[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        off[:3, 3] = MOUNT_ERROR_M
+        self.cell.mount_board(image, size, np.asarray(T_tcp_board, float) @ off)
 
     def scene_set(self, round_index: int, seed: int, objects: int) -> int:
         """Clear the table and the bin, build the round's scene, take away what fell off."""

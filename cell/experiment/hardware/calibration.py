@@ -1,0 +1,189 @@
+"""Eye-to-hand calibration from a ChArUco board held by the gripper (OpenCV's aruco module and its
+robot-world/hand-eye solver), without motion: the board, its detection in a frame, the solution
+and its residuals, and the calibration file.
+
+At pose i the camera sees the board at ``C_i = T_camera_board`` (PnP on the ChArUco corners) while
+the arm reports ``B_i = T_world_tcp``. With the camera fixed and the board fixed on the TCP,
+``C_i = X B_i Y`` for the unknown ``X = T_camera_world`` and ``Y = T_tcp_board``: OpenCV's
+``calibrateRobotWorldHandEye`` with its "gripper" as the world frame and its "base" as the TCP.
+OpenCV's closed form starts a least-squares fit of both on the corners' reprojection error. The
+residual of a pose is the RMS reprojection error of its corners (px) under the solution, and how
+far the board is from where the solution puts it (mm; its angle is reported too, but a single
+view's rotation is too noisy to judge by).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cell.config.calibration import CalibrationConfig
+from cell.errors import UserError
+from robots.fileio import write_text_atomic
+from robots.types import CameraFrame, CameraIntrinsics, FloatArray
+
+
+def _cv2() -> Any:
+    try:
+        import cv2
+    except ImportError as exc:
+        raise UserError(
+            f"cell calibrate needs OpenCV with the aruco module ({exc}): pip install opencv-contrib-python-headless"
+        ) from None
+    return cv2
+
+
+def make_board(cfg: CalibrationConfig) -> Any:
+    cv2 = _cv2()
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.dictionary))
+    return cv2.aruco.CharucoBoard(tuple(cfg.squares), cfg.square_length, cfg.marker_length, d)
+
+
+def board_size(cfg: CalibrationConfig) -> tuple[float, float]:
+    return cfg.squares[0] * cfg.square_length, cfg.squares[1] * cfg.square_length
+
+
+def board_image(cfg: CalibrationConfig, px_per_m: float = 4000.0) -> NDArray[np.uint8]:
+    """The board to print (or to texture a simulated plate with), edge to edge."""
+    w, h = board_size(cfg)
+    return make_board(cfg).generateImage((round(w * px_per_m), round(h * px_per_m)), marginSize=0, borderBits=1)
+
+
+def _K(k: CameraIntrinsics) -> NDArray[np.float64]:
+    return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Detection:
+    T_camera_board: FloatArray
+    corners: int
+    reprojection_px: float  # RMS of the PnP fit
+    object_points: FloatArray  # (N, 3) corners in the board frame
+    image_points: FloatArray  # (N, 2) where they were seen (px)
+    K: FloatArray  # 3x3 camera matrix
+
+
+def detect(frame: CameraFrame, board: Any, min_corners: int) -> Detection | None:
+    """The board's pose in the camera frame from the ChArUco corners of the RGB image, or None."""
+    cv2 = _cv2()
+    grey = cv2.cvtColor(np.ascontiguousarray(frame.rgb), cv2.COLOR_RGB2GRAY)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(grey)
+    if ids is None or len(ids) < min_corners:
+        return None
+    obj, img = board.matchImagePoints(corners, ids)
+    K, dist = _K(frame.intrinsics), np.zeros(5)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    proj, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img.reshape(-1, 2)) ** 2, axis=1))))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.reshape(3)
+    return Detection(T, int(len(ids)), rms, obj.reshape(-1, 3), img.reshape(-1, 2), K)
+
+
+def angle_deg(R: FloatArray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+@dataclass
+class Solution:
+    T_world_camera: FloatArray
+    T_tcp_board: FloatArray
+    residual_px: list[float] = field(default_factory=list)  # per pose: RMS reprojection of its corners
+    residual_mm: list[float] = field(default_factory=list)  # per pose: board position, model vs PnP
+    residual_deg: list[float] = field(default_factory=list)  # per pose: board rotation, model vs PnP
+
+
+def _pose(x: FloatArray) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.from_rotvec(x[:3]).as_matrix(), x[3:]
+    return T
+
+
+def _params(T: FloatArray) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    return np.concatenate([Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3]])
+
+
+def _project(X: FloatArray, B: FloatArray, Y: FloatArray, d: Detection) -> FloatArray:
+    T = X @ B @ Y  # board -> camera
+    p = d.object_points @ T[:3, :3].T + T[:3, 3]
+    uv = p @ d.K.T
+    return uv[:, :2] / uv[:, 2:3]
+
+
+def solve(T_world_tcp: list[FloatArray], detections: list[Detection]) -> Solution:
+    """OpenCV's closed form (``calibrateRobotWorldHandEye``), then both unknowns refined together
+    on the reprojection error of every corner of every pose: a single pose's PnP rotation is poorly
+    constrained (a small board far away), the corners of all poses together are not."""
+    from scipy.optimize import least_squares
+
+    cv2 = _cv2()
+    B = [np.asarray(T, float) for T in T_world_tcp]
+    C = [d.T_camera_board for d in detections]
+    R_y, t_y, R_x, t_x = cv2.calibrateRobotWorldHandEye(
+        [c[:3, :3] for c in C], [c[:3, 3:] for c in C], [b[:3, :3] for b in B], [b[:3, 3:] for b in B]
+    )
+    X0, Y_inv = np.eye(4), np.eye(4)
+    X0[:3, :3], X0[:3, 3] = R_x, np.asarray(t_x).reshape(3)  # T_camera_world
+    Y_inv[:3, :3], Y_inv[:3, 3] = R_y, np.asarray(t_y).reshape(3)  # OpenCV's base2world: T_board_tcp
+
+    def residuals(x: FloatArray) -> FloatArray:
+        X, Y = _pose(x[:6]), _pose(x[6:])
+        views = zip(B, detections, strict=True)
+        return np.concatenate([(_project(X, b, Y, d) - d.image_points).ravel() for b, d in views])
+
+    fit = least_squares(residuals, np.concatenate([_params(X0), _params(np.linalg.inv(Y_inv))]), method="lm")
+    X, Y = _pose(fit.x[:6]), _pose(fit.x[6:])
+    sol = Solution(np.linalg.inv(X), Y)
+    for b, c, d in zip(B, C, detections, strict=True):
+        err = _project(X, b, Y, d) - d.image_points
+        sol.residual_px.append(float(np.sqrt(np.mean(np.sum(err**2, axis=1)))))
+        E = np.linalg.inv(c) @ X @ b @ Y
+        sol.residual_mm.append(float(np.linalg.norm(E[:3, 3]) * 1000.0))
+        sol.residual_deg.append(angle_deg(E[:3, :3]))
+    return sol
+
+
+def check(sol: Solution | None, detected: int, shown: int, cfg: CalibrationConfig) -> None:
+    """Refuse, with the numbers, a calibration that is not good enough to be written."""
+    if detected < cfg.min_poses or sol is None:
+        raise UserError(
+            f"calibration refused: the board was detected at {detected} of {shown} poses "
+            f"(calibration.min_poses = {cfg.min_poses}); nothing written"
+        )
+    worst_px, worst_mm = max(sol.residual_px), max(sol.residual_mm)
+    if worst_px > cfg.max_reprojection_px or worst_mm > cfg.max_residual_mm:
+        per_pose = ", ".join(
+            f"{px:.2f} px/{mm:.1f} mm" for px, mm in zip(sol.residual_px, sol.residual_mm, strict=True)
+        )
+        raise UserError(
+            f"calibration refused: largest residual {worst_px:.2f} px / {worst_mm:.1f} mm exceeds "
+            f"calibration.max_reprojection_px = {cfg.max_reprojection_px} / max_residual_mm = {cfg.max_residual_mm} "
+            f"(per pose: {per_pose}); nothing written"
+        )
+
+
+def write_calibration(path: Path, sol: Solution, poses: list[dict[str, Any]], camera: str, board: str) -> None:
+    """The file the camera backend reads (``hardware.realsense.extrinsics_file``), atomically."""
+    data = {
+        "T_world_camera": np.round(sol.T_world_camera, 9).tolist(),
+        "T_tcp_board": np.round(sol.T_tcp_board, 9).tolist(),
+        "camera": camera,
+        "board": board,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "residual_px": {"max": max(sol.residual_px), "mean": float(np.mean(sol.residual_px))},
+        "residual_mm": {"max": max(sol.residual_mm), "mean": float(np.mean(sol.residual_mm))},
+        "poses": poses,
+    }
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n")

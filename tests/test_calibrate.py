@@ -1,0 +1,112 @@
+"""`cell calibrate`: eye-to-hand calibration with a ChArUco board on the gripper (OpenCV's aruco
+module and robot-world/hand-eye solver, refined on the corners' reprojection error).
+
+In simulation: the board is a textured thin plate the virtual cell's TCP carries (clamped a little
+off its nominal mount), rendered by the simulated camera with depth noise on, at poses the arm
+reaches through planned, checked motions of the real UR driver; the recovered T_world_camera must
+be within 3 mm and 0.3 degrees of the simulator's camera."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell.config import load_config
+from cell.config.calibration import CalibrationConfig
+from cell.errors import UserError
+from cell.experiment.hardware import calibration as C
+from robots.sim.camera import look_at
+from robots.types import CameraFrame, CameraIntrinsics
+
+VIRTUAL = Path(__file__).resolve().parents[1] / "examples" / "virtual_cell.toml"
+
+
+def _random_pose(rng: np.random.Generator, scale: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * 0.4).as_matrix()
+    T[:3, 3] = rng.normal(size=3) * scale
+    return T
+
+
+def test_solve_recovers_both_unknowns_from_exact_views() -> None:
+    rng = np.random.default_rng(1)
+    X = _random_pose(rng, 0.5)  # T_camera_world
+    Y = _random_pose(rng, 0.1)  # T_tcp_board
+    K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+    obj = np.array([[x, y, 0.0] for x in np.linspace(0, 0.15, 4) for y in np.linspace(0, 0.2, 5)])
+    B, dets = [], []
+    while len(B) < 8:
+        b = _random_pose(rng, 0.3)
+        T = X @ b @ Y
+        p = obj @ T[:3, :3].T + T[:3, 3]
+        if np.any(p[:, 2] < 0.2):
+            continue  # behind or too near the camera
+        uv = (p @ K.T)[:, :2] / (p @ K.T)[:, 2:]
+        B.append(b)
+        dets.append(C.Detection(T, len(obj), 0.0, obj, uv, K))
+    sol = C.solve(B, dets)
+    np.testing.assert_allclose(sol.T_world_camera, np.linalg.inv(X), atol=1e-6)
+    np.testing.assert_allclose(sol.T_tcp_board, Y, atol=1e-6)
+    assert max(sol.residual_px) < 1e-3 and max(sol.residual_mm) < 1e-3
+
+
+def test_the_board_is_detected_in_its_own_image() -> None:
+    cfg = CalibrationConfig()
+    img = C.board_image(cfg, px_per_m=2000.0)
+    rgb = np.stack([np.pad(img, 40, constant_values=255)] * 3, axis=-1)
+    K = CameraIntrinsics(rgb.shape[1], rgb.shape[0], 1000.0, 1000.0, rgb.shape[1] / 2, rgb.shape[0] / 2)
+    frame = CameraFrame(
+        rgb=rgb, depth=np.zeros(rgb.shape[:2], np.float32), intrinsics=K, T_world_camera=np.eye(4), timestamp=0.0
+    )
+    det = C.detect(frame, C.make_board(cfg), cfg.min_corners)
+    assert det is not None and det.corners == (cfg.squares[0] - 1) * (cfg.squares[1] - 1)
+    assert det.reprojection_px < 0.5
+
+
+def test_a_bad_calibration_is_refused_with_the_numbers() -> None:
+    cfg = CalibrationConfig()
+    with pytest.raises(UserError, match=r"detected at 5 of 12 poses \(calibration.min_poses = 8\); nothing written"):
+        C.check(None, 5, 12, cfg)
+    sol = C.Solution(np.eye(4), np.eye(4), residual_px=[0.4, 2.5], residual_mm=[1.0, 2.0], residual_deg=[0.1, 0.2])
+    with pytest.raises(UserError, match=r"largest residual 2.50 px / 2.0 mm exceeds .* 0.40 px/1.0 mm, 2.50 px/2.0 mm"):
+        C.check(sol, 9, 12, cfg)
+
+
+@pytest.mark.slow
+def test_calibration_in_simulation_recovers_the_camera_pose(tmp_path: Path) -> None:
+    from cell.experiment.calibrate import calibrate_command
+    from robots.hardware_backend import make_backend
+    from robots.realsense import camera_pose
+    from robots.settings.hardware import RealSenseConfig
+
+    out = tmp_path / "calib" / "camera.json"
+    cfg = load_config(VIRTUAL, ["camera.depth_noise=true"])
+    sol = calibrate_command(cfg, out)
+    truth = look_at(np.array(cfg.camera.eye), np.array(cfg.camera.target))
+    E = np.linalg.inv(truth) @ sol.T_world_camera
+    assert np.linalg.norm(E[:3, 3]) < 0.003 and C.angle_deg(E[:3, :3]) < 0.3, (E, sol.residual_px)
+    data = json.loads(out.read_text())
+    used = [p for p in data["poses"] if p["used"]]
+    assert len(used) >= cfg.calibration.min_poses and all("residual_px" in p for p in used)
+    # the camera backend reads the file for T_world_camera
+    np.testing.assert_allclose(camera_pose(RealSenseConfig(extrinsics_file=str(out))), sol.T_world_camera, atol=1e-8)
+    hw = make_backend(load_config(VIRTUAL, [f'hardware.realsense.extrinsics_file="{out}"']))
+    try:
+        np.testing.assert_allclose(hw.camera.capture().T_world_camera, sol.T_world_camera, atol=1e-8)
+    finally:
+        hw.close()
+
+
+@pytest.mark.slow
+def test_too_few_views_are_refused_and_nothing_is_written(tmp_path: Path) -> None:
+    from cell.experiment.calibrate import calibrate_command
+
+    out = tmp_path / "camera.json"
+    with pytest.raises(UserError, match=r"calibration refused: the board was detected at \d of 4 poses"):
+        calibrate_command(load_config(VIRTUAL, ["calibration.poses=4"]), out)
+    assert not out.exists() and not list(tmp_path.iterdir())
