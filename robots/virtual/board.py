@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from robots.types import FloatArray, pos_quat_from_pose
 
 if TYPE_CHECKING:
-    from robots.virtual.cell import VirtualCell
+    from robots.virtual.shared import SharedWorld
 
 
 def _obj(width: float, height: float) -> str:
@@ -33,7 +33,7 @@ def _obj(width: float, height: float) -> str:
 
 
 class MountedBoard:
-    def __init__(self, cell: VirtualCell, image: NDArray[np.uint8], size: tuple[float, float], T_tcp_board: FloatArray):
+    def __init__(self, cell: SharedWorld, image: NDArray[np.uint8], size: tuple[float, float], T_tcp_board: FloatArray):
         """``image``: the printed board (grey or RGB); ``size``: its width and height (m);
         ``T_tcp_board``: where its frame sits on the TCP."""
         self.cell, self.T_tcp_board = cell, np.asarray(T_tcp_board, dtype=float)

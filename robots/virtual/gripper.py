@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from robots.robotiq.protocol import STA_ACTIVE, ObjectStatus
 
 if TYPE_CHECKING:
-    from robots.virtual.cell import VirtualCell
+    from robots.virtual.shared import SharedWorld
 
 OPEN_WIDTH = 0.085
 CLOSED_COUNT = 227  # where the empty 2F-85 stops when asked for 255
@@ -48,7 +48,7 @@ def count_of(width: float) -> int:
 class VirtualGripperModel:
     """A ``robots.virtual.urcap.RegisterModel`` over the virtual cell's ``SimGripper``."""
 
-    def __init__(self, cell: VirtualCell) -> None:
+    def __init__(self, cell: SharedWorld) -> None:
         self.cell = cell
         self.r = Registers()
 

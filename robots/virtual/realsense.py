@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from robots.virtual.cell import VirtualCell
+    from robots.virtual.shared import SharedWorld
 
 DEPTH_SCALE = 0.001  # m per z16 unit (the D400 default)
 
@@ -97,7 +97,7 @@ class _Profile:
 
 
 class _Pipeline:
-    def __init__(self, cell: VirtualCell) -> None:
+    def __init__(self, cell: SharedWorld) -> None:
         self.cell = cell
         self.running = False
 
@@ -143,7 +143,7 @@ class VirtualRealSense:
     stream = stream
     format = format
 
-    def __init__(self, cell: VirtualCell) -> None:
+    def __init__(self, cell: SharedWorld) -> None:
         self.cell = cell
 
     def pipeline(self) -> _Pipeline:

@@ -28,7 +28,7 @@ from robots import description as D
 from robots.errors import NotConnectedError
 
 if TYPE_CHECKING:
-    from robots.virtual.cell import VirtualCell
+    from robots.virtual.shared import SharedWorld
 
 SAFETY_NORMAL, SAFETY_PROTECTIVE, SAFETY_ROBOT_EMERGENCY = 1, 3, 7
 ROBOT_MODE_RUNNING = 7
@@ -59,7 +59,7 @@ class ControllerState:
 
 
 class VirtualController:
-    def __init__(self, cell: VirtualCell, faults: VirtualFaults | None = None) -> None:
+    def __init__(self, cell: SharedWorld, faults: VirtualFaults | None = None) -> None:
         self.cell = cell
         self.faults = faults or VirtualFaults()
         self.state = ControllerState()

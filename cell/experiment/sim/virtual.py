@@ -19,7 +19,8 @@ def virtual_cell_of(hw: CellHardware) -> VirtualCell | None:
     """The virtual cell behind a ``ur_robotiq`` cell's arm, or None on a real one."""
     arm = hw.arm
     if isinstance(arm, URArm) and isinstance(arm.control, VirtualRTDEControl):
-        return arm.control.controller.cell
+        cell = arm.control.controller.cell
+        return cell if isinstance(cell, VirtualCell) else None
     return None
 
 

@@ -1,0 +1,26 @@
+"""What the virtual devices share: the simulated world and the lock that serialises the threads
+touching it (``robots.virtual.cell.VirtualCell`` is one)."""
+
+from __future__ import annotations
+
+import threading
+from typing import Protocol
+
+from robots.settings import CellSettings
+from robots.sim.camera import SimCamera
+from robots.sim.gripper import SimGripper
+from robots.sim.world import SimWorld
+
+
+class SharedWorld(Protocol):
+    settings: CellSettings
+    world: SimWorld
+    lock: threading.RLock
+    gripper: SimGripper
+    camera: SimCamera
+
+    def unexpected_contact(self) -> str | None:
+        """A contact the arm's controller would stop on, described, or None."""
+
+    def before_frame(self) -> None:
+        """Bring what the camera sees up to now (mounted boards follow the TCP)."""
