@@ -74,12 +74,9 @@ FAULTS = {
 def test_a_fault_stops_the_run_and_keeps_what_was_written(tmp_path: Path, fault: str) -> None:
     out = tmp_path / "run"
     n = len(virtual_faults.CLOSED)
-    code, text = _run(
-        out,
-        f"fakes.virtual_faults:{fault}",
-        *("--objects", "2", "--rounds", "2", "--seed", "3"),
-        *("--set", "hardware.ur.watchdog_timeout_s=0.2"),
-    )
+    # the stall (0.6 s) must outlast the client watchdog; the other faults keep the config's slack
+    watchdog = ("--set", "hardware.ur.watchdog_timeout_s=0.2") if fault == "stalled_loop" else ()
+    code, text = _run(out, f"fakes.virtual_faults:{fault}", "--objects", "2", "--rounds", "2", "--seed", "3", *watchdog)
     kind, words = FAULTS[fault]
     assert code != 0 and "the run stopped: round 0 ended in FAULT" in text, text
     assert f"cell run --resume {out}" in text

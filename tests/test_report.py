@@ -31,8 +31,8 @@ def test_report_compares_runs_and_objects(tmp_path, monkeypatch, capsys):
     _run(tmp_path / "solo", [("can", True)], 1, 1)
     assert list(find_runs([tmp_path / "cmp", tmp_path / "solo"])) == ["antipodal", "random", "solo"]
     text = report([tmp_path / "cmp", tmp_path / "solo"], per_object=True, markdown=True)
-    assert "| antipodal | 1 | 0 | 3 | 66.7% | 100.0% | 66.7% | 2.00 |" in text
-    assert "| random | 1 | 0 | 2 | 0.0% | 0.0% | 0.0% | 1.50 |" in text
+    assert "| antipodal | 1 | 0 | 3 | 66.7% | 100.0% | 66.7% | ground truth | 2.00 |" in text
+    assert "| random | 1 | 0 | 2 | 0.0% | 0.0% | 0.0% | ground truth | 1.50 |" in text
     assert "| can | 50.0% (1/2) | - | 100.0% (1/1) |" in text
     assert "| mug | 100.0% (1/1) | 0.0% (0/2) | - |" in text
     assert "| mean over objects | 75.0% | 0.0% | 100.0% |" in text
