@@ -1,6 +1,6 @@
-"""All rounds of one config into one run folder, in this process: build the cell, its scene and
-stages (a simulated cell's, or a real cell's with an operator), run the rounds with a progress bar,
-and add the recording's size to the summary."""
+"""All rounds of one config into one run folder, in this process: build the cells (a fresh
+simulated one per round, or the one real cell with an operator), their scenes and stages, run the
+rounds with a progress bar, and add the recording's size to the summary."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from cell.errors import UserError
 from robots.hal import CellHardware
 
 
-def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
+def _make_logger(config: CellConfig, path: Path) -> Any:
     from cell.logging.rerun_log import RerunLog
 
     urdf, joints, gripper_joint, fk = None, (), None, None
@@ -32,29 +32,44 @@ def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
     return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
 
 
-def _parts(hw: CellHardware, config: CellConfig, *, yes: bool, allow_hardware: bool) -> tuple[Any, ...]:
-    """(cell, scene, stages, stop_after): the simulator's harness for a simulated cell; for a real
-    one the hardware harness with an operator (the virtual cell's stand-in behind virtual devices)."""
+StopAfter = Callable[[dict[str, Any]], str | None]
+
+
+def _rounds(
+    config: CellConfig, hw: CellHardware, *, yes: bool, allow_hardware: bool
+) -> tuple[Any, Callable[[], None], StopAfter | None]:
+    """(parts_for, close, stop_after), with round 0's parts built: a fresh simulated cell per round
+    (``SimRounds``, ``hw`` the first), or the hardware harness on ``hw`` with an operator (the
+    virtual cell's stand-in behind virtual devices, else the terminal)."""
     from robots.sim.backend import SimCell
 
     if isinstance(hw, SimCell):
-        from cell.experiment.sim.setup import sim_parts
+        from cell.experiment.sim.setup import SimRounds
 
         if config.scene.reset != "each_round":
+            hw.close()
             raise UserError(f"scene.reset = {config.scene.reset!r} is for hardware runs; a simulated round resets")
-        return (*sim_parts(hw, config), None)
-    if not allow_hardware:
-        raise UserError(
-            f"backend {config.backend!r} drives a real cell: its rounds run one after another in this process "
-            "(drop --workers / --executor)"
-        )
-    from cell.experiment.hardware.operator import TerminalOperator
-    from cell.experiment.hardware.setup import hardware_parts
-    from cell.experiment.sim.virtual import VirtualOperator, virtual_cell_of
+        sim = SimRounds(config, first=hw)
+        first = sim(0)
+        return (lambda r: first if r == 0 else sim(r)), sim.close, None
+    try:
+        if not allow_hardware:
+            raise UserError(
+                f"backend {config.backend!r} drives a real cell: its rounds run one after another in this process "
+                "(drop --workers / --executor)"
+            )
+        from cell.experiment.episode import same_parts
+        from cell.experiment.hardware.operator import TerminalOperator
+        from cell.experiment.hardware.setup import hardware_parts
+        from cell.experiment.sim.virtual import VirtualOperator, virtual_cell_of
 
-    virtual = virtual_cell_of(hw)
-    operator = VirtualOperator(virtual, config) if virtual is not None else TerminalOperator(yes=yes)
-    return (hw, *hardware_parts(hw, config, operator))
+        virtual = virtual_cell_of(hw)
+        operator = VirtualOperator(virtual, config) if virtual is not None else TerminalOperator(yes=yes)
+        scene, stages, stop_after = hardware_parts(hw, config, operator)
+    except BaseException:
+        hw.close()
+        raise
+    return same_parts(hw, stages, scene), hw.close, stop_after
 
 
 def run_one(
@@ -73,20 +88,24 @@ def run_one(
     already; ``done``: rounds already in the folder (a resumed hardware run); ``yes``: the operator
     is not asked (scripted hardware runs); ``recording``: the Rerun file's name in the folder (else
     run.rrd)."""
+    from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
     from robots.registry import make_cell
 
-    hw = hw or make_cell(config)
-    log, folder = None, None
+    # the first round's cell and stages (scorer weights, start checks) before the run folder: a
+    # start that fails leaves no half-made folder behind
+    parts_for, close, stop_after = _rounds(config, hw or make_cell(config), yes=yes, allow_hardware=allow_hardware)
     try:
-        hw, scene, stages, stop_after = _parts(hw, config, yes=yes, allow_hardware=allow_hardware)
-        from cell.experiment.runfolder import RunFolder
-
         folder = RunFolder(out, config, resume=bool(done))
+    except BaseException:
+        close()
+        raise
+    log = None
+    try:
         rrd = folder.path / recording if recording else folder.recording_path
         rrd.parent.mkdir(parents=True, exist_ok=True)
-        log = _make_logger(config, rrd, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
-        summary = _run(config, hw, scene, stages, folder, log, progress, done, stop_after)
+        log = _make_logger(config, rrd) if rerun and config.supervisor.rerun.enabled else NullLog()
+        summary = _run(config, parts_for, folder, log, progress, done, stop_after)
         size = log.size_bytes()
         static = getattr(log, "static_bytes", 0)
         summary["rrd_bytes"] = size
@@ -98,28 +117,25 @@ def run_one(
     finally:
         if log is not None:
             log.close()
-        if folder is not None:
-            folder.close()
-        hw.close()
+        folder.close()
+        close()
 
 
 def _run(
     config: CellConfig,
-    hw: CellHardware,
-    scene: Any,
-    stages: Any,
+    parts_for: Any,
     folder: Any,
     log: Any,
     progress: bool,
     done: frozenset[int],
-    stop_after: Callable[[dict[str, Any]], str | None] | None,
+    stop_after: StopAfter | None,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
     from cell.experiment.episode import run_rounds
 
-    rounds = config.supervisor.rounds
     name = config.scoring.scorer
+    rounds = config.supervisor.rounds
     bar = tqdm(total=rounds, initial=len(done), desc=name, unit="round", disable=not progress, leave=False)
     tally = {"attempts": 0, "successes": 0}
 
@@ -132,14 +148,12 @@ def _run(
     try:
         return run_rounds(
             config,
-            hw,
-            stages,
-            scene,
+            parts_for,
             folder=folder,
             log=log,
             on_attempt=on_attempt,
             on_round=lambda row: bar.update(1),
-            scorer_name=config.scoring.scorer,
+            scorer_name=name,
             done=done,
             stop_after=stop_after,
         )
