@@ -64,7 +64,6 @@ __all__ = [
     "read_rounds",
 ]
 
-
 def _check_out_path(path: Path) -> None:
     for parent in [path, *path.parents]:
         if parent.exists():
