@@ -44,14 +44,15 @@ class SimRounds:
     """``parts_for(r)`` of ``cell.experiment.episode.run_rounds``: a fresh simulated cell for every
     round (the previous one closed), the scorer of the first reused."""
 
-    def __init__(self, config: CellConfig) -> None:
+    def __init__(self, config: CellConfig, first: SimCell | None = None) -> None:
         self.config = config
         self.current: RoundParts | None = None
         self._scorer: Any = None
+        self._first = first  # a cell built already (to find out it is a simulated one)
 
     def __call__(self, r: int) -> RoundParts:
         self.close()
-        hw = make_cell(self.config)
+        hw, self._first = self._first or make_cell(self.config), None
         if not isinstance(hw, SimCell):
             hw.close()
             raise UserError(
