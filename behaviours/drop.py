@@ -1,4 +1,5 @@
-"""DROP: carry the held object to the bin, release it and go home; losing it on the way is a fault."""
+"""DROP: carry the held object to the bin, release it and go home. Losing it on the way is a failed
+attempt (RECOVER goes home, PERCEIVE looks where it fell), not a fault."""
 
 from __future__ import annotations
 

@@ -28,6 +28,18 @@ def run(ctx: Context) -> Outcome:
             "gripper_width": None if result.gripper is None else float(result.gripper.width),
             "object_detected": None if result.gripper is None else bool(result.gripper.object_detected),
         }
+        if result.contact is not None:
+            c = result.contact
+            ctx.record.extra["approach_contact"] = {
+                "fraction": round(c.fraction, 4),
+                "force_n": round(c.force, 2),
+                "where": c.where,
+                "closed_early_m": None if result.closed_early is None else round(result.closed_early, 4),
+                "backed_off": result.backed_off,
+            }
+    if result.backed_off:
+        ctx.reason = f"guarded approach: {result.reason}"
+        return Outcome.CONTACT
     if not result.completed:
         ctx.reason = f"grasp motion did not complete: {result.reason or 'no reason given'}"
         return Outcome.EXECUTION_FAILED

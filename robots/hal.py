@@ -11,11 +11,13 @@ import abc
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from robots.errors import HardwareError
 from robots.trajectory_check import check_trajectory
 from robots.types import (
     ArmSpecs,
     CameraFrame,
     CameraSpecs,
+    ContactGuard,
     ExecutionResult,
     FloatArray,
     GripperResult,
@@ -53,6 +55,18 @@ class Arm(abc.ABC):
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track a time-parameterised trajectory. Raises InvalidTrajectoryError before motion when
         it violates the specs, SafetyStopError / TrackingError during motion."""
+
+    def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
+        """Track a trajectory, stopping at the first contact felt above ``guard.force``: then the
+        result is ``completed=False`` with ``contact`` set, and the arm holds where it stopped. Only
+        arms whose specs say ``feels_contact``."""
+        raise HardwareError(f"{type(self).__name__} cannot feel contact (specs.feels_contact is False)")
+
+    def unlock_protective_stop(self) -> None:
+        """Release a protective stop (what the operator's 'unlock' does), at least
+        ``specs.unlock_wait_s`` after it. Raises HardwareError when the arm cannot, or is in an
+        emergency stop (which only a person may release)."""
+        raise HardwareError(f"{type(self).__name__} cannot unlock a protective stop (specs.unlock_wait_s is None)")
 
     @abc.abstractmethod
     def stop(self) -> None:

@@ -21,7 +21,7 @@ from robots.robotiq import RobotiqGripper
 from robots.settings import CellSettings
 from robots.types import CameraFrame, CameraIntrinsics, CameraSpecs
 from robots.ur import URArm
-from robots.ur.rtde_loader import RTDEFactory
+from robots.ur.rtde_loader import DashboardFactory, RTDEFactory
 
 BACKEND_NAME = "ur_robotiq"
 CameraFactory = Callable[[CellSettings, Clock], DepthCamera]
@@ -32,6 +32,7 @@ class HardwareDrivers:
     """What a ``hardware.drivers`` function hands the backend; None keeps the real device."""
 
     rtde_factory: RTDEFactory | None = None
+    dashboard_factory: DashboardFactory | None = None  # the controller's dashboard server (unlocks)
     robotiq_address: tuple[str, int] | None = None  # the URCap socket to connect to
     camera_factory: CameraFactory | None = None
     clock: Clock | None = None  # a cell that keeps its own time (the virtual cell's simulator)
@@ -70,6 +71,7 @@ def make_backend(
     config: CellSettings,
     *,
     rtde_factory: RTDEFactory | None = None,
+    dashboard_factory: DashboardFactory | None = None,
     camera_factory: CameraFactory | None = None,
 ) -> CellHardware:
     """Connect to every device of the cell; on a failure, disconnect the ones already opened.
@@ -85,7 +87,12 @@ def make_backend(
         robotiq = robotiq.model_copy(update=dict(zip(("host", "port"), drivers.robotiq_address, strict=True)))
     camera_factory = camera_factory or drivers.camera_factory
     try:
-        arm = URArm(hw.ur, config.robot, rtde_factory=rtde_factory or drivers.rtde_factory)
+        arm = URArm(
+            hw.ur,
+            config.robot,
+            rtde_factory=rtde_factory or drivers.rtde_factory,
+            dashboard_factory=dashboard_factory or drivers.dashboard_factory,
+        )
         opened.append(arm.disconnect)
         gripper = RobotiqGripper(
             robotiq, default_speed=config.gripper.close_speed, default_force=config.gripper.close_force

@@ -25,7 +25,15 @@ from robots.robotiq.gripper import registers_for_close, registers_for_open
 from robots.settings import CellSettings
 from robots.sim.backend import SimCell
 from robots.sim.backend import make_backend as make_sim
-from robots.types import ExecutionResult, FloatArray, GripperResult, GripperSpecs, JointTrajectory, SafetyState
+from robots.types import (
+    ContactGuard,
+    ExecutionResult,
+    FloatArray,
+    GripperResult,
+    GripperSpecs,
+    JointTrajectory,
+    SafetyState,
+)
 from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
 
@@ -56,7 +64,12 @@ class ShadowArm(Arm):
     def __init__(self, inner: Arm, config: CellSettings, log: ShadowLog) -> None:
         self.inner, self.log = inner, log
         self.cfg = config.hardware.ur
-        self.specs = ur_specs(self.cfg, config.robot)  # what the real arm would enforce
+        # what the real arm would enforce; and what the simulated one can do (feel contact, unlock)
+        self.specs = dataclasses.replace(
+            ur_specs(self.cfg, config.robot),
+            feels_contact=inner.specs.feels_contact,
+            unlock_wait_s=inner.specs.unlock_wait_s,
+        )
 
     def joint_positions(self) -> FloatArray:
         return self.inner.joint_positions()
@@ -71,6 +84,20 @@ class ShadowArm(Arm):
         return self.inner.safety_state()
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        self._shadow_checks(trajectory)
+        return self.inner.execute(trajectory)
+
+    def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
+        self._shadow_checks(trajectory)
+        self.log.add("ur", "startContactDetection", force_n=guard.force)
+        return self.inner.execute_guarded(trajectory, guard)
+
+    def unlock_protective_stop(self) -> None:
+        self.log.add("dashboard", "unlockProtectiveStop")
+        self.inner.unlock_protective_stop()
+
+    def _shadow_checks(self, trajectory: JointTrajectory) -> None:
+        """What URArm.execute checks before motion, and what it would send, logged."""
         stream = prepare_stream(trajectory, self.inner.joint_positions(), self.cfg, self.specs)
         q = stream.positions
         speed = np.abs(np.diff(q, axis=0)).max(axis=0) / stream.dt if len(q) > 1 else np.zeros(q.shape[1])
@@ -89,7 +116,6 @@ class ShadowArm(Arm):
             tcp_z_min_base=round(float(z.min()), 4),
         )
         self.log.add("ur", "servoStop", a=self.cfg.servo_stop_deceleration)
-        return self.inner.execute(trajectory)
 
     def stop(self) -> None:
         self.log.add("ur", "stopJ", a=self.cfg.stop_deceleration)

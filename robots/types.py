@@ -84,6 +84,25 @@ class JointTrajectory:
 
 
 @dataclass(frozen=True)
+class ContactGuard:
+    """A guarded motion: stop at the first contact the arm feels above ``force`` (N)."""
+
+    force: float  # N
+    direction: tuple[float, float, float] | None = None  # world frame: where the motion goes (None: any)
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """Where a guarded motion stopped: at which sample, how far along, how hard, and on what."""
+
+    sample: int  # index of the trajectory sample commanded when the contact was felt
+    time: float  # s into the trajectory
+    fraction: float  # of the trajectory's duration, 0..1
+    force: float  # N, as the arm measured it
+    where: str  # what touched what, as far as the arm can tell ("pad on something", a force direction)
+
+
+@dataclass(frozen=True)
 class ExecutionResult:
     """What executing a trajectory on an arm gave."""
 
@@ -92,6 +111,7 @@ class ExecutionResult:
     final_positions: FloatArray
     duration: float  # on the backend's clock
     stop_reason: str | None = None  # set when the motion was stopped early (contact, safety)
+    contact: ContactEvent | None = None  # a guarded motion that stopped at a contact
 
 
 @dataclass(frozen=True)
@@ -117,6 +137,8 @@ class ArmSpecs:
     acceleration_limits: FloatArray  # rad/s^2 (chosen by the project: URDFs carry none)
     control_rate_hz: float
     max_tracking_error: float = 0.05  # rad; beyond this execution stops with TrackingError
+    feels_contact: bool = False  # offers execute_guarded (stops at a contact instead of faulting)
+    unlock_wait_s: float | None = None  # a protective stop can be unlocked this long after it (None: cannot)
 
     @property
     def dof(self) -> int:

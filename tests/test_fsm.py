@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -204,13 +206,13 @@ def test_fault_stops_the_arm_and_ends_the_round():
         def flush(self):
             flushed.append(True)
 
-    script = Script(grasp=[SafetyStopError("unexpected contact with body 7")])
+    script = Script(grasp=[SafetyStopError("emergency stop pressed", kind="emergency")])
     ctx = make_ctx()
     ctx.log = Log()  # type: ignore[assignment]
     res = Runner(script.behaviours()).run_round(ctx)
     last = res.transitions[-1]
     assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT")
-    assert "unexpected contact" in last.reason and "arm stopped" in last.reason
+    assert "emergency stop pressed" in last.reason and "arm stopped" in last.reason
     assert ctx.hw.arm.stops == 1 and flushed
     assert res.end_state is S.FAULT
     assert len(res.attempts) == 1 and res.attempts[0].verify_success is False
@@ -349,3 +351,100 @@ def test_like_failed_needs_both_nearby_and_a_similar_approach():
     poses = [_pose(0.5), _pose(0.515), _pose(0.53), _pose(0.5, (1.0, 0.0, 0.0)), _pose(0.5, (0.0, 0.3, -0.95))]
     got = like_failed(poses, failed, radius=0.02, angle=np.deg2rad(30))
     assert got.tolist() == [True, True, False, False, True]
+
+
+def _choosing(script: Script) -> dict:
+    """The script's behaviours, PLAN choosing a grasp (what SCORE demotes after a failure)."""
+    from cell.types import Grasp
+
+    b = script.behaviours()
+    plan = b[S.PLAN]
+
+    def choose(ctx: Context) -> Outcome:
+        ctx.chosen = Grasp(np.eye(4), 0.05)
+        return plan(ctx)
+
+    b[S.PLAN] = choose
+    return b
+
+
+def test_a_protective_stop_is_unlocked_and_the_round_goes_on():
+    # GRASP stops protectively once; UNLOCK (the real behaviour's job, scripted here) and RECOVER
+    script = Script(grasp=[SafetyStopError("pressed on the table with 41 N"), O.OK], verify=[O.HOLDING])
+    ctx = make_ctx(max_attempts=2)
+    res = Runner(_choosing(script)).run_round(ctx)
+    path = [(t.source, t.outcome, t.target) for t in res.transitions]
+    assert ("GRASP", "protective_stop", "UNLOCK") in path
+    assert path[path.index(("GRASP", "protective_stop", "UNLOCK")) + 1] == ("UNLOCK", "ok", "RECOVER")
+    assert res.end_state is S.DONE  # not a fault: the second attempt was made
+    assert [a.verify_success for a in res.attempts] == [False, True]
+    assert res.attempts[0].verify_outcome == "protective_stop"
+    assert len(ctx.failed_grasps) == 1  # ranked like a failed grasp
+
+
+def test_an_emergency_stop_in_any_state_is_a_fault():
+    for state in ("grasp", "drop", "recover"):
+        kw = {state: [SafetyStopError("e-stop", kind="emergency")]}
+        if state == "recover":
+            kw["verify"] = [O.MISSED]
+        if state == "drop":
+            kw["verify"] = [O.HOLDING]
+        res = Runner(Script(**kw).behaviours()).run_round(make_ctx())
+        last = res.transitions[-1]
+        assert (last.outcome, last.target) == ("fault", "FAULT"), state
+
+
+def test_unlocks_are_limited_per_round():
+    from behaviours import unlock
+
+    class StoppedArm(StillArm):
+        def __init__(self) -> None:
+            super().__init__()
+            self.specs = dataclasses.replace(self.specs, unlock_wait_s=5.0)
+            self.unlocks = 0
+
+        def unlock_protective_stop(self) -> None:
+            self.unlocks += 1
+
+    script = Script(grasp=[SafetyStopError("stop")])  # every grasp ends in a protective stop
+    b = script.behaviours()
+    b[S.UNLOCK] = unlock.run
+    ctx = make_ctx(max_unlocks=2, max_attempts=10, max_consecutive_failures=10)
+    ctx.hw.arm = StoppedArm()
+    t0 = ctx.hw.clock.now()
+    res = Runner(b).run_round(ctx)
+    assert ctx.hw.arm.unlocks == 2 and ctx.hw.clock.now() - t0 >= 10.0  # waited 5 s before each
+    last = res.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("UNLOCK", "give_up", "FAULT")
+    assert "max 2" in last.reason
+
+
+def test_an_arm_that_cannot_unlock_gives_up():
+    from behaviours import unlock
+
+    script = Script(grasp=[SafetyStopError("stop")])
+    b = script.behaviours()
+    b[S.UNLOCK] = unlock.run
+    res = Runner(b).run_round(make_ctx())
+    last = res.transitions[-1]
+    assert (last.source, last.target) == ("UNLOCK", "FAULT") and "cannot unlock" in last.reason
+
+
+def test_a_contact_backs_off_and_counts_as_a_failed_grasp():
+    script = Script(grasp=[O.CONTACT, O.OK], verify=[O.HOLDING])
+    ctx = make_ctx(max_attempts=2)
+    res = Runner(_choosing(script)).run_round(ctx)
+    path = [(t.source, t.outcome, t.target) for t in res.transitions]
+    assert ("GRASP", "contact", "RECOVER") in path and res.end_state is S.DONE
+    assert [a.verify_success for a in res.attempts] == [False, True] and len(ctx.failed_grasps) == 1
+
+
+def test_an_object_lost_in_transit_is_a_failed_attempt_not_a_fault():
+    script = Script(verify=[O.HOLDING], drop=[O.OBJECT_LOST])
+    ctx = make_ctx(max_attempts=3, max_consecutive_failures=2)
+    res = Runner(script.behaviours()).run_round(ctx)
+    path = [(t.source, t.outcome, t.target) for t in res.transitions]
+    assert ("DROP", "object_lost", "RECOVER") in path
+    assert res.end_state is S.DONE and len(res.attempts) == 3  # the round went on until its attempt limit
+    assert all(a.extra["drop_outcome"] == "object_lost" for a in res.attempts)
+    assert all(a.verify_success for a in res.attempts)  # VERIFY's verdict stays what VERIFY said

@@ -1,18 +1,31 @@
-"""A protective stop on the (fake) real cell, inside the supervisor's FSM: the real GRASP
-behaviour runs a grasp plan through the real ``execute_grasp_plan`` on the ``ur_robotiq`` cell;
-the stop surfaces as SafetyStopError, the runner goes to FAULT, stops the arm, and nothing more
-reaches the robot or the gripper. The states before GRASP are stubs (no camera here)."""
+"""Stops on the (fake) real cell, inside the supervisor's FSM: the real GRASP behaviour runs a grasp
+plan through the real ``execute_grasp_plan`` on the ``ur_robotiq`` cell. A protective stop
+surfaces as SafetyStopError; the real UNLOCK behaviour waits, releases it through the dashboard
+(refused sooner than the controller allows) and the round goes on. An emergency stop ends the round
+in FAULT, stops the arm, and nothing more reaches the robot or the gripper. The states that need a
+camera are stubs; the guarded approach stops at the controller's contact detection."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
-from fakes.rtde import FakeController, fake_rtde_factory
+from fakes.rtde import FakeController, fake_dashboard_factory, fake_rtde_factory
 
+from behaviours import grasp as grasp_behaviour
+from behaviours import unlock as unlock_behaviour
 from cell.config import load_config
+from cell.execution.run_plan import GRASP_STAGES, ApproachGuard, execute_grasp_plan
+from cell.planning.grasp_motion import GraspPlan, Stage
+from cell.supervisor.context import Context
+from cell.supervisor.records import GraspExecution
+from cell.supervisor.runner import Runner
+from cell.supervisor.states import Outcome as O
+from cell.supervisor.states import State as S
 from cell.types import Grasp
+from robots.errors import SafetyStopError
 from robots.hardware_backend import make_backend
-from robots.types import JointTrajectory
+from robots.types import ContactGuard, JointTrajectory, SafetyState
 
 HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])
 
@@ -24,17 +37,26 @@ def _move(q0: np.ndarray, dq: np.ndarray, duration: float) -> JointTrajectory:
     return JointTrajectory(t, q0 + s[:, None] * dq, sd[:, None] * dq)
 
 
-def test_protective_stop_during_grasp_ends_the_round_in_fault() -> None:
-    from behaviours import grasp as grasp_behaviour
-    from cell.execution.run_plan import GRASP_STAGES, execute_grasp_plan
-    from cell.planning.grasp_motion import GraspPlan, Stage
-    from cell.supervisor.context import Context
-    from cell.supervisor.records import GraspExecution
-    from cell.supervisor.runner import Runner
-    from cell.supervisor.states import Outcome as O
-    from cell.supervisor.states import State as S
+def _plan() -> GraspPlan:
+    pre = _move(HOME, np.array([0.1, 0.05, -0.05, 0, 0, 0]), 0.2)
+    approach = _move(pre.positions[-1], np.array([0, 0.08, -0.04, 0, 0, 0]), 0.2)
+    lift = _move(approach.positions[-1], np.array([0, -0.08, 0.04, 0, 0, 0]), 0.2)
+    return GraspPlan(
+        grasp=Grasp(T_world_grasp=np.eye(4), width=0.05),
+        stages=[
+            Stage("open", "gripper", gripper_command="open"),
+            Stage("pre_grasp", "arm", pre),
+            Stage("approach", "arm", approach),
+            Stage("close", "gripper", gripper_command="close"),
+            Stage("lift", "arm", lift),
+        ],
+        q_grasp=approach.positions[-1],
+        T_world_tcp=np.eye(4),
+        object_box=None,
+    )
 
-    robot = FakeController(q=HOME.copy())
+
+def _round(robot: FakeController, plan: GraspPlan, stop_kind: str):  # type: ignore[no-untyped-def]
     with FakeRobotiqServer(activation_time=0.05) as server:
         cfg = load_config(
             None,
@@ -43,57 +65,115 @@ def test_protective_stop_during_grasp_ends_the_round_in_fault() -> None:
                 f'hardware.robotiq.host="{server.host}"',
                 f"hardware.robotiq.port={server.port}",
                 f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
+                "hardware.ur.unlock_wait_s=0.3",  # the fake controller wants 0.2 s (a UR 5 s)
+                "hardware.ur.watchdog_timeout_s=0.5",  # a loaded CI machine; test_ur.py tests the watchdog
             ],
         )
-        hw = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))
+        hw = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
         try:
-            pre = _move(HOME, np.array([0.1, 0.05, -0.05, 0, 0, 0]), 0.2)
-            approach = _move(pre.positions[-1], np.array([0, 0.08, -0.04, 0, 0, 0]), 0.2)
-            lift = _move(approach.positions[-1], np.array([0, -0.08, 0.04, 0, 0, 0]), 0.2)
-            plan = GraspPlan(
-                grasp=Grasp(T_world_grasp=np.eye(4), width=0.05),
-                stages=[
-                    Stage("open", "gripper", gripper_command="open"),
-                    Stage("pre_grasp", "arm", pre),
-                    Stage("approach", "arm", approach),
-                    Stage("close", "gripper", gripper_command="close"),
-                    Stage("lift", "arm", lift),
-                ],
-                q_grasp=approach.positions[-1],
-                T_world_tcp=np.eye(4),
-                object_box=None,
-            )
-            n_pre = len(hw.arm.prepare(pre))
-            robot.protective_stop_at = n_pre + 20  # 20 targets into the approach
+            n_pre = len(hw.arm.prepare(plan.stage("pre_grasp").trajectory))
+            if stop_kind == "protective":
+                robot.protective_stop_at = n_pre + 20  # 20 targets into the approach
+            else:
+                robot.emergency_stop_at = n_pre + 20
 
             class Stages:
                 def execute(self, plan: GraspPlan, ctx: Context) -> GraspExecution:
                     ex = execute_grasp_plan(plan, hw, cfg, stages=GRASP_STAGES, verify=False, raise_errors=True)
                     return GraspExecution(ex.completed, ex.reason, ex.gripper, dict(ex.trajectories))
 
-            def stub(outcome: object):  # type: ignore[no-untyped-def]
-                def run(ctx: Context) -> object:
-                    if ctx.state is S.PLAN:
-                        ctx.plan = plan
-                    return outcome
+            seen = {"perceive": 0}
 
-                return run
+            def stub(ctx: Context) -> object:
+                if ctx.state is S.PLAN:
+                    ctx.plan = plan
+                if ctx.state is S.PERCEIVE:
+                    seen["perceive"] += 1
+                    return O.OK if seen["perceive"] == 1 else O.AREA_CLEAR
+                return O.OK
 
-            behaviours = {s: stub(O.OK) for s in S if not s.terminal}
+            behaviours = {s: stub for s in S if not s.terminal}
             behaviours[S.GRASP] = grasp_behaviour.run
+            behaviours[S.UNLOCK] = unlock_behaviour.run
             ctx = Context(hw=hw, config=cfg, stages=Stages(), rng=np.random.default_rng(0))
             result = Runner(behaviours).run_round(ctx)
-            gripper_cmds_at_end = server.commands()
+            safety = hw.arm.safety_state()
+            return result, server.commands(), safety
         finally:
             hw.close()
 
+
+def test_a_protective_stop_during_the_grasp_is_unlocked_and_the_round_goes_on() -> None:
+    robot = FakeController(q=HOME.copy(), unlock_after_s=0.2)
+    result, gripper_cmds, safety = _round(robot, _plan(), "protective")
+    path = [(t.source, t.outcome, t.target) for t in result.transitions]
+    assert ("GRASP", "protective_stop", "UNLOCK") in path
+    assert ("UNLOCK", "ok", "RECOVER") in path and result.end_state is S.DONE, path
+    assert robot.named("unlockProtectiveStop") and robot.named("reuploadScript")
+    assert safety is SafetyState.NORMAL
+    # the stream ended at the stop: nothing after it, the gripper never closed
+    assert robot.servo_count == robot.protective_stop_at + 1
+    assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
+    assert len(result.attempts) == 1 and result.attempts[0].verify_success is False
+
+
+def test_an_unlock_sooner_than_the_controller_allows_is_refused() -> None:
+    robot = FakeController(q=HOME.copy(), unlock_after_s=60.0)  # the wait configured is far too short
+    result, _, safety = _round(robot, _plan(), "protective")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("UNLOCK", "fault", "FAULT")
+    assert "refused" in last.reason and "arm stopped" in last.reason
+    assert safety is SafetyState.PROTECTIVE_STOP
+
+
+def test_an_emergency_stop_during_the_grasp_ends_the_round_in_fault() -> None:
+    robot = FakeController(q=HOME.copy())
+    result, gripper_cmds, _ = _round(robot, _plan(), "emergency")
     assert result.end_state is S.FAULT
     last = result.transitions[-1]
     assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT")
-    assert "SafetyStopError" in last.reason and "PROTECTIVE_STOP" in last.reason
+    assert "SafetyStopError" in last.reason and "EMERGENCY" in last.reason
     assert "arm stopped" in last.reason  # the runner's safe stop reached the arm (stopJ)
-    assert robot.named("stopJ")
-    # the stream ended at the stop: nothing after it, the gripper never closed, no lift
-    assert robot.servo_count == robot.protective_stop_at + 1
-    assert not any(c.startswith("SET POS 255") for c in gripper_cmds_at_end)
-    assert len(result.attempts) == 1 and result.attempts[0].verify_success is False
+    assert robot.named("stopJ") and not robot.named("unlockProtectiveStop")
+    assert robot.servo_count == robot.emergency_stop_at + 1
+    assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
+
+
+def test_the_guarded_approach_stops_at_the_controllers_contact_detection() -> None:
+    robot = FakeController(q=HOME.copy())
+    plan = _plan()
+    with FakeRobotiqServer(activation_time=0.05) as server:
+        cfg = load_config(
+            None,
+            [
+                "hardware.camera=none",
+                f'hardware.robotiq.host="{server.host}"',
+                f"hardware.robotiq.port={server.port}",
+                f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
+                "hardware.ur.watchdog_timeout_s=0.5",
+            ],
+        )
+        hw = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
+        try:
+            n_pre = len(hw.arm.prepare(plan.stage("pre_grasp").trajectory))
+            robot.contact_at = n_pre + 15  # 15 targets into the approach the controller feels contact
+            guard = ApproachGuard(10.0, 10, 0.5)  # no target points here: the jaws straddle nothing
+            ex = execute_grasp_plan(plan, hw, cfg, stages=GRASP_STAGES, verify=False, guard=guard)
+            assert ex.backed_off and ex.contact is not None, ex.reason
+            assert ex.contact.force == pytest.approx(25.0) and ex.contact.sample <= 16
+            assert [c.name for c in robot.commands if "ContactDetection" in c.name] == [
+                "startContactDetection",
+                "stopContactDetection",
+            ]
+            assert len(robot.named("startContactDetection")[0].args[0]) == 6
+            assert "close" not in ex.results and hw.arm.safety_state() is SafetyState.NORMAL
+            start = plan.stage("approach").trajectory.positions[0]
+            assert np.abs(hw.arm.joint_positions() - start).max() < 1e-2  # backed off to the approach start
+            with pytest.raises(SafetyStopError, match="emergency"):  # a person must release an e-stop
+                robot.safety_mode = 7
+                hw.arm.unlock_protective_stop()
+            robot.safety_mode = 1
+            with pytest.raises(Exception, match="guard force"):
+                hw.arm.execute_guarded(plan.stage("approach").trajectory, ContactGuard(float("nan")))
+        finally:
+            hw.close()

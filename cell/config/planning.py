@@ -46,6 +46,16 @@ class PlanningConfig(Section):
     attach_depth: float = Field(0.08, ge=0.0, description="m past the fingertips still counted as the object")
     attach_half_height: float = Field(0.05, gt=0.0, description="m; half size of the object box across the jaws")
     ik_candidates: int = Field(2, ge=1, le=16, description="IK solutions of the grasp pose tried before rejecting")
+    # the guarded approach (on an arm that feels contact)
+    approach_guard_force: float = Field(
+        10.0, ge=0.0, le=200.0, description="N; the approach stops at a contact felt above this (0: not guarded)"
+    )
+    early_close_min_points: int = Field(
+        10, ge=1, description="perceived target points between the jaws where it stopped to close there"
+    )
+    back_off_speed_scale: float = Field(
+        0.1, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits when backing off a contact"
+    )
     # timing
     carry_speed_scale: float = Field(
         0.5, gt=0.0, le=1.0, description="fraction of the velocity/acceleration limits while carrying (transit)"

@@ -20,6 +20,7 @@ class StateTimeouts(Section):
     verify: float = Field(10.0, gt=0.0, le=3600.0)
     drop: float = Field(30.0, gt=0.0, le=3600.0)
     recover: float = Field(30.0, gt=0.0, le=3600.0)
+    unlock: float = Field(30.0, gt=0.0, le=3600.0)
 
 
 class RerunLogConfig(Section):
@@ -38,6 +39,9 @@ class SupervisorConfig(Section):
     max_plan_candidates: int = Field(10, ge=1, description="candidates tried by PLAN before giving up")
     min_score: float = Field(0.0, ge=0.0, le=1.0, description="candidates scoring below are dropped")
     max_recovers: int = Field(10, ge=1, description="RECOVERs in one round after which it ends in FAULT")
+    max_unlocks: int = Field(
+        3, ge=0, le=100, description="protective stops unlocked in one round; the next one is a FAULT"
+    )
     max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
     area_clear_points: int = Field(50, ge=0, description="fewer object points than this: the area is clear")
     avoid_failed_grasps: bool = Field(

@@ -1,9 +1,12 @@
 """Back home after a failed grasp: a collision-free joint motion planned against the last perceived
 scene, checked by the arm before it moves like every other motion.
 
-When no path can be planned (the start may touch the observed cloud), a backend may offer an
-``unplanned_home`` move (the simulator does: nothing there can be damaged); without one the retreat
-fails and the supervisor ends the round in FAULT with the arm stopped and the log kept.
+When no path can be planned (the start may touch the observed cloud, e.g. after a contact or a
+protective stop in the pile), the arm first retraces the way it came — the stages it executed in
+this attempt, reversed: configurations the planner checked — and plans home from where that ends.
+Only when that fails too may a backend's ``unplanned_home`` move run (the simulator offers one:
+nothing there can be damaged); without one the retreat fails and the supervisor ends the round in
+FAULT with the arm stopped and the log kept.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from cell.execution.contact import ContactPolicy
 from cell.planning.grasp_motion import arm_limits_from_specs, plan_joint_motion
 from cell.planning.paths import PathError
 from cell.planning.scene import PlanningScene
-from cell.planning.timing import TimingError
+from cell.planning.timing import Limits, TimingError, time_path
 from robots.hal import Arm
 from robots.types import ArmSpecs, ExecutionResult, FloatArray, JointTrajectory
 
@@ -42,20 +45,53 @@ def retreat_home(
     *,
     contact: ContactPolicy,
     unplanned_home: UnplannedMove | None = None,
+    came_by: list[JointTrajectory] | None = None,
 ) -> Retreat:
+    """Home from wherever the arm is; ``came_by``: the arm stages it executed this attempt, in order."""
     home = np.asarray(home, dtype=float)
     q = arm.joint_positions()
     if float(np.max(np.abs(q - home))) < AT_HOME:
         contact.target_contact(False)
         return Retreat(ExecutionResult(True, 0.0, q, 0.0))
-    fallback = None
+    limits = arm_limits_from_specs(arm.specs)
     try:
-        traj = plan_joint_motion(scene, q, home, cfg, limits=arm_limits_from_specs(arm.specs))
+        traj = plan_joint_motion(scene, q, home, cfg, limits=limits)
     except (PathError, TimingError) as exc:
+        first = f"{type(exc).__name__}: {exc}"
+        back = retrace(arm, came_by or [], float(cfg.planning.approach_speed_scale))  # type: ignore[attr-defined]
+        if back is not None and arm.execute(back).completed:
+            rest = retreat_home(arm, scene, home, cfg, contact=contact, unplanned_home=unplanned_home)
+            note = f"{first}; retraced the way it came" + (f"; then {rest.fallback}" if rest.fallback else "")
+            return Retreat(rest.result, back if rest.trajectory is None else rest.trajectory, note)
         if unplanned_home is None:
-            return Retreat(ExecutionResult(False, 0.0, q, 0.0, stop_reason=f"no checked path home: {exc}"))
-        fallback = f"{type(exc).__name__}: {exc}"
+            return Retreat(ExecutionResult(False, 0.0, q, 0.0, stop_reason=f"no checked path home: {first}"))
         traj = unplanned_home(q, home, arm.specs)
+        result = arm.execute(traj)
+        contact.target_contact(False)
+        return Retreat(result, traj, first)
     result = arm.execute(traj)
     contact.target_contact(False)
-    return Retreat(result, traj, fallback)
+    return Retreat(result, traj, None)
+
+
+def retrace(arm: Arm, came_by: list[JointTrajectory], speed_scale: float, near: float = 0.05) -> JointTrajectory | None:
+    """The way the arm came, reversed, from the executed sample nearest to where it is (within
+    ``near`` rad) back to where the attempt began, timed at ``speed_scale`` of its limits; None when
+    the arm is not on that way."""
+    if not came_by:
+        return None
+    path = np.vstack([t.positions for t in came_by])
+    q = np.asarray(arm.joint_positions(), float)
+    gap = np.max(np.abs(path - q), axis=1)
+    k = int(np.argmin(gap))
+    if not (gap[k] <= near):
+        return None
+    back = np.vstack([q, path[k::-1]])
+    back = np.vstack([back[:: max(1, len(back) // 40)], back[-1:]])
+    specs = arm.specs
+    rate = 1.0 / float(came_by[0].times[1] - came_by[0].times[0])
+    lim = Limits.of(specs, speed_scale, rate)
+    try:
+        return time_path(back, lim, smooth=False, joint_names=came_by[0].joint_names)
+    except TimingError:
+        return None

@@ -10,11 +10,14 @@ backend gave one (simulation), else the supervisor's VERIFY outcome; both are re
 from __future__ import annotations
 
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
 from cell.experiment.runfolder import load_run
+
+# transition outcomes after which the round went on (cell.supervisor.states.RECOVERED)
+RECOVERED_EVENTS = ("contact", "protective_stop", "object_lost")
 
 
 def attempt_success(row: dict[str, Any]) -> bool:
@@ -114,6 +117,12 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})]) for k in stage_keys
     }
     dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
+    recovered = Counter(
+        t.get("outcome") for a in attempts for t in a.get("transitions", []) if t.get("outcome") in RECOVERED_EVENTS
+    )
+    recovered["closed_early"] = sum(
+        bool((a.get("extra", {}).get("approach_contact") or {}).get("closed_early_m")) for a in attempts
+    )
     return {
         "rounds": len(rounds),
         # rounds whose scene could not be built (end_state SKIPPED): no objects, no attempts
@@ -131,6 +140,8 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         "per_round": per_round,
         "per_object": dict(sorted(per_object.items())),
         "timings": stage_times,
+        # events the supervisor recovered from (the round went on): by kind
+        "recovered": {k: recovered.get(k, 0) for k in (*RECOVERED_EVENTS, "closed_early")},
     }
 
 

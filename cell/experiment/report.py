@@ -97,13 +97,18 @@ def end_kind(state: str | None, reason: str | None) -> str:
 
 
 def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    """How the rounds ended: categories as rows, runs as columns (round counts)."""
+    """How the rounds ended: categories as rows, runs as columns (round counts); then the events
+    the supervisor recovered from without ending the round (event counts)."""
     counts = {
         label: Counter(end_kind(r.get("end_state"), r.get("end_reason")) for r in s.get("per_round", []))
         for label, s in summaries.items()
     }
     kinds = sorted({k for c in counts.values() for k in c}, key=lambda k: (k.startswith(("fault", "object")), k))
     rows = [[k, *(str(c.get(k, 0)) for c in counts.values())] for k in kinds]
+    events = sorted({k for s in summaries.values() for k in s.get("recovered", {})})
+    rows += [
+        [f"(recovered: {k})", *(str(s.get("recovered", {}).get(k, 0)) for s in summaries.values())] for k in events
+    ]
     return _table(["round ended by", *summaries], rows, markdown)
 
 

@@ -58,6 +58,7 @@ class GraspPlan:
     object_box: Box | None
     timings: dict[str, float] = field(default_factory=dict)
     grasp_shift: float = 0.0  # m the grasp was backed off along its approach (table clearance)
+    target_points: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # observed, world: the target
 
     def stage(self, name: str) -> Stage:
         for s in self.stages:
@@ -344,7 +345,8 @@ def _plan_from(
     pre_path = _path("pre_grasp", plan_joint_path, scene, q_current, q_pre, opts)
     timings["pre_grasp_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg)  # the target's voxels move with the hand now
+    target = target_points(scene, grasp, hand, pcfg)
+    obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg, target)  # the target's voxels move with the hand
     timings["attach"] = time.perf_counter() - t
     t = time.perf_counter()
     T_lift = T_goal.copy()
@@ -371,7 +373,7 @@ def _plan_from(
     t = time.perf_counter()
     stages = _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg)
     timings["timing"] = time.perf_counter() - t
-    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings)
+    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target)
 
 
 def _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
@@ -404,10 +406,11 @@ def _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg) -> list[
     return back[::-1]
 
 
-def _attach_target(scene: PlanningScene, grasp: Grasp, T_goal: FloatArray, hand: HandGeometry, pcfg: object) -> Box:
+def _attach_target(
+    scene: PlanningScene, grasp: Grasp, T_goal: FloatArray, hand: HandGeometry, pcfg: object, pts: FloatArray
+) -> Box:
     """Close + attach: the observed points between the jaws become an object box that moves with
     the hand (an object as wide as the grasp when nothing was observed there)."""
-    pts = target_points(scene, grasp, hand, pcfg)
     if len(pts):
         obj_box = box_from_points(pts, T_goal, margin=0.005)
     else:
@@ -445,6 +448,43 @@ def _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, l
         Stage("release", "gripper", gripper_command="open"),
         Stage("home", "arm", _time("home", home_path, lim, False, pcfg)),
     ]
+
+
+def replan_from_contact(
+    plan: GraspPlan, q_now: FloatArray, scene: PlanningScene, cfg: object, *, limits: ArmLimits | None = None
+) -> GraspPlan | Rejection:
+    """The rest of a grasp closed early, where its guarded approach stopped at ``q_now``: lift
+    straight up from there, transit to the bin and home, with the target's box attached to the hand
+    where it now is. The same plan otherwise (the stages before the close are what already ran)."""
+    kin, pcfg = scene.kin, cfg.planning  # type: ignore[attr-defined]
+    lim = limits or arm_limits_from_config(kin, cfg)
+    opts = PathOptions(pcfg.edge_resolution, pcfg.planner_timeout, seed=pcfg.planner_seed, planner=pcfg.planner)
+    home = np.asarray(cfg.robot.home, float)  # type: ignore[attr-defined]
+    q_now = np.asarray(q_now, float)
+    T_now = kin.fk(q_now)
+    state = scene.snapshot()
+    try:
+        if plan.object_box is not None:
+            scene.attach_object(T_now, box=plan.object_box)  # the object stays where it is; it moves with the hand
+        T_lift = T_now.copy()
+        T_lift[2, 3] += pcfg.lift_height
+        lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
+                     max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
+        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts)
+        scene.detach_object()
+        home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
+        later = {
+            "lift": Stage("lift", "arm", _time("lift", lift, lim, True, pcfg, pcfg.approach_speed_scale)),
+            "transit": Stage("transit", "arm", _time("transit", transit, lim, False, pcfg, pcfg.carry_speed_scale)),
+            "home": Stage("home", "arm", _time("home", home_path, lim, False, pcfg)),
+        }
+    except _Fail as f:
+        return Rejection(plan.grasp, f.reason, f.stage, f.detail)
+    finally:
+        scene.restore(state)
+    stages = [later.get(st.name, st) for st in plan.stages]
+    return GraspPlan(plan.grasp, stages, q_now, T_now, plan.object_box, dict(plan.timings), plan.grasp_shift,
+                     plan.target_points)  # fmt: skip
 
 
 def plan_first_feasible(

@@ -32,6 +32,13 @@ class Limits:
     rate_hz: float = 240.0
     safety: float = 0.98  # plan under the limits; TOPP-RA's output is known to overshoot slightly
 
+    @classmethod
+    def of(cls, specs: object, scale: float, rate_hz: float) -> Limits:
+        """An arm's velocity and acceleration limits (``ArmSpecs``), times ``scale``."""
+        v = np.asarray(specs.velocity_limits, float) * scale  # type: ignore[attr-defined]
+        a = np.asarray(specs.acceleration_limits, float) * scale  # type: ignore[attr-defined]
+        return cls(v, a, rate_hz)
+
 
 _CONSTRAINTS: dict[bytes, tuple] = {}
 

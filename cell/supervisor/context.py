@@ -71,6 +71,7 @@ class Context:
     consecutive_failures: int = 0
     perceive_failures: int = 0
     recover_count: int = 0
+    unlock_count: int = 0  # protective stops unlocked this round
     failed_grasps: list[np.ndarray] = field(default_factory=list)  # 4x4 poses of this round's failed grasps
 
     # blackboard of the current cycle
@@ -99,7 +100,7 @@ class Context:
 
     def reset_round_counters(self) -> None:
         self.attempts = self.successes = self.consecutive_failures = 0
-        self.perceive_failures = self.recover_count = 0
+        self.perceive_failures = self.recover_count = self.unlock_count = 0
         self.failed_grasps = []
 
     def begin_cycle(self) -> None:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from cell.types import Grasp
-from robots.types import GripperResult, JointTrajectory, pos_quat_from_pose
+from robots.types import ContactEvent, GripperResult, JointTrajectory, pos_quat_from_pose
 
 
 @dataclass
@@ -26,6 +26,9 @@ class GraspExecution:
     gripper: GripperResult | None = None
     trajectories: dict[str, JointTrajectory] = field(default_factory=dict)  # executed, per stage
     sequence: list[str] = field(default_factory=list)  # stage names in the order they ran (arm and gripper)
+    contact: ContactEvent | None = None  # where the guarded approach stopped
+    closed_early: float | None = None  # m short of the grasp where it closed instead
+    backed_off: bool = False  # backed off from a contact where the jaws did not straddle the target
 
 
 def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:

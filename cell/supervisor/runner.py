@@ -18,9 +18,20 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from cell.supervisor.states import FAILED_GRASP_OUTCOMES, START, TABLE, FsmError, O, Outcome, S, State, check_table
+from cell.supervisor.states import (
+    FAILED_DELIVERY_OUTCOMES,
+    FAILED_GRASP_OUTCOMES,
+    START,
+    TABLE,
+    FsmError,
+    O,
+    Outcome,
+    S,
+    State,
+    check_table,
+)
 from cell.types import AttemptRecord
-from robots.errors import DeviceTimeoutError, HardwareError
+from robots.errors import DeviceTimeoutError, HardwareError, SafetyStopError
 
 if TYPE_CHECKING:
     from cell.supervisor.context import Context
@@ -143,6 +154,10 @@ class Runner:
             reason = ctx.reason
         except DeviceTimeoutError as exc:
             outcome, reason = O.TIMEOUT, f"device timeout: {exc}"
+        except SafetyStopError as exc:  # protective: recoverable where the table says so; emergency: FAULT
+            recoverable = exc.kind == "protective" and O.PROTECTIVE_STOP in self.table[state]
+            outcome = O.PROTECTIVE_STOP if recoverable else O.FAULT
+            reason = f"{type(exc).__name__}: {exc}"
         except HardwareError as exc:
             outcome, reason = O.FAULT, f"{type(exc).__name__}: {exc}"
         except Exception as exc:  # a stage crashed: end the round safely, keep the traceback
@@ -229,6 +244,8 @@ class Runner:
                 ctx.perceive_failures += 1
         if state is S.RECOVER:
             ctx.recover_count += 1
+        if state is S.UNLOCK:
+            ctx.unlock_count += 1
         if rec is None or not ctx.grasp_started:
             return
         if (state, outcome) in FAILED_GRASP_OUTCOMES:
@@ -246,6 +263,9 @@ class Runner:
             ctx.consecutive_failures += 1
             rec.verify_outcome = rec.verify_outcome or f"fault in {state.value}"
             rec.verify_success = False
+        elif (state, outcome) in FAILED_DELIVERY_OUTCOMES:
+            ctx.consecutive_failures += 1  # held at VERIFY, but nothing reached the bin
+            rec.extra["drop_outcome"] = outcome.value
         elif state is S.DROP and outcome is not O.OK:
             rec.extra["drop_outcome"] = outcome.value
 

@@ -109,7 +109,9 @@ class RealStages:
             failed = plan.stage(ex.failed_stage)
             if failed.trajectory is not None:  # what was commanded when it stopped
                 trajectories[ex.failed_stage] = failed.trajectory
-        out = GraspExecution(ex.completed, ex.reason, ex.gripper, trajectories, seq)
+        out = GraspExecution(
+            ex.completed, ex.reason, ex.gripper, trajectories, seq, ex.contact, ex.closed_early, ex.backed_off
+        )
         if ex.error is not None:
             ctx.execution = out  # what ran before the error, for the record and --resim
             raise _with_stage(ex.error, ex.failed_stage)
@@ -140,6 +142,9 @@ class RealStages:
         """After a failed grasp: a collision-free joint motion home (planned against the last
         perceived scene)."""
         home = np.asarray(self.config.robot.home, dtype=float)
+        came_by = []
+        if ctx.execution is not None:  # what ran this attempt, in order (the way back, if need be)
+            came_by = [ctx.execution.trajectories[n] for n in ctx.execution.sequence if n in ctx.execution.trajectories]
         r = retreat_home(
             self.hw.arm,
             self.planning_scene(ctx),
@@ -147,6 +152,7 @@ class RealStages:
             self.config,
             contact=self.contact,
             unplanned_home=self.unplanned_home,
+            came_by=came_by,
         )
         if r.fallback is not None and ctx.record is not None:
             ctx.record.extra["recover_fallback"] = r.fallback

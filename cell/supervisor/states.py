@@ -16,6 +16,7 @@ class State(enum.StrEnum):
     VERIFY = "VERIFY"
     DROP = "DROP"
     RECOVER = "RECOVER"
+    UNLOCK = "UNLOCK"
     FAULT = "FAULT"
     DONE = "DONE"
 
@@ -40,6 +41,8 @@ class Outcome(enum.StrEnum):
     CANDIDATES_EXHAUSTED = "candidates_exhausted"
     # GRASP
     EXECUTION_FAILED = "execution_failed"
+    CONTACT = "contact"  # the guarded approach felt something where the jaws did not straddle the target
+    PROTECTIVE_STOP = "protective_stop"  # (GRASP, DROP, RECOVER) the arm stopped itself: unlock, retreat
     # VERIFY
     HOLDING = "holding"
     MISSED = "missed"
@@ -75,27 +78,57 @@ TABLE: dict[State, dict[Outcome, State]] = {
         O.TIMEOUT: S.RECOVER,
         O.FAULT: S.FAULT,
     },
-    S.GRASP: {O.OK: S.VERIFY, O.EXECUTION_FAILED: S.RECOVER, O.TIMEOUT: S.RECOVER, O.FAULT: S.FAULT},
-    S.VERIFY: {O.HOLDING: S.DROP, O.MISSED: S.RECOVER, O.TIMEOUT: S.RECOVER, O.FAULT: S.FAULT},
-    S.DROP: {
-        O.OK: S.PERCEIVE,
-        O.OBJECT_LOST: S.FAULT,
+    S.GRASP: {
+        O.OK: S.VERIFY,
         O.EXECUTION_FAILED: S.RECOVER,
+        O.CONTACT: S.RECOVER,
+        O.PROTECTIVE_STOP: S.UNLOCK,
         O.TIMEOUT: S.RECOVER,
         O.FAULT: S.FAULT,
     },
-    S.RECOVER: {O.OK: S.PERCEIVE, O.GIVE_UP: S.FAULT, O.TIMEOUT: S.FAULT, O.FAULT: S.FAULT},
+    S.VERIFY: {O.HOLDING: S.DROP, O.MISSED: S.RECOVER, O.TIMEOUT: S.RECOVER, O.FAULT: S.FAULT},
+    S.DROP: {
+        O.OK: S.PERCEIVE,
+        O.OBJECT_LOST: S.RECOVER,  # a failed attempt, not a fault: home, then look where it fell
+        O.EXECUTION_FAILED: S.RECOVER,
+        O.PROTECTIVE_STOP: S.UNLOCK,
+        O.TIMEOUT: S.RECOVER,
+        O.FAULT: S.FAULT,
+    },
+    S.RECOVER: {
+        O.OK: S.PERCEIVE,
+        O.GIVE_UP: S.FAULT,
+        O.PROTECTIVE_STOP: S.UNLOCK,
+        O.TIMEOUT: S.FAULT,
+        O.FAULT: S.FAULT,
+    },
+    # after a protective stop: wait what the controller requires, unlock, then retreat (RECOVER);
+    # an emergency stop, a lost connection or too many unlocks in a round end in FAULT
+    S.UNLOCK: {O.OK: S.RECOVER, O.GIVE_UP: S.FAULT, O.TIMEOUT: S.FAULT, O.FAULT: S.FAULT},
     S.FAULT: {},
     S.DONE: {},
 }
 
-# Outcomes that close an attempt as a failed grasp (a GRASP was started and did not end holding).
+# Outcomes that close an attempt as a failed grasp (a GRASP was started and did not end holding);
+# SCORE ranks candidates like it last for the rest of the round.
 FAILED_GRASP_OUTCOMES = {
     (S.GRASP, O.EXECUTION_FAILED),
+    (S.GRASP, O.CONTACT),
+    (S.GRASP, O.PROTECTIVE_STOP),
     (S.GRASP, O.TIMEOUT),
     (S.VERIFY, O.MISSED),
     (S.VERIFY, O.TIMEOUT),
 }
+# Outcomes of DROP after which nothing reached the bin: a failed attempt (the grasp itself held)
+FAILED_DELIVERY_OUTCOMES = {
+    (S.DROP, O.OBJECT_LOST),
+    (S.DROP, O.EXECUTION_FAILED),
+    (S.DROP, O.PROTECTIVE_STOP),
+    (S.DROP, O.TIMEOUT),
+}
+# Events after which the round goes on (``cell report --ends`` counts them from the rows; keep
+# cell.experiment.metrics.RECOVERED_EVENTS equal)
+RECOVERED = (O.CONTACT, O.PROTECTIVE_STOP, O.OBJECT_LOST)
 
 START = S.PERCEIVE
 
@@ -117,6 +150,8 @@ def check_table(table: Mapping[State, Mapping[Outcome, State]] = TABLE) -> None:
             raise FsmError(f"state {s.value} does not map FAULT to FAULT")
         if not s.terminal and O.TIMEOUT not in row:
             raise FsmError(f"state {s.value} has no TIMEOUT exit")
+        if O.PROTECTIVE_STOP in row and row[O.PROTECTIVE_STOP] is not S.UNLOCK:
+            raise FsmError(f"state {s.value}: a protective stop must lead to {S.UNLOCK.value}")
     seen, todo = {START}, [START]
     while todo:
         for nxt in table[todo.pop()].values():

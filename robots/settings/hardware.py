@@ -54,6 +54,9 @@ class URConfig(Section):
     )
     max_tracking_error: float = Field(0.05, gt=0.0, le=0.5, description="rad")
     start_tolerance: float = Field(0.02, gt=0.0, le=0.2, description="rad: trajectory start vs current position")
+    unlock_wait_s: float = Field(
+        5.0, ge=0.0, le=60.0, description="s after a protective stop before the unlock (a UR refuses sooner: 5 s)"
+    )
     speed_scaling: float = Field(
         1.0,
         gt=0.0,

@@ -20,7 +20,15 @@ from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
 from robots.hal import Arm
 from robots.settings import CellSettings
 from robots.sim.world import ARM_EFFORTS, ARM_KD, ARM_KP, SimWorld
-from robots.types import ArmSpecs, ExecutionResult, FloatArray, JointTrajectory, SafetyState
+from robots.types import (
+    ArmSpecs,
+    ContactEvent,
+    ContactGuard,
+    ExecutionResult,
+    FloatArray,
+    JointTrajectory,
+    SafetyState,
+)
 
 SETTLE_TOLERANCE = 1e-3  # rad; after the last sample the arm settles to within this (at most SETTLE_MAX_S)
 SETTLE_MAX_S = 0.25
@@ -53,8 +61,15 @@ class SimArm(Arm):
             velocity_limits=np.array(D.ARM_VELOCITY_LIMITS) * scale,
             acceleration_limits=np.array(config.robot.acceleration_limits, dtype=float),
             control_rate_hz=1.0 / world.time_step,
+            feels_contact=True,  # from the contact forces on the gripper and wrist
+            unlock_wait_s=0.0,  # the simulator needs no wait before an unlock
         )
         self.contact_force_limit = float(config.sim.contact_force_limit)
+        # what a force sensor at the flange feels: the last wrist link (the child link of the last arm
+        # joint, which has the joint's index in PyBullet) and everything mounted after it (tool
+        # flange, the gripper's base and palm, fingers, pads): in a serial chain, the higher indices
+        wrist = world.arm_joints[-1]
+        self._felt_links = {i for i in world.link_index.values() if i >= wrist}
         self._allowed: set[int] = set()
         self._state = SafetyState.NORMAL
         self._hold = world.arm_state()[0]
@@ -84,6 +99,11 @@ class SimArm(Arm):
     def reset_safety(self) -> None:
         """Unlock a protective stop (the operator's 'unlock' on the teach pendant)."""
         self._state = SafetyState.NORMAL
+
+    def unlock_protective_stop(self) -> None:
+        if self._state is SafetyState.EMERGENCY_STOP:
+            raise SafetyStopError("the arm is in an emergency stop: only a person may release it", kind="emergency")
+        self.reset_safety()
 
     def allow_contact(self, body_ids: Iterable[int]) -> None:
         """Bodies the fingers may touch (e.g. the object being grasped) without a protective stop."""
@@ -127,8 +147,41 @@ class SimArm(Arm):
                 return f"robot link {names.get(link, link)!r} pressed on {what} with {f:.1f} N"
         return None
 
+    def felt_contact(self) -> tuple[float, str]:
+        """The normal force (N) on the gripper and wrist from anything else (objects, table, bin),
+        summed, and which link felt the most: what a force/torque sensor at the flange would feel."""
+        w = self.world
+        total, per_link = 0.0, {}
+        for cp in p.getContactPoints(bodyA=w.robot, physicsClientId=w.client):
+            other, link = cp[2], cp[3]
+            if other == w.robot or link not in self._felt_links:
+                continue
+            total += cp[9]
+            per_link[link] = per_link.get(link, 0.0) + cp[9]
+        if not per_link:
+            return 0.0, ""
+        names = {i: n for n, i in w.link_index.items()}
+        top = max(per_link, key=per_link.__getitem__)
+        return total, f"{names.get(top, top)}"
+
+    def _stopped_at_contact(
+        self, times: FloatArray, t: float, force: float, link: str, max_err: float, t0: float
+    ) -> ExecutionResult:
+        sample = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+        event = ContactEvent(sample, t, min(1.0, t / max(float(times[-1]), 1e-9)), force, f"{link} touched something")
+        q = self.world.arm_state()[0]
+        return ExecutionResult(False, max_err, q, self.world.time - t0, f"contact: {event.where}", event)
+
     # ------------------------------------------------------------------ execution
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        return self._track(trajectory, None)
+
+    def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
+        if not (np.isfinite(guard.force) and guard.force > 0):
+            raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+        return self._track(trajectory, guard)
+
+    def _track(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:
         if self._state is not SafetyState.NORMAL:
             raise SafetyStopError(f"arm is in {self._state.value}; reset_safety() first")
         if trajectory.joint_names and tuple(trajectory.joint_names) != D.ARM_JOINTS:
@@ -159,6 +212,11 @@ class SimArm(Arm):
             q = w.arm_state()[0]
             err = float(np.max(np.abs(q - q_ref[k])))
             max_err = max(max_err, err)
+            if guard is not None:
+                force, link = self.felt_contact()
+                if not (force <= guard.force):  # a guarded move stops here, before any protective stop
+                    self.stop()
+                    return self._stopped_at_contact(times, (k + 1) * w.time_step, force, link, max_err, t0)
             reason = self.unexpected_contact()
             if reason is not None:
                 # like a UR protective stop: halt, and relax the contact by backing off along the

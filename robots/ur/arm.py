@@ -21,6 +21,7 @@ import numpy as np
 from robots.errors import (
     DeviceTimeoutError,
     HardwareError,
+    InvalidTrajectoryError,
     NotConnectedError,
     SafetyStopError,
     TrackingError,
@@ -29,10 +30,10 @@ from robots.errors import (
 from robots.hal import Arm
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
-from robots.types import ExecutionResult, FloatArray, JointTrajectory, SafetyState
+from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, JointTrajectory, SafetyState
 from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
-from robots.ur.rtde_loader import RTDEFactory, rtde_interfaces
+from robots.ur.rtde_loader import DashboardFactory, RTDEFactory, dashboard_client, rtde_interfaces
 from robots.ur.safety import (
     ROBOT_MODE_RUNNING,
     robot_mode_name,
@@ -76,11 +77,13 @@ class URArm(Arm):
         robot: RobotConfig | None = None,
         *,
         rtde_factory: RTDEFactory | None = None,
+        dashboard_factory: DashboardFactory | None = None,
         connect: bool = True,
     ) -> None:
         self.cfg = cfg
         self.robot = robot or RobotConfig()
         self._factory = rtde_factory or rtde_interfaces
+        self._dashboard_factory = dashboard_factory or dashboard_client
         self.specs = ur_specs(cfg, self.robot)
         self.T_world_base = world_T_base(self.robot)
         self.control: Any = None
@@ -211,6 +214,16 @@ class URArm(Arm):
             )
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        return self._execute(trajectory, None)
+
+    def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
+        """Stream with the controller's contact detection on (in the motion's direction, in the base
+        frame) and the TCP force watched: the first contact stops the stream there."""
+        if not (np.isfinite(guard.force) and guard.force > 0):
+            raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+        return self._execute(trajectory, guard)
+
+    def _execute(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:
         self._ensure_connected()
         stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
         self._ensure_ready()
@@ -218,18 +231,29 @@ class URArm(Arm):
         wd = self._watchdog
         assert wd is not None
         self._stop_requested.clear()
-        with _no_gc_pauses():
-            t_start = time.monotonic()
-            wd.start_stream()
-            max_err = self._stream(stream, wd)
+        if guard is not None:
+            d = np.zeros(6)
+            if guard.direction is not None:
+                d[:3] = self.T_world_base[:3, :3].T @ np.asarray(guard.direction, float)
+            self._call(self.control.startContactDetection, d.tolist())
+        try:
+            with _no_gc_pauses():
+                t_start = time.monotonic()
+                wd.start_stream()
+                max_err, contact = self._stream(stream, wd, guard)
+        finally:
+            if guard is not None:
+                with contextlib.suppress(Exception):  # in a stop the script is gone: nothing to stop
+                    self.control.stopContactDetection()
         final = self.joint_positions()
         interrupted = self._stop_requested.is_set()
         return ExecutionResult(
-            completed=not interrupted,
-            stop_reason="stopped by stop()" if interrupted else None,
+            completed=not interrupted and contact is None,
+            stop_reason=f"contact: {contact.where}" if contact else ("stopped by stop()" if interrupted else None),
             max_tracking_error=max_err,
             final_positions=final,
             duration=time.monotonic() - t_start,
+            contact=contact,
         )
 
     def speed_fraction(self) -> float:
@@ -245,22 +269,35 @@ class URArm(Arm):
             )
         return f
 
-    def _stream(self, stream: ServoStream, wd: ServoWatchdog) -> float:
+    def _stream(
+        self, stream: ServoStream, wd: ServoWatchdog, guard: ContactGuard | None = None
+    ) -> tuple[float, ContactEvent | None]:
         """Stream the targets (``_servo_loop``) holding the control lock; whatever happens, the arm
-        gets a servoStop. Returns the largest tracking error (rad)."""
+        gets a servoStop. Returns the largest tracking error (rad) and the contact that stopped it."""
         stopped = False
         try:
             with self._lock:
-                max_err = self._servo_loop(stream, wd)
+                max_err, contact = self._servo_loop(stream, wd, guard)
                 self._call(self.control.servoStop, self.cfg.servo_stop_deceleration)
                 stopped = True
         finally:
             wd.end_stream()
             if not (stopped or wd.tripped):  # a tripped watchdog has sent servoStop already
                 self._quiet_servo_stop()
-        return max_err
+        return max_err, contact
 
-    def _servo_loop(self, stream: ServoStream, wd: ServoWatchdog) -> float:
+    def _felt(self, guard: ContactGuard, k: int, s: float, last: int, dt: float) -> ContactEvent | None:
+        """A contact the controller detected, or a TCP force above the guard's, as a ContactEvent."""
+        detected = bool(self._call(self.control.readContactDetection))
+        f = float(np.linalg.norm(np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]))
+        if not (detected or not (f <= guard.force)):
+            return None
+        why = "the controller detected contact" if detected else f"TCP force {f:.1f} N"
+        return ContactEvent(int(s), k * dt, min(1.0, s / max(last, 1)), f, why)
+
+    def _servo_loop(
+        self, stream: ServoStream, wd: ServoWatchdog, guard: ContactGuard | None = None
+    ) -> tuple[float, ContactEvent | None]:
         """One servoJ per period along the checked targets, the safety state and the tracking error
         checked every period. Each period advances along the targets by the controller's speed
         fraction (a slider at 30% walks the same checked path at 30% speed)."""
@@ -290,6 +327,8 @@ class URArm(Arm):
                     f"exceeds {cfg.max_tracking_error} rad"
                 )
             wd.kick()
+            if guard is not None and (contact := self._felt(guard, k, s, last, dt)) is not None:
+                return max_err, contact
             c.waitPeriod(t_cycle)
             if s >= last:
                 break
@@ -306,7 +345,33 @@ class URArm(Arm):
                 f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
                 f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
             )
-        return max_err
+        return max_err, None
+
+    def unlock_protective_stop(self) -> None:
+        """Release a protective stop through the dashboard server (the operator's 'unlock'), then
+        start the control script again. An emergency stop is refused: only a person may release it."""
+        state = self.safety_state()
+        if state is SafetyState.EMERGENCY_STOP:
+            raise SafetyStopError(
+                f"UR arm at {self.cfg.host}: emergency stop; only a person may release it", kind="emergency"
+            )
+        if state is SafetyState.NORMAL:
+            return
+        dash = self._dashboard_factory(self.cfg.host)
+        try:
+            dash.connect()
+            dash.unlockProtectiveStop()
+            dash.closeSafetyPopup()
+        except RuntimeError as exc:  # the dashboard's refusal ("... until 5s after occurrence") or no link
+            raise SafetyStopError(f"UR arm at {self.cfg.host}: the unlock was refused: {exc}") from None
+        finally:
+            with contextlib.suppress(Exception):
+                dash.disconnect()
+        if self.safety_state() is not SafetyState.NORMAL:
+            raise SafetyStopError(f"UR arm at {self.cfg.host}: still stopped after the unlock")
+        with self._lock:
+            if self._call(self.control.reuploadScript):
+                self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
 
     def stop(self) -> None:
         """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop

@@ -26,6 +26,8 @@ def ur_specs(cfg: URConfig, robot: RobotConfig) -> ArmSpecs:
         acceleration_limits=np.asarray(robot.acceleration_limits, dtype=float) * s * s,
         control_rate_hz=cfg.control_rate_hz,
         max_tracking_error=cfg.max_tracking_error,
+        feels_contact=True,  # the controller's contact detection (startContactDetection) and TCP force
+        unlock_wait_s=cfg.unlock_wait_s,  # the dashboard's unlockProtectiveStop, not sooner than 5 s after
     )
 
 

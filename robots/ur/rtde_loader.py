@@ -10,6 +10,8 @@ from robots.errors import HardwareError, NotConnectedError
 
 # (host, frequency) -> (RTDEControlInterface, RTDEReceiveInterface); tests pass fakes of the same API
 RTDEFactory = Callable[[str, float], tuple[Any, Any]]
+# host -> a DashboardClient (not yet connected); to release protective stops
+DashboardFactory = Callable[[str], Any]
 
 
 class MissingDriverError(HardwareError):
@@ -36,3 +38,15 @@ def rtde_interfaces(host: str, frequency: float) -> tuple[Any, Any]:
     except RuntimeError as exc:  # ur-rtde raises RuntimeError on connection failures
         raise NotConnectedError(f"cannot connect to the UR controller at {host}: {exc}") from None
     return ctrl, rcv
+
+
+def dashboard_client(host: str) -> Any:
+    """ur-rtde's DashboardClient for ``host`` (port 29999), not yet connected."""
+    try:
+        import dashboard_client as dc
+    except ImportError as exc:
+        raise MissingDriverError(
+            f"unlocking a protective stop needs ur-rtde's dashboard client ({exc}); "
+            "install it with: pip install 'cell[ur]'"
+        ) from None
+    return dc.DashboardClient(host)

@@ -31,6 +31,7 @@ def drivers_for(cell: VirtualCell) -> HardwareDrivers:
 
     return HardwareDrivers(
         rtde_factory=cell.controller.factory,
+        dashboard_factory=cell.controller.dashboard,
         robotiq_address=(cell.urcap.host, cell.urcap.port),
         camera_factory=camera,
         clock=cell.clock,

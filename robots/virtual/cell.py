@@ -103,6 +103,12 @@ class VirtualCell:
         self.sim_arm.allow_contact(o.body_id for o in self.world.objects)
         return self.sim_arm.unexpected_contact()
 
+    def felt_force(self) -> float:
+        return self.sim_arm.felt_contact()[0]
+
+    def now(self) -> float:
+        return self.world.time
+
     def close(self) -> None:
         for b in self.boards:
             b.close()

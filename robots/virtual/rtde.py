@@ -10,6 +10,10 @@ the simulated joint state, the safety and robot modes and the speed scaling (``s
 the pendant's slider). The virtual cell runs in simulated time, so ``waitPeriod`` does not sleep;
 the controller-side watchdog (``setWatchdog``) runs on wall time, like the network it guards.
 
+Contact detection (``startContactDetection``) stops all movement once the wrist and the gripper feel
+more than ``CONTACT_N``; the TCP force reports what they feel. A dashboard server
+(``VirtualDashboard``) releases a protective stop, refusing to sooner than 5 s (simulated) after it.
+
 ``VirtualFaults`` injects what the safety tests need: a protective or emergency stop, a dropped
 link or a blocking call at the Nth servoJ.
 """
@@ -32,6 +36,8 @@ if TYPE_CHECKING:
 
 SAFETY_NORMAL, SAFETY_PROTECTIVE, SAFETY_ROBOT_EMERGENCY = 1, 3, 7
 ROBOT_MODE_RUNNING = 7
+CONTACT_N = 15.0  # N the controller's contact detection responds to
+UNLOCK_AFTER_S = 5.0  # a UR refuses to release a protective stop sooner
 
 
 @dataclass
@@ -56,6 +62,9 @@ class ControllerState:
     last_kick: float | None = None  # wall time
     servo_count: int = 0
     events: list[str] = field(default_factory=list)  # why the controller stopped, in order
+    contact_detection: bool = False  # startContactDetection is on
+    contact_hit: bool = False  # ... and has seen a contact: all movement stopped
+    stopped_at: float | None = None  # simulated time of the last protective stop
 
 
 class VirtualController:
@@ -114,7 +123,7 @@ class VirtualController:
             self.hold()  # the controller-side watchdog stops the arm when the link goes
             raise RuntimeError("RTDE control interface: connection lost")
         if index == f.protective_stop_at:
-            s.safety_mode = SAFETY_PROTECTIVE
+            s.safety_mode, s.stopped_at = SAFETY_PROTECTIVE, self.cell.now()
             self.stop_script("protective stop (injected)")
         if index == f.emergency_stop_at:
             s.safety_mode = SAFETY_ROBOT_EMERGENCY
@@ -135,12 +144,20 @@ class VirtualController:
         if np.any(q_new < self._lower) or np.any(q_new > self._upper):
             self.protective(f"servoJ target {np.round(q_new, 4).tolist()} outside the joint limits")
             return False
+        if s.contact_hit:  # a detected contact stopped all movement: hold there
+            self.cell.world.step(max(1, round(period / self.cell.world.time_step)))
+            return True
         self._step_towards(q_new, period)
         return s.program_running
 
     def protective(self, why: str) -> None:
         self.state.safety_mode = SAFETY_PROTECTIVE
+        self.state.stopped_at = self.cell.now()
         self.stop_script(f"protective stop: {why}")
+
+    def dashboard(self, host: str) -> VirtualDashboard:
+        """A ``robots.ur.rtde_loader.DashboardFactory`` onto this controller."""
+        return VirtualDashboard(self)
 
     def _step_towards(self, q_new: np.ndarray, period: float) -> None:
         cell = self.cell
@@ -154,6 +171,11 @@ class VirtualController:
             for k in range(n):
                 w.command_arm(q_old + (q_new - q_old) * (k + 1) / n, qd)
                 w.step(1)
+                if self.state.contact_detection and cell.felt_force() > CONTACT_N:
+                    self.state.contact_hit = True
+                    self._target = w.arm_state()[0]
+                    w.hold_arm(self._target)
+                    return
                 reason = cell.unexpected_contact()
                 if reason is not None:
                     self._target = q_new
@@ -226,6 +248,20 @@ class VirtualRTDEControl:
     def stopScript(self) -> None:
         self.controller.stop_script("stopScript")
 
+    def startContactDetection(self, direction: list[float] = [0.0] * 6) -> bool:  # noqa: B006 (ur-rtde's default)
+        self.controller.live()
+        self.controller.state.contact_detection, self.controller.state.contact_hit = True, False
+        return True
+
+    def readContactDetection(self) -> bool:
+        self.controller.live()
+        return self.controller.state.contact_hit
+
+    def stopContactDetection(self) -> bool:
+        self.controller.live()
+        self.controller.state.contact_detection, self.controller.state.contact_hit = False, False
+        return True
+
 
 class VirtualRTDEReceive:
     """The receive interface: the simulated joint state, modes and speed scaling."""
@@ -267,6 +303,11 @@ class VirtualRTDEReceive:
         self._live()
         return self.controller.state.speed_scaling
 
+    def getActualTCPForce(self) -> list[float]:
+        self._live()
+        with self.controller.cell.lock:
+            return [0.0, 0.0, float(self.controller.cell.felt_force()), 0.0, 0.0, 0.0]
+
     def getTargetSpeedFraction(self) -> float:
         self._live()
         return self.controller.state.speed_fraction
@@ -278,4 +319,35 @@ class VirtualRTDEReceive:
         return self.controller.state.connected
 
     def disconnect(self) -> None:
+        pass
+
+
+class VirtualDashboard:
+    """ur-rtde's ``DashboardClient`` onto the virtual controller: releases protective stops."""
+
+    def __init__(self, controller: VirtualController) -> None:
+        self.controller = controller
+        self.connected = False
+
+    def connect(self, timeout_ms: int = 2000) -> None:
+        if not self.controller.state.connected:
+            raise RuntimeError("Failed to connect to dashboard server")
+        self.connected = True
+
+    def isConnected(self) -> bool:
+        return self.connected
+
+    def disconnect(self) -> None:
+        self.connected = False
+
+    def unlockProtectiveStop(self) -> None:
+        s = self.controller.state
+        if s.safety_mode != SAFETY_PROTECTIVE:
+            return
+        if s.stopped_at is not None and self.controller.cell.now() - s.stopped_at < UNLOCK_AFTER_S:
+            raise RuntimeError("Cannot unlock protective stop until 5s after occurrence")
+        s.safety_mode = SAFETY_NORMAL
+        s.events.append("protective stop unlocked")
+
+    def closeSafetyPopup(self) -> None:
         pass

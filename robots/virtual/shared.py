@@ -22,5 +22,12 @@ class SharedWorld(Protocol):
     def unexpected_contact(self) -> str | None:
         """A contact the arm's controller would stop on, described, or None."""
 
+    def felt_force(self) -> float:
+        """The contact force (N) on the wrist and everything mounted on it: what the controller's
+        TCP force estimate and contact detection see."""
+
+    def now(self) -> float:
+        """Simulated seconds (the controller's own clock)."""
+
     def before_frame(self) -> None:
         """Bring what the camera sees up to now (mounted boards follow the TCP)."""

@@ -38,6 +38,11 @@ class FakeController:
     protective_stop_at: int | None = None  # index of the servoJ call that trips a protective stop
     emergency_stop_at: int | None = None
     stall_at: tuple[int, float] | None = None  # (servoJ index, seconds the call blocks)
+    contact_at: int | None = None  # servoJ index from which contact detection (when started) sees contact
+    contact_force: float = 25.0  # N the TCP force reads once in contact
+    contact_detection: list[float] | None = None  # the direction given to startContactDetection
+    unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
+    stopped_at: float | None = None
     lag_periods: int = 1
     target_speed_fraction: float = 1.0  # the pendant's speed slider
     speed_scaling: float = 1.0  # the controller's runtime speed scaling
@@ -76,7 +81,11 @@ class FakeController:
 
     def protective_stop(self) -> None:
         self.safety_mode, self.program_running, self.servoing = 3, False, False
+        self.stopped_at = time.monotonic()
         self.events.append((time.monotonic(), "protective stop"))
+
+    def in_contact(self) -> bool:
+        return self.contact_at is not None and self.servo_count > self.contact_at
 
 
 class FakeRTDEControl:
@@ -107,6 +116,9 @@ class FakeRTDEControl:
             r.events.append((time.monotonic(), "emergency stop"))
         if not r.program_running:
             return False
+        if r.contact_detection is not None and r.in_contact():
+            r.servoing = False  # a detected contact stops all movement
+            return True
         r.servoing = True
         r._pending.append(np.asarray(q, dtype=float))
         if len(r._pending) > r.lag_periods:
@@ -193,6 +205,22 @@ class FakeRTDEControl:
         self.robot.record("stopScript")
         self.robot.program_running = False
 
+    def startContactDetection(self, direction: list[float] = [0.0] * 6) -> bool:  # noqa: B006 (ur-rtde's default)
+        self._live()
+        self.robot.record("startContactDetection", list(direction))
+        self.robot.contact_detection = list(direction)
+        return True
+
+    def readContactDetection(self) -> bool:
+        self._live()
+        return self.robot.contact_detection is not None and self.robot.in_contact()
+
+    def stopContactDetection(self) -> bool:
+        self._live()
+        self.robot.record("stopContactDetection")
+        self.robot.contact_detection = None
+        return True
+
 
 class FakeRTDEReceive:
     def __init__(self, robot: FakeController, hostname: str, frequency: float = -1.0) -> None:
@@ -234,6 +262,11 @@ class FakeRTDEReceive:
         self._live()
         return self.robot.target_speed_fraction
 
+    def getActualTCPForce(self) -> list[float]:
+        self._live()
+        f = self.robot.contact_force if self.robot.in_contact() else 0.0
+        return [0.0, 0.0, f, 0.0, 0.0, 0.0]
+
     def isConnected(self) -> bool:
         return self.robot.connected
 
@@ -258,3 +291,45 @@ def fake_rtde_factory(robot: FakeController):  # type: ignore[no-untyped-def]
         return FakeRTDEControl(robot, host, frequency), FakeRTDEReceive(robot, host, frequency)
 
     return factory
+
+
+class FakeDashboard:
+    """ur-rtde's ``DashboardClient`` (port 29999) over the same controller: what the driver uses
+    to release a protective stop. Like a UR, it refuses an unlock sooner than 5 s after the stop."""
+
+    def __init__(self, robot: FakeController, hostname: str) -> None:
+        self.robot, self.hostname = robot, hostname
+        self.connected = False
+
+    def connect(self, timeout_ms: int = 2000) -> None:
+        if not self.robot.reachable:
+            raise RuntimeError("Failed to connect to dashboard server")
+        self.connected = True
+
+    def isConnected(self) -> bool:
+        return self.connected
+
+    def disconnect(self) -> None:
+        self.connected = False
+
+    def unlockProtectiveStop(self) -> None:
+        r = self.robot
+        r.record("unlockProtectiveStop")
+        if not self.connected:
+            raise RuntimeError("dashboard not connected")
+        if r.safety_mode != 3:
+            return
+        if r.stopped_at is not None and time.monotonic() - r.stopped_at < r.unlock_after_s:
+            raise RuntimeError("Cannot unlock protective stop until 5s after occurrence")
+        r.safety_mode = 1
+
+    def closeSafetyPopup(self) -> None:
+        self.robot.record("closeSafetyPopup")
+
+    def safetystatus(self) -> str:
+        return {1: "Safetystatus: NORMAL", 3: "Safetystatus: PROTECTIVE_STOP"}.get(self.robot.safety_mode, "?")
+
+
+def fake_dashboard_factory(robot: FakeController):  # type: ignore[no-untyped-def]
+    """A ``robots.ur.rtde_loader.DashboardFactory`` opening a ``FakeDashboard`` onto ``robot``."""
+    return lambda host: FakeDashboard(robot, host)

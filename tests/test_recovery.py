@@ -1,0 +1,188 @@
+"""Recovery in the simulated cell, with the real stages and behaviours (issue #16): the guarded
+approach backs off from a contact or closes where it stopped, a protective stop is unlocked and the
+arm retreats along the way it came, an object lost in transit is a failed attempt, not a fault."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from behaviours import drop, grasp, recover, unlock, verify
+from cell.config import CellConfig, load_config
+from cell.execution.run_plan import GRASP_STAGES, ApproachGuard, execute_grasp_plan
+from cell.experiment.sim.contact import SimContactPolicy
+from cell.grasping.hand import ROBOTIQ_2F85
+from cell.perception.pipeline import PerceptionResult
+from cell.planning.grasp_motion import GraspPlan, plan_grasp, replan_from_contact
+from cell.planning.scene import scene_from_config
+from cell.supervisor.context import Context
+from cell.supervisor.runner import Runner
+from cell.supervisor.stages import RealStages
+from cell.supervisor.states import Outcome as O
+from cell.supervisor.states import State as S
+from cell.types import Grasp, PointCloud
+from robots.sim import backend, objects
+from robots.types import SafetyState
+
+
+def _cube_cloud(center_z: float = 0.025) -> np.ndarray:
+    """What the camera sees of a 50 mm cube at (0.5, 0): points on its faces."""
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.025, 0.025, (3000, 3))
+    ax = rng.integers(0, 3, 3000)
+    pts[np.arange(3000), ax] = np.where(rng.uniform(size=3000) < 0.5, -0.025, 0.025)
+    return pts + (0.5, 0.0, center_z)
+
+
+def _top_down(y: float = 0.0) -> Grasp:
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1] = (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)
+    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
+    T[:3, 3] = (0.5, y, 0.03 + ROBOTIQ_2F85.tcp_offset)
+    return Grasp(T, 0.05)
+
+
+def _world(cfg: CellConfig, raised: bool):  # type: ignore[no-untyped-def]
+    """A cube at (0.5, 0); ``raised``: standing on a 40 mm box the camera did not see."""
+    cell = backend.make_backend(cfg)
+    prims = objects.list_objects("primitives")
+    if raised:
+        cell.world.add_object(objects.find_object(prims, "box_60x60x40"), (0.5, 0.0, 0.021))
+        cell.world.step(120)
+    cube = cell.world.add_object(objects.find_object(prims, "cube_50"), (0.5, 0.0, 0.066 if raised else 0.026))
+    cell.world.step(240)
+    return cell, cube
+
+
+def _guard(cfg: CellConfig, scene) -> ApproachGuard:  # type: ignore[no-untyped-def]
+    return ApproachGuard(10.0, 10, 0.1, lambda plan, q: replan_from_contact(plan, q, scene, cfg))
+
+
+def _all_objects(cell) -> SimContactPolicy:  # type: ignore[no-untyped-def]
+    return SimContactPolicy(cell.controls, lambda: [o.body_id for o in cell.world.objects])
+
+
+@pytest.mark.slow
+def test_a_contact_where_the_jaws_miss_the_target_backs_off() -> None:
+    """A finger lands on the top of a cube the camera did not see: the approach stops there (no
+    protective stop, no tracking error) and retraces its way to the pre-grasp pose."""
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=False)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, np.zeros((0, 3)))
+        plan = plan_grasp(_top_down(y=0.045), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        ex = execute_grasp_plan(
+            plan, cell, cfg, stages=GRASP_STAGES, contact=_all_objects(cell), guard=_guard(cfg, scene)
+        )
+        assert ex.backed_off and not ex.completed and ex.error is None, ex.reason
+        assert ex.contact is not None and ex.contact.force > 10.0 and 0.0 < ex.contact.fraction < 1.0
+        assert "close" not in ex.results  # never closed
+        start = plan.stage("approach").trajectory.positions[0]
+        assert np.abs(cell.arm.joint_positions() - start).max() < 5e-3  # back at the pre-grasp pose
+        assert cell.arm.safety_state() is SafetyState.NORMAL
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+def test_a_contact_where_the_jaws_straddle_the_target_closes_there() -> None:
+    """The cube stands 40 mm higher than the camera saw: the palm touches its top before the planned
+    depth, the perceived cube points lie between the jaws there, so the grasp closes there, the rest
+    re-planned from where it stopped, and it holds."""
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=True)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
+        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        ex = execute_grasp_plan(
+            plan, cell, cfg, stages=GRASP_STAGES, contact=_all_objects(cell), guard=_guard(cfg, scene)
+        )
+        assert ex.completed and ex.closed_early is not None and 0.0 < ex.closed_early < 0.05, ex.reason
+        assert ex.plan is not plan and ex.plan.stage("lift").trajectory is not plan.stage("lift").trajectory
+        assert ex.verify is not None and ex.verify.holding, ex.reason
+        assert cell.world.aabb(cube.body_id)[0][2] > 0.1  # lifted
+    finally:
+        cell.close()
+
+
+def _scripted_round(cfg: CellConfig, cell, plan: GraspPlan, scene_points: np.ndarray, extra=None):  # type: ignore[no-untyped-def]
+    """One round with the real GRASP, VERIFY, DROP, RECOVER and UNLOCK on the simulated cell; the
+    decision states scripted to choose ``plan`` once, then see the area clear."""
+    stages = RealStages(cfg, cell, scorer=object(), contact=_all_objects(cell))
+    seen = {"n": 0}
+
+    def perceive(ctx: Context) -> O:
+        seen["n"] += 1
+        cloud = PointCloud(scene_points)
+        ctx.perception = PerceptionResult(True, None, cloud, None, cloud)
+        return O.OK if seen["n"] == 1 else O.AREA_CLEAR
+
+    def choose(ctx: Context) -> O:
+        ctx.chosen, ctx.plan = plan.grasp, plan
+        return O.OK
+
+    behaviours = {
+        S.PERCEIVE: perceive,
+        S.SAMPLE: lambda ctx: O.OK,
+        S.SCORE: lambda ctx: O.OK,
+        S.PLAN: choose,
+        S.GRASP: grasp.run,
+        S.VERIFY: verify.run,
+        S.DROP: drop.run,
+        S.RECOVER: recover.run,
+        S.UNLOCK: unlock.run,
+    }
+    behaviours.update(extra or {})
+    ctx = Context(hw=cell, config=cfg, stages=stages, rng=np.random.default_rng(0))
+    return Runner(behaviours).run_round(ctx), ctx
+
+
+@pytest.mark.slow
+def test_a_protective_stop_in_the_pile_is_unlocked_and_the_arm_retreats_the_way_it_came() -> None:
+    """Unguarded (the guard switched off), the palm presses on the raised cube: the simulated arm
+    stops protectively; UNLOCK releases it and RECOVER goes home by retracing the approach (the
+    start is in the observed cloud, where no path can be planned); the round ends normally."""
+    cfg = load_config(overrides=["planning.approach_guard_force=0"])
+    cell, _ = _world(cfg, raised=True)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
+        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        res, ctx = _scripted_round(cfg, cell, plan, _cube_cloud())
+        path = [(t.source, t.outcome, t.target) for t in res.transitions]
+        assert ("GRASP", "protective_stop", "UNLOCK") in path, path
+        assert ("UNLOCK", "ok", "RECOVER") in path and ("RECOVER", "ok", "PERCEIVE") in path
+        assert res.end_state is S.DONE, res.end_reason
+        assert cell.arm.safety_state() is SafetyState.NORMAL
+        assert np.abs(cell.arm.joint_positions() - np.asarray(cfg.robot.home)).max() < 1e-2
+        assert res.attempts[0].verify_success is False and res.attempts[0].verify_outcome == "protective_stop"
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+def test_an_object_dropped_in_transit_is_a_failed_attempt_and_the_round_goes_on() -> None:
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=False)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
+        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+
+        def slips(ctx: Context) -> O:  # the cube slips out of the hand as the transit begins
+            p.resetBasePositionAndOrientation(
+                cube.body_id, (0.5, 0.25, 0.03), (0, 0, 0, 1), physicsClientId=cell.world.client
+            )
+            return drop.run(ctx)
+
+        res, _ = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: slips})
+        path = [(t.source, t.outcome, t.target) for t in res.transitions]
+        assert ("VERIFY", "holding", "DROP") in path and ("DROP", "object_lost", "RECOVER") in path, path
+        assert res.end_state is S.DONE  # perceived again (scripted: clear), not a fault
+        assert res.attempts[0].extra["drop_outcome"] == "object_lost"
+        assert cell.arm.safety_state() is SafetyState.NORMAL
+    finally:
+        cell.close()
