@@ -21,7 +21,9 @@ class DeviceTimeoutError(HardwareError):
 
 
 class SafetyStopError(HardwareError):
-    """The arm is in a protective or emergency stop (or the sim detected an unexpected contact)."""
+    """The arm stopped itself: ``kind`` is ``protective`` (a protective stop, which may be unlocked
+    remotely), ``emergency`` (an e-stop) or ``safeguard`` (a safeguard stop, violation, fault: a
+    person must look). The supervisor recovers from a protective stop only."""
 
     def __init__(self, message: str, *, kind: str = "protective") -> None:
         super().__init__(message)

@@ -36,9 +36,11 @@ from robots.ur.kinematics import tcp_poses
 from robots.ur.rtde_loader import DashboardFactory, RTDEFactory, dashboard_client, rtde_interfaces
 from robots.ur.safety import (
     ROBOT_MODE_RUNNING,
+    SAFETY_PROTECTIVE_STOP,
     robot_mode_name,
     safety_mode_name,
     safety_state_of,
+    stop_kind,
 )
 from robots.ur.streaming import ServoStream
 from robots.ur.watchdog import ServoWatchdog
@@ -183,9 +185,10 @@ class URArm(Arm):
         state = self.safety_state()
         if state is SafetyState.NORMAL:
             return
-        mode = safety_mode_name(int(self._call(self.receive.getSafetyMode)))
-        kind = "emergency" if state is SafetyState.EMERGENCY_STOP else "protective"
-        raise SafetyStopError(f"UR arm at {self.cfg.host}: {mode} {when}", kind=kind)
+        r = self.receive
+        mode = int(self._call(r.getSafetyMode))
+        kind = stop_kind(mode, bool(self._call(r.isProtectiveStopped)), bool(self._call(r.isEmergencyStopped)))
+        raise SafetyStopError(f"UR arm at {self.cfg.host}: {safety_mode_name(mode)} {when}", kind=kind)
 
     # --- motion -----------------------------------------------------------------------------------
     def prepare(self, trajectory: JointTrajectory) -> ServoStream:
@@ -351,12 +354,14 @@ class URArm(Arm):
         """Release a protective stop through the dashboard server (the operator's 'unlock'), then
         start the control script again. An emergency stop is refused: only a person may release it."""
         state = self.safety_state()
-        if state is SafetyState.EMERGENCY_STOP:
-            raise SafetyStopError(
-                f"UR arm at {self.cfg.host}: emergency stop; only a person may release it", kind="emergency"
-            )
         if state is SafetyState.NORMAL:
             return
+        mode = int(self._call(self.receive.getSafetyMode))
+        if state is SafetyState.EMERGENCY_STOP or mode != SAFETY_PROTECTIVE_STOP:
+            raise SafetyStopError(
+                f"UR arm at {self.cfg.host}: {safety_mode_name(mode)}; only a person may release it",
+                kind="emergency" if state is SafetyState.EMERGENCY_STOP else "safeguard",
+            )
         dash = self._dashboard_factory(self.cfg.host)
         try:
             dash.connect()

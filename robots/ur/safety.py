@@ -32,6 +32,7 @@ ROBOT_MODES = {
     8: "UPDATING_FIRMWARE",
 }
 ROBOT_MODE_RUNNING = 7
+SAFETY_PROTECTIVE_STOP = 3
 _MOVING_OK = {1, 2}  # reduced mode still moves (slower)
 _EMERGENCY = {6, 7}
 
@@ -43,6 +44,16 @@ def safety_state_of(mode: int, protective: bool, emergency: bool) -> SafetyState
     if protective or mode not in _MOVING_OK:
         return SafetyState.PROTECTIVE_STOP
     return SafetyState.NORMAL
+
+
+def stop_kind(mode: int, protective: bool, emergency: bool) -> str:
+    """What a stop in this mode is, for ``SafetyStopError.kind``: ``emergency`` (a person must
+    release it), ``protective`` (a protective stop: the dashboard may unlock it) or ``safeguard``
+    (a safeguard stop, a violation, a fault, ...: a person must look; nothing unlocks it remotely)."""
+    state = safety_state_of(mode, protective, emergency)
+    if state is SafetyState.EMERGENCY_STOP:
+        return "emergency"
+    return "protective" if mode == SAFETY_PROTECTIVE_STOP else "safeguard"
 
 
 def safety_mode_name(mode: int) -> str:

@@ -39,6 +39,8 @@ class FakeController:
     emergency_stop_at: int | None = None
     stall_at: tuple[int, float] | None = None  # (servoJ index, seconds the call blocks)
     contact_at: int | None = None  # servoJ index from which contact detection (when started) sees contact
+    mode_at: tuple[int, int] | None = None  # (servoJ index, safety mode): the mode changes, servoJ still accepted
+    refuse_at: int | None = None  # servoJ index from which servoJ returns False, the safety mode unchanged
     contact_force: float = 25.0  # N the TCP force reads once in contact
     contact_detection: list[float] | None = None  # the direction given to startContactDetection
     unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
@@ -114,6 +116,10 @@ class FakeRTDEControl:
         if idx == r.emergency_stop_at:
             r.safety_mode, r.program_running, r.servoing = 7, False, False
             r.events.append((time.monotonic(), "emergency stop"))
+        if r.mode_at is not None and idx == r.mode_at[0]:
+            r.safety_mode = r.mode_at[1]  # only the mode: servoJ keeps being accepted
+        if r.refuse_at is not None and idx >= r.refuse_at:
+            return False  # only the return value: the mode stays NORMAL
         if not r.program_running:
             return False
         if r.contact_detection is not None and r.in_contact():
