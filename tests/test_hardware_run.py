@@ -5,9 +5,10 @@ over a simulated UR5 + 2F-85 + camera), selected by configuration only.
 - a 3-object pile is cleared into the bin: the run's own account (VERIFY labels, releases over the
   bin) is compared with where the objects physically ended (the virtual world, read as it closes);
   the run folder, ``cell report`` and ``cell replay --summary`` work as in simulation;
-- a protective stop, an emergency stop, a lost connection and a stalled control loop each stop the
-  run at once (FAULT, arm stopped, log flushed, nothing more streamed, the next round not run) and
-  everything written so far is kept and readable.
+- an emergency stop, a lost connection and a stalled control loop each stop the run at once (FAULT,
+  arm stopped, log flushed, nothing more streamed, the next round not run) and everything written
+  so far is kept and readable;
+- a protective stop is waited out, unlocked through the (virtual) dashboard and the run goes on.
 """
 
 from __future__ import annotations
@@ -62,7 +63,6 @@ def test_virtual_cell_clears_a_pile_through_the_real_backend(tmp_path: Path) -> 
 
 
 FAULTS = {
-    "protective_stop": ("SafetyStopError", "PROTECTIVE_STOP"),
     "emergency_stop": ("SafetyStopError", "EMERGENCY_STOP"),
     "lost_connection": ("NotConnectedError", "connection lost"),
     "stalled_loop": ("WatchdogStopError", "stalled"),
@@ -132,3 +132,19 @@ def test_required_fields_and_drivers_are_checked() -> None:
         make_backend(load_config(VIRTUAL, ['hardware.drivers="nope.nothing:drivers"']))
     with pytest.raises(SetupError, match=r"hardware.ur.model = 'ur5e': the virtual cell simulates a UR5"):
         make_backend(load_config(VIRTUAL, ['hardware.ur.model="ur5e"']))
+
+
+@pytest.mark.slow
+def test_a_protective_stop_is_unlocked_and_the_run_goes_on(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    n = len(virtual_faults.CLOSED)
+    code, text = _run(out, "fakes.virtual_faults:protective_stop", "--objects", "2", "--rounds", "1", "--seed", "3")
+    assert code == 0, text
+    where = virtual_faults.CLOSED[n]
+    assert "protective stop unlocked" in where["events"], where["events"]
+    attempts, rounds, _ = load_run(out)
+    path = [(t["source"], t["outcome"], t["target"]) for t in attempts[0]["transitions"]]
+    assert ("GRASP", "protective_stop", "UNLOCK") in path and ("UNLOCK", "ok", "RECOVER") in path, path
+    assert rounds[0]["end_state"] == "DONE" and len(attempts) >= 2  # went on after the stop
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["recovered"]["protective_stop"] == 1
