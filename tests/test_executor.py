@@ -20,6 +20,12 @@ def test_seed_derivation_is_stable_and_distinct() -> None:
     assert derive_seed(3, 1) != derive_seed(4, 1)
 
 
+def _values(fn: str, workers: int, n: int = 8) -> list[float]:
+    units = [WorkUnit(f"round-{r:04d}", fn, {"run_seed": 11, "index": r}) for r in range(n)]
+    with make_executor("local", workers=workers, threads_per_worker=1) as ex:
+        return [r.value for r in ex.map(units)]
+
+
 def test_results_do_not_depend_on_worker_count() -> None:
     with make_executor("local", workers=1, threads_per_worker=1) as ex1:
         one = ex1.map(_units(6))
@@ -27,6 +33,13 @@ def test_results_do_not_depend_on_worker_count() -> None:
         two = ex2.map(_units(6))
     assert [r.key for r in one] == [r.key for r in two]
     assert [r.value for r in one] == [r.value for r in two]
+    # units that derive their seed in the worker, as the real ones do
+    assert _values("cell.executor.probe:unit_value", 1) == _values("cell.executor.probe:unit_value", 2)
+
+
+def test_the_comparison_catches_a_unit_that_depends_on_its_worker() -> None:
+    # one worker runs all 8 leaky units in one process; two split them: the shared RNG differs
+    assert _values("cell.executor.probe:leaky_value", 1) != _values("cell.executor.probe:leaky_value", 2)
 
 
 def test_killed_worker_is_retried_once_and_counted_once(tmp_path: Path) -> None:

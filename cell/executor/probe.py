@@ -14,6 +14,22 @@ def seeded_value(seed: int, n: int = 1000) -> float:
     return float(np.random.default_rng(seed).random(n).mean())
 
 
+def unit_value(run_seed: int, index: int, n: int = 1000) -> float:
+    """Like a real unit: derives its own seed from the run seed and its index, in the worker."""
+    from cell.executor.base import derive_seed
+
+    return seeded_value(derive_seed(run_seed, index), n)
+
+
+_LEAK = np.random.default_rng(0)
+
+
+def leaky_value(run_seed: int, index: int) -> float:
+    """A unit that depends on what its worker ran before (a process-wide RNG): what the worker-count
+    test must catch."""
+    return float(_LEAK.random()) + seeded_value(run_seed + index, 10)
+
+
 def die_once(marker_dir: str, key: str, seed: int) -> float:
     """Kill this worker process the first time it runs for ``key`` (SIGKILL: no cleanup)."""
     marker = Path(marker_dir) / f"{key}.started"
