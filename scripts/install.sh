@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Installs everything the cell needs on a fresh Debian/Ubuntu machine with Python >= 3.10:
+# Installs everything the cell needs on a fresh Debian/Ubuntu machine with Python >= 3.11:
 # Debian's libusb (open3d imports only with it), the CPU build of torch, then this package.
 set -euo pipefail
 cd "$(dirname "$0")/.."

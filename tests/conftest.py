@@ -46,3 +46,11 @@ def kin(cell):  # type: ignore[no-untyped-def]
     from cell.planning.kinematics import Kinematics
 
     return Kinematics(T_world_base=cell.world.T_world_base)
+
+
+def pytest_collection_modifyitems(config, items):  # type: ignore[no-untyped-def]
+    """A test that needs the YCB folder must say so with the ``ycb`` marker."""
+    uses = [i for i in items if "ycb_path" in getattr(i, "fixturenames", ())]
+    missing = [i.nodeid for i in uses if not i.get_closest_marker("ycb")]
+    if missing:
+        raise pytest.UsageError(f"tests use ycb_path without @pytest.mark.ycb: {missing}")

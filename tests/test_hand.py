@@ -38,7 +38,7 @@ def test_frame_helpers_are_rigid_transforms() -> None:
 
 
 def test_tcp_agrees_with_the_composed_robot_description() -> None:
-    description = pytest.importorskip("robots.description")
+    from robots import description
     # the SIM helper's tcp link sits at the pads' centre; here: hand bottom + tcp_offset from the mount
     assert ROBOTIQ_2F85.base_to_bottom + ROBOTIQ_2F85.tcp_offset == pytest.approx(
         description.TCP_OFFSET_FROM_TOOL0, abs=5e-4

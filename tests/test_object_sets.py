@@ -28,6 +28,7 @@ def test_ycb_sets_match_the_shipped_training_split():
     assert not set(get_object_set("ycb-train").names) & set(get_object_set("ycb-novel").names)
 
 
+@pytest.mark.ycb
 def test_every_named_set_exists_in_the_ycb_folder(ycb_path):
     from robots.sim.objects import find_object, list_objects
 
@@ -38,6 +39,7 @@ def test_every_named_set_exists_in_the_ycb_folder(ycb_path):
             find_object(specs, n)  # raises, naming the object, if missing
 
 
+@pytest.mark.ycb
 def test_pile_draws_only_from_the_named_set(ycb_path):
     from cell.experiment.sim.scenes import choose_specs
 

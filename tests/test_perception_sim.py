@@ -59,7 +59,10 @@ def test_pile_gives_100_collision_free_candidates_on_every_visible_object(pile) 
     table_pts = scene[np.abs(scene[:, 2] - table) < 0.003]
     assert not HandCollisionChecker(det.perception.cloud.points, HAND, None).collisions(Ts).any()
     assert not HandCollisionChecker(table_pts, HAND, None).collisions(Ts).any()
-    assert min(g.approach[2] for g in det.grasps) >= -1.0 and max(g.approach[2] for g in det.grasps) <= 1e-9
+    approaches = np.array([g.approach for g in det.grasps])
+    np.testing.assert_allclose(np.linalg.norm(approaches, axis=1), 1.0, atol=1e-9)  # unit vectors
+    assert approaches[:, 2].max() <= 1e-9  # none approaches from below the table (change 2)
+    assert approaches[:, 2].min() < -0.5  # and the pile is approached from above, mostly
 
 
 def test_plane_is_the_simulated_table(pile) -> None:

@@ -42,7 +42,7 @@ def _ranked_candidates(cell, cfg: CellConfig, rank: str, seed: int = 0) -> tuple
         # this tests planning and execution rather than a learned scorer
         grasps = sorted(grasps, key=lambda g: round(float(g.approach[2]), 1))
     else:
-        scoring = pytest.importorskip("cell.scoring")
+        from cell import scoring
         scores = np.asarray(scoring.make_scorer(rank, cfg.scoring)(grasps, per.cloud))
         grasps = [grasps[i] for i in np.argsort(-scores, kind="stable")]
     return grasps, per
@@ -127,8 +127,13 @@ def test_pick_ycb_mug_into_bin() -> None:
         "mug", "ycb", quat=(0.7071068, 0.0, 0.0, 0.7071068), attempts=3, objects_dir=ycb, rank="antipodal"
     )
     assert any(in_bin for _, in_bin, _ in outcomes), [o[0].reason for o in outcomes]
-    for res, _, _ in outcomes:  # every attempt ended with a named outcome
-        assert res.completed or res.failed_stage in (*GRASP_STAGES, "verify", "transit", "release", "home")
+    for res, in_bin, _ in outcomes:  # a failed attempt says what stopped it, with its evidence
+        assert res.reason
+        if not res.completed:
+            if res.failed_stage == "verify":
+                assert res.verify is not None and not res.verify.holding and not in_bin
+            else:
+                assert res.error is not None or res.failed_stage in res.results, res.reason
 
 
 def test_planner_limits_match_the_sim_arm() -> None:

@@ -182,7 +182,7 @@ def _bin_boxes_planning(scene: object) -> list[tuple[np.ndarray, np.ndarray]]:
 def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:
     """The planner's table and bin are where the simulator builds them: one [world] section, with
     defaults and with an override (there is no second copy to drift)."""
-    W = pytest.importorskip("robots.sim.world")
+    from robots.sim import world as W
     cfg = CellConfig.model_validate({"world": override})
     assert not hasattr(cfg.planning, "bin_center")  # the geometry lives only in [world]
     sim = W.SimWorld(cfg)

@@ -142,7 +142,11 @@ def test_truncated_recording_gives_an_error_and_what_could_be_read(tmp_path):
         read_recording(cut)
     part = err.value.contents
     assert part is not None and part.salvaged_bytes == complete_prefix(cut.read_bytes())
-    assert "fsm/state" in part.entities and len(part.attempts) <= 3
+    assert "fsm/state" in part.entities
+    # what was salvaged is the whole recording's beginning, row for row: nothing invented
+    full = read_recording(tmp_path / "run.rrd")
+    assert 0 < len(part.attempts) <= len(full.attempts) == 3
+    assert part.attempts == full.attempts[: len(part.attempts)]
 
 
 def test_not_a_recording(tmp_path):
@@ -165,7 +169,7 @@ def test_score_colours_and_gripper_shape():
 
 
 def test_robot_from_urdf_is_posed_over_time(tmp_path):
-    desc = pytest.importorskip("robots.description")
+    from robots import description as desc
     try:
         urdf = desc.ur5_2f85_urdf()
     except Exception as exc:  # model packages missing

@@ -201,3 +201,42 @@ def test_default_scorers_use_shipped_weights(name: str, model: str, classes: int
     rng = np.random.default_rng(0)
     q = scorer([_grasp(synthetic_crop(rng, 0.1, 300))], PointCloud(np.zeros((0, 3))))
     assert 0.0 <= q[0] <= 1.0
+
+
+# The shipped weights' class probabilities on five seeded synthetic crops (walls tilted 0 .. 1.2 rad),
+# from the plain PyTorch model: a changed file, a wrong output column or a broken preprocessing shows
+# here. (Retrained weights: recompute these and say so in the commit.)
+PINNED = {
+    ("pointnetgpd", 2): [
+        [0.00441, 0.99559],
+        [0.02263, 0.97737],
+        [0.9573, 0.0427],
+        [0.98515, 0.01485],
+        [0.19367, 0.80633],
+    ],
+    ("pointnetgpd", 3): [
+        [0.00213, 0.01206, 0.98581],
+        [0.01631, 0.03109, 0.9526],
+        [0.48488, 0.3761, 0.13903],
+        [0.66215, 0.1888, 0.14904],
+        [0.01746, 0.0551, 0.92744],
+    ],
+    ("gpd12", 2): [[0.00018, 0.99982], [0.01722, 0.98278], [0.9738, 0.0262], [0.98141, 0.01859], [0.98262, 0.01738]],
+}
+
+
+@pytest.mark.parametrize(("model", "classes"), sorted(PINNED))
+def test_shipped_weights_give_their_pinned_scores(model: str, classes: int) -> None:
+    from cell.training.data import to_input
+
+    rng = np.random.default_rng(7)
+    crops = np.stack([synthetic_crop(rng, th, 256) for th in (0.0, 0.3, 0.6, 0.9, 1.2)]).astype(np.float32)
+    net, meta = load_weights(shipped_weights(classes, model=model))
+    with torch.inference_mode():
+        p = torch.softmax(net(to_input(crops, meta["model"])), dim=1).numpy()
+    np.testing.assert_allclose(p, PINNED[(model, classes)], atol=2e-4)
+    # the scorer (its own inference path) gives the last class's probability of the same crops
+    name = "gpd" if model == "gpd12" else "pointnetgpd"
+    scorer = make_scorer(name, ScoringConfig(classes=classes, threads=1))
+    q = scorer([_grasp(c) for c in crops], PointCloud(np.zeros((0, 3))))
+    np.testing.assert_allclose(q, np.asarray(PINNED[(model, classes)])[:, -1], atol=2e-2)

@@ -10,7 +10,7 @@ from robots.errors import InvalidTrajectoryError, SafetyStopError
 from robots.sim.backend import SimCell
 from robots.sim.objects import find_object, list_objects
 from robots.sim.scripted import joint_move, top_down_pose
-from robots.types import JointTrajectory, SafetyState
+from robots.types import ContactGuard, JointTrajectory, SafetyState
 
 
 @pytest.fixture()
@@ -94,7 +94,17 @@ def test_pressing_on_object_stops_unless_allowed(home: SimCell, kin: Kinematics)
     arm.execute(joint_move(arm.joint_positions(), q_above, arm.specs))
     arm.allow_contact([cube.body_id])
     assert cube.body_id in arm.allowed_contacts
-    res = arm.execute(joint_move(q_above, _ik(kin, top_down_pose([0.5, 0.0, 0.06]), q_above), arm.specs))
-    assert res.completed
+    q_touch = _ik(kin, top_down_pose([0.5, 0.0, 0.06]), q_above)
+    res = arm.execute(joint_move(q_above, q_touch, arm.specs))
+    assert res.completed  # allowed: no protective stop ...
+    force, link = arm.felt_contact()
+    assert force > 30.0 and link  # ... though the wrist feels it pressing (a force sensor would)
+    arm.execute(joint_move(arm.joint_positions(), q_above, arm.specs))
     arm.clear_allowed_contacts()
     assert not arm.allowed_contacts
+    # the same press, guarded: it stops at the first contact instead, short of the goal
+    arm.allow_contact([cube.body_id])
+    guarded = arm.execute_guarded(joint_move(q_above, q_touch, arm.specs), ContactGuard(10.0))
+    assert not guarded.completed and guarded.contact is not None and guarded.contact.force > 10.0
+    assert guarded.contact.fraction < 1.0 and arm.safety_state() is SafetyState.NORMAL
+    arm.clear_allowed_contacts()

@@ -44,9 +44,14 @@ def test_scene_writes_images_and_json(tmp_path: Path, monkeypatch: pytest.Monkey
     assert 700 < np.median(depth[depth > 0]) < 1200  # mm: the table seen from ~0.9 m
     data = json.loads(js.read_text())
     assert data["protocol"] == "packed" and data["seed"] == 7 and len(data["objects"]) == 3
+    area = data["work_area"]
     for o in data["objects"]:
         assert len(o["position"]) == 3 and len(o["quaternion_xyzw"]) == 4
         assert all(a <= b for a, b in zip(o["aabb_min"], o["aabb_max"], strict=True))
+        # packed: upright on the table, inside the work area
+        assert o["aabb_min"][2] > data["table_height"] - 0.005
+        for i in (0, 1):
+            assert abs(o["position"][i] - area["center"][i]) <= area["size"] / 2
     assert np.array(data["camera"]["K"]).shape == (3, 3)
 
 

@@ -24,6 +24,7 @@ def test_overrides_apply() -> None:
     assert (s.mass, s.friction, s.scale) == (0.3, 0.8, 1.2)
 
 
+@pytest.mark.ycb
 def test_ycb_lists_mug(ycb_path: Path) -> None:
     mug = find_object(list_objects("ycb", ycb_path), "mug")
     assert mug.collision_mesh is not None and mug.collision_mesh.is_file()

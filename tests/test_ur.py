@@ -215,9 +215,13 @@ def test_stalled_loop_is_stopped_by_the_watchdog(arm: URArm, robot: FakeControll
     servo = robot.named("servoJ")
     stops = [c for c in robot.named("servoStop") if c.thread == "ur-watchdog"]
     assert stops, "the watchdog thread did not stop the arm"
-    stalled = servo[20]
-    # the stop went out while the stalled call was still blocked
-    assert stalled.t < stops[0].t < stalled.t + 0.25
+    names = [c.name for c in robot.commands]
+    # the watchdog's stop went out while the stalled call was still blocked: between its start and
+    # its return (an order of events, not a time bound)
+    stalled = [i for i, c in enumerate(robot.commands) if c.name == "servoJ"][20]
+    returned = names.index("servoJ returned from the stall")
+    assert stalled < robot.commands.index(stops[0]) < returned
+    assert servo[20].t <= stops[0].t
     assert len(servo) == 21  # nothing more was streamed after the stall
     # the controller-side watchdog (10 Hz) also fired while no kicks arrived
     assert any(e == "controller watchdog stop" for _, e in robot.events)

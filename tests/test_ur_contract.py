@@ -6,7 +6,7 @@
 - ``ur_robotiq_shadow`` (the PyBullet cell behind the real drivers' checks), the whole suite.
 
 The suite's own fixture builds cells by entry-point name from a config file, which cannot inject
-the in-process RTDE fakes (and the hardware entry points are not registered yet), so its test
+the in-process RTDE fakes, so its test
 functions are collected here with a fixture that builds the cells directly.
 """
 

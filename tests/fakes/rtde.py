@@ -110,6 +110,7 @@ class FakeRTDEControl:
         r.servo_count += 1
         if r.stall_at is not None and r.stall_at[0] == idx:
             time.sleep(r.stall_at[1])
+            r.record("servoJ returned from the stall")
             r.check_watchdog(time.monotonic())
         if idx == r.protective_stop_at:
             r.protective_stop()
