@@ -169,11 +169,43 @@ def test_the_guarded_approach_stops_at_the_controllers_contact_detection() -> No
             assert "close" not in ex.results and hw.arm.safety_state() is SafetyState.NORMAL
             start = plan.stage("approach").trajectory.positions[0]
             assert np.abs(hw.arm.joint_positions() - start).max() < 1e-2  # backed off to the approach start
-            with pytest.raises(SafetyStopError, match="emergency"):  # a person must release an e-stop
-                robot.safety_mode = 7
-                hw.arm.unlock_protective_stop()
+            robot.safety_mode = 7
+            with pytest.raises(SafetyStopError, match="EMERGENCY_STOP; only a person") as err:
+                hw.arm.unlock_protective_stop()  # a person must release an e-stop
+            assert err.value.kind == "emergency"
             robot.safety_mode = 1
             with pytest.raises(Exception, match="guard force"):
                 hw.arm.execute_guarded(plan.stage("approach").trajectory, ContactGuard(float("nan")))
+        finally:
+            hw.close()
+
+
+def test_a_stage_that_no_longer_starts_where_the_arm_is_is_not_sent() -> None:
+    """Issue #16, finding 5: after something pushed the arm far off the plan, the next stage would
+    start too far away and the arm would refuse it (an InvalidTrajectoryError fault). It is not sent:
+    the grasp stops there with the reason, and the arm has refused nothing."""
+    robot = FakeController(q=HOME.copy())
+    plan = _plan()
+    with FakeRobotiqServer(activation_time=0.05) as server:
+        cfg = load_config(
+            None,
+            [
+                "hardware.camera=none",
+                f'hardware.robotiq.host="{server.host}"',
+                f"hardware.robotiq.port={server.port}",
+                f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
+                "hardware.ur.watchdog_timeout_s=0.5",
+            ],
+        )
+        hw = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
+        try:
+            ex = execute_grasp_plan(plan, hw, cfg, stages=("pre_grasp",), verify=False)
+            assert ex.completed
+            robot.q = robot.q + np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0])  # pushed far off the plan
+            n = len(robot.named("servoJ"))
+            ex = execute_grasp_plan(plan, hw, cfg, stages=("approach",), verify=False)
+            assert not ex.completed and ex.error is None and ex.failed_stage == "approach"
+            assert "off where the stage starts" in ex.reason
+            assert len(robot.named("servoJ")) == n  # nothing was sent
         finally:
             hw.close()

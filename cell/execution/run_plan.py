@@ -19,6 +19,8 @@ from robots.hal import Arm, CellHardware
 from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, GripperResult, JointTrajectory
 
 NO_CONTACT = NoContactPolicy()
+START_TOLERANCE = 0.015  # rad; below every arm's own start check (the UR's and the simulator's: 0.02)
+BRIDGE_MAX = 0.1  # rad: larger gaps are not bridged (the bridge is not collision-checked)
 GRASP_STAGES = ("open", "pre_grasp", "approach", "close", "lift")
 DROP_STAGES = ("transit", "release", "home")
 
@@ -126,6 +128,13 @@ def _run_arm_stage(
     if bridge is not None:  # the arm was pushed off the plan (contact, grip): rejoin it
         out.results[f"{st.name}_bridge"] = arm.execute(bridge)
         out.trajectories[f"{st.name}_bridge"] = bridge
+    off = float(np.max(np.abs(np.asarray(arm.joint_positions(), float) - traj.positions[0])))
+    if not (off <= START_TOLERANCE):
+        # the plan no longer starts where the arm is (pushed further than a bridge may go): the
+        # stage is not sent, so the arm never has to refuse a trajectory the planner validated
+        out.failed_stage = st.name
+        out.reason = f"{st.name}: the arm is {off:.3f} rad off where the stage starts (pushed off the plan)"
+        return False
     guarded = st.name == "approach" and guard is not None and arm.specs.feels_contact
     if guarded:
         assert guard is not None
@@ -180,12 +189,12 @@ def _approach_direction(arm: Arm, traj: JointTrajectory) -> FloatArray:
 def _bridge(arm: Arm, traj: JointTrajectory, tolerance: float) -> JointTrajectory | None:
     """A short, slow straight joint move from where the arm is to where ``traj`` starts, when they
     differ by more than ``tolerance`` rad (e.g. after the close pulled the wrist), else None. Only
-    small gaps are bridged (the move is not collision-checked): a big one is left to the arm's
-    own start check."""
+    small gaps are bridged (the move is not collision-checked): after a bigger one the stage is
+    not run (``_run_arm_stage``)."""
     q_now = np.asarray(arm.joint_positions(), float)
     q0 = np.asarray(traj.positions[0], float)
     gap = float(np.max(np.abs(q_now - q0)))
-    if gap <= tolerance or gap > 0.1:
+    if gap <= tolerance or gap > BRIDGE_MAX:
         return None
     specs = arm.specs
     rate = 1.0 / float(traj.times[1] - traj.times[0])
