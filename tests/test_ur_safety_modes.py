@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from fakes.rtde import FakeController, fake_rtde_factory
 
-from robots.errors import HardwareError, SafetyStopError
+from robots.errors import HardwareError, NotConnectedError, SafetyStopError
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
 from robots.types import JointTrajectory, SafetyState
 from robots.ur import URArm
-from robots.ur.safety import SAFETY_MODES, safety_state_of, stop_kind
+from robots.ur.safety import SAFETY_MODES, robot_mode_name, safety_mode_name, safety_state_of, stop_kind
 
 HOME = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])
 
@@ -54,6 +54,13 @@ def test_the_flags_count_on_their_own() -> None:
     assert safety_state_of(1, False, True) is SafetyState.EMERGENCY_STOP
     assert safety_state_of(3, False, True) is SafetyState.EMERGENCY_STOP  # emergency wins
     assert stop_kind(1, False, True) == "emergency"
+    assert stop_kind(1, True, False) == "protective"  # the controller's flag says which stop it is
+    assert stop_kind(5, True, True) == "emergency"
+
+
+def test_names_of_modes() -> None:
+    assert safety_mode_name(3) == "PROTECTIVE_STOP" and safety_mode_name(99) == "unknown safety mode 99"
+    assert robot_mode_name(3) == "POWER_OFF" and robot_mode_name(42) == "unknown robot mode 42"
 
 
 def _move(duration: float = 0.3) -> JointTrajectory:
@@ -82,6 +89,7 @@ def test_a_mode_change_alone_stops_the_stream(arm: URArm, robot: FakeController,
     with pytest.raises(SafetyStopError) as err:
         arm.execute(_move())
     assert err.value.kind == EXPECTED[mode][1]
+    assert SAFETY_MODES.get(mode, f"unknown safety mode {mode}") in str(err.value)  # the operator reads the mode
     assert len(robot.named("servoJ")) == 11  # nothing sent after the period the mode changed in
 
 
@@ -89,6 +97,13 @@ def test_a_mode_change_alone_stops_the_stream(arm: URArm, robot: FakeController,
 def test_normal_and_reduced_keep_moving(arm: URArm, robot: FakeController, mode: int) -> None:
     robot.mode_at = (10, mode)
     assert arm.execute(_move()).completed
+
+
+def test_an_arm_that_is_not_running_names_its_mode(arm: URArm, robot: FakeController) -> None:
+    robot.robot_mode = 5  # IDLE: powered, brakes released, no program
+    with pytest.raises(NotConnectedError, match="is IDLE, not RUNNING"):
+        arm.execute(_move())
+    assert not robot.named("servoJ")
 
 
 def test_a_refused_servoj_alone_stops_the_stream(arm: URArm, robot: FakeController) -> None:
