@@ -17,8 +17,17 @@ class ScoringConfig(Section):
     points: int = Field(0, ge=0, le=4096, description="points per crop fed to the network; 0 = the model's own count")
     weights: str | None = Field(None, description="weights file; None = the weights shipped in the package")
     threads: int = Field(2, ge=1, le=256, description="torch CPU threads for inference")
+    precision: Literal["auto", "fp32", "bf16"] = Field(
+        "auto",
+        description="PointNet matrix products: bf16 where the CPU has bf16 units (AMX, AVX512-BF16), else fp32; "
+        "auto picks by the CPU, and `cell run` writes the choice into the run's config",
+    )
     batch_size: int = Field(
-        8, ge=1, le=4096, description="candidates per forward pass (small chunks keep activations in cache)"
+        8,
+        ge=1,
+        le=4096,
+        description="candidates per forward pass (small chunks keep activations in cache); PointNet batches "
+        "batch_size x points distinct crop points per pass",
     )
     min_points: int = Field(
         1, ge=1, description="a crop with fewer points gets quality 0 (nothing between the fingers)"

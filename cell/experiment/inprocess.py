@@ -36,6 +36,7 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
     from cell.experiment.episode import run_rounds
     from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
+    from cell.scoring.scorers import engine_description
     from robots.registry import make_cell
     from robots.sim.backend import SimCell
 
@@ -82,6 +83,7 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
         summary["rrd_bytes_static"] = static  # robot model, logged once
         summary["rrd_bytes_per_attempt"] = (size - static) / summary["attempts"] if summary.get("attempts") else None
         summary["run_folder"] = str(out)
+        summary["scoring_engine"] = engine_description(config.scoring)
         folder.write_summary(summary)
         return summary
     finally:

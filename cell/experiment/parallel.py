@@ -232,6 +232,7 @@ def run_parallel(
 
     from cell.executor import ExecutorError, WorkUnit, make_executor
     from cell.experiment.metrics import summarize_run
+    from cell.scoring.scorers import engine_description
 
     kind = _check_executor_options(config, executor, address, workers, threads_per_worker)
     folder = RunFolder(out, config, resume=done is not None)
@@ -272,6 +273,7 @@ def run_parallel(
         rrd_bytes=None,
         rrd_bytes_static=None,
         rrd_bytes_per_attempt=None,
+        scoring_engine=engine_description(config.scoring),
     )
     if rerun:
         summary["recordings"] = sorted(f"{RECORDINGS}/{p.name}" for p in (out / RECORDINGS).glob("*.rrd"))

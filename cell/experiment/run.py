@@ -77,7 +77,10 @@ def resolve_config(
 
         names = [n.strip() for n in object_names.split(",") if n.strip()]
         extra.append(f"scene.object_names={json.dumps(names)}")
-    return build_config(config, extra, **fields)
+    cfg = build_config(config, extra, **fields)
+    from cell.scoring.scorers import resolve_precision
+
+    return cfg.model_copy(update={"scoring": resolve_precision(cfg.scoring)})  # the config says which
 
 
 def scorer_variant(name: str, classes: int | None) -> tuple[str, int | None]:

@@ -9,6 +9,9 @@ with chunks of 4-8 vs 6.6 ms with 64 on 2 cores). Outputs equal the training mod
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
 import torch
 from torch import nn
 
@@ -105,3 +108,136 @@ def set_threads(threads: int) -> None:
     """Torch intra-op threads (inter-op is fixed once the pool starts, so only set it if allowed)."""
     if torch.get_num_threads() != threads:
         torch.set_num_threads(threads)
+
+
+# --- the fast engine: unique points only, pooled bias/ReLU, bf16 where the CPU has it ------------------
+
+
+@dataclass(frozen=True)
+class CpuSupport:
+    """What this CPU offers for bf16 matrix products (read at run time; other machines differ)."""
+
+    amx_bf16: bool
+    avx512_bf16: bool
+
+    @property
+    def bf16(self) -> bool:
+        return self.amx_bf16 or self.avx512_bf16
+
+    def describe(self) -> str:
+        names = [n for n, ok in (("AMX", self.amx_bf16), ("AVX512-BF16", self.avx512_bf16)) if ok]
+        return "+".join(names) if names else f"{torch.backends.cpu.get_cpu_capability()}, no bf16 units"
+
+
+def cpu_support() -> CpuSupport:
+    """The CPU's bf16 units as torch (oneDNN) sees them; AMX needs the OS's permission, asked for here."""
+    amx = bool(torch.cpu._is_amx_tile_supported()) and bool(torch.cpu._init_amx())
+    return CpuSupport(amx_bf16=amx, avx512_bf16=bool(torch.cpu._is_avx512_bf16_supported()))
+
+
+def choose_precision(requested: str, support: CpuSupport) -> str:
+    """``auto`` -> bf16 where the CPU has bf16 units, else fp32; an explicit choice is kept (bf16 on a
+    CPU without the units still runs, emulated and slowly: for tests and comparisons)."""
+    if requested == "auto":
+        return "bf16" if support.bf16 else "fp32"
+    if requested not in ("fp32", "bf16"):
+        raise ValueError(f"unknown precision {requested!r} (expected auto, fp32 or bf16)")
+    return requested
+
+
+def unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per crop (B, N, 3): an order that puts each distinct point once first, and the count of
+    them. Crops repeat points to fill N (``cell.grasping.crop.resample``), and a max pool does not
+    change when a point is repeated, so the network needs each distinct point once. Exact: a row
+    is dropped only when its coordinates equal the row sorted before it."""
+    b, n, _ = points.shape
+    bits = np.ascontiguousarray(points, dtype=np.float32).view(np.uint32).astype(np.uint64)
+    # a 64-bit key per point (a collision only keeps a repeat, which the pool ignores)
+    key = bits[..., 0] * np.uint64(0x9E3779B97F4A7C15) + bits[..., 1] * np.uint64(0xC2B2AE3D27D4EB4F) + bits[..., 2]
+    order = np.argsort(key, axis=1, kind="stable")
+    srt = np.take_along_axis(points, order[..., None], axis=1)
+    dup = np.zeros((b, n), dtype=bool)
+    dup[:, 1:] = np.all(srt[:, 1:] == srt[:, :-1], axis=2)
+    first = np.argsort(dup, axis=1, kind="stable")  # distinct rows first, in sorted order
+    return np.take_along_axis(order, first, axis=1), n - dup.sum(axis=1)
+
+
+class PointNetEngine:
+    """Inference-only PointNetGPD for scoring: the same logits as the training model (eval mode)
+    with less work. Each crop's distinct points only (a repeated point cannot change a max pool),
+    crops of similar sizes batched together and padded with their own points; the widest layer's
+    bias and ReLU applied after the pool (max(relu(z + b)) = relu(max(z) + b), exactly, rounding
+    included, as both are monotone); its matrix products in bf16 where the CPU has bf16 units
+    (``precision``: fp32 | bf16), the pool, head and T-Net output in fp32."""
+
+    def __init__(self, model: PointNetGPD, precision: str = "fp32", rows: int = 2048) -> None:
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"unknown precision {precision!r} (expected fp32 or bf16)")
+        self.classes = model.classes
+        self.precision = precision
+        self.rows = rows
+        self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        self.tnet = self._stack(model.tnet.features) if model.tnet is not None else None
+        self.tnet_head = _fold_sequential(model.tnet.head) if model.tnet is not None else None
+        self.features = self._stack(model.features)
+        self.head = _fold_sequential(model.head)
+
+    def _stack(self, seq: nn.Sequential) -> list[Layer]:
+        layers = _fold_sequential(seq)
+        # layer 1 (3 inputs) stays fp32: it is cheap and its input carries the geometry
+        return [layers[0]] + [(w.to(self.dtype), b) for w, b in layers[1:]]
+
+    def _pooled(self, h: torch.Tensor, layers: list[Layer], b: int, n: int) -> torch.Tensor:
+        """(B, 1024) fp32 of the per-point MLP after layer 1: ``h`` (B*n, 64) fp32, ReLU'd."""
+        (w2, b2), (w3, b3) = layers[1], layers[2]
+        h = torch.relu_(torch.addmm(b2.to(self.dtype), h.to(self.dtype), w2))
+        z = torch.mm(h, w3).reshape(b, n, -1).amax(dim=1).float()
+        return torch.relu_(z + b3)
+
+    def _chunk(self, pts: torch.Tensor) -> torch.Tensor:
+        b, n, _ = pts.shape
+        flat = pts.reshape(b * n, 3)
+        w1t, b1 = self.features[0]
+        if self.tnet is not None and self.tnet_head is not None:
+            tw1, tb1 = self.tnet[0]
+            g = self._pooled(torch.relu_(torch.addmm(tb1, flat, tw1)), self.tnet, b, n)
+            t = _mlp(g, self.tnet_head, relu_last=False)
+            t = (t + torch.eye(3, dtype=t.dtype).reshape(1, 9)).reshape(b, 3, 3)
+            w = torch.bmm(t.transpose(1, 2), w1t.expand(b, -1, -1))  # T folded into layer 1, per crop
+            h = torch.relu_(torch.baddbmm(b1, pts, w)).reshape(b * n, -1)
+        else:
+            h = torch.relu_(torch.addmm(b1, flat, w1t))
+        return _mlp(self._pooled(h, self.features, b, n), self.head, relu_last=False)
+
+    def batches(self, counts: np.ndarray) -> list[tuple[np.ndarray, int]]:
+        """Crops grouped by size (fewest points first): (crop indices, padded point count) with
+        at most ``rows`` points per group (one crop alone may exceed it)."""
+        order = np.argsort(counts, kind="stable")
+        out: list[tuple[np.ndarray, int]] = []
+        start = 0
+        while start < len(order):
+            end = start + 1
+            while end < len(order) and (end - start + 1) * int(counts[order[end]]) <= self.rows:
+                end += 1
+            out.append((order[start:end], int(counts[order[end - 1]])))
+            start = end
+        return out
+
+    def logits(self, points: torch.Tensor | np.ndarray) -> torch.Tensor:
+        pts = np.ascontiguousarray(points, dtype=np.float32)
+        if pts.ndim != 3 or pts.shape[2] != 3:
+            raise ValueError(f"expected crops of shape (B, N, 3), got {tuple(pts.shape)}")
+        out = torch.zeros((len(pts), self.classes))
+        if len(pts) == 0:
+            return out
+        order, counts = unique_rows(pts)
+        with torch.inference_mode():
+            for idx, n in self.batches(counts):
+                cols = np.arange(n)[None, :] % counts[idx][:, None]  # pad a crop with its own points
+                sel = np.take_along_axis(order[idx], cols, axis=1)
+                x = torch.from_numpy(np.take_along_axis(pts[idx], sel[..., None], axis=1))
+                out[torch.from_numpy(idx)] = self._chunk(x)
+        return out
+
+    def probabilities(self, points: torch.Tensor | np.ndarray) -> torch.Tensor:
+        return torch.softmax(self.logits(points), dim=1)

@@ -20,6 +20,7 @@ import torch
 from cell.config.scoring import ScoringConfig
 from cell.grasping.crop import closing_area_mask, resample, to_grasp_frame
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
+from cell.scoring.inference import CpuSupport, choose_precision, cpu_support
 from cell.types import Grasp, PointCloud
 
 SCORER_NAMES = ("pointnetgpd", "gpd", "antipodal", "random")
@@ -42,8 +43,11 @@ def grasp_crop_points(grasp: Grasp, cloud: PointCloud, hand: HandGeometry) -> np
 class NetworkScorer:
     """PointNetGPD (folded, fast path) or GPD (CNN on grasp images) from a weights file."""
 
-    def __init__(self, cfg: ScoringConfig, weights: str, expect_model: str | None = None) -> None:
-        from cell.scoring.inference import FoldedPointNet, set_threads
+    def __init__(
+        self, cfg: ScoringConfig, weights: str, expect_model: str | None = None, *, support: CpuSupport | None = None
+    ) -> None:
+        """``support``: the CPU's bf16 units (default: detected now; tests force a fallback)."""
+        from cell.scoring.inference import PointNetEngine, set_threads
         from cell.scoring.weights import load_weights
 
         set_threads(cfg.threads)
@@ -64,7 +68,14 @@ class NetworkScorer:
         self.classes = int(meta["classes"])
         self.hand = ROBOTIQ_2F85
         self._net = net
-        self._folded = FoldedPointNet(net, cfg.batch_size) if meta["model"].startswith("pointnet") else None  # type: ignore[arg-type]
+        self._engine: PointNetEngine | None = None
+        self.engine = "torch fp32 (GPD CNN on grasp images)"
+        self.precision = "fp32"
+        if meta["model"].startswith("pointnet"):
+            support = cpu_support() if support is None else support
+            self.precision = choose_precision(cfg.precision, support)
+            self._engine = PointNetEngine(net, self.precision, rows=cfg.batch_size * self.points)  # type: ignore[arg-type]
+            self.engine = pointnet_engine_name(self.precision, support)
 
     def crops(self, grasps: list[Grasp], cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
         """(crops (B, points, 3) float32, valid mask) with a fresh seeded resampling per call."""
@@ -79,9 +90,8 @@ class NetworkScorer:
         return out, valid
 
     def probabilities(self, crops: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32))
-        if self._folded is not None:
-            return self._folded.probabilities(x).numpy()
+        if self._engine is not None:
+            return self._engine.probabilities(crops).numpy()
         from cell.scoring.gpd import grasp_images
 
         chans = 3 if self.meta["model"] == "gpd3" else 12
@@ -147,6 +157,26 @@ class RandomScorer:
 
     def __call__(self, grasps: list[Grasp], cloud: PointCloud) -> np.ndarray:
         return self._rng.uniform(0.0, 1.0, size=len(grasps))
+
+
+def pointnet_engine_name(precision: str, support: CpuSupport) -> str:
+    return f"torch {torch.__version__} {precision}, distinct crop points only (CPU: {support.describe()})"
+
+
+def engine_description(cfg: ScoringConfig) -> str:
+    """What computes the scores of ``cfg.scorer`` on this machine (for the run folder's summary)."""
+    if cfg.scorer == "pointnetgpd":
+        support = cpu_support()
+        return pointnet_engine_name(choose_precision(cfg.precision, support), support)
+    if cfg.scorer == "gpd":
+        return "torch fp32 (GPD CNN on grasp images)"
+    return "numpy (no network)"
+
+
+def resolve_precision(cfg: ScoringConfig) -> ScoringConfig:
+    """``precision = auto`` replaced by what this CPU gets, so that a run's config says it (and a
+    resumed run on another machine computes the same way)."""
+    return cfg.model_copy(update={"precision": choose_precision(cfg.precision, cpu_support())})
 
 
 def make_scorer(name: str, cfg: ScoringConfig | None = None) -> Scorer:

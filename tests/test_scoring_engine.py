@@ -1,0 +1,123 @@
+"""The scoring engine (``cell.scoring.inference.PointNetEngine``) makes the training model's
+decisions on real candidates: GPG candidates of a seeded simulated pile, scored with the shipped
+weights. Thresholds (measured on four piles, seeds 100-103, both shipped models: fp32 max |dp|
+<= 9e-7 with the same top-10 order; bf16 max |dp| <= 0.0093, top-10 sets equal, top-1 equal):
+
+- fp32: max |delta p| <= 1e-5 and the same top-10 candidates in the same order;
+- bf16 (AMX / AVX512-BF16, forced here where the CPU lacks them: oneDNN then emulates it):
+  max |delta p| <= 0.02 and at least 8 of the top-10 candidates shared.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cell.config import load_config
+from cell.scoring import make_scorer
+from cell.scoring.inference import CpuSupport, PointNetEngine, choose_precision, unique_rows
+from cell.scoring.scorers import NetworkScorer, engine_description, resolve_precision
+from cell.scoring.weights import shipped_weights
+
+FP32_MAX_DP = 1e-5
+BF16_MAX_DP = 0.02
+BF16_TOP10_SHARED = 8
+
+
+@pytest.fixture(scope="module")
+def pile_crops() -> dict[int, tuple[torch.nn.Module, np.ndarray]]:
+    """Real candidates: a 5-object pile (seed 100), perceived and sampled with the default config;
+    the crops as the 2- and 3-class scorers feed them to the network."""
+    from cell.experiment.sim.scenes import capture_scene
+    from cell.grasping.gpg import sample_grasps
+    from cell.grasping.hand import ROBOTIQ_2F85
+    from cell.perception import process_frame
+
+    cfg = load_config(overrides=["scene.objects=5", "scene.seed=100"])
+    frame, _ = capture_scene(cfg)
+    per = process_frame(frame, cfg.perception)
+    grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0))
+    assert len(grasps) >= 100
+    out = {}
+    for classes in (2, 3):
+        scorer = make_scorer("pointnetgpd", cfg.scoring.model_copy(update={"classes": classes}))
+        assert isinstance(scorer, NetworkScorer)
+        crops, valid = scorer.crops(grasps, per.cloud)
+        out[classes] = (scorer._net, crops[valid])
+    return out
+
+
+def _reference(net: torch.nn.Module, crops: np.ndarray) -> np.ndarray:
+    with torch.inference_mode():
+        return torch.softmax(net(torch.from_numpy(crops)), dim=1)[:, -1].numpy()
+
+
+def _top10(p: np.ndarray) -> np.ndarray:
+    return np.argsort(-p, kind="stable")[:10]
+
+
+@pytest.mark.parametrize("classes", [2, 3])
+def test_fp32_engine_makes_the_training_models_decisions(pile_crops, classes: int) -> None:
+    net, crops = pile_crops[classes]
+    ref = _reference(net, crops)
+    got = PointNetEngine(net, "fp32").probabilities(crops)[:, -1].numpy()
+    assert ref.std() > 0.05  # the scores spread: ranking them means something
+    assert np.abs(got - ref).max() <= FP32_MAX_DP
+    assert (_top10(got) == _top10(ref)).all()
+
+
+@pytest.mark.parametrize("classes", [2, 3])
+def test_bf16_engine_stays_within_its_thresholds(pile_crops, classes: int) -> None:
+    net, crops = pile_crops[classes]
+    ref = _reference(net, crops)
+    got = PointNetEngine(net, "bf16").probabilities(crops)[:, -1].numpy()
+    dp = np.abs(got - ref).max()
+    assert 0.0 < dp <= BF16_MAX_DP  # > 0: bf16 really ran
+    assert len(set(_top10(got)) & set(_top10(ref))) >= BF16_TOP10_SHARED
+
+
+def test_repeated_points_are_computed_once_and_change_nothing() -> None:
+    rng = np.random.default_rng(1)
+    base = (rng.standard_normal((6, 40, 3)) * 0.02).astype(np.float32)
+    # crops of 256 drawn from 40 points (as resample fills a small crop), one crop with no repeats
+    crops = np.stack([b[rng.integers(0, 40, 256)] for b in base])
+    crops[0] = (rng.standard_normal((256, 3)) * 0.02).astype(np.float32)
+    order, counts = unique_rows(crops)
+    assert counts[0] == 256
+    for b in range(1, 6):
+        assert counts[b] == len(np.unique(crops[b], axis=0))
+        assert len(np.unique(crops[b][order[b, : counts[b]]], axis=0)) == counts[b]
+    net, _ = (make_scorer("pointnetgpd")._net, None)  # type: ignore[union-attr]
+    eng = PointNetEngine(net, "fp32", rows=512)  # several groups of different sizes
+    assert len(eng.batches(counts)) > 1
+    ref = _reference(net, crops)
+    np.testing.assert_allclose(eng.probabilities(crops)[:, -1].numpy(), ref, atol=FP32_MAX_DP)
+
+
+def test_precision_follows_the_cpu_and_falls_back_to_fp32() -> None:
+    none, amx, avx = CpuSupport(False, False), CpuSupport(True, False), CpuSupport(False, True)
+    assert choose_precision("auto", none) == "fp32"
+    assert choose_precision("auto", amx) == "bf16" and choose_precision("auto", avx) == "bf16"
+    assert choose_precision("fp32", amx) == "fp32" and choose_precision("bf16", none) == "bf16"
+    with pytest.raises(ValueError, match="fp16"):
+        choose_precision("fp16", none)
+    assert "no bf16 units" in none.describe() and amx.describe() == "AMX"
+
+
+def test_scorer_on_a_cpu_without_bf16_units_runs_fp32(pile_crops) -> None:
+    cfg = load_config().scoring  # precision auto
+    scorer = NetworkScorer(cfg, str(shipped_weights(2)), support=CpuSupport(False, False))
+    assert scorer.precision == "fp32" and " fp32," in scorer.engine
+    forced = NetworkScorer(cfg, str(shipped_weights(2)), support=CpuSupport(True, False))
+    assert forced.precision == "bf16" and "CPU: AMX" in forced.engine
+    net, crops = pile_crops[2]
+    np.testing.assert_allclose(scorer.probabilities(crops[:20])[:, -1], _reference(net, crops[:20]), atol=FP32_MAX_DP)
+
+
+def test_the_run_config_names_the_precision_used() -> None:
+    cfg = load_config().scoring
+    resolved = resolve_precision(cfg)
+    assert cfg.precision == "auto" and resolved.precision in ("fp32", "bf16")
+    assert f" {resolved.precision}," in engine_description(resolved)
+    assert engine_description(cfg.model_copy(update={"scorer": "antipodal"})) == "numpy (no network)"
