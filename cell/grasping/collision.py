@@ -207,8 +207,8 @@ class HandCollisionChecker:
         if len(Ts) == 0:  # np.split would give one (empty) piece
             return []
         pid, idx = self._gather_indices(Ts, [self._closing_box(w)], [(1, 3, 1)], unique=True)
-        cuts = np.searchsorted(pid, np.arange(1, len(Ts)))
-        return np.split(idx, cuts)
+        cuts = np.searchsorted(pid, np.arange(len(Ts) + 1)).tolist()
+        return [idx[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]  # np.split is 15x slower here
 
     def closing_counts(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
         """Number of cloud points in the closing area per pose."""

@@ -213,7 +213,7 @@ def _hand_search(
     below the support are dropped before any work (change 2)."""
     angles = search.angles
     ca, sa = np.cos(angles), np.sin(angles)
-    hyps: list[tuple[int, float, float, float, int]] = []
+    pushed: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     n_tried = n_below = 0
     for si in range(len(sample_idx)):
         p = pts[sample_idx[si]]
@@ -232,13 +232,29 @@ def _hand_search(
         a_ok = np.flatnonzero(ok_angle)
         bottom, n_in, valid = _push(pts - p, x0, y0, z0, ca[a_ok], sa[a_ok], search, cfg)
         n_tried += valid.size
-        pick = _longest_run_middle(valid)
-        for j, k in enumerate(pick):
-            if k >= 0:
-                hyps.append((si, float(angles[a_ok[j]]), float(search.slides[k]), float(bottom[j, k]), int(n_in[j, k])))
+        pushed.append((si, a_ok, bottom, n_in, valid))
+    hyps = _picked(pushed, angles, search.slides)
     stats["hypotheses"] = n_tried
     stats["from_below_removed"] = n_below
     stats["pushed"] = len(hyps)
+    return hyps
+
+
+def _picked(
+    pushed: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]], angles: np.ndarray, slides: np.ndarray
+) -> list[tuple[int, float, float, float, int]]:
+    """The middle of the longest free run per (sample, angle) row as a hypothesis; the runs of all
+    samples' rows are found at once."""
+    hyps: list[tuple[int, float, float, float, int]] = []
+    if not pushed:
+        return hyps
+    picks = _longest_run_middle(np.vstack([v for *_, v in pushed]))
+    row = 0
+    for si, a_ok, bottom, n_in, _valid in pushed:
+        for j, k in enumerate(picks[row : row + len(a_ok)].tolist()):
+            if k >= 0:
+                hyps.append((si, float(angles[a_ok[j]]), float(slides[k]), float(bottom[j, k]), int(n_in[j, k])))
+        row += len(a_ok)
     return hyps
 
 

@@ -230,6 +230,9 @@ class PlanningScene:
 
     def _rebuild_observed(self) -> None:
         self._observed = self._make_observed(self.observed_points, "observed")
+        self._rebuild_outside()
+
+    def _rebuild_outside(self) -> None:
         self._observed_outside = None
         if self.contact_region is not None:
             keep = ~self.contact_region.contains(self.observed_points, margin=self.resolution)
@@ -239,7 +242,7 @@ class PlanningScene:
     def allow_finger_contact(self, region: Box) -> None:
         """Let the gripper touch observed voxels inside ``region`` (the target) until cleared."""
         self.contact_region = region
-        self._rebuild_observed()
+        self._rebuild_outside()  # the observed points are unchanged: only the octree without the region is new
 
     def clear_finger_contact(self) -> None:
         self.contact_region = None
