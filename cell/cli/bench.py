@@ -12,6 +12,7 @@ BENCHES = {
     "sim": "scene build + settle, camera frames (TinyRenderer / EGL), physics steps per second",
     "detect": "frame -> grasp candidates: cloud processing, sampling, collision filtering",
     "score": "candidates per second: naive PyTorch vs the optimised inference path",
+    "decision": "frame -> planned grasp per stage (render excluded): today's path and the new one, with floors",
     "plan": "IK + path + TOPP-RA time per grasp and the share of plannable candidates",
     "dataset": "grasps scored per second per core, clouds rendered per second",
     "scale": "rounds per hour and dataset grasps per hour at 1 and 2 workers; cluster estimates",

@@ -1,0 +1,201 @@
+"""`cell bench decision`: frame in hand -> planned grasp (the simulator's render excluded), per
+stage, today's path and the new one side by side in this process.
+
+Attempts: simulated piles (seeds 100.., 5 and 3 objects: a full pile and one later in a round),
+one camera frame each, rendered before anything is timed. Each attempt runs both paths in turn
+(which goes first alternates), on the same frame and the same seeds, as the supervisor runs the
+stages: PERCEIVE (``process_frame``), SAMPLE (GPG), SCORE (the shipped 2-class PointNetGPD), PLAN
+(the planning scene of the frame, then ``plan_grasp`` down the ranking until one plans, at most
+``supervisor.max_plan_candidates``). Today's path = the folded fp32 scorer on every crop point
+(``FoldedPointNet``) and a planning scene that rebuilds the observed octree for every approach;
+perception and sampling run the same code on both sides (the sampler's changes here are exact and
+small: measured on their own, not in this table). Medians over attempts (wall clock); the ratio
+is today / new per attempt, then the median.
+
+Floors: scoring = the network's FLOPs (on each crop's distinct points) at this process's measured
+matrix-product rate for the layer shape the engine runs ((2048 x 128) @ (128 x 1024)), fp32 and
+bf16; the other stages have no known floor.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from cell.bench.score import model_gflop
+
+SEEDS = (100, 101, 102, 103)
+OBJECTS = (5, 3)
+
+
+@dataclass
+class _Path:
+    name: str
+    scorer: Any
+    scene_cls: type
+    stage_ms: dict[str, list[float]] = field(default_factory=dict)
+    chosen: list[tuple[int, int]] = field(default_factory=list)  # (candidates, chosen index)
+    flop: list[float] = field(default_factory=list)  # GFLOP of the network on the distinct crop points
+
+    def add(self, key: str, seconds: float) -> None:
+        self.stage_ms.setdefault(key, []).append(1e3 * seconds)
+
+
+def _today_scene_cls() -> type:
+    from cell.planning.scene import PlanningScene
+
+    class TodayScene(PlanningScene):
+        """The planning scene before #17: the approach's contact region rebuilt both octrees."""
+
+        def allow_finger_contact(self, region: Any) -> None:
+            self.contact_region = region
+            self._rebuild_observed()
+
+    return TodayScene
+
+
+def _today_scorer(cfg: Any) -> Any:
+    from cell.scoring.inference import FoldedPointNet
+    from cell.scoring.scorers import NetworkScorer
+    from cell.scoring.weights import shipped_weights
+
+    scorer = NetworkScorer(cfg.scoring, str(shipped_weights(2)), expect_model="pointnetgpd")
+    folded = FoldedPointNet(scorer._net, cfg.scoring.batch_size)  # type: ignore[arg-type]
+
+    class TodayScorer:
+        name = "pointnetgpd (folded fp32, every crop point)"
+
+        def __call__(self, grasps: list[Any], cloud: Any) -> np.ndarray:
+            crops, valid = scorer.crops(grasps, cloud)
+            q = np.zeros(len(grasps))
+            if valid.any():
+                q[valid] = folded.probabilities(torch.from_numpy(crops[valid])).numpy()[:, -1]
+            return np.clip(q, 0.0, 1.0)
+
+    return TodayScorer()
+
+
+def _frames() -> list[tuple[str, Any]]:
+    from cell.config import load_config
+    from cell.experiment.sim.scenes import capture_scene
+
+    out = []
+    for seed in SEEDS:
+        for n in OBJECTS:
+            frame, _ = capture_scene(load_config(overrides=[f"scene.objects={n}", f"scene.seed={seed}"]))
+            out.append((f"seed {seed}, {n} objects", frame))
+    return out
+
+
+def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
+    """One attempt's decision on ``frame``, timed per stage into ``path``."""
+    from cell.grasping.gpg import sample_grasps
+    from cell.grasping.hand import ROBOTIQ_2F85
+    from cell.perception import process_frame
+    from cell.planning.grasp_motion import GraspPlan, plan_grasp
+    from cell.planning.scene import add_table_and_bin
+    from cell.scoring.inference import unique_rows
+    from cell.scoring.scorers import NetworkScorer
+
+    t0 = time.perf_counter()
+    per = process_frame(frame, cfg.perception)
+    t1 = time.perf_counter()
+    tm: dict[str, float] = {}
+    grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0), timings=tm)
+    t2 = time.perf_counter()
+    q = path.scorer(grasps, per.cloud)
+    t3 = time.perf_counter()
+    scene = path.scene_cls(kin, octree_resolution=cfg.planning.octree_resolution)
+    add_table_and_bin(scene, cfg.world)
+    scene.set_observed_cloud(per.scene_cloud, min_z=cfg.world.table_top_z + cfg.planning.table_clearance)
+    t4 = time.perf_counter()
+    order = np.argsort(-q, kind="stable")[: cfg.supervisor.max_plan_candidates]
+    chosen = -1
+    home = np.asarray(cfg.robot.home, float)
+    for i in order:
+        if isinstance(plan_grasp(grasps[i], home, scene, cfg), GraspPlan):
+            chosen = int(i)
+            break
+    t5 = time.perf_counter()
+    for key, dt in (("perceive", t1 - t0), ("sample", t2 - t1), ("score", t3 - t2), ("plan", t5 - t3)):
+        path.add(key, dt)
+    for key in ("sampling", "collision", "crop"):
+        path.add(f"  {key}", tm.get(key, float("nan")))
+    path.add("  planning scene", t4 - t3)
+    path.add("  plans to the first feasible", t5 - t4)
+    path.add("decision", t5 - t0)
+    path.chosen.append((len(grasps), chosen))
+    if isinstance(path.scorer, NetworkScorer):  # untimed: the work the floor counts
+        crops, valid = path.scorer.crops(grasps, per.cloud)
+        fc = model_gflop(0, True)  # the head and the T-Net's head, once per candidate
+        path.flop.append((model_gflop(1, True) - fc) * int(unique_rows(crops[valid])[1].sum()) + fc * int(valid.sum()))
+
+
+def _mm_gflops(dtype: torch.dtype, repeats: int = 5) -> float:
+    a, b = torch.randn(2048, 128).to(dtype), torch.randn(128, 1024).to(dtype)
+    best = float("inf")
+    for _ in range(repeats + 1):
+        t = time.perf_counter()
+        for _ in range(10):
+            torch.mm(a, b)
+        best = min(best, (time.perf_counter() - t) / 10)
+    return 2.0 * 2048 * 128 * 1024 / best / 1e9
+
+
+def run(threads: int = 2) -> str:
+    from cell.config import load_config
+    from cell.planning.kinematics import kinematics_from_config
+    from cell.planning.scene import PlanningScene
+    from cell.scoring import make_scorer
+
+    torch.set_num_threads(threads)
+    cfg = load_config(overrides=[f"scoring.threads={threads}"])
+    kin = kinematics_from_config(cfg)
+    frames = _frames()
+    new = make_scorer("pointnetgpd", cfg.scoring)
+    paths = [_Path("today", _today_scorer(cfg), _today_scene_cls()), _Path("new", new, PlanningScene)]
+    for p in paths:  # warm-up: imports, thread pools, TOPP-RA's first call
+        _decide(p, frames[0][1], cfg, kin)
+        p.stage_ms.clear()
+        p.chosen.clear()
+    for k, (_, frame) in enumerate(frames):
+        for p in paths if k % 2 == 0 else paths[::-1]:
+            _decide(p, frame, cfg, kin)
+    return _table(paths, frames, new, threads)
+
+
+def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads: int) -> str:
+    today, fast = paths
+    fp32, bf16 = _mm_gflops(torch.float32), _mm_gflops(torch.bfloat16)
+    same = sum(a == b for a, b in zip(today.chosen, fast.chosen, strict=True))
+    lines = [
+        f"cell bench decision: {len(frames)} attempts (piles, seeds {SEEDS[0]}-{SEEDS[-1]}, {OBJECTS} objects), "
+        f"{threads} threads, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores",
+        f"new scorer: {new.engine}",
+        f"matmul (2048x128 @ 128x1024) here: fp32 {fp32:.0f} GFLOP/s, bf16 {bf16:.0f} GFLOP/s",
+        "",
+        f"{'stage (median ms)':32s} {'today':>8s} {'new':>8s} {'ratio':>7s} {'floor':>8s}",
+    ]
+    floor = 1e3 * statistics.median(fast.flop) / (bf16 if new.precision == "bf16" else fp32)
+    for key in today.stage_ms:
+        a, b = today.stage_ms[key], fast.stage_ms[key]
+        ratio = statistics.median(x / y for x, y in zip(a, b, strict=True) if y > 0)
+        f = f"{floor:8.1f}" if key == "score" else f"{'-':>8s}"
+        lines.append(f"{key:32s} {statistics.median(a):8.1f} {statistics.median(b):8.1f} {ratio:6.2f}x {f}")
+    lines.append("")
+    lines.append(
+        f"same chosen grasp on both paths: {same}/{len(frames)} attempts; candidates per attempt "
+        f"{statistics.median(c for c, _ in fast.chosen):.0f} (median)"
+    )
+    lines.append(
+        f"score floor: the network's FLOPs on each crop's distinct points ({statistics.median(fast.flop):.1f} GFLOP "
+        f"per attempt, median) at the matmul rate above: fp32 {1e3 * statistics.median(fast.flop) / fp32:.0f} ms, "
+        f"bf16 {1e3 * statistics.median(fast.flop) / bf16:.0f} ms"
+    )
+    return "\n".join(lines)
