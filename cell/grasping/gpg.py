@@ -28,6 +28,7 @@ from cell.grasping.collision import HandCollisionChecker
 from cell.grasping.crop import grasp_crop
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
+from cell.grasping.push_kernel import push_grid
 from cell.types import Grasp, PlaneModel, PointCloud
 from robots.types import FloatArray
 
@@ -279,12 +280,31 @@ def _push(
     u, v, wz = u[near], v[near], wz[near]
     # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
     ca32, sa32 = ca.astype(np.float32), sa.astype(np.float32)
-    slides32, inf32 = search.slides.astype(np.float32), np.float32(np.inf)
+    slides32 = search.slides.astype(np.float32)
     u32, v32 = u.astype(np.float32), v.astype(np.float32)
     X = ca32[:, None] * u32 + sa32[:, None] * v32  # O x M
     Y = -sa32[:, None] * u32 + ca32[:, None] * v32
     az = np.abs(wz)
     zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
+    if push_grid is not None:
+        # numpy rounds a Python float to float32 next to a float32 array: so do the constants here
+        box = [b0, w / 2, w / 2 - pad, w / 2 + t + pad, PW / 2 + pad]
+        offsets = [L + pad + 1e-6, cfg.palm_clearance + pad, pad + 1e-6, L]
+        consts = np.array(box + offsets, dtype=np.float32)
+        bottom, n_in = push_grid(X, Y, zf, az <= fw / 2 + pad, slides32, consts)
+    else:
+        bottom, n_in = _push_numpy(X, Y, az, zf, search, cfg)
+    valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
+    return bottom, n_in, valid
+
+
+def _push_numpy(
+    X: np.ndarray, Y: np.ndarray, az: np.ndarray, zf: np.ndarray, search: _Search, cfg: SamplingConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_push``'s grid as numpy arrays (the reference ``cell.grasping.push_kernel`` matches)."""
+    hand, pad, b0 = search.hand, search.pad, search.b0
+    w, L, t, fw, PW = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width, hand.palm_width
+    slides32, inf32 = search.slides.astype(np.float32), np.float32(np.inf)
     Xa = np.where(b0 <= X, X, inf32)[:, None, :]  # points behind the start never stop the push
     Yr = np.abs(Y[:, None, :] - slides32[None, :, None])  # O x K x M
     # the boxes grow by ``pad`` (half a search voxel): the coarse points stand for finer ones
@@ -298,13 +318,10 @@ def _push(
     off_finger = np.float32(L + pad + 1e-6)
     off_closing = np.float32(cfg.palm_clearance + pad)
     off_palm = np.float32(pad + 1e-6)
-    limit = np.where(
-        finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32))
-    )
+    limit = np.where(finger, Xa - off_finger, np.where(closing, Xa - off_closing, np.where(palm, Xa - off_palm, inf32)))
     bottom = limit.min(axis=2)
     n_in = np.count_nonzero(closing & (Xa <= bottom[:, :, None] + np.float32(L)), axis=2)
-    valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
-    return bottom, n_in, valid
+    return bottom, n_in
 
 
 def _exact_check(
