@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cell.cli import app
+from cell.config import load_config
 from cell.executor.probe import DIE_ONCE_ENV
 from cell.experiment.parallel import RETRIES, round_key
 from cell.experiment.runfolder import load_run
@@ -44,6 +45,9 @@ def test_two_workers_match_one_and_a_killed_worker_is_retried_once(
 ) -> None:
     one = _run(tmp_path / "w1", 1)
     assert one["rounds"] == 2 and one["attempts"] >= 2 and one["retries"] == 0
+    # the run says what scored it, and its config the precision `auto` resolved to (#17)
+    assert one["scoring_engine"] == "numpy (no network)"
+    assert load_config(tmp_path / "w1" / "config.toml").scoring.precision in ("fp32", "bf16")
     assert not (tmp_path / "w1" / RETRIES).exists()
     # round 1's worker SIGKILLs itself the first time it starts that round
     monkeypatch.setenv(DIE_ONCE_ENV, f"{tmp_path}|{round_key(1)}")

@@ -73,7 +73,7 @@ def test_bf16_engine_stays_within_its_thresholds(pile_crops, classes: int) -> No
     ref = _reference(net, crops)
     got = PointNetEngine(net, "bf16").probabilities(crops)[:, -1].numpy()
     dp = np.abs(got - ref).max()
-    assert 0.0 < dp <= BF16_MAX_DP  # > 0: bf16 really ran
+    assert 1e-4 < dp <= BF16_MAX_DP  # far above fp32 rounding: bf16 really ran
     assert len(set(_top10(got)) & set(_top10(ref))) >= BF16_TOP10_SHARED
 
 
@@ -83,8 +83,12 @@ def test_repeated_points_are_computed_once_and_change_nothing() -> None:
     # crops of 256 drawn from 40 points (as resample fills a small crop), one crop with no repeats
     crops = np.stack([b[rng.integers(0, 40, 256)] for b in base])
     crops[0] = (rng.standard_normal((256, 3)) * 0.02).astype(np.float32)
+    # points that share one or two coordinates are still distinct points
+    column = np.repeat(crops[1, :8], 32, axis=0)
+    column[:, 2] += np.float32(0.001) * (np.arange(256) % 4)
+    crops[1] = column  # 8 x 4 distinct points
     order, counts = unique_rows(crops)
-    assert counts[0] == 256
+    assert counts[0] == 256 and counts[1] == len(np.unique(crops[1], axis=0)) == 32
     for b in range(1, 6):
         assert counts[b] == len(np.unique(crops[b], axis=0))
         assert len(np.unique(crops[b][order[b, : counts[b]]], axis=0)) == counts[b]
