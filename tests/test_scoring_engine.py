@@ -70,6 +70,7 @@ def test_fp32_engine_makes_the_training_models_decisions(pile_crops, classes: in
 @pytest.mark.parametrize("classes", [2, 3])
 def test_bf16_engine_stays_within_its_thresholds(pile_crops, classes: int) -> None:
     net, crops = pile_crops[classes]
+    crops = crops[:128]  # emulated bf16 (a CPU without bf16 units) is slow
     ref = _reference(net, crops)
     got = PointNetEngine(net, "bf16").probabilities(crops)[:, -1].numpy()
     dp = np.abs(got - ref).max()

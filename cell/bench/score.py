@@ -1,24 +1,36 @@
-"""`cell bench score`: PointNetGPD candidates per second, naive PyTorch vs the folded path.
+"""`cell bench score`: PointNetGPD scoring time at the real batch shapes, per engine, against the
+matrix-product floor of this CPU.
 
-Naive = the training model in eval mode under ``torch.no_grad`` (conv1d + BatchNorm) in batches
-of 64 candidates, and the same in the optimised path's small chunks (to separate the two
-effects); optimised = ``FoldedPointNet`` (BatchNorm folded, plain matrix products,
-``torch.inference_mode``, chunks of 8 so the (chunk x points) x 1024 activations stay in
-cache). The floor is the model's FLOPs at the machine's measured fp32 matrix-product rate.
+Engines: naive = the training model in eval mode (conv1d + BatchNorm) in batches of 64;
+folded = ``FoldedPointNet`` (BatchNorm folded, plain matrix products, chunks of 8: the path
+before #17); engine = ``PointNetEngine`` (each crop's distinct points only, the widest layer's
+bias and ReLU after the pool) in fp32 and in bf16. bf16 runs on AMX / AVX512-BF16 units; on a
+CPU without them oneDNN emulates it at a few percent of the fp32 rate: not timed there (nan). Inputs, 256
+candidates each: ``dense`` = random crops with no repeated point (the worst case), ``real`` =
+the scorer's crops of GPG candidates on a simulated pile (seed 100), which repeat points as
+``resample`` fills a small crop. Floor = the network's FLOPs on the points it must see (all of
+a dense crop, the distinct points of a real one) at this process's matmul rate for the engine's
+widest layer, (2048 x 128) @ (128 x 1024); ``x floor`` compares the engine with the floor of
+its own precision. Best of 2 after a warm-up (wall clock).
 """
 
 from __future__ import annotations
 
+import os
+
+import numpy as np
 import torch
 
 from cell.bench.timing import best_time
-from cell.scoring.inference import FoldedPointNet
-from cell.scoring.pointnet import PointNetGPD, gaussian_init
+from cell.scoring.inference import FoldedPointNet, PointNetEngine, cpu_support, unique_rows
+
+CANDIDATES = 256
 
 
-def matmul_gflops(n: int = 1024, repeats: int = 5) -> float:
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    return 2.0 * n**3 / best_time(lambda: torch.mm(a, b), repeats) / 1e9
+def matmul_gflops(dtype: torch.dtype = torch.float32, shape: tuple[int, int, int] = (2048, 128, 1024)) -> float:
+    m, k, n = shape
+    a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
+    return 2.0 * m * k * n / best_time(lambda: torch.mm(a, b), 5) / 1e9
 
 
 def model_gflop(points: int, tnet: bool) -> float:
@@ -29,43 +41,74 @@ def model_gflop(points: int, tnet: bool) -> float:
     return 2.0 * stacks * (points * per_point + fc) / 1e9
 
 
-def run(threads: int = 2, chunk: int = 8, naive_batch: int = 64, repeats: int = 2) -> str:
+def _real_crops(points: int) -> np.ndarray:
+    """The scorer's crops of a simulated pile's GPG candidates, ``points`` per crop."""
+    from cell.config import load_config
+    from cell.experiment.sim.scenes import capture_scene
+    from cell.grasping.crop import resample
+    from cell.grasping.gpg import sample_grasps
+    from cell.grasping.hand import ROBOTIQ_2F85
+    from cell.perception import process_frame
+
+    cfg = load_config(overrides=["scene.objects=5", "scene.seed=100"])
+    frame, _ = capture_scene(cfg)
+    per = process_frame(frame, cfg.perception)
+    grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0))
+    rng = np.random.default_rng(0)
+    crops = [resample(g.points_in_hand, points, rng) for g in grasps if g.points_in_hand is not None]
+    return np.stack([crops[i % len(crops)] for i in range(CANDIDATES)]).astype(np.float32)
+
+
+def run(threads: int = 2, repeats: int = 2) -> str:
+    from cell.scoring.weights import load_weights, shipped_weights
+
     torch.set_num_threads(threads)
-    torch.manual_seed(0)
-    peak = matmul_gflops()
+    net, _ = load_weights(shipped_weights(2))
+    support = cpu_support()
+    rate = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
+    engines = {"fp32": PointNetEngine(net, "fp32"), "bf16": PointNetEngine(net, "bf16")}  # type: ignore[arg-type]
+    folded = FoldedPointNet(net)  # type: ignore[arg-type]
+    emul = "" if support.bf16 else " emul."
+    best = "bf16" if support.bf16 else "fp32"  # what ``precision = auto`` runs here
     lines = [
-        f"PointNetGPD scoring, torch {torch.__version__}, {threads} threads; naive batches of {naive_batch}, "
-        f"folded chunks of {chunk} candidates; candidates/s (best of {repeats} after a warm-up)",
-        f"fp32 matmul (1024^3): {peak:.1f} GFLOP/s",
+        f"cell bench score: shipped 2-class PointNetGPD, {CANDIDATES} candidates, torch {torch.__version__}, "
+        f"{threads} threads, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores",
+        f"CPU: {support.describe()}; matmul (2048x128 @ 128x1024): fp32 {rate['fp32']:.0f} GFLOP/s, "
+        f"bf16 {rate['bf16']:.1f} GFLOP/s{emul}",
         "",
-        f"{'model':10s} {'points':>6s} {'cands':>6s} {'naive':>8s} {'naive/' + str(chunk):>8s} {'folded':>8s} "
-        f"{'speed-up':>8s} {'floor':>8s} {'ms/cand':>8s}",
+        f"{'crops':6s} {'points':>6s} {'distinct':>8s} {'naive':>8s} {'folded':>8s} {'eng fp32':>8s} "
+        f"{'eng bf16':>8s} {'floor32':>8s} {'floor16':>8s} {'x floor':>8s}   (ms)",
     ]
-    for tnet in (True, False):
-        model = PointNetGPD(2, use_tnet=tnet)
-        gaussian_init(model, 0)
-        model.eval()
-        folded = FoldedPointNet(model, batch_size=chunk)
 
-        def naive(x: torch.Tensor, batch: int, model: PointNetGPD = model) -> None:
-            with torch.no_grad():
-                for i in range(0, len(x), batch):
-                    model(x[i : i + batch])
+    def naive(x: torch.Tensor) -> None:
+        with torch.inference_mode():
+            for i in range(0, len(x), 64):
+                net(x[i : i + 64])
 
-        for points in (500, 1000):
-            for cands in (100, 500):
-                x = torch.randn(cands, points, 3) * 0.02
-                t_naive = best_time(lambda x=x: naive(x, naive_batch), repeats)
-                t_small = best_time(lambda x=x: naive(x, chunk), repeats)
-                t_fold = best_time(lambda x=x, folded=folded: folded.logits(x), repeats)
-                floor = peak / model_gflop(points, tnet)
-                lines.append(
-                    f"{'T-Net' if tnet else 'no T-Net':10s} {points:6d} {cands:6d} {cands / t_naive:8.1f} "
-                    f"{cands / t_small:8.1f} {cands / t_fold:8.1f} {t_naive / t_fold:7.2f}x {floor:8.1f} "
-                    f"{1e3 * t_fold / cands:8.2f}"
-                )
-    lines.append("")
-    lines.append("candidates/s; speed-up = folded vs naive; floor = matmul rate / model FLOPs per candidate")
+    for points in (256, 1000):
+        dense = (np.random.default_rng(points).standard_normal((CANDIDATES, points, 3)) * 0.02).astype(np.float32)
+        for name, crops in (("dense", dense), ("real", _real_crops(points))):
+            x = torch.from_numpy(crops)
+            distinct = int(unique_rows(crops)[1].sum())
+            fc = model_gflop(0, True)
+            flop = (model_gflop(1, True) - fc) * distinct + fc * CANDIDATES
+            t = {
+                "naive": best_time(lambda x=x: naive(x), repeats),
+                "folded": best_time(lambda x=x: folded.logits(x), repeats),
+                "fp32": best_time(lambda c=crops: engines["fp32"].logits(c), repeats),
+                # emulated bf16 runs at a few percent of fp32: not worth minutes of waiting
+                "bf16": best_time(lambda c=crops: engines["bf16"].logits(c), repeats) if support.bf16 else np.nan,
+            }
+            floor = {k: flop / r for k, r in rate.items()}
+            lines.append(
+                f"{name:6s} {points:6d} {distinct / CANDIDATES:8.0f} {1e3 * t['naive']:8.1f} {1e3 * t['folded']:8.1f} "
+                f"{1e3 * t['fp32']:8.1f} {1e3 * t['bf16']:8.1f} {1e3 * floor['fp32']:8.1f} {1e3 * floor['bf16']:8.1f} "
+                f"{t[best] / floor[best]:7.2f}x"
+            )
+    lines += [
+        "",
+        f"distinct = points per crop the engine computes; x floor = engine {best} time / floor of the same precision",
+    ]
     return "\n".join(lines)
 
 
