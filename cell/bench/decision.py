@@ -7,9 +7,10 @@ one camera frame each, rendered before anything is timed. Each attempt runs both
 stages: PERCEIVE (``process_frame``), SAMPLE (GPG), SCORE (the shipped 2-class PointNetGPD), PLAN
 (the planning scene of the frame, then ``plan_grasp`` down the ranking until one plans, at most
 ``supervisor.max_plan_candidates``). Today's path = the folded fp32 scorer on every crop point
-(``FoldedPointNet``) and a planning scene that rebuilds the observed octree for every approach;
-perception and sampling run the same code on both sides (the sampler's changes here are exact and
-small: measured on their own, not in this table). Medians over attempts (wall clock); the ratio
+(``FoldedPointNet``), the hand search's numpy expression (``gpg._push_numpy``, which the compiled
+grid matches bit for bit) and a planning scene that rebuilds the observed octree for every
+approach; perception runs the same code on both sides (its ratio shows the noise of the machine).
+Each frame is decided ``repeats`` times per path. Medians over attempts (wall clock); the ratio
 is today / new per attempt, then the median.
 
 Floors: scoring = the network's FLOPs (on each crop's distinct points) at this process's measured
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cell.bench.score import model_gflop
+from cell.bench.score import matmul_gflops, model_gflop
 
 SEEDS = (100, 101, 102, 103)
 OBJECTS = (5, 3)
@@ -39,6 +40,7 @@ class _Path:
     name: str
     scorer: Any
     scene_cls: type
+    kernel: Any  # the hand search's compiled grid (None: today's numpy expression)
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
     chosen: list[tuple[int, int]] = field(default_factory=list)  # (candidates, chosen index)
     flop: list[float] = field(default_factory=list)  # GFLOP of the network on the distinct crop points
@@ -95,6 +97,7 @@ def _frames() -> list[tuple[str, Any]]:
 
 def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     """One attempt's decision on ``frame``, timed per stage into ``path``."""
+    from cell.grasping import gpg, push_kernel
     from cell.grasping.gpg import sample_grasps
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
@@ -107,7 +110,11 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     per = process_frame(frame, cfg.perception)
     t1 = time.perf_counter()
     tm: dict[str, float] = {}
-    grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0), timings=tm)
+    gpg.push_grid = path.kernel  # same results either way (tests/test_gpg_kernel.py)
+    try:
+        grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0), timings=tm)
+    finally:
+        gpg.push_grid = push_kernel.push_grid
     t2 = time.perf_counter()
     q = path.scorer(grasps, per.cloud)
     t3 = time.perf_counter()
@@ -137,19 +144,9 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
         path.flop.append((model_gflop(1, True) - fc) * int(unique_rows(crops[valid])[1].sum()) + fc * int(valid.sum()))
 
 
-def _mm_gflops(dtype: torch.dtype, repeats: int = 5) -> float:
-    a, b = torch.randn(2048, 128).to(dtype), torch.randn(128, 1024).to(dtype)
-    best = float("inf")
-    for _ in range(repeats + 1):
-        t = time.perf_counter()
-        for _ in range(10):
-            torch.mm(a, b)
-        best = min(best, (time.perf_counter() - t) / 10)
-    return 2.0 * 2048 * 128 * 1024 / best / 1e9
-
-
-def run(threads: int = 2) -> str:
+def run(threads: int = 2, repeats: int = 2) -> str:
     from cell.config import load_config
+    from cell.grasping import push_kernel
     from cell.planning.kinematics import kinematics_from_config
     from cell.planning.scene import PlanningScene
     from cell.scoring import make_scorer
@@ -159,23 +156,26 @@ def run(threads: int = 2) -> str:
     kin = kinematics_from_config(cfg)
     frames = _frames()
     new = make_scorer("pointnetgpd", cfg.scoring)
-    paths = [_Path("today", _today_scorer(cfg), _today_scene_cls()), _Path("new", new, PlanningScene)]
+    paths = [
+        _Path("today", _today_scorer(cfg), _today_scene_cls(), None),
+        _Path("new", new, PlanningScene, push_kernel.push_grid),
+    ]
     for p in paths:  # warm-up: imports, thread pools, TOPP-RA's first call
         _decide(p, frames[0][1], cfg, kin)
         p.stage_ms.clear()
         p.chosen.clear()
-    for k, (_, frame) in enumerate(frames):
+    for k, (_, frame) in enumerate(frames * repeats):
         for p in paths if k % 2 == 0 else paths[::-1]:
             _decide(p, frame, cfg, kin)
-    return _table(paths, frames, new, threads)
+    return _table(paths, frames * repeats, new, threads)
 
 
 def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads: int) -> str:
     today, fast = paths
-    fp32, bf16 = _mm_gflops(torch.float32), _mm_gflops(torch.bfloat16)
+    fp32, bf16 = matmul_gflops(torch.float32), matmul_gflops(torch.bfloat16)
     same = sum(a == b for a, b in zip(today.chosen, fast.chosen, strict=True))
     lines = [
-        f"cell bench decision: {len(frames)} attempts (piles, seeds {SEEDS[0]}-{SEEDS[-1]}, {OBJECTS} objects), "
+        f"cell bench decision: {len(frames)} decisions (piles, seeds {SEEDS[0]}-{SEEDS[-1]}, {OBJECTS} objects), "
         f"{threads} threads, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores",
         f"new scorer: {new.engine}",
         f"matmul (2048x128 @ 128x1024) here: fp32 {fp32:.0f} GFLOP/s, bf16 {bf16:.0f} GFLOP/s",
