@@ -126,3 +126,32 @@ def test_the_run_config_names_the_precision_used() -> None:
     assert cfg.precision == "auto" and resolved.precision in ("fp32", "bf16")
     assert f" {resolved.precision}," in engine_description(resolved)
     assert engine_description(cfg.model_copy(update={"scorer": "antipodal"})) == "numpy (no network)"
+
+
+@pytest.mark.parametrize("use_tnet", [True, False])
+def test_engine_matches_a_model_with_batchnorm_statistics(use_tnet: bool) -> None:
+    """Both architectures, 3 classes, BatchNorm statistics away from the identity, crop sizes that
+    are not a multiple of anything, crops with and without repeats."""
+    from cell.scoring.pointnet import PointNetGPD, gaussian_init
+
+    torch.manual_seed(0)
+    m = PointNetGPD(3, use_tnet)
+    gaussian_init(m, 0)
+    with torch.no_grad():
+        for mod in m.modules():
+            if isinstance(mod, torch.nn.BatchNorm1d):
+                mod.weight.uniform_(0.5, 1.5)
+                mod.bias.uniform_(-0.2, 0.2)
+        if m.tnet is not None:
+            m.tnet.head[-1].weight.normal_(0.0, 0.05)
+        m.train()
+        m(torch.randn(16, 200, 3) * 0.02)
+    m.eval()
+    rng = np.random.default_rng(2)
+    crops = (rng.standard_normal((37, 300, 3)) * 0.02).astype(np.float32)
+    crops[::2] = crops[::2, rng.integers(0, 60, 300)]  # every other crop: 60 points repeated
+    with torch.inference_mode():
+        ref = m(torch.from_numpy(crops))
+    got = PointNetEngine(m, "fp32", rows=700).logits(crops)
+    assert ref.std() > 1e-3
+    torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-4)
