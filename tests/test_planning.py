@@ -182,7 +182,7 @@ def _bin_boxes_planning(scene: object) -> list[tuple[np.ndarray, np.ndarray]]:
 def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:
     """The planner's table and bin are where the simulator builds them: one [world] section, with
     defaults and with an override (there is no second copy to drift)."""
-    W = pytest.importorskip("robots.sim.world")
+    from robots.sim import world as W
     cfg = CellConfig.model_validate({"world": override})
     assert not hasattr(cfg.planning, "bin_center")  # the geometry lives only in [world]
     sim = W.SimWorld(cfg)
@@ -279,7 +279,7 @@ def test_grasp_plan_stages_and_frames(kin: Kinematics, cfg: CellConfig, cube_sce
     for st in plan.stages:
         if st.trajectory is None:
             continue
-        check_trajectory(st.trajectory, lim, current=q)  # each stage starts where the last ended
+        check_limits(st.trajectory, lim, current=q)  # each stage starts where the last ended
         q = st.trajectory.positions[-1]
     assert np.allclose(q, cfg.robot.home, atol=1e-6)
     # the approach ends on the grasp: TCP = grasp frame shifted tcp_offset along approach, backed

@@ -9,7 +9,7 @@ import pytest
 from test_fsm import BlankCamera, StillArm, StillGripper
 
 from cell.config import CellConfig
-from cell.experiment.episode import FixedScene, run_rounds
+from cell.experiment.episode import FixedScene, run_rounds, same_parts
 from cell.experiment.runfolder import RunFolder, read_jsonl
 from cell.logging.rerun_log import RerunLog, gripper_outline, score_colors
 from cell.replay.rrd import RecordingError, complete_prefix, format_attempt_table, read_recording
@@ -79,6 +79,7 @@ def _behaviours(verify_outcomes: list[Outcome]):
         State.VERIFY: verify,
         State.DROP: ok,
         State.RECOVER: ok,
+        State.UNLOCK: ok,
     }
 
 
@@ -89,9 +90,7 @@ def _run(tmp_path, verify_outcomes):
     log = RerunLog(folder.recording_path, cfg.supervisor.rerun)
     summary = run_rounds(
         cfg,
-        hw,
-        None,
-        FixedScene(objects=3),
+        same_parts(hw, None, FixedScene(objects=3)),
         folder=folder,
         log=log,
         behaviours=_behaviours(verify_outcomes),
@@ -143,7 +142,11 @@ def test_truncated_recording_gives_an_error_and_what_could_be_read(tmp_path):
         read_recording(cut)
     part = err.value.contents
     assert part is not None and part.salvaged_bytes == complete_prefix(cut.read_bytes())
-    assert "fsm/state" in part.entities and len(part.attempts) <= 3
+    assert "fsm/state" in part.entities
+    # what was salvaged is the whole recording's beginning, row for row: nothing invented
+    full = read_recording(tmp_path / "run.rrd")
+    assert 0 < len(part.attempts) <= len(full.attempts) == 3
+    assert part.attempts == full.attempts[: len(part.attempts)]
 
 
 def test_not_a_recording(tmp_path):
@@ -166,7 +169,7 @@ def test_score_colours_and_gripper_shape():
 
 
 def test_robot_from_urdf_is_posed_over_time(tmp_path):
-    desc = pytest.importorskip("robots.description")
+    from robots import description as desc
     try:
         urdf = desc.ur5_2f85_urdf()
     except Exception as exc:  # model packages missing

@@ -6,7 +6,7 @@
 - ``ur_robotiq_shadow`` (the PyBullet cell behind the real drivers' checks), the whole suite.
 
 The suite's own fixture builds cells by entry-point name from a config file, which cannot inject
-the in-process RTDE fakes (and the hardware entry points are not registered yet), so its test
+the in-process RTDE fakes, so its test
 functions are collected here with a fixture that builds the cells directly.
 """
 
@@ -62,6 +62,9 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
                 f"hardware.robotiq.port={server.port}",
                 f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
                 'hardware.ur.host="ur-fake"',
+                # the fake controller shares this Python process (and a loaded CI machine): its loop is
+                # not real-time, so the client watchdog gets 0.5 s here (tests/test_ur.py tests it)
+                "hardware.ur.watchdog_timeout_s=0.5",
             ],
         )
         cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))

@@ -15,6 +15,7 @@ from typing import Any
 import tomli_w
 from pydantic import ValidationError, model_validator
 
+from cell.config.calibration import CalibrationConfig
 from cell.config.perception import PerceptionConfig, SamplingConfig
 from cell.config.planning import PlanningConfig
 from cell.config.scene import SceneConfig
@@ -46,6 +47,7 @@ class CellConfig(CellSettings):
     scoring: ScoringConfig = ScoringConfig()
     perception: PerceptionConfig = PerceptionConfig()
     sampling: SamplingConfig = SamplingConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
 
 
 def _format_errors(err: ValidationError, source: str) -> str:
@@ -95,7 +97,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         if not p.is_file():
             raise ConfigError(f"config file {p} does not exist")
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config file {p} is not UTF-8 text (byte {exc.start})") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"config file {p} is not valid TOML: {exc}") from exc
     if overrides:

@@ -3,17 +3,21 @@ summary.json can always be recomputed from attempts.jsonl and rounds.csv).
 
 GSR (grasp success rate) = successful attempts / attempts. DR (declutter rate, the paper's
 completion rate) = objects removed / objects placed. A success is the ground-truth label where the
-backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported.
+backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported, and
+``label_source`` says which the GSR is (a hardware run has no ground truth: ``verify``).
 """
 
 from __future__ import annotations
 
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
 from cell.experiment.runfolder import load_run
+
+# transition outcomes after which the round went on (cell.supervisor.states.RECOVERED)
+RECOVERED_EVENTS = ("contact", "protective_stop", "object_lost")
 
 
 def attempt_success(row: dict[str, Any]) -> bool:
@@ -28,6 +32,17 @@ def verify_success(row: dict[str, Any]) -> bool:
     if "verify_success" in row:
         return bool(row["verify_success"])
     return bool(row.get("extra", {}).get("success"))
+
+
+GROUND_TRUTH, VERIFY, MIXED = "ground truth", "verify", "mixed"
+
+
+def label_source_of(labelled: int, attempts: int) -> str | None:
+    """Where the successes come from: the simulator's ground truth (every attempt labelled), the
+    supervisor's VERIFY (none labelled: a real cell), or both (a mix of runs); None without attempts."""
+    if attempts == 0:
+        return None
+    return GROUND_TRUTH if labelled == attempts else VERIFY if labelled == 0 else MIXED
 
 
 def _rate(num: int, den: int) -> float | None:
@@ -85,6 +100,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
     n_succ = sum(attempt_success(a) for a in attempts)
     n_ver = sum(verify_success(a) for a in attempts)
     labelled = [a for a in attempts if a.get("ground_truth_success") is not None]
+    label_source = label_source_of(len(labelled), n_att)
     agree = sum(bool(a["ground_truth_success"]) == verify_success(a) for a in labelled)
 
     per_object: dict[str, dict[str, Any]] = {}
@@ -101,11 +117,18 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})]) for k in stage_keys
     }
     dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
+    recovered = Counter(
+        t.get("outcome") for a in attempts for t in a.get("transitions", []) if t.get("outcome") in RECOVERED_EVENTS
+    )
+    recovered["closed_early"] = sum(
+        bool((a.get("extra", {}).get("approach_contact") or {}).get("closed_early_m")) for a in attempts
+    )
     return {
         "rounds": len(rounds),
         # rounds whose scene could not be built (end_state SKIPPED): no objects, no attempts
         "rounds_skipped": sum(r.get("end_state") == "SKIPPED" for r in rounds),
         "attempts": n_att,
+        "label_source": label_source,
         "successes": n_succ,
         "gsr": _rate(n_succ, n_att),
         "gsr_verify": _rate(n_ver, n_att),
@@ -117,6 +140,8 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         "per_round": per_round,
         "per_object": dict(sorted(per_object.items())),
         "timings": stage_times,
+        # events the supervisor recovered from (the round went on): by kind
+        "recovered": {k: recovered.get(k, 0) for k in (*RECOVERED_EVENTS, "closed_early")},
     }
 
 

@@ -46,7 +46,7 @@ def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
 
 
 def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "median decision s"]
+    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "labels", "median decision s"]
     rows = []
     for label, s in summaries.items():
         dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("median")
@@ -59,6 +59,7 @@ def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) 
                 _pct(s["gsr"]),
                 _pct(s["dr"]),
                 _pct(s["gsr_verify"]),
+                s.get("label_source") or "-",
                 "-" if dec is None else f"{dec:.2f}",
             ]
         )
@@ -96,13 +97,18 @@ def end_kind(state: str | None, reason: str | None) -> str:
 
 
 def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    """How the rounds ended: categories as rows, runs as columns (round counts)."""
+    """How the rounds ended: categories as rows, runs as columns (round counts); then the events
+    the supervisor recovered from without ending the round (event counts)."""
     counts = {
         label: Counter(end_kind(r.get("end_state"), r.get("end_reason")) for r in s.get("per_round", []))
         for label, s in summaries.items()
     }
     kinds = sorted({k for c in counts.values() for k in c}, key=lambda k: (k.startswith(("fault", "object")), k))
     rows = [[k, *(str(c.get(k, 0)) for c in counts.values())] for k in kinds]
+    events = sorted({k for s in summaries.values() for k in s.get("recovered", {})})
+    rows += [
+        [f"(recovered: {k})", *(str(s.get("recovered", {}).get(k, 0)) for s in summaries.values())] for k in events
+    ]
     return _table(["round ended by", *summaries], rows, markdown)
 
 

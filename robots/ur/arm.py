@@ -10,8 +10,10 @@ flange against the workspace box. Only then does the loop stream one servoJ targ
 from __future__ import annotations
 
 import contextlib
+import gc
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -19,22 +21,26 @@ import numpy as np
 from robots.errors import (
     DeviceTimeoutError,
     HardwareError,
+    InvalidTrajectoryError,
     NotConnectedError,
     SafetyStopError,
     TrackingError,
+    WatchdogStopError,
 )
 from robots.hal import Arm
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
-from robots.types import ExecutionResult, FloatArray, JointTrajectory, SafetyState
+from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, JointTrajectory, SafetyState
 from robots.ur.checks import prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
-from robots.ur.rtde_loader import RTDEFactory, rtde_interfaces
+from robots.ur.rtde_loader import DashboardFactory, RTDEFactory, dashboard_client, rtde_interfaces
 from robots.ur.safety import (
     ROBOT_MODE_RUNNING,
+    SAFETY_PROTECTIVE_STOP,
     robot_mode_name,
     safety_mode_name,
     safety_state_of,
+    stop_kind,
 )
 from robots.ur.streaming import ServoStream
 from robots.ur.watchdog import ServoWatchdog
@@ -51,6 +57,21 @@ def world_T_base(robot: RobotConfig) -> FloatArray:
     return T
 
 
+@contextlib.contextmanager
+def _no_gc_pauses() -> Iterator[None]:
+    """No garbage collection while a trajectory streams: a full collection of a large heap takes
+    about 0.1 s, longer than the client watchdog allows, and would stop the arm mid-trajectory. It
+    runs after the stream instead. (Not a collection before it either: holding the interpreter that
+    long would starve the thread that kicks the controller's watchdog.)"""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 class URArm(Arm):
     def __init__(
         self,
@@ -58,11 +79,13 @@ class URArm(Arm):
         robot: RobotConfig | None = None,
         *,
         rtde_factory: RTDEFactory | None = None,
+        dashboard_factory: DashboardFactory | None = None,
         connect: bool = True,
     ) -> None:
         self.cfg = cfg
         self.robot = robot or RobotConfig()
         self._factory = rtde_factory or rtde_interfaces
+        self._dashboard_factory = dashboard_factory or dashboard_client
         self.specs = ur_specs(cfg, self.robot)
         self.T_world_base = world_T_base(self.robot)
         self.control: Any = None
@@ -162,9 +185,10 @@ class URArm(Arm):
         state = self.safety_state()
         if state is SafetyState.NORMAL:
             return
-        mode = safety_mode_name(int(self._call(self.receive.getSafetyMode)))
-        kind = "emergency" if state is SafetyState.EMERGENCY_STOP else "protective"
-        raise SafetyStopError(f"UR arm at {self.cfg.host}: {mode} {when}", kind=kind)
+        r = self.receive
+        mode = int(self._call(r.getSafetyMode))
+        kind = stop_kind(mode, bool(self._call(r.isProtectiveStopped)), bool(self._call(r.isEmergencyStopped)))
+        raise SafetyStopError(f"UR arm at {self.cfg.host}: {safety_mode_name(mode)} {when}", kind=kind)
 
     # --- motion -----------------------------------------------------------------------------------
     def prepare(self, trajectory: JointTrajectory) -> ServoStream:
@@ -193,64 +217,166 @@ class URArm(Arm):
             )
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        return self._execute(trajectory, None)
+
+    def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
+        """Stream with the controller's contact detection on (in the motion's direction, in the base
+        frame) and the TCP force watched: the first contact stops the stream there."""
+        if not (np.isfinite(guard.force) and guard.force > 0):
+            raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+        return self._execute(trajectory, guard)
+
+    def _execute(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:
         self._ensure_connected()
         stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
         self._ensure_ready()
         self.last_stream = stream
-        c, cfg, dt = self.control, self.cfg, stream.dt
-        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
         wd = self._watchdog
         assert wd is not None
-        max_err = 0.0
-        t_start = time.monotonic()
-        stopped = False
         self._stop_requested.clear()
-        wd.start_stream()
+        if guard is not None:
+            d = np.zeros(6)
+            if guard.direction is not None:
+                d[:3] = self.T_world_base[:3, :3].T @ np.asarray(guard.direction, float)
+            self._call(self.control.startContactDetection, d.tolist())
         try:
-            with self._lock:
-                for k, q in enumerate(stream.positions):
-                    if wd.tripped or self._stop_requested.is_set():
-                        break
-                    t_cycle = c.initPeriod()
-                    ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
-                    self._call(c.kickWatchdog)
-                    if not ok or self.safety_state() is not SafetyState.NORMAL:
-                        self._raise_if_stopped(f"during the trajectory (servo target {k} of {len(stream)})")
-                        if wd.tripped:
-                            break
-                        raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} of {len(stream)}")
-                    actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
-                    recent = stream.positions[max(0, k - lag) : k + 1]
-                    err = float(np.min(np.max(np.abs(recent - actual), axis=1)))
-                    max_err = max(max_err, err)
-                    if err > cfg.max_tracking_error:
-                        raise TrackingError(
-                            f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
-                            f"exceeds {cfg.max_tracking_error} rad"
-                        )
-                    wd.kick()
-                    c.waitPeriod(t_cycle)
-                if wd.tripped:
-                    stopped = True
-                    raise DeviceTimeoutError(
-                        f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
-                        f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
-                    )
-                self._call(c.servoStop, cfg.servo_stop_deceleration)
-                stopped = True
+            with _no_gc_pauses():
+                t_start = time.monotonic()
+                wd.start_stream()
+                max_err, contact = self._stream(stream, wd, guard)
         finally:
-            wd.end_stream()
-            if not stopped:
-                self._quiet_servo_stop()
+            if guard is not None:
+                with contextlib.suppress(Exception):  # in a stop the script is gone: nothing to stop
+                    self.control.stopContactDetection()
         final = self.joint_positions()
         interrupted = self._stop_requested.is_set()
         return ExecutionResult(
-            completed=not interrupted,
-            stop_reason="stopped by stop()" if interrupted else None,
+            completed=not interrupted and contact is None,
+            stop_reason=f"contact: {contact.where}" if contact else ("stopped by stop()" if interrupted else None),
             max_tracking_error=max_err,
             final_positions=final,
             duration=time.monotonic() - t_start,
+            contact=contact,
         )
+
+    def speed_fraction(self) -> float:
+        """The controller's speed now: the pendant's slider (target speed fraction) times its runtime
+        scaling, in [0, 1]. Anything else (NaN included) is an error: it must never pass a check."""
+        self._require()
+        slider = float(self._call(self.receive.getTargetSpeedFraction))
+        runtime = float(self._call(self.receive.getSpeedScaling))
+        f = slider * runtime
+        if not (0.0 <= slider <= 1.0 and 0.0 <= runtime <= 1.0 and np.isfinite(f)):
+            raise HardwareError(
+                f"UR arm at {self.cfg.host}: speed slider {slider!r} x speed scaling {runtime!r} is not in [0, 1]"
+            )
+        return f
+
+    def _stream(
+        self, stream: ServoStream, wd: ServoWatchdog, guard: ContactGuard | None = None
+    ) -> tuple[float, ContactEvent | None]:
+        """Stream the targets (``_servo_loop``) holding the control lock; whatever happens, the arm
+        gets a servoStop. Returns the largest tracking error (rad) and the contact that stopped it."""
+        stopped = False
+        try:
+            with self._lock:
+                max_err, contact = self._servo_loop(stream, wd, guard)
+                self._call(self.control.servoStop, self.cfg.servo_stop_deceleration)
+                stopped = True
+        finally:
+            wd.end_stream()
+            if not (stopped or wd.tripped):  # a tripped watchdog has sent servoStop already
+                self._quiet_servo_stop()
+        return max_err, contact
+
+    def _felt(self, guard: ContactGuard, k: int, s: float, last: int, dt: float) -> ContactEvent | None:
+        """A contact the controller detected, or a TCP force above the guard's, as a ContactEvent."""
+        detected = bool(self._call(self.control.readContactDetection))
+        f = float(np.linalg.norm(np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]))
+        if not (detected or not (f <= guard.force)):
+            return None
+        why = "the controller detected contact" if detected else f"TCP force {f:.1f} N"
+        return ContactEvent(int(s), k * dt, min(1.0, s / max(last, 1)), f, why)
+
+    def _servo_loop(
+        self, stream: ServoStream, wd: ServoWatchdog, guard: ContactGuard | None = None
+    ) -> tuple[float, ContactEvent | None]:
+        """One servoJ per period along the checked targets, the safety state and the tracking error
+        checked every period. Each period advances along the targets by the controller's speed
+        fraction (a slider at 30% walks the same checked path at 30% speed)."""
+        c, cfg, dt = self.control, self.cfg, stream.dt
+        lag = max(1, int(np.ceil(cfg.tracking_lag_s / dt)))
+        targets, last = stream.positions, len(stream) - 1
+        sent = np.empty((lag + 1, targets.shape[1]))  # ring buffer of the last targets sent
+        max_err, s, k, paused = 0.0, 0.0, 0, 0.0
+        while not (wd.tripped or self._stop_requested.is_set()):
+            t_cycle = c.initPeriod()
+            i = min(int(s), last)
+            q = targets[i] + (s - i) * (targets[min(i + 1, last)] - targets[i])
+            ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
+            self._call(c.kickWatchdog)
+            if not ok or self.safety_state() is not SafetyState.NORMAL:
+                self._raise_if_stopped(f"during the trajectory (servo target {k}, {s:.0f} of {last})")
+                if wd.tripped:
+                    break
+                raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} ({s:.0f} of {last})")
+            sent[k % (lag + 1)] = q
+            actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
+            err = float(np.min(np.max(np.abs(sent[: min(k + 1, lag + 1)] - actual), axis=1)))
+            max_err = max(max_err, err)
+            if not (err <= cfg.max_tracking_error):  # NaN fails too
+                raise TrackingError(
+                    f"UR arm at {cfg.host}: tracking error {err:.4f} rad at target {k} "
+                    f"exceeds {cfg.max_tracking_error} rad"
+                )
+            wd.kick()
+            if guard is not None and (contact := self._felt(guard, k, s, last, dt)) is not None:
+                return max_err, contact
+            c.waitPeriod(t_cycle)
+            if s >= last:
+                break
+            f = self.speed_fraction()
+            paused = paused + dt if f <= 0.0 else 0.0
+            if paused > cfg.speed_pause_timeout_s:
+                raise DeviceTimeoutError(
+                    f"UR arm at {cfg.host}: paused (speed slider or scaling at 0) for {paused:.1f} s "
+                    f"(limit hardware.ur.speed_pause_timeout_s = {cfg.speed_pause_timeout_s} s)"
+                )
+            s, k = min(float(last), s + f), k + 1
+        if wd.tripped:
+            raise WatchdogStopError(
+                f"UR arm at {cfg.host}: the control loop stalled for {wd.stall_s:.3f} s "
+                f"(limit {cfg.watchdog_timeout_s} s); the watchdog stopped the arm"
+            )
+        return max_err, None
+
+    def unlock_protective_stop(self) -> None:
+        """Release a protective stop through the dashboard server (the operator's 'unlock'), then
+        start the control script again. An emergency stop is refused: only a person may release it."""
+        state = self.safety_state()
+        if state is SafetyState.NORMAL:
+            return
+        mode = int(self._call(self.receive.getSafetyMode))
+        if state is SafetyState.EMERGENCY_STOP or mode != SAFETY_PROTECTIVE_STOP:
+            raise SafetyStopError(
+                f"UR arm at {self.cfg.host}: {safety_mode_name(mode)}; only a person may release it",
+                kind="emergency" if state is SafetyState.EMERGENCY_STOP else "safeguard",
+            )
+        dash = self._dashboard_factory(self.cfg.host)
+        try:
+            dash.connect()
+            dash.unlockProtectiveStop()
+            dash.closeSafetyPopup()
+        except RuntimeError as exc:  # the dashboard's refusal ("... until 5s after occurrence") or no link
+            raise SafetyStopError(f"UR arm at {self.cfg.host}: the unlock was refused: {exc}") from None
+        finally:
+            with contextlib.suppress(Exception):
+                dash.disconnect()
+        if self.safety_state() is not SafetyState.NORMAL:
+            raise SafetyStopError(f"UR arm at {self.cfg.host}: still stopped after the unlock")
+        with self._lock:
+            if self._call(self.control.reuploadScript):
+                self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)
 
     def stop(self) -> None:
         """Safe from any thread: a streaming ``execute`` ends at its next period with servoStop
