@@ -90,6 +90,7 @@ def run_one(
     run.rrd)."""
     from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
+    from cell.scoring.scorers import engine_description
     from robots.registry import make_cell
 
     # the first round's cell and stages (scorer weights, start checks) before the run folder: a
@@ -112,6 +113,7 @@ def run_one(
         summary["rrd_bytes_static"] = static  # robot model, logged once
         summary["rrd_bytes_per_attempt"] = (size - static) / summary["attempts"] if summary.get("attempts") else None
         summary["run_folder"] = str(out)
+        summary["scoring_engine"] = engine_description(config.scoring)
         folder.write_summary(summary)
         return summary
     finally:
