@@ -18,14 +18,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fakes.rigs import FakeURRig, FaultRig, SimRig
 from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
-from fakes.rtde import FakeController, fake_rtde_factory
+from fakes.rtde import FakeController, fake_dashboard_factory, fake_rtde_factory
 
 from cell.config import load_config
 from robots.hal import CellHardware
 
 _SUITE = Path(__file__).resolve().parent / "contract" / "test_hal_contract.py"
 _LEFT_OUT: set[str] = set()
+_RIGS: dict[int, FaultRig] = {}  # id(cell) -> how to cause its faults
 
 if _SUITE.is_file():
     _spec = importlib.util.spec_from_file_location("hal_contract_suite", _SUITE)
@@ -44,9 +46,11 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
         from robots.shadow_backend import make_backend as make_shadow
 
         cell = make_shadow(load_config(None, ["hardware.shadow_print=false"]))
+        _RIGS[id(cell)] = SimRig(cell.world)
         try:
             yield cell
         finally:
+            _RIGS.pop(id(cell))
             cell.close()
         return
     from robots.hardware_backend import make_backend
@@ -65,13 +69,22 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
                 # the fake controller shares this Python process (and a loaded CI machine): its loop is
                 # not real-time, so the client watchdog gets 0.5 s here (tests/test_ur.py tests it)
                 "hardware.ur.watchdog_timeout_s=0.5",
+                "hardware.ur.unlock_wait_s=0.2",  # the fake controller's, below: not a UR's 5 s
             ],
         )
-        cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))
+        robot.unlock_after_s = 0.2
+        cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
+        _RIGS[id(cell)] = FakeURRig(robot, server)
         try:
             yield cell
         finally:
+            _RIGS.pop(id(cell))
             cell.close()
+
+
+@pytest.fixture
+def rig(hw: CellHardware) -> FaultRig:
+    return _RIGS[id(hw)]
 
 
 if "test_camera_frame" in CONTRACT_TESTS:

@@ -10,6 +10,7 @@ monitoring would. Contacts between the fingers and allowed bodies (the object be
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Iterable
 
 import numpy as np
@@ -73,6 +74,10 @@ class SimArm(Arm):
         self._allowed: set[int] = set()
         self._state = SafetyState.NORMAL
         self._hold = world.arm_state()[0]
+        # stop() from another thread (a supervisor's watchdog, an operator) while a trajectory is
+        # tracked: PyBullet is not to be called from two threads, so the tracking loop holds itself
+        self._tracking_thread: int | None = None
+        self._stop_requested = threading.Event()
         world.add_state_hook(self._save, self._load)
 
     # ------------------------------------------------------------------ state
@@ -117,6 +122,12 @@ class SimArm(Arm):
         return frozenset(self._allowed)
 
     def stop(self) -> None:
+        """Safe from any thread: a trajectory being tracked in another thread ends at its next
+        physics step (``completed=False``); an idle arm holds where it stands."""
+        tracking = self._tracking_thread
+        if tracking is not None and tracking != threading.get_ident():
+            self._stop_requested.set()
+            return
         self._hold = self.joint_positions()
         self.world.hold_arm(self._hold)
 
@@ -172,6 +183,15 @@ class SimArm(Arm):
         q = self.world.arm_state()[0]
         return ExecutionResult(False, max_err, q, self.world.time - t0, f"contact: {event.where}", event)
 
+    def _stopped(self, max_err: float, t0: float, why: str) -> ExecutionResult:
+        """Brake to standstill where ``stop()`` found the arm (at most SETTLE_MAX_S), as a servoStop would."""
+        w = self.world
+        for _ in range(round(SETTLE_MAX_S / w.time_step)):
+            if np.max(np.abs(w.arm_state()[1])) < SETTLE_TOLERANCE:
+                break
+            w.step(1)
+        return ExecutionResult(False, max_err, w.arm_state()[0], w.time - t0, why)
+
     # ------------------------------------------------------------------ execution
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         return self._track(trajectory, None)
@@ -187,6 +207,14 @@ class SimArm(Arm):
         if trajectory.joint_names and tuple(trajectory.joint_names) != D.ARM_JOINTS:
             raise InvalidTrajectoryError(f"joint names {trajectory.joint_names} do not match {D.ARM_JOINTS}")
         self.validate(trajectory)
+        self._stop_requested.clear()  # a stop() asked for before this motion began is not about it
+        self._tracking_thread = threading.get_ident()
+        try:
+            return self._follow(trajectory, guard)
+        finally:
+            self._tracking_thread = None
+
+    def _follow(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:
         w = self.world
         times = np.asarray(trajectory.times, dtype=float)
         q_s = np.asarray(trajectory.positions, dtype=float)
@@ -209,6 +237,9 @@ class SimArm(Arm):
                 physicsClientId=w.client,
             )
             w.step(1)
+            if self._stop_requested.is_set():
+                self.stop()
+                return self._stopped(max_err, t0, "stopped by stop()")
             q = w.arm_state()[0]
             err = float(np.max(np.abs(q - q_ref[k])))
             max_err = max(max_err, err)

@@ -11,10 +11,12 @@ import os
 from collections.abc import Iterator
 
 import pytest
+from fakes.rigs import FaultRig, SimRig
 
 from cell.config import load_config
 from robots.hal import CellHardware
 from robots.registry import make_cell
+from robots.sim.backend import SimCell
 
 BACKENDS = [b.strip() for b in os.environ.get("CELL_CONTRACT_BACKENDS", "pybullet").split(",") if b.strip()]
 
@@ -27,3 +29,11 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
         yield cell
     finally:
         cell.close()
+
+
+@pytest.fixture
+def rig(hw: CellHardware) -> FaultRig:
+    """How to cause faults on this backend; the checks that need one skip where there is none."""
+    if isinstance(hw, SimCell):
+        return SimRig(hw.world)
+    pytest.skip(f"{hw.backend_name}: no fault rig (a real cell has no button for a protective stop)")

@@ -1,11 +1,17 @@
-"""Generic HAL contract checks (see conftest.py for how a backend is chosen)."""
+"""Generic HAL contract checks (see conftest.py for how a backend is chosen). The checks that
+need a fault (a protective stop, a tracking error, an object between the jaws) get it from the
+backend's ``rig`` (tests/fakes/rigs.py) and are skipped where there is none."""
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
+from fakes.rigs import FaultRig
 
-from robots.errors import InvalidTrajectoryError
+from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
 from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper
 from robots.types import CameraFrame, ExecutionResult, GripperResult, JointTrajectory, SafetyState
 
@@ -19,17 +25,22 @@ def _rigid(T: np.ndarray) -> bool:
     )
 
 
-def _small_move(arm: Arm, delta: float, duration: float = 1.0) -> JointTrajectory:
-    """Rest-to-rest cosine move of the last joint by ``delta`` rad, at the arm's control rate."""
+def _move_by(arm: Arm, d: np.ndarray, duration: float = 1.0) -> JointTrajectory:
+    """Rest-to-rest cosine move by ``d`` rad (per joint), at the arm's control rate."""
     q0 = arm.joint_positions()
     n = max(2, int(duration * arm.specs.control_rate_hz) + 1)
     t = np.linspace(0.0, duration, n)
     s = 0.5 - 0.5 * np.cos(np.pi * t / duration)
     sd = 0.5 * np.pi / duration * np.sin(np.pi * t / duration)
     sdd = 0.5 * (np.pi / duration) ** 2 * np.cos(np.pi * t / duration)
+    return JointTrajectory(t, q0 + s[:, None] * d, sd[:, None] * d, sdd[:, None] * d, arm.specs.joint_names)
+
+
+def _small_move(arm: Arm, delta: float, duration: float = 1.0) -> JointTrajectory:
+    """Rest-to-rest cosine move of the last joint by ``delta`` rad."""
     d = np.zeros(arm.specs.dof)
     d[-1] = delta
-    return JointTrajectory(t, q0 + s[:, None] * d, sd[:, None] * d, sdd[:, None] * d, arm.specs.joint_names)
+    return _move_by(arm, d, duration)
 
 
 def test_devices_implement_the_interfaces(hw: CellHardware) -> None:
@@ -85,6 +96,94 @@ def test_invalid_trajectories_refused_without_motion(hw: CellHardware) -> None:
             arm.execute(traj)
     np.testing.assert_allclose(arm.joint_positions(), q0, atol=1e-4)
     assert arm.safety_state() is SafetyState.NORMAL
+
+
+def _back_to(arm: Arm, q0: np.ndarray) -> None:
+    """Return to ``q0`` in joint space (a stop or a collision may have pushed any joint)."""
+    d = np.asarray(q0, dtype=float) - arm.joint_positions()
+    if np.max(np.abs(d)) > 1e-4:
+        assert arm.execute(_move_by(arm, d, duration=max(0.5, 4.0 * float(np.max(np.abs(d)))))).completed
+
+
+def test_stop_ends_a_moving_arm(hw: CellHardware) -> None:
+    """stop() from another thread ends a running execute (completed=False) and the arm holds."""
+    arm, clock = hw.arm, hw.clock
+    q0 = arm.joint_positions()
+    outcome: dict[str, object] = {}
+
+    def move() -> None:
+        try:
+            outcome["result"] = arm.execute(_small_move(arm, 0.3, duration=3.0))
+        except Exception as exc:  # reported below, in the test's thread
+            outcome["error"] = exc
+
+    t0 = clock.now()
+    mover = threading.Thread(target=move, name="contract-move", daemon=True)
+    mover.start()
+    deadline = time.monotonic() + 120.0
+    while clock.now() - t0 < 1.0 and mover.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.002)  # until the motion is a third done, on the backend's clock
+    arm.stop()
+    mover.join(timeout=120.0)
+    assert not mover.is_alive() and "error" not in outcome, outcome.get("error")
+    result = outcome["result"]
+    assert isinstance(result, ExecutionResult) and not result.completed and result.stop_reason
+    moved = float(arm.joint_positions()[-1] - q0[-1])
+    assert 0.01 < moved < 0.29, f"stopped after {moved:.3f} rad of 0.3"
+    q = arm.joint_positions()
+    clock.sleep(0.3)
+    np.testing.assert_allclose(arm.joint_positions(), q, atol=2e-3)
+    assert arm.safety_state() is SafetyState.NORMAL
+    _back_to(arm, q0)
+
+
+def test_protective_stop_refuses_motion_until_unlocked(hw: CellHardware, rig: FaultRig) -> None:
+    arm = hw.arm
+    q0 = arm.joint_positions()
+    with rig.obstacle(), pytest.raises(SafetyStopError) as err:
+        arm.execute(_small_move(arm, 0.1))
+    assert err.value.kind == "protective"
+    assert arm.safety_state() is SafetyState.PROTECTIVE_STOP
+    q = arm.joint_positions()
+    with pytest.raises(SafetyStopError):  # no motion while stopped, the obstacle gone or not
+        arm.execute(_small_move(arm, 0.05))
+    np.testing.assert_allclose(arm.joint_positions(), q, atol=2e-3)
+    wait = arm.specs.unlock_wait_s
+    if wait is None:
+        pytest.skip(f"{hw.backend_name}: the arm cannot unlock a protective stop (a person must)")
+    hw.clock.sleep(wait)
+    arm.unlock_protective_stop()
+    assert arm.safety_state() is SafetyState.NORMAL
+    _back_to(arm, q0)
+    np.testing.assert_allclose(arm.joint_positions(), q0, atol=5e-3)
+
+
+def test_tracking_error_stops_the_motion(hw: CellHardware, rig: FaultRig) -> None:
+    arm = hw.arm
+    q0 = arm.joint_positions()
+    with rig.holdback():
+        with pytest.raises(TrackingError):
+            arm.execute(_small_move(arm, 0.3, duration=1.5))
+        q = arm.joint_positions()
+        hw.clock.sleep(0.2)
+        np.testing.assert_allclose(arm.joint_positions(), q, atol=2e-3)  # stopped, not still streaming
+    _back_to(arm, q0)
+    np.testing.assert_allclose(arm.joint_positions(), q0, atol=5e-3)
+
+
+def test_gripper_closes_on_an_object(hw: CellHardware, rig: FaultRig) -> None:
+    g = hw.gripper
+    s = g.specs
+    g.open()
+    with rig.object_between_jaws() as width:
+        r = g.close(speed=s.max_speed / 2, force=min(60.0, s.max_force))
+        assert r.object_detected, r
+        assert s.min_width + 0.006 < r.width < s.max_width - 0.003
+        if width is not None:
+            assert r.width == pytest.approx(width, abs=0.004)
+        assert g.width() == pytest.approx(r.width, abs=1e-3)
+        r = g.open()
+    assert not r.object_detected and r.width > s.max_width - 0.003
 
 
 def test_stop_holds(hw: CellHardware) -> None:
