@@ -6,6 +6,12 @@ other file (``do_not_mutate``). This script writes that config into a copy of th
 (the checkout itself is never touched), runs ``mutmut run`` and prints the survivors.
 
     python3 scripts/mutation.py --module robots/ur/safety.py --tests tests/test_ur_safety_modes.py
+
+mutmut mutates functions only; the supervisor's declared table is data. ``--fsm-table`` mutates
+it edge by edge instead (each (state, outcome) sent to FAULT, DONE or RECOVER in turn, where it
+was not already) and runs the tests once per mutant:
+
+    python3 scripts/mutation.py --fsm-table --tests tests/test_fsm.py
 """
 
 from __future__ import annotations
@@ -44,13 +50,17 @@ def _config(modules: list[str], tests: list[str]) -> str:
     )
 
 
-def _scratch(modules: list[str], tests: list[str], where: Path) -> Path:
+def _copy(where: Path) -> None:
     for name in COPY:
         source = ROOT / name
         if source.is_dir():
             shutil.copytree(source, where / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
             shutil.copy(source, where / name)
+
+
+def _scratch(modules: list[str], tests: list[str], where: Path) -> Path:
+    _copy(where)
     pyproject = where / "pyproject.toml"
     text = pyproject.read_text(encoding="utf-8")
     if "[tool.mutmut]" in text:
@@ -59,9 +69,45 @@ def _scratch(modules: list[str], tests: list[str], where: Path) -> Path:
     return where
 
 
+TABLE_HOOK = """
+
+# scripts/mutation.py --fsm-table: one edge of the table changed for this process
+if __import__("os").environ.get("CELL_TABLE_MUTANT"):
+    _s, _o, _n = __import__("os").environ["CELL_TABLE_MUTANT"].split(":")
+    TABLE[State(_s)][Outcome(_o)] = State(_n)
+"""
+
+
+def _table_mutation(tests: list[str], where: Path) -> int:
+    """Run ``tests`` once per mutant edge of the FSM table; print the survivors."""
+    from cell.supervisor.states import TABLE
+
+    _copy(where)
+    states = where / "cell" / "supervisor" / "states.py"
+    states.write_text(states.read_text(encoding="utf-8") + TABLE_HOOK, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(where), "OMP_NUM_THREADS": "1"}
+    mutants = [
+        f"{s.value}:{o.value}:{alt}"
+        for s, row in TABLE.items()
+        for o, n in row.items()
+        for alt in ("FAULT", "DONE", "RECOVER")
+        if alt != n.value
+    ]
+    survived = []
+    for k, mutant in enumerate(mutants, 1):
+        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+        run = subprocess.run(cmd, cwd=where, env={**env, "CELL_TABLE_MUTANT": mutant}, capture_output=True)
+        if run.returncode == 0:
+            survived.append(mutant)
+        print(f"{k}/{len(mutants)} {mutant}: {'survived' if run.returncode == 0 else 'killed'}", flush=True)
+    print(f"{len(mutants) - len(survived)} of {len(mutants)} table mutants killed; survivors: {survived or 'none'}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--module", action="append", required=True, help="file to mutate (repeatable)")
+    parser.add_argument("--module", action="append", default=[], help="file to mutate (repeatable)")
+    parser.add_argument("--fsm-table", action="store_true", help="mutate the supervisor's table, edge by edge")
     parser.add_argument("--tests", action="append", required=True, help="test file that guards it (repeatable)")
     parser.add_argument("--keep", type=Path, help="scratch folder to use and keep (default: a temporary one)")
     parser.add_argument("--jobs", type=int, default=2)
@@ -73,6 +119,10 @@ def main() -> int:
     if args.keep and where.exists() and any(where.iterdir()):
         raise SystemExit(f"{where}: not empty")
     where.mkdir(parents=True, exist_ok=True)
+    if args.fsm_table:
+        return _table_mutation(list(args.tests), where)
+    if not args.module:
+        raise SystemExit("give --module FILE (or --fsm-table)")
     _scratch(list(args.module), list(args.tests), where)
     # no PYTHONPATH: mutmut puts mutants/ first itself, and a path that does not exist yet at start-up is
     # cached by importlib as "nothing here", which would let the editable install's originals win

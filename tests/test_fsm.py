@@ -10,7 +10,7 @@ import pytest
 from cell.config import CellConfig
 from cell.supervisor.context import Context
 from cell.supervisor.runner import Runner
-from cell.supervisor.states import TABLE, FsmError, Outcome, State, check_table, to_dot
+from cell.supervisor.states import TABLE, FsmError, Outcome, State, check_table, format_table, to_dot
 from robots.clocks import ManualClock
 from robots.errors import DeviceTimeoutError, SafetyStopError
 from robots.hal import Arm, CellHardware, DepthCamera, Gripper
@@ -123,6 +123,41 @@ def test_table_is_consistent_and_dot_names_every_edge():
     for s, row in TABLE.items():
         for o, n in row.items():
             assert f'{s.value} -> {n.value} [label="{o.value}"]' in dot
+
+
+def _broken(edit) -> dict:
+    bad = {s: dict(r) for s, r in TABLE.items()}
+    edit(bad)
+    return bad
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda t: t.pop(S.UNLOCK), r"states without a row: \[<State.UNLOCK"),
+        (lambda t: t[S.DONE].update({O.OK: S.PERCEIVE}), "terminal state DONE has exits"),
+        (lambda t: t[S.GRASP].update({O.FAULT: S.RECOVER}), "state GRASP does not map FAULT to FAULT"),
+        (lambda t: t[S.VERIFY].pop(O.TIMEOUT), "state VERIFY has no TIMEOUT exit"),
+        (lambda t: t[S.DROP].update({O.PROTECTIVE_STOP: S.RECOVER}), "DROP: a protective stop must lead to UNLOCK"),
+        (lambda t: t[S.GRASP].update({O.PROTECTIVE_STOP: S.FAULT}), "GRASP: a protective stop must lead to UNLOCK"),
+        (lambda t: [r.pop(O.PROTECTIVE_STOP, None) for r in t.values()], r"from PERCEIVE: \['UNLOCK'\]"),
+    ],
+)
+def test_check_table_names_each_broken_rule(edit, message):
+    with pytest.raises(FsmError, match=message):
+        check_table(_broken(edit))
+
+
+def test_printed_table_and_graph():
+    rows = format_table().splitlines()
+    assert rows[0].split() == ["state", "outcome", "next"] and set(rows[1]) == {"-", " "}
+    edges = [(s.value, o.value, n.value) for s, r in TABLE.items() for o, n in r.items()]
+    assert [tuple(r.split()) for r in rows[2:]] == edges
+    dot = to_dot()
+    assert dot.startswith("digraph cell_fsm {") and dot.endswith("}")
+    assert "start -> PERCEIVE;" in dot
+    assert "FAULT [shape=doublecircle];" in dot and "DONE [shape=doublecircle];" in dot
+    assert "GRASP [shape=doublecircle]" not in dot
 
 
 def test_check_table_rejects_a_dead_end():

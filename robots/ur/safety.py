@@ -50,7 +50,7 @@ def stop_kind(mode: int, protective: bool, emergency: bool) -> str:
     """What a stop in this mode is, for ``SafetyStopError.kind``: ``emergency`` (a person must
     release it), ``protective`` (a protective stop: the dashboard may unlock it) or ``safeguard``
     (a safeguard stop, a violation, a fault, ...: a person must look; nothing unlocks it remotely)."""
-    if safety_state_of(mode, protective, emergency) is SafetyState.EMERGENCY_STOP:
+    if emergency or mode in _EMERGENCY:
         return "emergency"
     # the controller's own protective flag counts even in the period before the mode says so
     return "protective" if protective or mode == SAFETY_PROTECTIVE_STOP else "safeguard"
