@@ -1,4 +1,5 @@
-"""Types of the algorithms and the supervisor: clouds, support planes, grasps, attempt records.
+"""Types of the algorithms and the supervisor: clouds, support planes, grasps, attempt records,
+and the meshes an experiment draws into the recording (``SceneMesh``).
 
 Device types (camera frames, trajectories, gripper and execution results, pose helpers) are the
 device layer's, in ``robots.types``.
@@ -72,6 +73,17 @@ class Grasp:
     @property
     def position(self) -> FloatArray:
         return self.T_world_grasp[:3, 3]
+
+
+@dataclass(frozen=True)
+class SceneMesh:
+    """A triangle mesh in its body's frame (metres), to draw at the body's pose: an object or a
+    fixture (the bin) of a simulated scene."""
+
+    name: str
+    vertices: FloatArray  # V x 3
+    triangles: NDArray[np.int32]  # T x 3 vertex indices
+    color: tuple[int, int, int]  # RGB 0-255
 
 
 @dataclass

@@ -118,7 +118,12 @@ def test_recording_holds_the_attempts_of_attempts_jsonl(tmp_path):
         "fsm/state",
         "fsm/transitions",
         "attempts/row",
-        "metrics/success",
+        "attempts/log",
+        "attempts/table",
+        "rounds/log",
+        "timeline/fsm",
+        "timeline/verify",
+        "metrics/verify_success",
     ):
         assert ent in c.entities, ent
     assert [a["attempt_index"] for a in c.attempts] == [1, 2, 3]

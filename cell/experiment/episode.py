@@ -17,8 +17,9 @@ from cell.logging.base import EpisodeLog, NullLog
 from cell.supervisor.context import Context
 from cell.supervisor.runner import Behaviour, Runner, Transition
 from cell.supervisor.states import State
-from cell.types import AttemptRecord
+from cell.types import AttemptRecord, SceneMesh
 from robots.hal import CellHardware
+from robots.types import FloatArray
 
 
 class GroundTruth(Protocol):
@@ -42,6 +43,16 @@ class GroundTruth(Protocol):
         """Tidy the scene between attempts: remove objects in the bin or off the table, and say which."""
 
     def objects_in_area(self) -> int: ...
+
+    # what the recording shows of the simulated scene (under sim/)
+    def scene_meshes(self) -> list[SceneMesh]:
+        """The objects in the scene now, each mesh in its body frame (named as in ``object_poses``)."""
+
+    def object_poses(self) -> dict[str, FloatArray]:
+        """Each object's body pose in the world now."""
+
+    def fixtures(self) -> tuple[list[SceneMesh], list[FloatArray]]:
+        """The fixed bodies (bin, table) and their poses."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +113,7 @@ class EpisodeObserver:
         rec, oracle = ctx.record, self.oracle
         if oracle is None:
             return
+        ctx.log.sim_poses(ctx, oracle.object_poses())  # the simulated scene at every state change
         if transition.source == State.PERCEIVE.value:
             oracle.mark(ctx)
             if rec is not None:
@@ -119,11 +131,19 @@ class EpisodeObserver:
                 record.extra["object"] = oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
+            ctx.log.sim_label(
+                ctx,
+                record.attempt_index,
+                bool(record.ground_truth_success),
+                record.extra.get("object"),
+                record.verify_outcome,
+            )
             tidied = oracle.after_attempt(ctx)
             if tidied.in_bin:
                 record.extra["delivered_to_bin"] = list(tidied.in_bin)
             if tidied.off_table:
                 record.extra["fell_off_table"] = list(tidied.off_table)
+            ctx.log.sim_removed(ctx, tidied.in_bin + tidied.off_table)
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
             if ctx.execution is not None and ctx.execution.trajectories:
@@ -148,8 +168,11 @@ def run_rounds(
     on_attempt: Callable[[AttemptRecord], None] | None = None,
     on_round: Callable[[dict[str, Any]], None] | None = None,
     scorer_name: str | None = None,
+    first_round: int = 0,
 ) -> dict[str, Any]:
-    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary."""
+    """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...) and return the summary.
+    ``first_round``: the index the first of them has in its run (a worker running round r of a
+    run labels its rows and recording r; the seeds are unchanged)."""
     if behaviours is None:
         from cell.supervisor.runner import default_behaviours
 
@@ -159,9 +182,10 @@ def run_rounds(
     n_rounds = rounds if rounds is not None else config.supervisor.rounds
     base_seed = config.scene.seed if seed is None else seed
     summary: dict[str, Any] = {}
+    fixtures_logged = False
     try:
-        for r in range(n_rounds):
-            scene_seed = base_seed + r
+        for k in range(n_rounds):
+            r, scene_seed = first_round + k, base_seed + k
             try:
                 placed = scene.reset(scene_seed)
             except RoundSkipped as exc:
@@ -177,6 +201,9 @@ def run_rounds(
                 scene_seed=scene_seed,
                 log=log,
             )
+            if scene.oracle is not None:
+                _log_scene(log, ctx, scene.oracle, first=not fixtures_logged)
+                fixtures_logged = True
             t_clock, t_wall = hw.clock.now(), time.perf_counter()
             result = runner.run_round(ctx)
             left = scene.oracle.objects_in_area() if scene.oracle is not None else None
@@ -207,6 +234,14 @@ def run_rounds(
     finally:
         log.flush()
     return summary
+
+
+def _log_scene(log: EpisodeLog, ctx: Context, oracle: GroundTruth, first: bool) -> None:
+    """The simulator's scene into the recording: its fixtures once, each round's objects."""
+    if first:
+        log.sim_fixtures(*oracle.fixtures())
+    log.sim_objects(ctx, oracle.scene_meshes())
+    log.sim_poses(ctx, oracle.object_poses())
 
 
 def _skipped_row(r: int, scene_seed: int, scorer: str, reason: str) -> dict[str, Any]:

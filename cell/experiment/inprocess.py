@@ -10,8 +10,9 @@ from cell.config import CellConfig
 from cell.errors import UserError
 
 
-def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
+def _make_logger(config: CellConfig, path: Path, hw: Any, viewer: str | None = None) -> Any:
     from cell.logging.rerun_log import RerunLog
+    from cell.planning.kinematics import base_pose_from_config
 
     urdf, joints, gripper_joint, fk = None, (), None, None
     try:
@@ -26,11 +27,30 @@ def _make_logger(config: CellConfig, path: Path, hw: Any) -> Any:
         fk = kinematics_from_config(config).fk
     except Exception:
         pass
-    return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
+    return RerunLog(
+        path,
+        config.supervisor.rerun,
+        urdf=urdf,
+        arm_joints=joints,
+        gripper_joint=gripper_joint,
+        fk=fk,
+        viewer=viewer,
+        T_world_base=base_pose_from_config(config.robot),
+    )
 
 
-def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool = True) -> dict[str, Any]:
-    """All rounds of one config into run folder ``out``; returns the summary."""
+def run_one(
+    config: CellConfig,
+    out: Path,
+    *,
+    rerun: bool = True,
+    progress: bool = True,
+    first_round: int = 0,
+    viewer: str | None = None,
+) -> dict[str, Any]:
+    """All rounds of one config into run folder ``out``; returns the summary. ``first_round``: the
+    run's index of the first round (a worker's one round); ``viewer``: a viewer's address that the
+    recording streams to as well (``cell run --viewer``)."""
     from tqdm import tqdm
 
     from cell.experiment.episode import run_rounds
@@ -53,7 +73,9 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
 
         hw, scene, stages = sim_parts(hw, config)
         log = (
-            _make_logger(config, folder.recording_path, hw) if rerun and config.supervisor.rerun.enabled else NullLog()
+            _make_logger(config, folder.recording_path, hw, viewer)
+            if rerun and config.supervisor.rerun.enabled
+            else NullLog()
         )
         rounds = config.supervisor.rounds
         bar = tqdm(total=rounds, desc=f"{config.scoring.scorer}", unit="round", disable=not progress, leave=False)
@@ -74,6 +96,7 @@ def run_one(config: CellConfig, out: Path, *, rerun: bool = True, progress: bool
             on_attempt=on_attempt,
             on_round=lambda row: bar.update(1),
             scorer_name=config.scoring.scorer,
+            first_round=first_round,
         )
         bar.close()
         size = log.size_bytes()

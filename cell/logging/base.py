@@ -3,7 +3,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
+
+from cell.types import SceneMesh
 
 
 class EpisodeLog:
@@ -33,6 +36,19 @@ class EpisodeLog:
     def round_end(self, ctx: Any, round_row: dict[str, Any]) -> None: ...
 
     def scalars(self, ctx: Any, values: dict[str, float]) -> None: ...
+
+    # What an experiment tells about a simulated scene, logged under ``sim/`` (the supervisor never
+    # calls these; on hardware nobody does).
+    def sim_objects(self, ctx: Any, meshes: Sequence[SceneMesh]) -> None:
+        """A new scene's objects (meshes in their body frames)."""
+
+    def sim_fixtures(self, meshes: Sequence[SceneMesh], poses: Sequence[Any]) -> None: ...
+
+    def sim_poses(self, ctx: Any, poses: dict[str, Any]) -> None: ...
+
+    def sim_removed(self, ctx: Any, names: Sequence[str]) -> None: ...
+
+    def sim_label(self, ctx: Any, attempt: int, held: bool, obj: str | None, verify: str | None) -> None: ...
 
     def flush(self) -> None: ...
 

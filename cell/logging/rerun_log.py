@@ -1,19 +1,26 @@
 """The one Rerun writer: a recording (.rrd) per run (``RerunLog``), and a detection's recording
 (``write_detection``, for ``cell detect --rerun``), with the same entities, gripper drawing and colours.
+Both carry a default layout (``cell.logging.blueprint``); entity paths are named in
+``cell.logging.entities``.
 
-Timelines: ``sim_time`` (the backend's clock) and ``attempt`` (grasp attempt number in the run).
-Entities:
-    robot/...                 the robot from its URDF (static), posed by ``robot/joint_transforms``
+Timelines: ``sim_time`` (the backend's clock), ``attempt`` (grasp attempt number in its round) and
+``round``. Entities:
+    robot/<urdf>/...          the robot from its URDF (static), posed by ``robot/joint_transforms``
     camera/rgb, camera/depth  camera frames, downsampled by ``image_stride``
     perception/cloud          the perceived object cloud, once per PERCEIVE, at most max_cloud_points
     grasps/candidates         every candidate as an approach arrow coloured by score (red 0 -> green 1)
     grasps/chosen             the chosen grasp as a gripper outline
     motion/planned, motion/executed   TCP paths (when a forward-kinematics function is given)
     fsm/state, fsm/transitions        text logs
-    attempts/row              each finished attempt as a JSON text document (read by ``cell replay``)
+    timeline/fsm, timeline/verify     state changes (the attempt timeline)
+    attempts/log, attempts/table      each attempt as a line, the round's attempts as a table
+    attempts/row, rounds/row  each finished attempt / round as JSON (read by ``cell replay``; in no view)
+    rounds/log                each round as a line
     metrics/...               outcomes and running metrics as scalars
-A detection's recording has perception/cloud, perception/scene (the work area with the table) and
-grasps/candidates, every candidate drawn as a gripper outline coloured by score.
+    sim/...                   what the experiment tells about the simulated scene (``sim_*``): object
+                              meshes and poses, the bin, the ground-truth label; never on hardware
+A detection's recording has perception/cloud, perception/scene (the work area with the table),
+grasps/candidates (every candidate drawn as a gripper outline coloured by score) and a summary.
 """
 
 from __future__ import annotations
@@ -29,14 +36,32 @@ import numpy as np
 
 from cell.config.supervisor import RerunLogConfig
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
+from cell.logging import entities as E
 from cell.logging.base import EpisodeLog
-from cell.types import jsonable
+from cell.logging.blueprint import DETECTION_SUMMARY, detect_blueprint, run_blueprint
+from cell.logging.entities import ATTEMPT_ENTITY, ROUND_ENTITY, STATE_ENTITY, TRANSITION_ENTITY
+from cell.logging.rows import attempt_line, attempts_markdown, round_line
+from cell.types import SceneMesh, jsonable
 from robots.fileio import atomic_path
 
-ATTEMPT_ENTITY = "attempts/row"
-ROUND_ENTITY = "rounds/row"
-STATE_ENTITY = "fsm/state"
-TRANSITION_ENTITY = "fsm/transitions"
+__all__ = ["ATTEMPT_ENTITY", "ROUND_ENTITY", "STATE_ENTITY", "TRANSITION_ENTITY", "RerunLog", "write_detection"]
+
+WORLD_FRAME = "tf#/"  # Rerun's name for the frame of the root entity (the world, z up)
+
+# colours of the attempt timeline's lanes (RGBA)
+STATE_COLORS = {
+    "PERCEIVE": 0x5B8DEFFF,
+    "SAMPLE": 0x7E6BE0FF,
+    "SCORE": 0xB070D8FF,
+    "PLAN": 0xE0A030FF,
+    "GRASP": 0xE07030FF,
+    "VERIFY": 0x30B0B0FF,
+    "DROP": 0x40B050FF,
+    "RECOVER": 0xC05050FF,
+    "FAULT": 0x900000FF,
+    "DONE": 0x808080FF,
+}
+VERIFY_COLORS = {"holding": 0x40B050FF, "missed": 0xD04040FF}
 
 
 def score_colors(scores: np.ndarray) -> np.ndarray:
@@ -59,6 +84,9 @@ def gripper_outline(T_world_grasp: np.ndarray, width: float, hand: HandGeometry 
 
 
 class RerunLog(EpisodeLog):
+    """A run's recording. ``viewer``: a viewer's gRPC address (``rerun+http://HOST:PORT/proxy``)
+    that the recording streams to as well, while the file is written."""
+
     def __init__(
         self,
         path: str | Path,
@@ -72,6 +100,8 @@ class RerunLog(EpisodeLog):
         fk: Callable[[np.ndarray], np.ndarray] | None = None,
         recording_id: str | None = None,
         app_id: str = "cell",
+        viewer: str | None = None,
+        T_world_base: np.ndarray | None = None,
     ) -> None:
         import rerun as rr
 
@@ -80,8 +110,20 @@ class RerunLog(EpisodeLog):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg or RerunLogConfig()
         self.fk = fk
+        tree = (
+            None
+            if urdf is None
+            else rr.urdf.UrdfTree.from_file_path(
+                urdf, entity_path_prefix=E.ROBOT, static_transform_entity_path=f"{E.ROBOT}/tf_static"
+            )
+        )
+        self.robot_root = None if tree is None else f"{E.ROBOT}/{tree.name}"
+        self.blueprint = run_blueprint(self.robot_root)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id or self.path.stem)
-        self.rec.save(str(self.path))
+        if viewer is None:
+            self.rec.save(str(self.path), default_blueprint=self.blueprint)
+        else:
+            self.rec.set_sinks(rr.FileSink(str(self.path)), rr.GrpcSink(url=viewer), default_blueprint=self.blueprint)
         self._joints: dict[str, Any] = {}
         self._mimics: list[tuple[Any, str, float, float]] = []
         self._gripper_joint = gripper_joint
@@ -89,17 +131,36 @@ class RerunLog(EpisodeLog):
         self._gripper_max_width = gripper_max_width
         self._last_size = 0
         self._closed = False
+        self._round_rows: list[dict[str, Any]] = []
+        self._round_of_rows: int | None = None
         self._rng = np.random.default_rng(0)  # cloud downsampling; fixed so that logs are reproducible
-        if urdf is not None:
-            self._log_robot(Path(urdf), arm_joints)
+        self._log_static()
+        if tree is not None:
+            self._log_robot(tree, arm_joints, np.eye(4) if T_world_base is None else np.asarray(T_world_base))
         self.static_bytes = self.size_bytes()  # the robot model: paid once per run, not per attempt
         self._last_size = self.static_bytes
 
     # --- set-up --------------------------------------------------------------------------------
-    def _log_robot(self, urdf: Path, arm_joints: Sequence[str]) -> None:
+    def _log_static(self) -> None:
         rr = self.rr
-        self.rec.log_file_from_path(urdf, static=True)
-        tree = rr.urdf.UrdfTree.from_file_path(urdf)
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for entity, colors in ((E.TIMELINE_FSM, STATE_COLORS), (E.TIMELINE_VERIFY, VERIFY_COLORS)):
+            self.rec.log(entity, rr.StateConfiguration(values=list(colors), colors=list(colors.values())), static=True)
+
+    def _log_robot(self, tree: Any, arm_joints: Sequence[str], T_world_base: np.ndarray) -> None:
+        tree.log_urdf_to_recording(self.rec)
+        # The URDF's links are named frames; without this edge from the world (the root entity's
+        # frame) to the robot's root link, nothing logged by entity path would share its 3D space.
+        self.rec.log(
+            f"{E.ROBOT}/world_to_base",
+            self.rr.Transform3D(
+                translation=T_world_base[:3, 3],
+                mat3x3=T_world_base[:3, :3],
+                parent_frame=WORLD_FRAME,
+                child_frame=tree.root_link().name,
+            ),
+            static=True,
+        )
         names = list(arm_joints) + ([self._gripper_joint] if self._gripper_joint else [])
         for name in names:
             j = tree.get_joint_by_name(name)
@@ -110,15 +171,25 @@ class RerunLog(EpisodeLog):
             if m is not None and m.joint in self._joints:
                 self._mimics.append((j, m.joint, float(m.multiplier or 1.0), float(m.offset or 0.0)))
 
+    def stamp(self, sim_time: float, attempt: int = 0, round_index: int = 0) -> None:
+        """Set the time of what is logged next (the supervisor's calls stamp it from ``ctx``)."""
+        self.rec.set_time(E.SIM_TIME, duration=float(sim_time))
+        self.rec.set_time(E.ATTEMPT, sequence=int(attempt))
+        self.rec.set_time(E.ROUND, sequence=int(round_index))
+
     def _time(self, ctx: Any, t: float | None = None) -> None:
-        self.rec.set_time("sim_time", duration=float(ctx.hw.clock.now() if t is None else t))
-        self.rec.set_time("attempt", sequence=int(getattr(ctx, "attempts", 0)))
-        self.rec.set_time("round", sequence=int(getattr(ctx, "round_index", 0)))
+        if ctx is None:  # a caller without a supervisor context stamped the time itself
+            return
+        self.stamp(ctx.hw.clock.now() if t is None else t, getattr(ctx, "attempts", 0), getattr(ctx, "round_index", 0))
 
     # --- what the supervisor reports -----------------------------------------------------------
     def state(self, ctx: Any, name: str) -> None:
+        rr = self.rr
         self._time(ctx)
-        self.rec.log(STATE_ENTITY, self.rr.TextLog(name, level="INFO"))
+        self.rec.log(STATE_ENTITY, rr.TextLog(name, level="INFO"))
+        self.rec.log(E.TIMELINE_FSM, rr.StateChange(state=name))
+        if name == "GRASP":  # a new attempt: VERIFY's verdict of the last one no longer holds
+            self.rec.log(E.TIMELINE_VERIFY, rr.StateChange.cleared())
 
     def transition(self, ctx: Any, transition: Any) -> None:
         self._time(ctx)
@@ -239,39 +310,108 @@ class RerunLog(EpisodeLog):
                 self.rec.log("robot/joint_transforms", j.compute_transform(mult * values[src] + off, clamp=True))
 
     def attempt(self, ctx: Any, record: Any) -> None:
-        """Log the finished attempt row and its scalars, flush, and measure what it cost on disk."""
+        """Log the finished attempt: its row (JSON for read-back, a readable line, the round's
+        table), VERIFY's verdict and the scalars; flush, and measure what it cost on disk."""
         rr = self.rr
         self._time(ctx)
         row = jsonable(asdict(record))
         self.rec.log(ATTEMPT_ENTITY, rr.TextDocument(json.dumps(row, sort_keys=True), media_type="text/plain"))
-        success = record.ground_truth_success
-        if success is None:
-            success = bool(record.verify_success)
-        self.rec.log("metrics/success", rr.Scalars(float(success)))
-        self.rec.log("metrics/verify_success", rr.Scalars(float(bool(record.verify_success))))
+        ok = bool(record.verify_success)
+        self.rec.log(E.ATTEMPT_LOG, rr.TextLog(attempt_line(row), level="INFO" if ok else "WARN"))
+        if self._round_of_rows != record.round_index:
+            self._round_rows, self._round_of_rows = [], record.round_index
+        self._round_rows.append(row)
+        self.rec.log(E.ATTEMPT_TABLE, rr.TextDocument(attempts_markdown(self._round_rows), media_type="text/markdown"))
+        if record.verify_outcome:
+            self.rec.log(E.TIMELINE_VERIFY, rr.StateChange(state=str(record.verify_outcome)))
+        self.rec.log(f"{E.METRICS}/verify_success", rr.Scalars(float(ok)))
         if record.grasp and record.grasp.get("score") is not None:
-            self.rec.log("metrics/chosen_score", rr.Scalars(float(record.grasp["score"])))
+            self.rec.log(f"{E.METRICS}/chosen_score", rr.Scalars(float(record.grasp["score"])))
         for key in ("decision_wall_s", "attempt_sim_s", "attempt_wall_s"):
             if key in record.timings:
-                self.rec.log(f"metrics/{key}", rr.Scalars(float(record.timings[key])))
+                self.rec.log(f"{E.METRICS}/{key}", rr.Scalars(float(record.timings[key])))
         if ctx.attempts:
-            self.rec.log("metrics/gsr_round_verify", rr.Scalars(ctx.successes / ctx.attempts))
+            self.rec.log(f"{E.METRICS}/gsr_round_verify", rr.Scalars(ctx.successes / ctx.attempts))
         size = self.size_bytes()
         record.extra["rrd_bytes_attempt"] = size - self._last_size
         record.extra["rrd_bytes_total"] = size
         self._last_size = size
 
     def round_end(self, ctx: Any, round_row: dict[str, Any]) -> None:
+        rr = self.rr
         self._time(ctx)
         att, placed = round_row.get("attempts") or 0, round_row.get("objects_placed") or 0
         if att:
-            self.rec.log("metrics/round_gsr", self.rr.Scalars(float(round_row.get("successes") or 0) / att))
+            self.rec.log(f"{E.METRICS}/round_gsr", rr.Scalars(float(round_row.get("successes") or 0) / att))
         if placed:
-            self.rec.log("metrics/round_dr", self.rr.Scalars(float(round_row.get("objects_removed") or 0) / placed))
-        self.rec.log(
-            ROUND_ENTITY, self.rr.TextDocument(json.dumps(jsonable(round_row), sort_keys=True), media_type="text/plain")
-        )
+            self.rec.log(f"{E.METRICS}/round_dr", rr.Scalars(float(round_row.get("objects_removed") or 0) / placed))
+        row = jsonable(round_row)
+        self.rec.log(ROUND_ENTITY, rr.TextDocument(json.dumps(row, sort_keys=True), media_type="text/plain"))
+        self.rec.log(E.ROUND_LOG, rr.TextLog(round_line(row), level="INFO"))
         self.flush()
+
+    # --- what the experiment reports about a simulated scene (never called on hardware) ---------
+    def sim_objects(self, ctx: Any, meshes: Sequence[SceneMesh]) -> None:
+        """The objects of a new scene: the previous ones cleared, each mesh logged in its body frame."""
+        rr = self.rr
+        self._time(ctx)
+        self.rec.log(E.SIM_OBJECTS, rr.Clear(recursive=True))
+        for m in meshes:
+            self.rec.log(
+                f"{E.SIM_OBJECTS}/{_entity_name(m.name)}",
+                rr.Mesh3D(
+                    vertex_positions=np.asarray(m.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(m.triangles, dtype=np.uint32),
+                    albedo_factor=[*m.color, 255],
+                ),
+            )
+
+    def sim_fixtures(self, meshes: Sequence[SceneMesh], poses: Sequence[np.ndarray]) -> None:
+        """Fixed bodies of the simulated cell (the bin, the table), static."""
+        rr = self.rr
+        for m, T in zip(meshes, poses, strict=True):
+            path = f"{E.SIM}/{_entity_name(m.name)}"
+            T = np.asarray(T, dtype=float)
+            self.rec.log(path, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), static=True)
+            self.rec.log(
+                path,
+                rr.Mesh3D(
+                    vertex_positions=np.asarray(m.vertices, dtype=np.float32),
+                    triangle_indices=np.asarray(m.triangles, dtype=np.uint32),
+                    albedo_factor=[*m.color, 255],
+                ),
+                static=True,
+            )
+
+    def sim_poses(self, ctx: Any, poses: dict[str, np.ndarray]) -> None:
+        """Object poses (body frame in the world) now."""
+        self._time(ctx)
+        for name, T in poses.items():
+            T = np.asarray(T, dtype=float)
+            self.rec.log(
+                f"{E.SIM_OBJECTS}/{_entity_name(name)}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
+            )
+
+    def sim_removed(self, ctx: Any, names: Sequence[str]) -> None:
+        """Objects taken out of the scene (tidied into the bin or off the table)."""
+        self._time(ctx)
+        for name in names:
+            self.rec.log(f"{E.SIM_OBJECTS}/{_entity_name(name)}", self.rr.Clear(recursive=True))
+
+    def sim_label(self, ctx: Any, attempt: int, held: bool, obj: str | None, verify: str | None) -> None:
+        """The simulator's label of an attempt, next to VERIFY's verdict."""
+        rr = self.rr
+        self._time(ctx)
+        agree = verify is None or (verify == "holding") == held
+        text = (
+            f"attempt {attempt}: ground truth {'held' if held else 'not held'}"
+            + (f" ({obj})" if obj else "")
+            + f"; VERIFY {verify or '-'}"
+            + ("" if agree else " (disagrees)")
+        )
+        self.rec.log(E.SIM_TRUTH_LOG, rr.TextLog(text, level="INFO" if agree else "WARN"))
+        self.rec.log(E.SIM_TRUTH_TIMELINE, rr.StateChange(state="held" if held else "not held"))
+        self.rec.log(E.SIM_TRUTH_SCALAR, rr.Scalars(float(held)))
 
     def scalars(self, ctx: Any, values: dict[str, float]) -> None:
         self._time(ctx)
@@ -295,6 +435,11 @@ class RerunLog(EpisodeLog):
         self._closed = True
 
 
+def _entity_name(name: str) -> str:
+    """An object name as one entity path part (``#`` and ``/`` would split or escape it)."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
 def _points(rec: Any, entity: str, cloud: Any, max_points: int, color: Any = None, radius: float = 0.0015) -> None:
     """A cloud, every k-th point so that at most ``max_points`` are logged (recordings stay small)."""
     import rerun as rr
@@ -313,8 +458,9 @@ def log_detection(rec: Any, det: Any, hand: HandGeometry = ROBOTIQ_2F85, max_poi
     candidate as a gripper outline coloured by score (unscored candidates in blue)."""
     import rerun as rr
 
-    _points(rec, "perception/cloud", det.perception.cloud, max_points)
-    _points(rec, "perception/scene", det.perception.scene_cloud, max_points, color=[150, 150, 150], radius=0.001)
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    _points(rec, E.CLOUD, det.perception.cloud, max_points)
+    _points(rec, E.SCENE_CLOUD, det.perception.scene_cloud, max_points, color=[150, 150, 150], radius=0.001)
     strips, colours = [], []
     for g in det.grasps:
         c = [40, 160, 255] if g.score is None else score_colors(np.array([g.score]))[0].tolist()
@@ -322,18 +468,38 @@ def log_detection(rec: Any, det: Any, hand: HandGeometry = ROBOTIQ_2F85, max_poi
             strips.append(s)
             colours.append(c)
     if strips:
-        rec.log("grasps/candidates", rr.LineStrips3D(strips, colors=colours, radii=0.0008))
-        rec.log("grasps/candidate_origins", rr.Points3D(np.array([g.position for g in det.grasps]), radii=0.002))
+        rec.log(E.CANDIDATES, rr.LineStrips3D(strips, colors=colours, radii=0.0008))
+        rec.log(E.CANDIDATE_ORIGINS, rr.Points3D(np.array([g.position for g in det.grasps]), radii=0.002))
+    rec.log(DETECTION_SUMMARY, rr.TextDocument(detection_summary(det), media_type="text/markdown"))
+
+
+def detection_summary(det: Any, top: int = 10) -> str:
+    """Markdown: what perception found, and the best candidates (by score when scored)."""
+    p = det.perception
+    lines = [
+        f"**{'ok' if det.ok else 'not ok: ' + str(p.reason)}**",
+        "",
+        f"- {len(p.cloud)} object points, {len(p.scene_cloud)} work-area points",
+        f"- table: {'-' if p.plane is None else f'normal {np.round(p.plane.normal, 3).tolist()}, d {p.plane.d:.4f} m'}",
+        f"- {len(det.grasps)} candidates",
+    ]
+    ranked = sorted(det.grasps, key=lambda g: -1.0 if g.score is None else -float(g.score))[:top]
+    if ranked:
+        lines += ["", "| # | score | width (mm) | position (m) |", "|---:|---:|---:|---|"]
+        for i, g in enumerate(ranked):
+            sc = "-" if g.score is None else f"{g.score:.3f}"
+            lines.append(f"| {i} | {sc} | {1000 * float(g.width):.1f} | {np.round(g.position, 3).tolist()} |")
+    return "\n".join(lines)
 
 
 def write_detection(path: str | Path, det: Any, app_id: str = "cell-detect") -> Path:
-    """Save a recording with the detection; written to a temporary name, then renamed."""
+    """Save a recording with the detection and its layout; written to a temporary name, then renamed."""
     import rerun as rr
 
     p = Path(path)
     with atomic_path(p) as tmp:
         rec = rr.RecordingStream(app_id, recording_id=app_id)
-        rec.save(str(tmp))
+        rec.save(str(tmp), default_blueprint=detect_blueprint())
         log_detection(rec, det)
         rec.flush()
         rec.disconnect()

@@ -8,20 +8,17 @@ batch). A truncated file (a run that crashed, a partial copy) makes the reader f
 from __future__ import annotations
 
 import json
-import struct
 import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cell.logging.rerun_log import ATTEMPT_ENTITY, ROUND_ENTITY, STATE_ENTITY, TRANSITION_ENTITY
-
-# RRD stream layout of rerun-sdk 0.41 (rerun pinned <0.42 in pyproject): a 12-byte file header
-# ("RRF2", version, options), then frames of (kind: u64 LE, length: u64 LE, payload).
-_FILE_HEADER = 12
-_FRAME_HEADER = 16
-_MAGIC = b"RRF2"
+from cell.logging.entities import ATTEMPT_ENTITY, ROUND_ENTITY, STATE_ENTITY, TRANSITION_ENTITY
+from cell.logging.rows import attempt_outcome, state_sequence
+from cell.logging.rrdfile import FILE_HEADER as _FILE_HEADER
+from cell.logging.rrdfile import MAGIC as _MAGIC
+from cell.logging.rrdfile import read_chunks, scan_frames
 
 
 class RecordingError(ValueError):
@@ -88,29 +85,83 @@ def _collect(path: Path, chunks: list[Any]) -> RecordingContents:
 
 
 def _read_chunks(path: Path) -> list[Any]:
+    return read_chunks(path)
+
+
+@dataclass(frozen=True)
+class ViewInfo:
+    kind: str  # Rerun's class identifier: 3D, 2D, TextLog, TextDocument, TimeSeries, StateTimeline, ...
+    name: str
+    origin: str
+    contents: tuple[str, ...]  # the view's entity query ("+ /a/**", "- /b/**"; "$origin/**" by default)
+
+
+@dataclass
+class BlueprintContents:
+    """A recording's default layout as stored in the file (its blueprint store)."""
+
+    views: list[ViewInfo] = field(default_factory=list)
+    auto_layout: bool | None = None
+    auto_views: bool | None = None
+    panels: dict[str, int] = field(default_factory=dict)  # panel -> state (1 hidden, 2 collapsed, 3 expanded)
+    timeline: str | None = None  # the time panel's active timeline
+
+    def view(self, name: str) -> ViewInfo:
+        for v in self.views:
+            if v.name == name:
+                return v
+        raise KeyError(f"no view named {name!r} (views: {[v.name for v in self.views]})")
+
+
+def _first(values: dict[str, Any], key: str) -> Any:
+    v = values.get(key)
+    while isinstance(v, list) and len(v) == 1:
+        v = v[0]
+    return v
+
+
+def read_blueprint(path: str | Path) -> BlueprintContents | None:
+    """The default blueprint of a recording, or None when the file carries none."""
     from rerun.chunk import RrdReader
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "no footer/manifest" on streamed files is expected
-        return list(RrdReader(str(path)).stream().to_chunks())
-
-
-def scan_frames(data: bytes) -> tuple[int, bool]:
-    """(length of the longest prefix made of whole frames, whether the end-of-stream marker was
-    reached). 0 when not an RRD stream. A recording whose writer finished has the marker; one cut
-    short (a crash, a partial copy) has not, whatever its reader makes of the rest."""
-    if len(data) < _FILE_HEADER or data[:4] != _MAGIC:
-        return 0, False
-    off = _FILE_HEADER
-    while off + _FRAME_HEADER <= len(data):
-        kind, length = struct.unpack_from("<QQ", data, off)
-        end = off + _FRAME_HEADER + length
-        if end > len(data) or kind > 16:
-            break
-        if kind == 0:  # end-of-stream marker (its payload is the index); what follows is the footer
-            return off, True
-        off = end
-    return off, False
+        warnings.simplefilter("ignore")
+        reader = RrdReader(str(path))
+        stores = reader.blueprints()
+        if not stores:
+            return None
+        chunks = list(reader.stream(store=stores[0]).to_chunks())
+    comps: dict[str, dict[str, Any]] = {}
+    for ch in chunks:
+        batch = ch.to_record_batch()
+        ent = comps.setdefault(str(ch.entity_path).lstrip("/"), {})
+        for name in batch.schema.names:
+            if ":" in name:
+                values = [v for v in batch.column(name).to_pylist() if v is not None]
+                if values:
+                    ent[name] = values[-1]
+    bp = BlueprintContents()
+    for ent, values in sorted(comps.items()):
+        if ent.startswith("view/") and ent.count("/") == 1:
+            query = comps.get(f"{ent}/ViewContents", {}).get("ViewContents:query") or []
+            bp.views.append(
+                ViewInfo(
+                    kind=str(_first(values, "ViewBlueprint:class_identifier")),
+                    name=str(_first(values, "ViewBlueprint:display_name")),
+                    origin=str(_first(values, "ViewBlueprint:space_origin")),
+                    contents=tuple(query),
+                )
+            )
+        elif ent.endswith("_panel"):
+            state = _first(values, "PanelBlueprint:state")
+            state = _first(values, "TimePanelBlueprint:state") if state is None else state
+            if state is not None:
+                bp.panels[ent] = int(state)
+    viewport = comps.get("viewport", {})
+    bp.auto_layout = _first(viewport, "ViewportBlueprint:auto_layout")
+    bp.auto_views = _first(viewport, "ViewportBlueprint:auto_views")
+    bp.timeline = _first(comps.get("time_panel", {}), "TimePanelBlueprint:timeline")
+    return bp
 
 
 def complete_prefix(data: bytes) -> int:
@@ -151,27 +202,7 @@ def read_recording(path: str | Path) -> RecordingContents:
     )
 
 
-STATE_ABBREV = {
-    "PERCEIVE": "P",
-    "SAMPLE": "S",
-    "SCORE": "Sc",
-    "PLAN": "Pl",
-    "GRASP": "G",
-    "VERIFY": "V",
-    "DROP": "D",
-    "RECOVER": "R",
-    "FAULT": "F",
-    "DONE": "X",
-}
-
-
-def state_sequence(row: dict[str, Any]) -> str:
-    return ">".join(STATE_ABBREV.get(t["source"], t["source"]) for t in row.get("transitions", []))
-
-
-def attempt_outcome(row: dict[str, Any]) -> str:
-    ok = row["verify_success"] if "verify_success" in row else row.get("extra", {}).get("success")
-    return f"{'success' if ok else 'failure'} ({row.get('verify_outcome') or '-'})"
+__all__ = ["attempt_outcome", "format_attempt_table", "read_recording", "scan_frames", "state_sequence"]
 
 
 def format_attempt_table(rows: list[dict[str, Any]]) -> str:

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cell.experiment.episode import Tidied
-from robots.types import pos_quat_from_pose
+from cell.types import SceneMesh
+from robots.types import FloatArray, pos_quat_from_pose
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
@@ -43,6 +44,20 @@ class SimGroundTruth:
 
     def object_body_ids(self) -> list[int]:
         return [o.body_id for o in self.world.objects]
+
+    def scene_meshes(self) -> list[SceneMesh]:
+        from cell.experiment.sim.meshes import object_meshes
+
+        return object_meshes(self.world)
+
+    def object_poses(self) -> dict[str, FloatArray]:
+        return self.world.object_poses()
+
+    def fixtures(self) -> tuple[list[SceneMesh], list[FloatArray]]:
+        from cell.experiment.sim.meshes import bin_mesh, table_mesh
+
+        parts = [bin_mesh(self.world), table_mesh(self.world)]
+        return [m for m, _ in parts], [T for _, T in parts]
 
     def mark(self, ctx: Context | None = None) -> None:
         """Remember every object's height at the start of an attempt."""
