@@ -25,14 +25,34 @@ def _run(folder, outcomes: list[tuple[str, bool]], placed: int, removed: int) ->
         rf.append_round({"round_index": 0, "scene_seed": 0, "objects_placed": placed, "objects_removed": removed})
 
 
+def _wilson(k: int, n: int) -> str:
+    """The 95% Wilson interval as the report prints it, from scipy's implementation."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return f"{100 * ci.low:.1f}-{100 * ci.high:.1f}%"
+
+
+def test_report_says_which_runs_the_intervals_do_not_separate(tmp_path):
+    _run(tmp_path / "cmp" / "a", [("x", True)] * 9 + [("x", False)], 10, 9)
+    _run(tmp_path / "cmp" / "b", [("x", True)] * 8 + [("x", False)] * 2, 10, 8)
+    _run(tmp_path / "cmp" / "c", [("x", False)] * 10, 10, 0)
+    _run(tmp_path / "other" / "d", [("x", True)] * 9 + [("x", False)], 10, 9)
+    text = report([tmp_path / "cmp", tmp_path / "other"])
+    gsr = next(ln for ln in text.splitlines() if ln.startswith("GSR closer"))
+    assert "a / b (90.0 vs 80.0%)" in gsr  # 10 points apart, intervals about +-20 wide
+    assert "c" not in gsr.split(":", 1)[1].replace("(", " ").split() and " d " not in gsr  # apart; other comparison
+
+
 def test_report_compares_runs_and_objects(tmp_path, monkeypatch, capsys):
     _run(tmp_path / "cmp" / "antipodal", [("mug", True), ("can", False), ("can", True)], 2, 2)
     _run(tmp_path / "cmp" / "random", [("mug", False), ("mug", False)], 2, 0)
     _run(tmp_path / "solo", [("can", True)], 1, 1)
     assert list(find_runs([tmp_path / "cmp", tmp_path / "solo"])) == ["antipodal", "random", "solo"]
     text = report([tmp_path / "cmp", tmp_path / "solo"], per_object=True, markdown=True)
-    assert "| antipodal | 1 | 0 | 3 | 66.7% | 100.0% | 66.7% | 2.00 |" in text
-    assert "| random | 1 | 0 | 2 | 0.0% | 0.0% | 0.0% | 1.50 |" in text
+    assert f"| antipodal | 1 | 0 | 3 | 66.7% | {_wilson(2, 3)} | 100.0% | {_wilson(2, 2)} | 66.7% | 2.00 |" in text
+    assert f"| random | 1 | 0 | 2 | 0.0% | {_wilson(0, 2)} | 0.0% | {_wilson(0, 2)} | 0.0% | 1.50 |" in text
+    assert "not separated" not in text  # 67% against 0%: apart, even with intervals this wide
     assert "| can | 50.0% (1/2) | - | 100.0% (1/1) |" in text
     assert "| mug | 100.0% (1/1) | 0.0% (0/2) | - |" in text
     assert "| mean over objects | 75.0% | 0.0% | 100.0% |" in text

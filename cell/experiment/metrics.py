@@ -4,10 +4,15 @@ summary.json can always be recomputed from attempts.jsonl and rounds.csv).
 GSR (grasp success rate) = successful attempts / attempts. DR (declutter rate, the paper's
 completion rate) = objects removed / objects placed. A success is the ground-truth label where the
 backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported.
+
+Each rate comes with its 95% Wilson score interval (``gsr_ci``, ``dr_ci``), which treats the
+attempts (objects) as independent trials: an approximation, since attempts within a round share a
+scene. About 100 attempts at a rate near 85% give an interval about +-7 points wide.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -32,6 +37,19 @@ def verify_success(row: dict[str, Any]) -> bool:
 
 def _rate(num: int, den: int) -> float | None:
     return None if den == 0 else num / den
+
+
+Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float] | None:
+    """The Wilson score interval of a binomial rate (95% by default); None without trials."""
+    if trials <= 0:
+        return None
+    p, n = successes / trials, trials
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _stats(values: list[float]) -> dict[str, float] | None:
@@ -95,6 +113,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         o["successes"] += attempt_success(a)
     for o in per_object.values():
         o["gsr"] = _rate(o["successes"], o["attempts"])
+        o["gsr_ci"] = wilson_interval(o["successes"], o["attempts"])
 
     stage_keys = sorted({k for a in attempts for k in a.get("timings", {})})
     stage_times = {
@@ -108,11 +127,13 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         "attempts": n_att,
         "successes": n_succ,
         "gsr": _rate(n_succ, n_att),
+        "gsr_ci": wilson_interval(n_succ, n_att),
         "gsr_verify": _rate(n_ver, n_att),
         "verify_agrees_with_ground_truth": _rate(agree, len(labelled)),
         "objects_placed": placed_total,
         "objects_removed": removed_total,
         "dr": _rate(removed_total, placed_total),
+        "dr_ci": wilson_interval(removed_total, placed_total),
         "dr_mean_over_rounds": statistics.fmean(dr_rounds) if dr_rounds else None,
         "per_round": per_round,
         "per_object": dict(sorted(per_object.items())),

@@ -34,6 +34,11 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100.0 * x:.1f}%"
 
 
+def _ci(ci: list[float] | tuple[float, float] | None) -> str:
+    """A 95% interval as ``83.8-95.2%``."""
+    return "-" if not ci else f"{100.0 * ci[0]:.1f}-{100.0 * ci[1]:.1f}%"
+
+
 def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
     if markdown:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -46,7 +51,8 @@ def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
 
 
 def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    head = ["run", "rounds", "skipped", "attempts", "GSR", "DR", "GSR (verify)", "median decision s"]
+    head = ["run", "rounds", "skipped", "attempts", "GSR", "GSR 95% CI", "DR", "DR 95% CI", "GSR (verify)"]
+    head.append("median decision s")
     rows = []
     for label, s in summaries.items():
         dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("median")
@@ -57,12 +63,45 @@ def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) 
                 str(s.get("rounds_skipped", 0)),
                 str(s["attempts"]),
                 _pct(s["gsr"]),
+                _ci(s.get("gsr_ci")),
                 _pct(s["dr"]),
+                _ci(s.get("dr_ci")),
                 _pct(s["gsr_verify"]),
                 "-" if dec is None else f"{dec:.2f}",
             ]
         )
     return _table(head, rows, markdown)
+
+
+def _half(ci: list[float] | tuple[float, float] | None) -> float:
+    return 0.0 if not ci else (ci[1] - ci[0]) / 2.0
+
+
+def unseparated(summaries: dict[str, dict[str, Any]], groups: dict[str, str]) -> list[str]:
+    """Which runs of one comparison (same ``groups`` value) the 95% intervals tell apart: a pair
+    whose GSR (DR) differs by less than the half-width of the wider of its two intervals is "closer
+    than the interval". One line per metric, listing whichever of the two kinds of pair is fewer."""
+    notes = []
+    labels = list(summaries)
+    for metric, name in (("gsr", "GSR"), ("dr", "DR")):
+        close, apart = [], []
+        for i, a in enumerate(labels):
+            for b in labels[i + 1 :]:
+                sa, sb = summaries[a], summaries[b]
+                if groups.get(a) != groups.get(b) or sa.get(metric) is None or sb.get(metric) is None:
+                    continue
+                diff = abs(sa[metric] - sb[metric])
+                pair = f"{a} / {b} ({100 * sa[metric]:.1f} vs {100 * sb[metric]:.1f}%)"
+                near = diff < max(_half(sa.get(f"{metric}_ci")), _half(sb.get(f"{metric}_ci")))
+                (close if near else apart).append(pair)
+        if close and len(close) <= len(apart):
+            notes.append(f"{name} closer than the 95% interval (not separated by these runs): " + "; ".join(close))
+        elif close:
+            kept = "; ".join(apart) if apart else "none"
+            notes.append(
+                f"{name}: only these pairs differ by more than the 95% interval: {kept}; the others are closer"
+            )
+    return notes
 
 
 def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
@@ -128,14 +167,23 @@ def report(
     markdown: bool = False,
     sets: int | None = None,
     ends: bool = False,
+    plots: Path | None = None,
 ) -> str:
-    summaries = {label: summarize_run(d) for label, d in find_runs(paths).items()}
+    runs = find_runs(paths)
+    summaries = {label: summarize_run(d) for label, d in runs.items()}
     parts = [overall_table(summaries, markdown)]
+    notes = unseparated(summaries, {label: str(d.parent) for label, d in runs.items()})
+    if notes:
+        parts.append("\n".join(notes))
     if ends:
         parts.append(ends_table(summaries, markdown))
     if per_object:
         parts.append(per_object_table(summaries, markdown))
     if sets is not None:
         parts.append(sets_table(summaries, sets, markdown))
+    if plots is not None:
+        from cell.experiment.plots import write_plots
+
+        parts.append("plots: " + ", ".join(str(p) for p in write_plots(summaries, runs, plots)))
     warnings = [f"{label}: {w}" for label, s in summaries.items() for w in s.get("warnings", [])]
     return "\n\n".join(parts + (["warnings:\n" + "\n".join(warnings)] if warnings else []))
