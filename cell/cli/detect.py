@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -25,14 +25,36 @@ def register(app: typer.Typer) -> None:
         json_path: Annotated[Path | None, typer.Option("--json", help="write the candidates here")] = None,
         rerun: Annotated[Path | None, typer.Option("--rerun", help="write cloud + candidates to this .rrd")] = None,
         points: Annotated[bool, typer.Option(help="include each candidate's crop points in the JSON")] = True,
+        cloud: Annotated[Path | None, typer.Option("--cloud", help="your own cloud: .ply, .pcd or .npz")] = None,
+        depth: Annotated[
+            Path | None, typer.Option("--depth", help="your own depth image (.png of depth units, .npy of metres)")
+        ] = None,
+        intrinsics: Annotated[
+            Path | None, typer.Option(help="K.json for --depth: fx, fy, cx, cy, width, height")
+        ] = None,
+        extrinsics: Annotated[Path | None, typer.Option(help="T.json: the camera's 4x4 pose in the world")] = None,
+        frame: Annotated[str | None, typer.Option(help="--cloud's frame: world (z up) or camera (optical)")] = None,
+        units: Annotated[str, typer.Option(help="--cloud's units: m, cm or mm")] = "m",
+        table_height: Annotated[
+            float | None, typer.Option(help="the table's z in the world (m); default: found by RANSAC")
+        ] = None,
+        crop: Annotated[str | None, typer.Option(help="keep a world box: x0,y0,z0,x1,y1,z1 (m)")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
-        """Grasp candidates for a simulated scene (GPG with the paper's support-surface changes)."""
+        """Grasp candidates for a simulated scene (GPG with the paper's support-surface changes), or
+        for your own cloud (--cloud) or depth image (--depth): docs/own-cloud.md."""
         import numpy as np
 
         if scorer not in SCORERS:
             raise UserError(f"unknown scorer {scorer!r}; choose from {', '.join(SCORERS)}")
+        if cloud is not None or depth is not None:
+            files = dict(
+                cloud=cloud, depth=depth, intrinsics=intrinsics, extrinsics=extrinsics, frame=frame, units=units
+            )
+            opts = dict(table_height=table_height, crop=crop, scorer=scorer, seed=seed, points=points)
+            _own_cloud(build_config(config, set_), files, opts, json_path, rerun)
+            return
         if protocol not in ("pile", "packed", "single"):
             raise UserError(f"unknown protocol {protocol!r}; choose from pile, packed, single")
         cfg = build_config(config, set_, **{"scene.protocol": protocol, "scene.objects": objects, "scene.seed": seed})
@@ -95,3 +117,48 @@ def register(app: typer.Typer) -> None:
         )
         if not det.ok:
             raise typer.Exit(1)
+
+
+def _floats(text: str, n: int, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise UserError(f"{option} {text!r}: expected {n} comma-separated numbers")
+    return values
+
+
+def _own_cloud(
+    cfg: Any, files: dict[str, Any], opts: dict[str, Any], json_path: Path | None, rerun: Path | None
+) -> None:
+    """`cell detect --cloud/--depth`: read (``cell.detection.inputs``), detect (``cell.detection.api``),
+    write the JSON and the .rrd."""
+    from cell.detection.api import detect_grasps
+    from cell.detection.inputs import load_input
+    from robots.fileio import write_text_atomic
+
+    inp = load_input(**files)
+    crop = opts.pop("crop")
+    box = None if crop is None else (lambda v: (v[:3], v[3:]))(_floats(crop, 6, "--crop"))
+    points = opts.pop("points")
+    found = detect_grasps(
+        inp.points, frame=inp.frame, units=inp.units, T_world_camera=inp.T_world_camera, colors=inp.colors,
+        crop=box, config=cfg, **opts,
+    )  # fmt: skip
+    out = {"input": str(inp.source), "input_frame": inp.frame, "input_units": inp.units, **found.to_json(points)}
+    if json_path is not None:
+        write_text_atomic(json_path, json.dumps(out))
+    if rerun is not None:
+        from cell.logging.rerun_log import write_detection
+
+        write_detection(rerun, found.detection, f"cell-detect-{inp.source.stem}")
+    scored = [g.score for g in found.grasps if g.score is not None]
+    typer.echo(
+        ("ok" if found.ok else f"not ok: {found.detection.perception.reason}")
+        + f"; {len(found.grasps)} candidates from {len(found.detection.perception.cloud)} object points"
+        + (f", best score {max(scored):.3f}" if scored else "")
+        + f"; table {'found' if found.table_found else 'given'}"
+    )
+    if not found.ok:
+        raise typer.Exit(1)
