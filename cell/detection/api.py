@@ -177,8 +177,9 @@ def detect_grasps(
 
     points: N x 3 array. frame: "world" (z up, the table horizontal) or "camera" (the optical frame:
     x right, y down, z forward) with T_world_camera, the camera's 4 x 4 pose in the world
-    (translation in metres; with world-frame points it only says where they were seen from). units: "m", "cm" or "mm" (converted; a "m" cloud spanning more than
-    10 m is refused as the likely millimetres). colors: N x 3 in 0-1, optional.
+    (translation in metres; with world-frame points it only says where they were seen from).
+    units: "m", "cm" or "mm" (converted; a "m" cloud spanning more than 10 m is refused as the
+    likely millimetres). colors: N x 3 in 0-1, optional.
     table_height: the table's z in the world (m); None finds the table by RANSAC (it must be the
     largest plane, within ``perception.plane_max_tilt_deg`` of horizontal). viewpoint: where the
     points were seen from (world, m), to orient normals; default the camera's position, or 1 m

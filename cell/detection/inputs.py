@@ -14,8 +14,9 @@ Files (``cell detect --cloud`` / ``--depth``):
 Frames: ``world`` = z up, the table horizontal; ``camera`` = the optical frame (x right, y down,
 z forward: OpenCV, RealSense, ROS ``*_optical_frame``), mapped to the world by ``T_world_camera``.
 Units of points: ``m`` (default), ``cm`` or ``mm``, converted to metres before the extrinsic is
-applied; the world points are then rounded to 10 nm. A cloud given as metres that spans more than ``MAX_EXTENT_M`` is refused: it is almost
-certainly in millimetres (a table-top scene spans under 3 m, a depth camera sees under 10 m).
+applied; the world points are then rounded to 10 nm. A cloud given as metres that spans more
+than ``MAX_EXTENT_M`` is refused: it is almost certainly in millimetres (a table-top scene spans
+under 3 m, a depth camera sees under 10 m).
 """
 
 from __future__ import annotations

@@ -73,6 +73,18 @@ def round_rows_from_attempts(attempts: list[dict[str, Any]]) -> dict[int, dict[s
     return out
 
 
+def end_kind(state: str | None, reason: str | None) -> str:
+    """A round's ending as a category: the termination rule (``area_clear``,
+    ``max_consecutive_failures``, ...), ``fault: <exception>`` with the stage's exception type,
+    ``object_lost`` or ``skipped``."""
+    head, _, rest = (reason or "").partition(":")
+    if state == "SKIPPED":
+        return "skipped"
+    if state == "FAULT" and head == "fault":
+        return "fault: " + rest.strip().split(":", 1)[0].strip()
+    return head.strip() or str(state or "unknown").lower()
+
+
 def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
     by_round = round_rows_from_attempts(attempts)
     per_round = []

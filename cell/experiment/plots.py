@@ -13,7 +13,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from cell.experiment.report import end_kind
+from cell.experiment.metrics import end_kind
 from cell.experiment.runfolder import load_run
 from robots.fileio import atomic_path
 

@@ -8,8 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from cell.errors import UserError
-from cell.experiment.metrics import summarize_run
+from cell.experiment.metrics import end_kind, summarize_run
 from cell.experiment.runfolder import ATTEMPTS
+
+__all__ = ["end_kind", "find_runs", "overall_table", "report"]
 
 
 def find_runs(paths: list[Path]) -> dict[str, Path]:
@@ -120,18 +122,6 @@ def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = Fals
         rates = [o["gsr"] for o in s.get("per_object", {}).values() if o.get("gsr") is not None]
         means.append(_pct(sum(rates) / len(rates)) if rates else "-")
     return _table(head, [*rows, means], markdown)
-
-
-def end_kind(state: str | None, reason: str | None) -> str:
-    """A round's ending as a category: the termination rule (``area_clear``,
-    ``max_consecutive_failures``, ...), ``fault: <exception>`` with the stage's exception type,
-    ``object_lost`` or ``skipped``."""
-    head, _, rest = (reason or "").partition(":")
-    if state == "SKIPPED":
-        return "skipped"
-    if state == "FAULT" and head == "fault":
-        return "fault: " + rest.strip().split(":", 1)[0].strip()
-    return head.strip() or str(state or "unknown").lower()
 
 
 def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
