@@ -123,6 +123,7 @@ class EpisodeObserver:
             rec.ground_truth_success = bool(held)
             if name:
                 rec.extra["object"] = name
+            ctx.log.sim_label(ctx, rec.attempt_index, bool(held), name, rec.verify_outcome)
 
     def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
         oracle = self.oracle
@@ -131,24 +132,18 @@ class EpisodeObserver:
                 record.extra["object"] = oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
-            ctx.log.sim_label(
-                ctx,
-                record.attempt_index,
-                bool(record.ground_truth_success),
-                record.extra.get("object"),
-                record.verify_outcome,
-            )
+                ctx.log.sim_label(ctx, record.attempt_index, False, record.extra.get("object"), record.verify_outcome)
             tidied = oracle.after_attempt(ctx)
             if tidied.in_bin:
                 record.extra["delivered_to_bin"] = list(tidied.in_bin)
             if tidied.off_table:
                 record.extra["fell_off_table"] = list(tidied.off_table)
             ctx.log.sim_removed(ctx, tidied.in_bin + tidied.off_table)
+        if self.folder is not None and ctx.execution is not None and ctx.execution.trajectories:
+            name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
+            record.extra["execution_file"] = name  # before the recording logs the row, so both carry it
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
-            if ctx.execution is not None and ctx.execution.trajectories:
-                name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
-                record.extra["execution_file"] = name
             self.folder.append_attempt(record)
         if self.callback is not None:
             self.callback(record)

@@ -10,7 +10,8 @@ from cell.config import CellConfig
 from cell.errors import UserError
 
 
-def _make_logger(config: CellConfig, path: Path, hw: Any, viewer: str | None = None) -> Any:
+def make_run_logger(config: CellConfig, path: Path, hw: Any, viewer: str | None = None) -> Any:
+    """The run's Rerun log: the robot from its URDF placed by ``config.robot``, FK for the paths."""
     from cell.logging.rerun_log import RerunLog
     from cell.planning.kinematics import base_pose_from_config
 
@@ -35,6 +36,7 @@ def _make_logger(config: CellConfig, path: Path, hw: Any, viewer: str | None = N
         gripper_joint=gripper_joint,
         fk=fk,
         viewer=viewer,
+        recording_id=path.parent.name if viewer else None,  # scorers streamed to one viewer stay apart
         T_world_base=base_pose_from_config(config.robot),
     )
 
@@ -73,7 +75,7 @@ def run_one(
 
         hw, scene, stages = sim_parts(hw, config)
         log = (
-            _make_logger(config, folder.recording_path, hw, viewer)
+            make_run_logger(config, folder.recording_path, hw, viewer)
             if rerun and config.supervisor.rerun.enabled
             else NullLog()
         )

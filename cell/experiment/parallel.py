@@ -15,6 +15,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -22,10 +23,10 @@ from typing import Any
 
 from cell.config import CellConfig
 from cell.errors import UserError
+from cell.experiment.recording_merge import RECORDINGS, merge_round_recordings
 from cell.experiment.runfolder import RECORDING, TRANSITIONS, RunFolder, load_run, read_jsonl
 
 RETRIES = "retries.jsonl"
-RECORDINGS = "recordings"  # one Rerun file per round (a run.rrd cannot be merged across workers)
 
 
 def round_key(r: int) -> str:
@@ -58,9 +59,9 @@ def _relabel(row: dict[str, Any], r: int) -> dict[str, Any]:
 
 
 def _exec_name(name: str, r: int) -> str:
-    # run_one names them executions/r000_aNNN.npz (its only round is 0)
-    head, _, tail = name.rpartition("/r000_")
-    return f"{head}/r{r:03d}_{tail}" if tail else name
+    # executions/rNNN_aMMM.npz: relabelled to round r (a unit's run folder may call its one round 0)
+    m = re.fullmatch(r"(.*/)r\d{3}_(a\d{3}\.npz)", name)
+    return f"{m.group(1)}r{r:03d}_{m.group(2)}" if m else name
 
 
 def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any]:
@@ -73,7 +74,7 @@ def round_task(config_json: str, round_index: int, rerun: bool) -> dict[str, Any
     cfg = round_config(CellConfig.model_validate_json(config_json), round_index)
     with tempfile.TemporaryDirectory(prefix=f"cell-{round_key(round_index)}-") as tmp:
         run = Path(tmp) / "run"
-        run_one(cfg, run, rerun=rerun, progress=False)
+        run_one(cfg, run, rerun=rerun, progress=False, first_round=round_index)
         attempts, rounds, warnings = load_run(run)
         transitions, _ = read_jsonl(run / TRANSITIONS)
         files = {}
@@ -273,8 +274,8 @@ def run_parallel(
         rrd_bytes_static=None,
         rrd_bytes_per_attempt=None,
     )
-    if rerun:
-        summary["recordings"] = sorted(f"{RECORDINGS}/{p.name}" for p in (out / RECORDINGS).glob("*.rrd"))
+    if rerun:  # one file per run: the units' per-round recordings merged into run.rrd
+        summary.update(merge_round_recordings(out))
     with RunFolder(out, resume=True) as f:
         f.write_summary(summary)
     return summary

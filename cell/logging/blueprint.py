@@ -66,6 +66,7 @@ def _series(name: str, metrics: tuple[str, ...], extra: tuple[str, ...] = ()) ->
 def run_blueprint(robot_root: str | None = None) -> Any:
     """The layout of a run's recording. ``robot_root``: the entity path the URDF was logged at
     (its collision geometry is hidden)."""
+    import rerun as rr
     import rerun.blueprint as rrb
 
     images = rrb.Horizontal(
@@ -80,10 +81,12 @@ def run_blueprint(robot_root: str | None = None) -> Any:
         rrb.TextDocumentView(name="Attempts this round", origin=f"/{E.ATTEMPT_TABLE}"),
         active_tab=0,
     )
+    everything = rr.TimeRange(start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.infinite())
     timeline = rrb.StateTimelineView(
         name="Attempt timeline",
         origin="/",
         contents=[f"+ /{E.TIMELINE_FSM}", f"+ /{E.TIMELINE_VERIFY}", f"+ /{E.SIM_TRUTH_TIMELINE}"],
+        time_view=rrb.TimeAxis(view_range=everything),  # the whole run, not a window around the cursor
     )
     series = rrb.Tabs(
         _series("Success and score", RATE_METRICS, (f"+ /{E.SIM_TRUTH_SCALAR}",)),

@@ -47,4 +47,4 @@ SIM_BIN = "sim/bin"
 SIM_TABLE = "sim/table"
 SIM_TRUTH_LOG = "sim/truth/log"  # the ground-truth label next to VERIFY's, one line per attempt
 SIM_TRUTH_TIMELINE = "sim/truth/label"  # StateChange: the label, for the state-timeline view
-SIM_TRUTH_SCALAR = "sim/truth/success"
+SIM_TRUTH_SCALAR = "sim/truth/ground_truth_success"

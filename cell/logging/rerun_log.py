@@ -198,6 +198,8 @@ class RerunLog(EpisodeLog):
         self.rec.log(
             TRANSITION_ENTITY, self.rr.TextLog(f"{t.source} --{t.outcome}--> {t.target}: {t.reason}", level=level)
         )
+        if t.source == "VERIFY":  # its verdict, shown until the next grasp
+            self.rec.log(E.TIMELINE_VERIFY, self.rr.StateChange(state=str(t.outcome)))
 
     def frame(self, ctx: Any, frame: Any) -> None:
         if not self.cfg.log_images:
@@ -322,8 +324,8 @@ class RerunLog(EpisodeLog):
             self._round_rows, self._round_of_rows = [], record.round_index
         self._round_rows.append(row)
         self.rec.log(E.ATTEMPT_TABLE, rr.TextDocument(attempts_markdown(self._round_rows), media_type="text/markdown"))
-        if record.verify_outcome:
-            self.rec.log(E.TIMELINE_VERIFY, rr.StateChange(state=str(record.verify_outcome)))
+        if record.verify_outcome and not any(t.get("source") == "VERIFY" for t in record.transitions):
+            self.rec.log(E.TIMELINE_VERIFY, rr.StateChange(state=str(record.verify_outcome)))  # e.g. a fault
         self.rec.log(f"{E.METRICS}/verify_success", rr.Scalars(float(ok)))
         if record.grasp and record.grasp.get("score") is not None:
             self.rec.log(f"{E.METRICS}/chosen_score", rr.Scalars(float(record.grasp["score"])))

@@ -25,6 +25,7 @@ from robots.fileio import atomic_path
 FILE_HEADER = 12
 FRAME_HEADER = 16
 MAGIC = b"RRF2"
+PROPERTIES = "__properties"  # a recording's own properties (its start time), written by its stream
 
 
 def scan_frames(data: bytes) -> tuple[int, bool]:
@@ -137,7 +138,8 @@ def write_chunks(path: Path, chunks: Iterable[Any], blueprint: Any, *, applicati
     with atomic_path(Path(path)) as tmp:
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
         rec.save(str(tmp), default_blueprint=blueprint)
-        rec.send_chunks(list(chunks))
+        # the new stream writes its own recording properties (start time); the old ones are dropped
+        rec.send_chunks([c for c in chunks if entity(c) != PROPERTIES])
         rec.flush(timeout_sec=60.0)
         rec.disconnect()
 

@@ -1,0 +1,132 @@
+"""One recording per run: after a ``--workers`` or resumed run, ``run.rrd`` is rewritten to hold
+every finished round in round order, and the per-round files (``recordings/round-NNNNN.rrd``, one
+per executor unit) are removed.
+
+The sources are the run's own ``run.rrd`` (an in-process run, or an earlier merge; possibly cut
+short by a crash, then its whole frames are used) and the per-round files. Only rounds in
+rounds.csv count: the rows of a round that was cut and run again are dropped from ``run.rrd``
+(its new run is in a per-round file). Each worker's clock starts at zero, so each round's
+``sim_time`` is shifted to begin after the previous round's end (a run recorded in one process
+keeps its times); the robot model and other static data are written once.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.experiment.runfolder import RECORDING, ROUNDS, RunFolderError, read_rounds
+from cell.logging import entities as E
+from cell.logging.rrdfile import (
+    entity,
+    keep_rows,
+    layout_for,
+    map_column,
+    read_chunks,
+    read_chunks_salvaged,
+    timeline_values,
+    write_chunks,
+)
+
+RECORDINGS = "recordings"  # the per-round files of executor units
+GAP_NS = 1_000_000_000  # one second of sim time between rounds taken from different processes
+
+
+def _round_file_index(p: Path) -> int:
+    try:
+        return int(p.stem.rsplit("-", 1)[1])
+    except (IndexError, ValueError):
+        raise RunFolderError(f"{p}: not a per-round recording (expected round-NNNNN.rrd)") from None
+
+
+def _by_round(chunks: list[Any], wanted: set[int]) -> tuple[list[Any], dict[int, list[Any]]]:
+    """(static chunks and rows without a round, {round: its rows}) for the rounds in ``wanted``."""
+    loose: list[Any] = []
+    rounds: dict[int, list[Any]] = defaultdict(list)
+    for c in chunks:
+        r = None if c.is_static else timeline_values(c, E.ROUND)
+        if r is None:
+            loose.append(c)
+            continue
+        for value in np.unique(r):
+            if int(value) in wanted:
+                part = keep_rows(c, r == value)
+                if part is not None:
+                    rounds[int(value)].append(part)
+    return loose, rounds
+
+
+def _span(chunks: list[Any]) -> tuple[int, int] | None:
+    ts = [v for c in chunks if (v := timeline_values(c, E.SIM_TIME)) is not None and len(v)]
+    return (int(min(v.min() for v in ts)), int(max(v.max() for v in ts))) if ts else None
+
+
+def _once(static: list[Any]) -> list[Any]:
+    """Static chunks of each entity from the first source that has it (every source carries the
+    same robot model and fixtures)."""
+    seen: set[str] = set()
+    out, source_entities = [], set()
+    for c in static:
+        if c is None:  # a separator between sources
+            seen |= source_entities
+            source_entities = set()
+            continue
+        if entity(c) not in seen:
+            out.append(c)
+            source_entities.add(entity(c))
+    return out
+
+
+def merge_round_recordings(folder: Path) -> dict[str, Any]:
+    """Rewrite ``folder/run.rrd`` from its sources (see the module); returns the summary fields
+    ``recordings`` and ``rrd_bytes``. Nothing to merge: the folder is left as it is."""
+    parts = sorted((folder / RECORDINGS).glob("round-*.rrd")) if (folder / RECORDINGS).is_dir() else []
+    main = folder / RECORDING
+    if not parts:
+        return {"recordings": [RECORDING] if main.is_file() else [], "rrd_bytes": _size(main)}
+    done = {int(r["round_index"]) for r in read_rounds(folder / ROUNDS)}
+    from_parts = {_round_file_index(p): p for p in parts}
+    static: list[Any] = []
+    rounds: dict[int, list[Any]] = {}
+    if main.is_file():
+        chunks, _ = read_chunks_salvaged(main)
+        loose, rounds = _by_round(chunks, done - set(from_parts))
+        static += [*loose, None]
+    for r, p in sorted(from_parts.items()):
+        if r not in done:
+            continue  # a unit whose round row never landed (the run was cut): it runs again
+        loose, got = _by_round(read_chunks(p), {r})
+        static += [*loose, None]
+        rounds[r] = got.get(r, [])
+    out = _once(static)
+    end = None
+    for r in sorted(rounds):
+        span = _span(rounds[r])
+        shift = 0 if span is None or end is None else max(0, end + GAP_NS - span[0])
+        if shift:
+            rounds[r] = [map_column(c, E.SIM_TIME, lambda t, s=shift: t + s) for c in rounds[r]]
+        if span is not None:
+            end = span[1] + shift
+        out += rounds[r]
+    write_chunks(main, out, layout_for(out), application_id="cell", recording_id="run")
+    _check(main, done)
+    for p in parts:
+        p.unlink()
+    if not any((folder / RECORDINGS).iterdir()):
+        (folder / RECORDINGS).rmdir()
+    return {"recordings": [RECORDING], "rrd_bytes": _size(main)}
+
+
+def _check(path: Path, done: set[int]) -> None:
+    """The merged file reads back, and holds no round that rounds.csv lacks."""
+    chunks = read_chunks(path)
+    seen = {int(v) for c in chunks if (r := timeline_values(c, E.ROUND)) is not None for v in np.unique(r)}
+    if not seen <= done:
+        raise RunFolderError(f"{path}: merged recording holds rounds {sorted(seen - done)} that rounds.csv lacks")
+
+
+def _size(p: Path) -> int | None:
+    return p.stat().st_size if p.is_file() else None
