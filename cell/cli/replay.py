@@ -22,6 +22,13 @@ def register(app: typer.Typer) -> None:
         attempt: Annotated[int | None, typer.Option(help="attempt number (with --resim)")] = None,
         round_index: Annotated[int, typer.Option("--round", help="round of that attempt")] = 0,
         resim: Annotated[bool, typer.Option("--resim", help="re-execute the attempt in the simulator")] = False,
+        rerun: Annotated[
+            Path | None, typer.Option("--rerun", help="with --resim: record it (the scene at every physics step)")
+        ] = None,
+        screenshots: Annotated[
+            Path | None,
+            typer.Option("--screenshots", help="PNGs of the recording in the web viewer (headless Chromium) here"),
+        ] = None,
     ) -> None:
         """Open a recording in the Rerun viewer, or print its attempts (--summary)."""
         if resim:
@@ -29,13 +36,23 @@ def register(app: typer.Typer) -> None:
 
             if attempt is None:
                 raise UserError("--resim needs --attempt K")
-            typer.echo(resimulate(target, round_index, attempt))
+            typer.echo(resimulate(target, round_index, attempt, rerun))
+            if rerun is not None:
+                typer.echo(f"recorded to {rerun}")
             return
+        if rerun is not None:
+            raise UserError("--rerun records a re-simulation: use it with --resim --attempt K")
         path = target / "run.rrd" if target.is_dir() else target
         if not path.exists():
             raise UserError(f"recording {path} does not exist")
         if summary:
             _print_summary(path)
+            return
+        if screenshots is not None:
+            from cell.replay.webshots import screenshots as shoot
+
+            for p in shoot(path, screenshots):
+                typer.echo(p)
             return
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise UserError(f"no display to open the viewer on; use `cell replay {path} --summary`")

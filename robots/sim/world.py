@@ -56,6 +56,7 @@ class SimWorld:
         self._generation = 0  # bumped when bodies are added/removed (snapshots keep it)
         self._snapshots: dict[int, tuple[int, list[object]]] = {}
         self._state_hooks: list[tuple[Callable[[], object], Callable[[object], None]]] = []
+        self._step_hooks: list[Callable[[], None]] = []
         self._egl_plugin: int | None = None
         self.objects: list[SimObject] = []
         c = self.client
@@ -192,7 +193,13 @@ class SimWorld:
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=self.client)
-        self._steps += int(n)
+            self._steps += 1
+            for hook in self._step_hooks:
+                hook()
+
+    def add_step_hook(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` after every physics step (e.g. to record the scene at each step)."""
+        self._step_hooks.append(hook)
 
     def set_arm_positions(self, q: FloatArray) -> None:
         """Teleport the arm (no dynamics) and hold it there."""

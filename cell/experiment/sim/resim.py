@@ -1,6 +1,8 @@
 """`cell replay RUN_DIR --attempt K --resim`: rebuild the scene of attempt K in a fresh simulator
 (object poses, arm and gripper as recorded when the attempt began), re-execute the recorded grasp
-stages, and say whether the outcome (robot-side verify and ground-truth label) reproduces."""
+stages, and say whether the outcome (robot-side verify and ground-truth label) reproduces.
+With ``--rerun OUT.rrd`` the re-simulation is recorded: the robot, the objects' meshes and their
+poses at every physics step, the bin, and the label (under ``sim/``)."""
 
 from __future__ import annotations
 
@@ -63,7 +65,26 @@ def _load_execution(path: Path) -> tuple[list[str], dict[str, JointTrajectory]]:
     return seq, trajs
 
 
-def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
+def _record_steps(config: Any, cell: Any, oracle: Any, path: Path, round_index: int, attempt: int) -> Any:
+    """A recording of the re-simulation: the scene now, then robot and object poses per step."""
+    from cell.experiment.inprocess import make_run_logger
+
+    log = make_run_logger(config, path, cell)
+    log.stamp(cell.clock.now(), attempt, round_index)
+    log.sim_fixtures(*oracle.fixtures())
+    log.sim_objects(None, oracle.scene_meshes())
+
+    def step() -> None:
+        log.stamp(cell.clock.now(), attempt, round_index)
+        log.sim_poses(None, oracle.object_poses())
+        log.joint_state(None, cell.arm.joint_positions(), cell.gripper.width())
+
+    step()
+    cell.world.add_step_hook(step)
+    return log
+
+
+def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None = None) -> ResimResult:
     from cell.config import load_config
     from cell.execution.verify import verify_hold
     from cell.experiment.runfolder import CONFIG
@@ -103,6 +124,7 @@ def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
         cell.gripper.open()
         oracle = SimGroundTruth(cell, config)
         oracle.mark()
+        log = None if rerun is None else _record_steps(config, cell, oracle, Path(rerun), round_index, attempt)
         cell.arm.allow_contact(oracle.object_body_ids())
         close = None
         stopped = None
@@ -117,7 +139,12 @@ def resimulate(target: Path, round_index: int, attempt: int) -> ResimResult:
         except HardwareError as exc:
             stopped = f"{type(exc).__name__}: {exc}"
         v = None if stopped else verify_hold(cell.gripper, cell.clock, close, config.planning)
-        label, _ = oracle.label_held(None)  # type: ignore[arg-type]
+        label, name = oracle.label_held(None)  # type: ignore[arg-type]
+        if log is not None:
+            log.sim_label(
+                None, attempt, bool(label), name, None if v is None else ("holding" if v.holding else "missed")
+            )
+            log.close()
     finally:
         cell.close()
     # the same words as the run's record: a stop during the grasp stages is "fault in GRASP"
