@@ -44,6 +44,15 @@ def register(app: typer.Typer) -> None:
         gui: Annotated[bool, typer.Option(help="PyBullet GUI")] = False,
         max_attempts: Annotated[int | None, typer.Option(help="attempts per round")] = None,
         no_rerun: Annotated[bool, typer.Option("--no-rerun", help="do not write run.rrd")] = False,
+        viewer: Annotated[
+            bool, typer.Option("--viewer", help="watch the run live: spawn a Rerun viewer (needs a display)")
+        ] = False,
+        viewer_url: Annotated[
+            str | None,
+            typer.Option(
+                "--viewer-url", help="stream the recording live to a running viewer, rerun+http://HOST:PORT/proxy"
+            ),
+        ] = None,
         workers: Annotated[int, typer.Option("--workers", min=1, help="rounds run in parallel")] = 1,
         executor: Annotated[str | None, typer.Option("--executor", help="local (default) or ray")] = None,
         address: Annotated[str | None, typer.Option("--address", help="Ray head HEAD:6379")] = None,
@@ -77,6 +86,8 @@ def register(app: typer.Typer) -> None:
                 "--backend": backend,
                 "--config": config,
                 "--set": set_ or None,
+                "--viewer": viewer or None,
+                "--viewer-url": viewer_url,
             }
             resume_command(
                 resume,
@@ -108,4 +119,6 @@ def register(app: typer.Typer) -> None:
             workers=workers,
             executor=executor,
             address=address,
+            viewer=viewer,
+            viewer_url=viewer_url,
         )

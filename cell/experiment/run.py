@@ -116,6 +116,8 @@ def run_command(
     workers: int = 1,
     executor: str | None = None,
     address: str | None = None,
+    viewer: bool = False,
+    viewer_url: str | None = None,
 ) -> None:
     from cell.config.scoring import ScoringConfig
 
@@ -157,6 +159,14 @@ def run_command(
         for n, cfg in configs.items():
             (out / n).mkdir(parents=True, exist_ok=True)
             write_text_atomic(out / n / CONFIG, config_to_toml(cfg))
+    from cell.experiment.live import viewer_address
+
+    parallel = workers > 1 or executor is not None
+    live, note = viewer_address(viewer, viewer_url, out / "run.rrd", 2 if parallel else 1, recorded=rerun)
+    if note:
+        import typer
+
+        typer.echo(note, err=True)
     summaries: dict[str, dict[str, Any]] = {}
     for n, cfg in configs.items():
         folder = out / n if len(names) > 1 else out
@@ -167,7 +177,7 @@ def run_command(
         else:
             from cell.experiment.inprocess import run_one
 
-            summaries[n] = run_one(cfg, folder, rerun=rerun)
+            summaries[n] = run_one(cfg, folder, rerun=rerun, viewer=live)
     _print_results(summaries)
 
 
