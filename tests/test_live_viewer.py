@@ -3,6 +3,7 @@ run.rrd is written as well; without a display the run says how to watch it and s
 
 from __future__ import annotations
 
+import os
 import shutil
 import signal
 import socket
@@ -69,6 +70,7 @@ def test_a_run_streams_its_recording_to_a_viewer_and_writes_the_file(tmp_path: P
         ["rerun", "--serve-grpc", "--port", str(port), "--save", str(received)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # `rerun` may be a wrapper around the server: signal the whole group
     )
     try:
         for _ in range(100):  # until it listens
@@ -84,11 +86,11 @@ def test_a_run_streams_its_recording_to_a_viewer_and_writes_the_file(tmp_path: P
         assert f"streaming the recording to {url}" in res.output
         time.sleep(1.0)
     finally:
-        server.send_signal(signal.SIGINT)
+        os.killpg(server.pid, signal.SIGINT)  # the server finishes its file on Ctrl-C
         try:
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:
-            server.kill()
+            os.killpg(server.pid, signal.SIGKILL)
     rows, _ = read_jsonl(run / "attempts.jsonl")
     in_file = read_recording(run / "run.rrd")
     assert [a["attempt_index"] for a in in_file.attempts] == [r["attempt_index"] for r in rows]

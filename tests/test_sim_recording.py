@@ -52,6 +52,33 @@ def test_a_cell_without_a_simulator_records_no_sim_entity_and_carries_its_layout
     assert f"+ /{E.ATTEMPT_LOG}" in bp.view("Attempts").contents
 
 
+def test_the_robot_is_drawn_by_its_visual_meshes_in_the_world_frame(tmp_path: Path) -> None:
+    from cell.logging.rerun_log import RerunLog
+    from robots import description as D
+
+    T = np.eye(4)
+    T[:3, 3] = (0.1, -0.2, 0.3)
+    log = RerunLog(tmp_path / "r.rrd", urdf=D.ur5_2f85_urdf(), arm_joints=D.ARM_JOINTS, T_world_base=T)
+    log.close()
+    entities = read_recording(tmp_path / "r.rrd").entities
+    scene = read_blueprint(tmp_path / "r.rrd").view("Scene")
+    hidden = [q[2:].removesuffix("/**") for q in scene.contents if q.startswith("- ")]
+    collision = [f"/{e}" for e in entities if f"/{E.COLLISION_GEOMETRIES}/" in e]
+    visual = [f"/{e}" for e in entities if "/visual_geometries/" in e]
+    assert collision and visual and hidden
+    assert all(any(e.startswith(h + "/") for h in hidden) for e in collision)  # the collision meshes: hidden
+    assert not any(e.startswith(h + "/") for h in hidden for e in visual)  # the visual ones: shown
+    assert all(
+        any(e.startswith(q[2:].removesuffix("/**")) for q in scene.contents if q.startswith("+ ")) for e in visual
+    )
+    # the URDF's named frames hang from the world (the root entity's frame) at the robot's base pose
+    edge = [c for c in read_chunks(tmp_path / "r.rrd") if entity(c) == f"{E.ROBOT}/world_to_base"]
+    batch = edge[0].to_record_batch()
+    assert batch.column("Transform3D:parent_frame").to_pylist() == [["tf#/"]]
+    assert batch.column("Transform3D:child_frame").to_pylist() == [["base_link"]]
+    assert np.allclose(batch.column("Transform3D:translation").to_pylist()[0][0], (0.1, -0.2, 0.3))
+
+
 @pytest.mark.slow
 def test_a_simulated_run_records_the_scene_and_its_truth_and_resim_records_every_step(tmp_path: Path) -> None:
     run = tmp_path / "run"

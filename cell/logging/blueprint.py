@@ -63,9 +63,10 @@ def _series(name: str, metrics: tuple[str, ...], extra: tuple[str, ...] = ()) ->
     return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ /{E.METRICS}/{m}" for m in metrics] + list(extra))
 
 
-def run_blueprint(robot_root: str | None = None) -> Any:
+def run_blueprint(robot_root: str | None = None, follow: bool = False) -> Any:
     """The layout of a run's recording. ``robot_root``: the entity path the URDF was logged at
-    (its collision geometry is hidden)."""
+    (its collision geometry is hidden). ``follow``: the time cursor follows the newest data (the
+    viewer then opens a file at its end) instead of starting paused at its beginning."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -101,7 +102,7 @@ def run_blueprint(robot_root: str | None = None) -> Any:
             rrb.Horizontal(timeline, series, column_shares=[3, 2]),
             row_shares=[3, 1],
         ),
-        rrb.TimePanel(timeline=E.SIM_TIME, state="collapsed", play_state="paused"),
+        rrb.TimePanel(timeline=E.SIM_TIME, state="collapsed", play_state="following" if follow else "paused"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         auto_layout=False,

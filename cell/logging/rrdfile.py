@@ -154,9 +154,9 @@ def recording_ids(path: Path) -> tuple[str, str] | None:
     return (stores[0].application_id, stores[0].recording_id) if stores else None
 
 
-def layout_for(chunks: list[Any]) -> Any:
+def layout_for(chunks: list[Any], follow: bool = False) -> Any:
     """The layout this project gives a recording with these chunks: a detection's or a run's (with
-    the robot found by its collision geometry)."""
+    the robot found by its collision geometry); ``follow``: opened at its end (``run_blueprint``)."""
     from cell.logging import entities as E
     from cell.logging.blueprint import DETECTION_SUMMARY, detect_blueprint, run_blueprint
 
@@ -165,4 +165,4 @@ def layout_for(chunks: list[Any]) -> Any:
         return detect_blueprint()
     marker = f"/{E.COLLISION_GEOMETRIES}/"
     roots = sorted(n.split(marker)[0] for n in names if marker in n)
-    return run_blueprint(roots[0] if roots else None)
+    return run_blueprint(roots[0] if roots else None, follow=follow)

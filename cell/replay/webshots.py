@@ -13,7 +13,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import http.server
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import threading
@@ -116,7 +118,8 @@ def _web_viewer() -> Iterator[int]:
         raise UserError("the `rerun` executable is not on PATH (pip install rerun-sdk)")
     web, grpc = _free_port(), _free_port()
     cmd = [exe, "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc), "--bind", "127.0.0.1"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # its own process group: `rerun` on PATH may be a wrapper that starts the viewer as a child
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         for _ in range(300):
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", web), timeout=0.2):
@@ -124,11 +127,11 @@ def _web_viewer() -> Iterator[int]:
             time.sleep(0.1)
         yield web
     finally:
-        proc.terminate()
+        os.killpg(proc.pid, signal.SIGTERM)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def _driver(browser: tuple[str, str], size: tuple[int, int]) -> Any:
@@ -143,6 +146,12 @@ def _driver(browser: tuple[str, str], size: tuple[int, int]) -> Any:
     d.set_page_load_timeout(300)
     d.set_script_timeout(300)
     return d
+
+
+def _forget(d: Any, origin: str) -> None:
+    """Leave the page and clear what the viewer stored (it would reopen at the last time cursor)."""
+    d.get("about:blank")
+    d.execute_cdp_cmd("Storage.clearDataForOrigin", {"origin": origin, "storageTypes": "all"})
 
 
 def _settled_png(d: Any, timeout_s: float, poll_s: float = 4.0) -> bytes:
@@ -182,7 +191,7 @@ def screenshots(
         raise UserError("screenshots need the selenium package: pip install 'cell[view]'") from None
     chunks = read_chunks(recording)
     ids = recording_ids(recording) or ("cell", recording.stem)
-    layout = layout_for(chunks)
+    layout = layout_for(chunks, follow=True)  # a cut opens at its end: the moment it was cut at
     out_dir.mkdir(parents=True, exist_ok=True)
     cuts = out_dir / ".cuts"
     cuts.mkdir(exist_ok=True)
@@ -191,7 +200,7 @@ def screenshots(
     for t in pts:
         name = f"t{t / 1e9:08.3f}"
         # an application of its own per cut: the viewer keeps one time cursor per application
-        app = f"{ids[0]}-{name}"
+        app = f"{ids[0]}-{name.replace('.', '_')}"
         write_chunks(cuts / f"{name}.rrd", cut(chunks, t), layout, application_id=app, recording_id=name)
         names.append(name)
     shots = []
@@ -200,6 +209,7 @@ def screenshots(
             d = _driver(browser, size)
             try:
                 for name in names:
+                    _forget(d, f"http://127.0.0.1:{web}")
                     url = quote(f"http://127.0.0.1:{files}/{name}.rrd", safe="")
                     d.get(f"http://127.0.0.1:{web}/?url={url}&renderer=webgl&persist=0")
                     png = out_dir / f"{name}.png"
