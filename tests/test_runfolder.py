@@ -92,7 +92,8 @@ def test_summary_is_derived_from_the_rows(tmp_path):
     assert s["verify_agrees_with_ground_truth"] == pytest.approx(2 / 3)
     assert s["objects_placed"] == 10 and s["objects_removed"] == 3 and s["dr"] == pytest.approx(0.3)
     assert [r["gsr"] for r in s["per_round"]] == [pytest.approx(2 / 3), pytest.approx(1 / 2)]
-    assert s["per_object"]["b"] == {"attempts": 2, "successes": 1, "gsr": 0.5}
+    b = s["per_object"]["b"]
+    assert b == {"attempts": 2, "successes": 1, "gsr": 0.5, "gsr_ci": pytest.approx((0.0945312, 0.9054688))}
     assert s["timings"]["plan_wall_s"]["n"] == 5
     # the same numbers from the rows read back directly
     attempts, rounds, _ = load_run(tmp_path)
