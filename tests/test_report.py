@@ -50,8 +50,11 @@ def test_report_compares_runs_and_objects(tmp_path, monkeypatch, capsys):
     _run(tmp_path / "solo", [("can", True)], 1, 1)
     assert list(find_runs([tmp_path / "cmp", tmp_path / "solo"])) == ["antipodal", "random", "solo"]
     text = report([tmp_path / "cmp", tmp_path / "solo"], per_object=True, markdown=True)
-    assert f"| antipodal | 1 | 0 | 3 | 66.7% | {_wilson(2, 3)} | 100.0% | {_wilson(2, 2)} | 66.7% | 2.00 |" in text
-    assert f"| random | 1 | 0 | 2 | 0.0% | {_wilson(0, 2)} | 0.0% | {_wilson(0, 2)} | 0.0% | 1.50 |" in text
+    gsr, dr = _wilson(2, 3), _wilson(2, 2)
+    row = f"| antipodal | 1 | 0 | 3 | 66.7% | {gsr} | 100.0% | {dr} | 66.7% | ground truth | 2.00 |"
+    assert row in text
+    row = f"| random | 1 | 0 | 2 | 0.0% | {_wilson(0, 2)} | 0.0% | {_wilson(0, 2)} | 0.0% | ground truth | 1.50 |"
+    assert row in text
     assert "not separated" not in text  # 67% against 0%: apart, even with intervals this wide
     assert "| can | 50.0% (1/2) | - | 100.0% (1/1) |" in text
     assert "| mug | 100.0% (1/1) | 0.0% (0/2) | - |" in text

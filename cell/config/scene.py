@@ -39,9 +39,15 @@ class SceneConfig(Section):
     named_set: str | None = Field(
         None, description="a named object set (cell/config/object_sets.py, e.g. ycb-train): objects are drawn from it"
     )
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the first scene (round r uses seed + r)")
     object_friction: float | None = Field(
         None, gt=0.0, description="lateral friction of every object; None: each URDF's <contact>, else 1.0"
     )
     object_mass: float | None = Field(None, gt=0.0, description="kg; None keeps each URDF's mass")
     object_scale: float = Field(1.0, gt=0.0)
+    reset: Literal["each_round", "none"] = Field(
+        "each_round",
+        description="each_round: every round starts on a new scene (built from its seed in simulation, set by the "
+        "operator on hardware); none (hardware runs): the scene is set once, later rounds go on with what is left "
+        "and the run ends when the area is clear",
+    )

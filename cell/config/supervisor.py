@@ -12,14 +12,15 @@ from robots.settings.base import Section
 class StateTimeouts(Section):
     """Seconds on the backend's clock (sim time in simulation) each state may take."""
 
-    perceive: float = Field(10.0, gt=0.0)
-    sample: float = Field(30.0, gt=0.0)
-    score: float = Field(30.0, gt=0.0)
-    plan: float = Field(30.0, gt=0.0)
-    grasp: float = Field(40.0, gt=0.0)
-    verify: float = Field(10.0, gt=0.0)
-    drop: float = Field(30.0, gt=0.0)
-    recover: float = Field(30.0, gt=0.0)
+    perceive: float = Field(10.0, gt=0.0, le=3600.0)
+    sample: float = Field(30.0, gt=0.0, le=3600.0)
+    score: float = Field(30.0, gt=0.0, le=3600.0)
+    plan: float = Field(30.0, gt=0.0, le=3600.0)
+    grasp: float = Field(40.0, gt=0.0, le=3600.0)
+    verify: float = Field(10.0, gt=0.0, le=3600.0)
+    drop: float = Field(30.0, gt=0.0, le=3600.0)
+    recover: float = Field(30.0, gt=0.0, le=3600.0)
+    unlock: float = Field(30.0, gt=0.0, le=3600.0)
 
 
 class RerunLogConfig(Section):
@@ -32,12 +33,15 @@ class RerunLogConfig(Section):
 
 class SupervisorConfig(Section):
     hand: Literal["arm", "floating"] = "arm"
-    rounds: int = Field(1, ge=1)
-    max_attempts: int = Field(10, ge=1, description="grasp attempts per round before it ends")
+    rounds: int = Field(1, ge=1, le=100_000)
+    max_attempts: int = Field(10, ge=1, le=1000, description="grasp attempts per round before it ends")
     max_consecutive_failures: int = Field(2, ge=1, description="failed grasps in a row that end a round")
     max_plan_candidates: int = Field(10, ge=1, description="candidates tried by PLAN before giving up")
     min_score: float = Field(0.0, ge=0.0, le=1.0, description="candidates scoring below are dropped")
     max_recovers: int = Field(10, ge=1, description="RECOVERs in one round after which it ends in FAULT")
+    max_unlocks: int = Field(
+        3, ge=0, le=100, description="protective stops unlocked in one round; the next one is a FAULT"
+    )
     max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
     area_clear_points: int = Field(50, ge=0, description="fewer object points than this: the area is clear")
     avoid_failed_grasps: bool = Field(

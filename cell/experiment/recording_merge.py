@@ -1,13 +1,15 @@
 """One recording per run: after a ``--workers`` or resumed run, ``run.rrd`` is rewritten to hold
-every finished round in round order, and the per-round files (``recordings/round-NNNNN.rrd``, one
-per executor unit) are removed.
+every finished round in round order, and the files it was made from (``recordings/*.rrd``: one per
+executor unit, ``round-NNNNN.rrd``, or a resumed hardware run's ``from-round-NNNNN.rrd``) are
+removed.
 
 The sources are the run's own ``run.rrd`` (an in-process run, or an earlier merge; possibly cut
-short by a crash, then its whole frames are used) and the per-round files. Only rounds in
-rounds.csv count: the rows of a round that was cut and run again are dropped from ``run.rrd``
-(its new run is in a per-round file). Each worker's clock starts at zero, so each round's
-``sim_time`` is shifted to begin after the previous round's end (a run recorded in one process
-keeps its times); the robot model and other static data are written once.
+short by a crash, then its whole frames are used) and those files; every row carries its round on
+the ``round`` timeline. Only rounds in rounds.csv count, and a round in a later source replaces
+the same round in an earlier one, so the rows of a round that was cut and run again are dropped.
+Each unit's clock starts at zero, so each round's ``sim_time`` is shifted to begin after the
+previous round's end (a recording made in one process has them in order already); the robot
+model and other static data are written once.
 """
 
 from __future__ import annotations
@@ -33,13 +35,6 @@ from cell.logging.rrdfile import (
 
 RECORDINGS = "recordings"  # the per-round files of executor units
 GAP_NS = 1_000_000_000  # one second of sim time between rounds taken from different processes
-
-
-def _round_file_index(p: Path) -> int:
-    try:
-        return int(p.stem.rsplit("-", 1)[1])
-    except (IndexError, ValueError):
-        raise RunFolderError(f"{p}: not a per-round recording (expected round-NNNNN.rrd)") from None
 
 
 def _by_round(chunks: list[Any], wanted: set[int]) -> tuple[list[Any], dict[int, list[Any]]]:
@@ -83,24 +78,20 @@ def _once(static: list[Any]) -> list[Any]:
 def merge_round_recordings(folder: Path) -> dict[str, Any]:
     """Rewrite ``folder/run.rrd`` from its sources (see the module); returns the summary fields
     ``recordings`` and ``rrd_bytes``. Nothing to merge: the folder is left as it is."""
-    parts = sorted((folder / RECORDINGS).glob("round-*.rrd")) if (folder / RECORDINGS).is_dir() else []
+    parts = sorted((folder / RECORDINGS).glob("*.rrd")) if (folder / RECORDINGS).is_dir() else []
     main = folder / RECORDING
     if not parts:
         return {"recordings": [RECORDING] if main.is_file() else [], "rrd_bytes": _size(main)}
     done = {int(r["round_index"]) for r in read_rounds(folder / ROUNDS)}
-    from_parts = {_round_file_index(p): p for p in parts}
     static: list[Any] = []
     rounds: dict[int, list[Any]] = {}
-    if main.is_file():
-        chunks, _ = read_chunks_salvaged(main)
-        loose, rounds = _by_round(chunks, done - set(from_parts))
+    # every source labels its rows with their round; a later source (a unit's file, a resumed
+    # part) replaces what an earlier one (run.rrd, cut in that round) held of the same round
+    for i, src in enumerate([main, *parts] if main.is_file() else parts):
+        chunks = read_chunks_salvaged(src)[0] if i == 0 and src == main else read_chunks(src)
+        loose, got = _by_round(chunks, done)
         static += [*loose, None]
-    for r, p in sorted(from_parts.items()):
-        if r not in done:
-            continue  # a unit whose round row never landed (the run was cut): it runs again
-        loose, got = _by_round(read_chunks(p), {r})
-        static += [*loose, None]
-        rounds[r] = got.get(r, [])
+        rounds.update(got)
     out = _once(static)
     end = None
     for r in sorted(rounds):

@@ -54,7 +54,7 @@ def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
 
 def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
     head = ["run", "rounds", "skipped", "attempts", "GSR", "GSR 95% CI", "DR", "DR 95% CI", "GSR (verify)"]
-    head.append("median decision s")
+    head += ["labels", "median decision s"]
     rows = []
     for label, s in summaries.items():
         dec = (s.get("timings", {}).get("decision_wall_s") or {}).get("median")
@@ -69,6 +69,7 @@ def overall_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) 
                 _pct(s["dr"]),
                 _ci(s.get("dr_ci")),
                 _pct(s["gsr_verify"]),
+                s.get("label_source") or "-",
                 "-" if dec is None else f"{dec:.2f}",
             ]
         )
@@ -125,13 +126,18 @@ def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = Fals
 
 
 def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
-    """How the rounds ended: categories as rows, runs as columns (round counts)."""
+    """How the rounds ended: categories as rows, runs as columns (round counts); then the events
+    the supervisor recovered from without ending the round (event counts)."""
     counts = {
         label: Counter(end_kind(r.get("end_state"), r.get("end_reason")) for r in s.get("per_round", []))
         for label, s in summaries.items()
     }
     kinds = sorted({k for c in counts.values() for k in c}, key=lambda k: (k.startswith(("fault", "object")), k))
     rows = [[k, *(str(c.get(k, 0)) for c in counts.values())] for k in kinds]
+    events = sorted({k for s in summaries.values() for k in s.get("recovered", {})})
+    rows += [
+        [f"(recovered: {k})", *(str(s.get("recovered", {}).get(k, 0)) for s in summaries.values())] for k in events
+    ]
     return _table(["round ended by", *summaries], rows, markdown)
 
 

@@ -9,7 +9,7 @@ lies under ``sim/``; a recording made on hardware has no ``sim/`` entity.
 from __future__ import annotations
 
 # timelines
-SIM_TIME = "sim_time"  # the backend's clock, seconds (continuous over the rounds of a run)
+SIM_TIME = "sim_time"  # the backend's clock, seconds; each round after the previous one (RerunLog.stamp)
 ATTEMPT = "attempt"  # grasp attempt number within its round
 ROUND = "round"  # round index within the run
 TIMELINES = (SIM_TIME, ATTEMPT, ROUND)

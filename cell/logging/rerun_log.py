@@ -3,7 +3,8 @@
 Both carry a default layout (``cell.logging.blueprint``); entity paths are named in
 ``cell.logging.entities``.
 
-Timelines: ``sim_time`` (the backend's clock), ``attempt`` (grasp attempt number in its round) and
+Timelines: ``sim_time`` (the backend's clock; a round whose clock restarts, a fresh simulated
+cell's, is placed after the previous round), ``attempt`` (grasp attempt number in its round) and
 ``round``. Entities:
     robot/<urdf>/...          the robot from its URDF (static), posed by ``robot/joint_transforms``
     camera/rgb, camera/depth  camera frames, downsampled by ``image_stride``
@@ -46,6 +47,7 @@ from robots.fileio import atomic_path
 
 __all__ = ["ATTEMPT_ENTITY", "ROUND_ENTITY", "STATE_ENTITY", "TRANSITION_ENTITY", "RerunLog", "write_detection"]
 
+ROUND_GAP_S = 1.0  # s of sim_time between a round and the next when their clocks overlap
 WORLD_FRAME = "tf#/"  # Rerun's name for the frame of the root entity (the world, z up)
 
 # colours of the attempt timeline's lanes (RGBA)
@@ -132,6 +134,9 @@ class RerunLog(EpisodeLog):
         self._last_size = 0
         self._closed = False
         self._round_rows: list[dict[str, Any]] = []
+        self._round: int | None = None  # the round being stamped, its clock offset, the latest time
+        self._offset = 0.0
+        self._latest = 0.0
         self._round_of_rows: int | None = None
         self._rng = np.random.default_rng(0)  # cloud downsampling; fixed so that logs are reproducible
         self._log_static()
@@ -172,8 +177,16 @@ class RerunLog(EpisodeLog):
                 self._mimics.append((j, m.joint, float(m.multiplier or 1.0), float(m.offset or 0.0)))
 
     def stamp(self, sim_time: float, attempt: int = 0, round_index: int = 0) -> None:
-        """Set the time of what is logged next (the supervisor's calls stamp it from ``ctx``)."""
-        self.rec.set_time(E.SIM_TIME, duration=float(sim_time))
+        """Set the time of what is logged next (the supervisor's calls stamp it from ``ctx``).
+        A round whose clock starts over (a fresh simulated cell per round) is placed after the
+        previous round on ``sim_time``, so that the recording's rounds follow each other."""
+        if round_index != self._round:
+            if self._round is not None and sim_time + self._offset < self._latest + ROUND_GAP_S:
+                self._offset = self._latest + ROUND_GAP_S - sim_time
+            self._round = round_index
+        t = float(sim_time) + self._offset
+        self._latest = max(self._latest, t)
+        self.rec.set_time(E.SIM_TIME, duration=t)
         self.rec.set_time(E.ATTEMPT, sequence=int(attempt))
         self.rec.set_time(E.ROUND, sequence=int(round_index))
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.errors import InvalidTrajectoryError
-from robots.types import FloatArray, JointTrajectory
+from robots.trajectory_check import check_trajectory
+from robots.types import ArmSpecs, FloatArray, JointTrajectory
 
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
@@ -30,6 +31,13 @@ class Limits:
     acceleration: FloatArray  # rad/s^2, per joint
     rate_hz: float = 240.0
     safety: float = 0.98  # plan under the limits; TOPP-RA's output is known to overshoot slightly
+
+    @classmethod
+    def of(cls, specs: object, scale: float, rate_hz: float) -> Limits:
+        """An arm's velocity and acceleration limits (``ArmSpecs``), times ``scale``."""
+        v = np.asarray(specs.velocity_limits, float) * scale  # type: ignore[attr-defined]
+        a = np.asarray(specs.acceleration_limits, float) * scale  # type: ignore[attr-defined]
+        return cls(v, a, rate_hz)
 
 
 _CONSTRAINTS: dict[bytes, tuple] = {}
@@ -131,12 +139,20 @@ def time_path(
     return JointTrajectory(np.arange(len(q)) * dt, q, v, a, joint_names)
 
 
-def check_limits(traj: JointTrajectory, specs: object, current: FloatArray | None = None) -> None:
-    """Refuse a trajectory that violates ``specs`` (raises TimingError with the check's message)."""
-    from robots.trajectory_check import check_trajectory
-
+def check_limits(traj: JointTrajectory, limits: object, current: FloatArray | None = None) -> None:
+    """Refuse a trajectory that violates the planner's ``ArmLimits`` (the same check the arm runs
+    before motion; raises TimingError with its message)."""
+    lim = limits
+    specs = ArmSpecs(
+        joint_names=tuple(lim.joint_names),  # type: ignore[attr-defined]
+        lower_limits=np.asarray(lim.lower_limits, float),  # type: ignore[attr-defined]
+        upper_limits=np.asarray(lim.upper_limits, float),  # type: ignore[attr-defined]
+        velocity_limits=np.asarray(lim.velocity_limits, float),  # type: ignore[attr-defined]
+        acceleration_limits=np.asarray(lim.acceleration_limits, float),  # type: ignore[attr-defined]
+        control_rate_hz=float(lim.control_rate_hz),  # type: ignore[attr-defined]
+    )
     try:
-        check_trajectory(traj, specs, current=current)  # type: ignore[arg-type]
+        check_trajectory(traj, specs, current=current)
     except InvalidTrajectoryError as exc:
         raise TimingError(f"limit violation: {exc}") from exc
 

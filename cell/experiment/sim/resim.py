@@ -69,7 +69,7 @@ def _record_steps(config: Any, cell: Any, oracle: Any, path: Path, round_index: 
     """A recording of the re-simulation: the scene now, then robot and object poses per step."""
     from cell.experiment.inprocess import make_run_logger
 
-    log = make_run_logger(config, path, cell)
+    log = make_run_logger(config, path)
     log.stamp(cell.clock.now(), attempt, round_index)
     log.sim_fixtures(*oracle.fixtures())
     log.sim_objects(None, oracle.scene_meshes())
