@@ -79,6 +79,7 @@ def _behaviours(verify_outcomes: list[Outcome]):
         State.VERIFY: verify,
         State.DROP: ok,
         State.RECOVER: ok,
+        State.UNLOCK: ok,
     }
 
 
