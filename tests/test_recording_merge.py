@@ -4,12 +4,12 @@ replays every round in order, whose attempt rows are the run folder's (`cell rep
 from __future__ import annotations
 
 import json
-import shutil
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_resume import _cut_after_first_round
 from typer.testing import CliRunner
 
 from cell.cli import app
@@ -87,9 +87,7 @@ def test_a_resumed_run_ends_with_one_recording_without_the_cut_round(tmp_path: P
     full = tmp_path / "full"
     _cli([*BASE, "--rounds", "2", "--out", str(full)])
     cut = tmp_path / "cut"
-    shutil.copytree(full, cut)
-    lines = (cut / "rounds.csv").read_text().splitlines(keepends=True)
-    (cut / "rounds.csv").write_text("".join(lines[:2]))  # killed during round 1: its row never landed
+    _cut_after_first_round(full, cut)  # killed during round 1: its row never landed
     data = (cut / "run.rrd").read_bytes()
     (cut / "run.rrd").write_bytes(data[: len(data) - 2000])  # ... and the recording cut mid-write
     assert "1 of 2 rounds done" in _cli(["run", "--resume", str(cut)])

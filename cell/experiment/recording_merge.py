@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from cell.experiment.runfolder import RECORDING, ROUNDS, RunFolderError, read_rounds
+from cell.experiment.rows import read_rounds
+from cell.experiment.runfolder import RECORDING, ROUNDS, RunFolderError
 from cell.logging import entities as E
 from cell.logging.rrdfile import (
     entity,
@@ -82,7 +83,7 @@ def merge_round_recordings(folder: Path) -> dict[str, Any]:
     main = folder / RECORDING
     if not parts:
         return {"recordings": [RECORDING] if main.is_file() else [], "rrd_bytes": _size(main)}
-    done = {int(r["round_index"]) for r in read_rounds(folder / ROUNDS)}
+    done = {int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0]}
     static: list[Any] = []
     rounds: dict[int, list[Any]] = {}
     # every source labels its rows with their round; a later source (a unit's file, a resumed
