@@ -61,19 +61,17 @@ def _span(chunks: list[Any]) -> tuple[int, int] | None:
 
 
 def _once(static: list[Any]) -> list[Any]:
-    """Static chunks of each entity from the first source that has it (every source carries the
-    same robot model and fixtures)."""
-    seen: set[str] = set()
-    out, source_entities = [], set()
-    for c in static:
-        if c is None:  # a separator between sources
-            seen |= source_entities
-            source_entities = set()
+    """Static data once: of the static chunks with the same entity and components, the last
+    (every source carries the same robot model and fixtures); rows without a round all kept."""
+    latest: dict[tuple[str, tuple[str, ...]], Any] = {}
+    for i, c in enumerate(static):
+        if not c.is_static:  # a row without a round: kept as it is
+            latest[(f"#{i}", ())] = c
             continue
-        if entity(c) not in seen:
-            out.append(c)
-            source_entities.add(entity(c))
-    return out
+        names = tuple(sorted(n for n in c.to_record_batch().schema.names if ":" in n))
+        latest.pop((entity(c), names), None)  # re-inserted: kept in the order last seen
+        latest[(entity(c), names)] = c
+    return list(latest.values())
 
 
 def merge_round_recordings(folder: Path) -> dict[str, Any]:
@@ -91,7 +89,7 @@ def merge_round_recordings(folder: Path) -> dict[str, Any]:
     for i, src in enumerate([main, *parts] if main.is_file() else parts):
         chunks = read_chunks_salvaged(src)[0] if i == 0 and src == main else read_chunks(src)
         loose, got = _by_round(chunks, done)
-        static += [*loose, None]
+        static += loose
         rounds.update(got)
     out = _once(static)
     end = None

@@ -134,6 +134,7 @@ class RerunLog(EpisodeLog):
         self._last_size = 0
         self._closed = False
         self._round_rows: list[dict[str, Any]] = []
+        self._fixtures_logged = False
         self._round: int | None = None  # the round being stamped, its clock offset, the latest time
         self._offset = 0.0
         self._latest = 0.0
@@ -382,8 +383,12 @@ class RerunLog(EpisodeLog):
             )
 
     def sim_fixtures(self, meshes: Sequence[SceneMesh], poses: Sequence[np.ndarray]) -> None:
-        """Fixed bodies of the simulated cell (the bin, the table), static."""
+        """Fixed bodies of the simulated cell (the bin, the table), static: logged once per
+        recording (every round's fresh cell has the same)."""
         rr = self.rr
+        if self._fixtures_logged:
+            return
+        self._fixtures_logged = True
         for m, T in zip(meshes, poses, strict=True):
             path = f"{E.SIM}/{_entity_name(m.name)}"
             T = np.asarray(T, dtype=float)
