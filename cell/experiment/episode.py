@@ -17,8 +17,9 @@ from cell.logging.base import EpisodeLog, NullLog
 from cell.supervisor.context import Context
 from cell.supervisor.runner import Behaviour, Runner, Transition
 from cell.supervisor.states import State
-from cell.types import AttemptRecord
+from cell.types import AttemptRecord, SceneMesh
 from robots.hal import CellHardware
+from robots.types import FloatArray
 
 
 class GroundTruth(Protocol):
@@ -42,6 +43,16 @@ class GroundTruth(Protocol):
         """Tidy the scene between attempts: remove objects in the bin or off the table, and say which."""
 
     def objects_in_area(self) -> int: ...
+
+    # what the recording shows of the simulated scene (under sim/)
+    def scene_meshes(self) -> list[SceneMesh]:
+        """The objects in the scene now, each mesh in its body frame (named as in ``object_poses``)."""
+
+    def object_poses(self) -> dict[str, FloatArray]:
+        """Each object's body pose in the world now."""
+
+    def fixtures(self) -> tuple[list[SceneMesh], list[FloatArray]]:
+        """The fixed bodies (bin, table) and their poses."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +116,7 @@ class EpisodeObserver:
             if rec is not None and (transition.source, transition.outcome) == (State.DROP.value, "ok"):
                 rec.extra[RELEASED] = True  # the robot's own account: it let go of a held object over the bin
             return
+        ctx.log.sim_poses(ctx, oracle.object_poses())  # the simulated scene at every state change
         if transition.source == State.PERCEIVE.value:
             oracle.mark(ctx)
             if rec is not None:
@@ -114,6 +126,7 @@ class EpisodeObserver:
             rec.ground_truth_success = bool(held)
             if name:
                 rec.extra["object"] = name
+            ctx.log.sim_label(ctx, rec.attempt_index, bool(held), name, rec.verify_outcome)
 
     def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
         oracle = self.oracle
@@ -122,16 +135,18 @@ class EpisodeObserver:
                 record.extra["object"] = oracle.target_object(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
+                ctx.log.sim_label(ctx, record.attempt_index, False, record.extra.get("object"), record.verify_outcome)
             tidied = oracle.after_attempt(ctx)
             if tidied.in_bin:
                 record.extra["delivered_to_bin"] = list(tidied.in_bin)
             if tidied.off_table:
                 record.extra["fell_off_table"] = list(tidied.off_table)
+            ctx.log.sim_removed(ctx, tidied.in_bin + tidied.off_table)
+        if self.folder is not None and ctx.execution is not None and ctx.execution.trajectories:
+            name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
+            record.extra["execution_file"] = name  # before the recording logs the row, so both carry it
         ctx.log.attempt(ctx, record)
         if self.folder is not None:
-            if ctx.execution is not None and ctx.execution.trajectories:
-                name = self.folder.save_execution(record.round_index, record.attempt_index, ctx.execution)
-                record.extra["execution_file"] = name
             self.folder.append_attempt(record)
         if self.callback is not None:
             self.callback(record)
@@ -169,11 +184,14 @@ def run_rounds(
     scorer_name: str | None = None,
     done: frozenset[int] = frozenset(),
     stop_after: Callable[[dict[str, Any]], str | None] | None = None,
+    first_round: int = 0,
 ) -> dict[str, Any]:
     """Run ``rounds`` rounds (scene seeds ``seed``, ``seed + 1``, ...), round r on ``parts_for(r)``,
     and return the summary. ``done``: rounds already in the run folder (a resumed hardware run),
     not run again. ``stop_after(row)``: a reason to end the run after this round (a hardware run
-    stops at a FAULT), kept in the summary as ``stopped``."""
+    stops at a FAULT), kept in the summary as ``stopped``. ``first_round``: the index the first of
+    these rounds has in its run (a unit running round r of a run labels its rows and recording r;
+    seeds and ``parts_for`` take the local index)."""
     if behaviours is None:
         from cell.supervisor.runner import default_behaviours
 
@@ -186,12 +204,13 @@ def run_rounds(
     scorer = scorer_name or config.scoring.scorer
     summary: dict[str, Any] = {}
     try:
-        for r in range(n_rounds):
+        for k in range(n_rounds):
+            r = first_round + k
             if r in done:
                 continue
-            parts = parts_for(r)
+            parts = parts_for(k)
             observer.oracle = parts.scene.oracle
-            row = _one_round(config, parts, runner, r, base_seed + r, scorer, log)
+            row = _one_round(config, parts, runner, r, base_seed + k, scorer, log)
             summary = _record_round(row, folder, on_round, summary)
             why = stop_after(row) if stop_after is not None else None
             if why:
@@ -222,6 +241,8 @@ def _one_round(
         scene_seed=scene_seed,
         log=log,
     )
+    if scene.oracle is not None:
+        _log_scene(log, ctx, scene.oracle)
     t_clock, t_wall = hw.clock.now(), time.perf_counter()
     result = runner.run_round(ctx)
     left = scene.oracle.objects_in_area() if scene.oracle is not None else None
@@ -251,6 +272,14 @@ def _one_round(
     }
     log.round_end(ctx, row)
     return row
+
+
+def _log_scene(log: EpisodeLog, ctx: Context, oracle: GroundTruth) -> None:
+    """The simulator's scene into the recording: its fixtures (static: the same every round) and
+    the round's objects."""
+    log.sim_fixtures(*oracle.fixtures())
+    log.sim_objects(ctx, oracle.scene_meshes())
+    log.sim_poses(ctx, oracle.object_poses())
 
 
 def _skipped_row(r: int, scene_seed: int, scorer: str, reason: str) -> dict[str, Any]:

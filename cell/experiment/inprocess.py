@@ -13,8 +13,11 @@ from cell.errors import UserError
 from robots.hal import CellHardware
 
 
-def _make_logger(config: CellConfig, path: Path) -> Any:
+def make_run_logger(config: CellConfig, path: Path, viewer: str | None = None) -> Any:
+    """The run's Rerun log: the robot from its URDF placed by ``config.robot``, FK for the paths;
+    ``viewer``: a viewer's address the recording streams to as well."""
     from cell.logging.rerun_log import RerunLog
+    from cell.planning.kinematics import base_pose_from_config
 
     urdf, joints, gripper_joint, fk = None, (), None, None
     try:
@@ -29,7 +32,17 @@ def _make_logger(config: CellConfig, path: Path) -> Any:
         fk = kinematics_from_config(config).fk
     except Exception:
         pass
-    return RerunLog(path, config.supervisor.rerun, urdf=urdf, arm_joints=joints, gripper_joint=gripper_joint, fk=fk)
+    return RerunLog(
+        path,
+        config.supervisor.rerun,
+        urdf=urdf,
+        arm_joints=joints,
+        gripper_joint=gripper_joint,
+        fk=fk,
+        viewer=viewer,
+        recording_id=path.parent.name if viewer else None,  # scorers streamed to one viewer stay apart
+        T_world_base=base_pose_from_config(config.robot),
+    )
 
 
 StopAfter = Callable[[dict[str, Any]], str | None]
@@ -83,11 +96,14 @@ def run_one(
     yes: bool = False,
     allow_hardware: bool = True,
     recording: str | None = None,
+    first_round: int = 0,
+    viewer: str | None = None,
 ) -> dict[str, Any]:
     """All rounds of one config into run folder ``out``; returns the summary. ``hw``: a cell built
     already; ``done``: rounds already in the folder (a resumed hardware run); ``yes``: the operator
     is not asked (scripted hardware runs); ``recording``: the Rerun file's name in the folder (else
-    run.rrd)."""
+    run.rrd); ``first_round``: the run's index of the first round (a unit's one round);
+    ``viewer``: a viewer's address that the recording streams to as well (``cell run --viewer``)."""
     from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
     from cell.scoring.scorers import engine_description
@@ -105,8 +121,8 @@ def run_one(
     try:
         rrd = folder.path / recording if recording else folder.recording_path
         rrd.parent.mkdir(parents=True, exist_ok=True)
-        log = _make_logger(config, rrd) if rerun and config.supervisor.rerun.enabled else NullLog()
-        summary = _run(config, parts_for, folder, log, progress, done, stop_after)
+        log = make_run_logger(config, rrd, viewer) if rerun and config.supervisor.rerun.enabled else NullLog()
+        summary = _run(config, parts_for, folder, log, progress, done, stop_after, first_round)
         size = log.size_bytes()
         static = getattr(log, "static_bytes", 0)
         summary["rrd_bytes"] = size
@@ -131,6 +147,7 @@ def _run(
     progress: bool,
     done: frozenset[int],
     stop_after: StopAfter | None,
+    first_round: int = 0,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
@@ -158,6 +175,7 @@ def _run(
             scorer_name=name,
             done=done,
             stop_after=stop_after,
+            first_round=first_round,
         )
     finally:
         bar.close()

@@ -5,10 +5,15 @@ GSR (grasp success rate) = successful attempts / attempts. DR (declutter rate, t
 completion rate) = objects removed / objects placed. A success is the ground-truth label where the
 backend gave one (simulation), else the supervisor's VERIFY outcome; both are reported, and
 ``label_source`` says which the GSR is (a hardware run has no ground truth: ``verify``).
+
+Each rate comes with its 95% Wilson score interval (``gsr_ci``, ``dr_ci``), which treats the
+attempts (objects) as independent trials: an approximation, since attempts within a round share a
+scene. About 100 attempts at a rate near 85% give an interval about +-7 points wide.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -49,6 +54,19 @@ def _rate(num: int, den: int) -> float | None:
     return None if den == 0 else num / den
 
 
+Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float] | None:
+    """The Wilson score interval of a binomial rate (95% by default); None without trials."""
+    if trials <= 0:
+        return None
+    p, n = successes / trials, trials
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _stats(values: list[float]) -> dict[str, float] | None:
     if not values:
         return None
@@ -68,6 +86,18 @@ def round_rows_from_attempts(attempts: list[dict[str, Any]]) -> dict[int, dict[s
         r["successes"] += attempt_success(a)
         r["verify_successes"] += verify_success(a)
     return out
+
+
+def end_kind(state: str | None, reason: str | None) -> str:
+    """A round's ending as a category: the termination rule (``area_clear``,
+    ``max_consecutive_failures``, ...), ``fault: <exception>`` with the stage's exception type,
+    ``object_lost`` or ``skipped``."""
+    head, _, rest = (reason or "").partition(":")
+    if state == "SKIPPED":
+        return "skipped"
+    if state == "FAULT" and head == "fault":
+        return "fault: " + rest.strip().split(":", 1)[0].strip()
+    return head.strip() or str(state or "unknown").lower()
 
 
 def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
@@ -111,6 +141,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         o["successes"] += attempt_success(a)
     for o in per_object.values():
         o["gsr"] = _rate(o["successes"], o["attempts"])
+        o["gsr_ci"] = wilson_interval(o["successes"], o["attempts"])
 
     stage_keys = sorted({k for a in attempts for k in a.get("timings", {})})
     stage_times = {
@@ -131,11 +162,13 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         "label_source": label_source,
         "successes": n_succ,
         "gsr": _rate(n_succ, n_att),
+        "gsr_ci": wilson_interval(n_succ, n_att),
         "gsr_verify": _rate(n_ver, n_att),
         "verify_agrees_with_ground_truth": _rate(agree, len(labelled)),
         "objects_placed": placed_total,
         "objects_removed": removed_total,
         "dr": _rate(removed_total, placed_total),
+        "dr_ci": wilson_interval(removed_total, placed_total),
         "dr_mean_over_rounds": statistics.fmean(dr_rounds) if dr_rounds else None,
         "per_round": per_round,
         "per_object": dict(sorted(per_object.items())),

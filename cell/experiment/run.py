@@ -120,6 +120,8 @@ def run_command(
     executor: str | None = None,
     address: str | None = None,
     yes: bool = False,
+    viewer: bool = False,
+    viewer_url: str | None = None,
 ) -> None:
     from cell.config.scoring import ScoringConfig
 
@@ -164,6 +166,14 @@ def run_command(
         for n, cfg in configs.items():
             (out / n).mkdir(parents=True, exist_ok=True)
             write_text_atomic(out / n / CONFIG, config_to_toml(cfg))
+    from cell.experiment.live import viewer_address
+
+    parallel = workers > 1 or executor is not None
+    live, note = viewer_address(viewer, viewer_url, out / "run.rrd", 2 if parallel else 1, recorded=rerun)
+    if note:
+        import typer
+
+        typer.echo(note, err=True)
     summaries: dict[str, dict[str, Any]] = {}
     for n, cfg in configs.items():
         folder = out / n if len(names) > 1 else out
@@ -174,7 +184,7 @@ def run_command(
         else:
             from cell.experiment.inprocess import run_one
 
-            summaries[n] = run_one(cfg, folder, rerun=rerun, yes=yes)
+            summaries[n] = run_one(cfg, folder, rerun=rerun, yes=yes, viewer=live)
     _print_results(summaries)
     _raise_if_stopped_by_fault(summaries)
 
@@ -256,6 +266,10 @@ def resume_command(
             summaries[name] = run_one(
                 plan.config, plan.folder, rerun=rerun and recorded, hw=hw, done=plan.done, yes=yes, recording=rec
             )
+            if rerun and recorded:  # one file per run: the resumed part merged into run.rrd
+                from cell.experiment.recording_merge import merge_round_recordings
+
+                summaries[name].update(merge_round_recordings(plan.folder))
             continue
         summaries[name] = run_parallel(
             plan.config,
