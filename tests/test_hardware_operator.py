@@ -20,6 +20,7 @@ from cell.errors import UserError
 from cell.experiment.hardware.operator import TerminalOperator, stop_after
 from cell.experiment.hardware.setup import hardware_parts
 from cell.experiment.runfolder import load_run
+from cell.replay.rrd import read_recording
 from cell.types import PointCloud
 from robots.hal import CellHardware
 from robots.hardware_backend import make_backend
@@ -138,7 +139,8 @@ def test_a_home_move_that_cannot_be_planned_ends_in_fault(virtual: tuple[CellHar
 def test_resume_a_hardware_run(tmp_path: Path) -> None:
     out = tmp_path / "run"
     argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "2", "--rounds", "2"]
-    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:protective_stop"', "--out", str(out)]
+    # an emergency stop ends a round (a protective stop is unlocked and the round goes on)
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:emergency_stop"', "--out", str(out)]
     first = CliRunner().invoke(app, argv)
     assert first.exit_code != 0 and "round 0 ended in FAULT" in str(first.exception)
     again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
@@ -147,6 +149,8 @@ def test_resume_a_hardware_run(tmp_path: Path) -> None:
     assert "1 of 2 rounds done" in again.output
     attempts, rounds, _ = load_run(out)
     assert [r["round_index"] for r in rounds] == [0, 1] and len(attempts) == 2
-    assert (out / "run.rrd").is_file() and (out / "recordings" / "from-round-00001.rrd").is_file()
+    # the resumed round's recording merged into the one file: both rounds, in order
+    assert (out / "run.rrd").is_file() and not (out / "recordings").exists()
+    assert [r["round_index"] for r in read_recording(out / "run.rrd").rounds] == [0, 1]
     assert len(json.loads((out / "resumes.jsonl").read_text().splitlines()[0])["rounds_to_run"]) == 1
     assert virtual_faults.CLOSED[-1]["servo_count"] == virtual_faults.FAULT_AT + 1
