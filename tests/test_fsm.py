@@ -483,3 +483,73 @@ def test_an_object_lost_in_transit_is_a_failed_attempt_not_a_fault():
     assert res.end_state is S.DONE and len(res.attempts) == 3  # the round went on until its attempt limit
     assert all(a.extra["drop_outcome"] == "object_lost" for a in res.attempts)
     assert all(a.verify_success for a in res.attempts)  # VERIFY's verdict stays what VERIFY said
+
+
+# What each outcome must lead to, written out here and not read from TABLE: a change to the
+# machine has to change this spec too (scripts/mutation.py --fsm-table checks that it would).
+_RECOVERS = (S.PERCEIVE, S.SAMPLE, S.SCORE, S.PLAN, S.GRASP, S.VERIFY, S.DROP)
+SPEC: dict[tuple[State, Outcome], State] = {
+    **{(s, O.FAULT): S.FAULT for s in State if not s.terminal},
+    **{(s, O.TIMEOUT): S.RECOVER for s in _RECOVERS},  # retreat home and look again
+    (S.RECOVER, O.TIMEOUT): S.FAULT,  # a recovery that cannot finish is a fault
+    (S.UNLOCK, O.TIMEOUT): S.FAULT,
+    (S.PERCEIVE, O.OK): S.SAMPLE,
+    (S.PERCEIVE, O.AREA_CLEAR): S.DONE,
+    (S.PERCEIVE, O.PERCEPTION_FAILED): S.RECOVER,
+    (S.PERCEIVE, O.MAX_ATTEMPTS): S.DONE,
+    (S.PERCEIVE, O.MAX_FAILURES): S.DONE,
+    (S.PERCEIVE, O.MAX_PERCEPTION_FAILURES): S.DONE,
+    (S.SAMPLE, O.OK): S.SCORE,
+    (S.SAMPLE, O.NO_CANDIDATE): S.DONE,
+    (S.SCORE, O.OK): S.PLAN,
+    (S.SCORE, O.NO_CANDIDATE): S.DONE,
+    (S.PLAN, O.OK): S.GRASP,
+    (S.PLAN, O.PLAN_FAILED): S.PLAN,  # the next candidate
+    (S.PLAN, O.CANDIDATES_EXHAUSTED): S.DONE,
+    (S.GRASP, O.OK): S.VERIFY,
+    (S.GRASP, O.EXECUTION_FAILED): S.RECOVER,
+    (S.GRASP, O.CONTACT): S.RECOVER,
+    (S.GRASP, O.PROTECTIVE_STOP): S.UNLOCK,
+    (S.VERIFY, O.HOLDING): S.DROP,
+    (S.VERIFY, O.MISSED): S.RECOVER,
+    (S.DROP, O.OK): S.PERCEIVE,
+    (S.DROP, O.OBJECT_LOST): S.RECOVER,
+    (S.DROP, O.EXECUTION_FAILED): S.RECOVER,
+    (S.DROP, O.PROTECTIVE_STOP): S.UNLOCK,
+    (S.RECOVER, O.OK): S.PERCEIVE,
+    (S.RECOVER, O.GIVE_UP): S.FAULT,
+    (S.RECOVER, O.PROTECTIVE_STOP): S.UNLOCK,
+    (S.UNLOCK, O.OK): S.RECOVER,
+    (S.UNLOCK, O.GIVE_UP): S.FAULT,
+}
+# how a scripted round reaches each state before the outcome under test
+_ROUTE = {
+    S.PERCEIVE: [],
+    S.SAMPLE: [(S.PERCEIVE, O.OK)],
+    S.SCORE: [(S.PERCEIVE, O.OK), (S.SAMPLE, O.OK)],
+    S.PLAN: [(S.PERCEIVE, O.OK), (S.SAMPLE, O.OK), (S.SCORE, O.OK)],
+    S.GRASP: [(S.PERCEIVE, O.OK), (S.SAMPLE, O.OK), (S.SCORE, O.OK), (S.PLAN, O.OK)],
+    S.VERIFY: [(S.PERCEIVE, O.OK), (S.SAMPLE, O.OK), (S.SCORE, O.OK), (S.PLAN, O.OK), (S.GRASP, O.OK)],
+    S.RECOVER: [(S.PERCEIVE, O.PERCEPTION_FAILED)],
+}
+_ROUTE[S.DROP] = [*_ROUTE[S.VERIFY], (S.VERIFY, O.HOLDING)]
+_ROUTE[S.UNLOCK] = [*_ROUTE[S.GRASP], (S.GRASP, O.PROTECTIVE_STOP)]
+
+
+def test_the_spec_covers_the_table():
+    assert set(SPEC) == {(s, o) for s, row in TABLE.items() for o in row}
+
+
+@pytest.mark.parametrize("edge", sorted(SPEC, key=lambda e: (e[0], e[1])), ids=lambda e: f"{e[0]}-{e[1]}")
+def test_each_outcome_leads_where_the_spec_says(edge):
+    """A scripted round goes to the state, returns the outcome, and then faults wherever it is."""
+    state, outcome = edge
+    queues: dict[str, list] = {s.value.lower(): [] for s in State if not s.terminal}
+    for s, o in [*_ROUTE[state], (state, outcome)]:
+        queues.setdefault(s.value.lower(), []).append(o)
+    for q in queues.values():
+        q.append(O.FAULT)  # whatever comes next ends the round
+    res = Runner(Script(**queues).behaviours()).run_round(make_ctx())
+    steps = path(res)
+    assert steps[: len(_ROUTE[state])] == [(s.value, o.value, SPEC[(s, o)].value) for s, o in _ROUTE[state]]
+    assert steps[len(_ROUTE[state])] == (state.value, outcome.value, SPEC[edge].value)
