@@ -4,6 +4,7 @@ again after a hold (a slipping or falling object changes it). Never the simulato
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from robots.types import GripperResult
@@ -31,6 +32,9 @@ def classify_width(width: float, min_width: float, open_width: float, cfg: objec
     """Why this width means 'not holding', or None when it is between closed and open."""
     closed_margin = float(cfg.verify_closed_margin)  # type: ignore[attr-defined]
     open_margin = float(cfg.verify_open_margin)  # type: ignore[attr-defined]
+    # a width that is not a number says nothing: it must fail the check (a NaN compares False both ways)
+    if not math.isfinite(width):
+        return f"jaw width {width} is not finite: the gripper's reading cannot be trusted"
     if width <= min_width + closed_margin:
         return f"jaws closed to {width * 1000:.1f} mm: nothing between the fingers"
     if width >= open_width - open_margin:
