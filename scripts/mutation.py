@@ -28,6 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("cell", "robots", "behaviours")
 COPY = (*PACKAGES, "tests", "examples", "pyproject.toml")
 # not ``python -m mutmut``: the trampolines import mutmut.__main__, which would then run a second time
+# mutmut maps tests to functions in one stats run and reuses that map: a random order would not change
+# a mutant's verdict, but a fixed one makes a rerun comparable (pytest-randomly, where installed, is off)
+FIXED_ORDER = "-p no:randomly"
 MUTMUT = (sys.executable, "-c", "from mutmut.__main__ import cli; cli()")
 
 
@@ -85,7 +88,7 @@ def _table_mutation(tests: list[str], where: Path) -> int:
     _copy(where)
     states = where / "cell" / "supervisor" / "states.py"
     states.write_text(states.read_text(encoding="utf-8") + TABLE_HOOK, encoding="utf-8")
-    env = {**os.environ, "PYTHONPATH": str(where), "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": str(where), "OMP_NUM_THREADS": "1", "PYTEST_ADDOPTS": FIXED_ORDER}
     mutants = [
         f"{s.value}:{o.value}:{alt}"
         for s, row in TABLE.items()
@@ -128,6 +131,7 @@ def main() -> int:
     # cached by importlib as "nothing here", which would let the editable install's originals win
     env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
     env["OMP_NUM_THREADS"] = "1"
+    env["PYTEST_ADDOPTS"] = FIXED_ORDER
     run = subprocess.run([*MUTMUT, "run", "--max-children", str(args.jobs)], cwd=where, env=env)
     subprocess.run([*MUTMUT, "results"], cwd=where, env=env)
     print(f"scratch copy: {where} (mutmut show NAME there for a survivor's diff)")

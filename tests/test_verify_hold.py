@@ -82,23 +82,30 @@ def test_margins_count_from_the_grippers_own_specs() -> None:
 def test_a_non_finite_width_never_holds(bad: float) -> None:
     assert "not finite" in str(classify_width(bad, SPECS.min_width, SPECS.max_width, CFG))
     first = _verify(bad)
-    assert not first.holding and "not finite" in first.reason
+    assert first.holding is False and "not finite" in first.reason
     after_hold = _verify(0.040, bad)
-    assert not after_hold.holding and after_hold.reason.startswith("after a 0.5 s hold:")
+    assert after_hold.holding is False and after_hold.reason.startswith("after a 0.5 s hold:")
     assert "not finite" in after_hold.reason
+
+
+def _not_held(result: VerifyResult, width: float, after: float | None, detected: bool | None = True) -> None:
+    """A failed check says False (not merely something falsy) and keeps the readings it judged."""
+    assert result.holding is False
+    assert (result.width, result.width_after_hold, result.object_detected) == (width, after, detected)
 
 
 def test_closed_on_nothing_is_not_held_and_no_hold_is_waited() -> None:
     clock = RecordingClock()
-    result = verify_hold(ScriptedGripper(0.001), clock, GripperResult(0.001, True), CFG)
-    assert not result.holding and "nothing between the fingers" in result.reason
-    assert result.width_after_hold is None and clock.slept == []
+    result = verify_hold(ScriptedGripper(0.003949), clock, GripperResult(0.003949, True), CFG)
+    _not_held(result, 0.003949, None)
+    assert result.reason == "jaws closed to 3.9 mm: nothing between the fingers"
+    assert clock.slept == []
 
 
 def test_the_grippers_no_object_flag_is_not_held() -> None:
     result = _verify(0.040, detected=False)
-    assert not result.holding and result.reason == "the gripper reports no object"
-    assert result.object_detected is False and result.width_after_hold is None
+    _not_held(result, 0.040, None, detected=False)
+    assert result.reason == "the gripper reports no object"
 
 
 def test_no_close_result_means_the_width_decides() -> None:
@@ -108,9 +115,8 @@ def test_no_close_result_means_the_width_decides() -> None:
 
 def test_an_object_that_falls_during_the_hold_is_not_held() -> None:
     result = _verify(0.040, 0.002)
-    assert not result.holding
+    _not_held(result, 0.040, 0.002)
     assert result.reason == "after a 0.5 s hold: jaws closed to 2.0 mm: nothing between the fingers"
-    assert result.width_after_hold == 0.002
 
 
 @pytest.mark.parametrize(("after", "slipping"), [(0.043, False), (0.0431, True), (0.0369, True), (0.0371, False)])
@@ -118,8 +124,23 @@ def test_slip_tolerance_at_its_edge(after: float, slipping: bool) -> None:
     result = _verify(0.040, after)
     assert result.holding is not slipping
     if slipping:
+        _not_held(result, 0.040, after)
         assert "during a 0.5 s hold: slipping" in result.reason
         assert f"width changed {abs(after - 0.040) * 1000:.1f} mm" in result.reason
+
+
+def test_a_change_of_exactly_the_tolerance_is_not_a_slip() -> None:
+    # binary fractions: the difference is exactly the tolerance, no rounding either way
+    cfg = PlanningConfig(verify_slip_tolerance=2**-9)
+    assert _verify(2**-5, 2**-5 + 2**-9, cfg=cfg).holding is True
+    assert _verify(2**-5, 2**-5 + 2**-8, cfg=cfg).holding is False
+
+
+def test_messages_give_the_widths_in_millimetres() -> None:
+    assert _verify(0.040, 0.04004).reason == "holding at 40.0 mm"
+    slip = _verify(0.040, 0.035051)
+    _not_held(slip, 0.040, 0.035051)
+    assert slip.reason == "width changed 4.9 mm during a 0.5 s hold: slipping"
 
 
 def test_a_zero_hold_time_does_not_wait_but_still_reads_twice() -> None:

@@ -1,0 +1,154 @@
+"""The clutter-removal metrics from a run folder's rows (cell.experiment.metrics), by hand-counted
+rows: which label counts as a success, GSR and DR per run, round and object, the Wilson interval
+against its known values, round endings and the recovered-event counts."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from cell.experiment.metrics import (
+    GROUND_TRUTH,
+    MIXED,
+    VERIFY,
+    attempt_success,
+    compute_summary,
+    end_kind,
+    label_source_of,
+    round_rows_from_attempts,
+    verify_success,
+    wilson_interval,
+)
+
+
+def _attempt(round_index: int, gt: bool | None, verify: bool, obj: str = "box", **extra: Any) -> dict[str, Any]:
+    row: dict[str, Any] = {"round_index": round_index, "verify_success": verify, "extra": {"object": obj, **extra}}
+    if gt is not None:
+        row["ground_truth_success"] = gt
+    return row
+
+
+def test_ground_truth_decides_a_success_where_there_is_one() -> None:
+    assert attempt_success(_attempt(0, True, False)) is True
+    assert attempt_success(_attempt(0, False, True)) is False
+    assert attempt_success(_attempt(0, None, True)) is True
+    assert attempt_success(_attempt(0, None, False)) is False
+
+
+def test_verify_verdict_of_old_rows_is_read_from_extra() -> None:
+    assert verify_success({"extra": {"success": True}}) is True
+    assert verify_success({"extra": {"success": False}}) is False
+    assert verify_success({}) is False
+    assert verify_success({"verify_success": False, "extra": {"success": True}}) is False
+
+
+def test_label_source() -> None:
+    assert label_source_of(0, 0) is None
+    assert label_source_of(3, 3) == GROUND_TRUTH
+    assert label_source_of(0, 3) == VERIFY
+    assert label_source_of(1, 3) == MIXED
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "low", "high"),
+    # reference values of the 95% Wilson score interval (Wilson 1927; e.g. Newcombe 1998, table I)
+    [(81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611), (20, 20, 0.8389, 1.0)],
+)
+def test_wilson_interval_matches_published_values(k: int, n: int, low: float, high: float) -> None:
+    lo, hi = wilson_interval(k, n)  # type: ignore[misc]
+    assert lo == pytest.approx(low, abs=6e-5) and hi == pytest.approx(high, abs=6e-5)
+
+
+def test_wilson_interval_edges() -> None:
+    assert wilson_interval(0, 0) is None and wilson_interval(1, -1) is None
+    lo, hi = wilson_interval(85, 100)  # type: ignore[misc]
+    assert 0.0 < lo < 0.85 < hi < 1.0 and math.isclose(hi - lo, 0.14, abs_tol=0.01)  # the README's +-7 points
+    lo99, hi99 = wilson_interval(85, 100, z=2.5758)  # type: ignore[misc]
+    assert lo99 < lo and hi99 > hi
+
+
+def test_round_rows_count_attempts_successes_and_verify_separately() -> None:
+    rows = round_rows_from_attempts([_attempt(0, True, False), _attempt(0, False, False), _attempt(2, None, True)])
+    assert rows == {
+        0: {"attempts": 2, "successes": 1, "verify_successes": 0},
+        2: {"attempts": 1, "successes": 1, "verify_successes": 1},
+    }
+
+
+@pytest.mark.parametrize(
+    ("state", "reason", "kind"),
+    [
+        ("DONE", "area_clear: no object left", "area_clear"),
+        ("DONE", "max_consecutive_failures: 3 in a row", "max_consecutive_failures"),
+        ("FAULT", "fault: PlanningError: no path", "fault: PlanningError"),
+        ("FAULT", "fault:SafetyStopError", "fault: SafetyStopError"),
+        ("SKIPPED", "scene: could not place", "skipped"),
+        ("DONE", None, "done"),
+        (None, "", "unknown"),
+        ("FAULT", "object_lost: the target left the work area", "object_lost"),
+    ],
+)
+def test_end_kind(state: str | None, reason: str | None, kind: str) -> None:
+    assert end_kind(state, reason) == kind
+
+
+def _run() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    attempts = [
+        _attempt(0, True, True, "mug"),
+        _attempt(0, False, True, "mug"),
+        _attempt(0, True, False, "box", approach_contact={"closed_early_m": 0.01}),
+        _attempt(1, False, False, "box"),
+    ]
+    attempts[0]["timings"] = {"plan": 1.0, "score": 0.2}
+    attempts[1]["timings"] = {"plan": 3.0}
+    attempts[3]["transitions"] = [{"outcome": "protective_stop"}, {"outcome": "ok"}, {"outcome": "contact"}]
+    rounds = [
+        {"round_index": 0, "scene_seed": 7, "objects_placed": 3, "objects_removed": 2, "end_state": "DONE"},
+        {"round_index": 1, "scene_seed": 8, "objects_placed": 2, "end_state": "FAULT", "end_reason": "fault: X"},
+        {"round_index": 2, "scene_seed": 9, "objects_placed": 0, "objects_removed": 0, "end_state": "SKIPPED"},
+    ]
+    return attempts, rounds
+
+
+def test_summary_counts_by_hand() -> None:
+    s = compute_summary(*_run())
+    assert (s["rounds"], s["rounds_skipped"], s["attempts"]) == (3, 1, 4)
+    assert (s["successes"], s["gsr"], s["gsr_verify"]) == (2, 0.5, 0.5)
+    assert s["label_source"] == GROUND_TRUTH
+    assert s["verify_agrees_with_ground_truth"] == 0.5  # attempts 0 and 3 agree, 1 and 2 do not
+    # round 1 has no objects_removed: its successes (none) stand in
+    assert (s["objects_placed"], s["objects_removed"], s["dr"]) == (5, 2, 0.4)
+    assert s["gsr_ci"] == wilson_interval(2, 4) and s["dr_ci"] == wilson_interval(2, 5)
+    assert s["dr_mean_over_rounds"] == pytest.approx((2 / 3 + 0.0) / 2)  # the skipped round has no DR
+    assert [r["gsr"] for r in s["per_round"]] == [2 / 3, 0.0, None]
+    assert [r["dr"] for r in s["per_round"]] == [2 / 3, 0.0, None]
+    assert [r["scene_seed"] for r in s["per_round"]] == [7, 8, 9]
+    assert s["per_round"][1]["end_reason"] == "fault: X"
+    assert list(s["per_object"]) == ["box", "mug"]
+    assert s["per_object"]["mug"] == {"attempts": 2, "successes": 1, "gsr": 0.5, "gsr_ci": wilson_interval(1, 2)}
+    assert s["per_object"]["box"]["successes"] == 1
+    assert s["timings"]["plan"] == {"mean": 2.0, "median": 2.0, "max": 3.0, "n": 2}
+    assert s["timings"]["score"]["n"] == 1
+    assert s["recovered"] == {"contact": 1, "protective_stop": 1, "object_lost": 0, "closed_early": 1}
+
+
+def test_summary_of_a_real_cell_uses_verify() -> None:
+    attempts = [_attempt(0, None, True), _attempt(0, None, False), _attempt(0, None, True)]
+    rounds = [{"round_index": 0, "objects_placed": 3}]
+    s = compute_summary(attempts, rounds)
+    assert s["label_source"] == VERIFY and s["successes"] == 2 and s["gsr"] == pytest.approx(2 / 3)
+    assert s["verify_agrees_with_ground_truth"] is None
+    assert s["objects_removed"] == 2 and s["dr"] == pytest.approx(2 / 3)
+
+
+def test_summary_of_nothing() -> None:
+    s = compute_summary([], [])
+    assert (s["attempts"], s["gsr"], s["dr"], s["gsr_ci"], s["dr_mean_over_rounds"]) == (0, None, None, None, None)
+    assert s["label_source"] is None and s["per_object"] == {} and s["recovered"]["closed_early"] == 0
+
+
+def test_an_attempt_without_an_object_name_counts_as_unknown() -> None:
+    s = compute_summary([{"round_index": 0, "ground_truth_success": True}], [{"round_index": 0}])
+    assert s["per_object"]["unknown"]["attempts"] == 1 and s["objects_placed"] == 0 and s["dr"] is None
