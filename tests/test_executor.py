@@ -38,7 +38,7 @@ def test_results_do_not_depend_on_worker_count() -> None:
 
 
 def test_the_comparison_catches_a_unit_that_depends_on_its_worker() -> None:
-    # one worker runs all 8 leaky units in one process; two split them: the shared RNG differs
+    # every worker process draws its own unseeded numbers: 1 and 2 workers cannot agree
     assert _values("cell.executor.probe:leaky_value", 1) != _values("cell.executor.probe:leaky_value", 2)
 
 

@@ -21,12 +21,13 @@ def unit_value(run_seed: int, index: int, n: int = 1000) -> float:
     return seeded_value(derive_seed(run_seed, index), n)
 
 
-_LEAK = np.random.default_rng(0)
+_LEAK = np.random.default_rng()  # unseeded: fresh entropy in every worker process
 
 
 def leaky_value(run_seed: int, index: int) -> float:
-    """A unit that depends on what its worker ran before (a process-wide RNG): what the worker-count
-    test must catch."""
+    """A unit that depends on its worker (a process-wide, unseeded RNG, as a sampler that forgot its
+    seed): what the worker-count test must catch. A seeded process-wide RNG would leak too, but
+    only where the units are split unevenly, and a loaded pool may hand all of them to one worker."""
     return float(_LEAK.random()) + seeded_value(run_seed + index, 10)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,6 +25,7 @@ if TYPE_CHECKING:
     from robots.settings import CellSettings
 
 __version__ = "0.1.0"
+REAL_TIME_FACTOR = 0.05  # a dummy motion of 1 s takes 50 ms of real time
 
 
 class StepClock(Clock):
@@ -51,6 +54,7 @@ class DummyArm(Arm):
         )
         self.q = np.asarray(home, dtype=float).copy()
         self.clock = clock
+        self._stop = threading.Event()
 
     def joint_positions(self) -> np.ndarray:
         return self.q.copy()
@@ -64,13 +68,26 @@ class DummyArm(Arm):
         return T
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        """Follows the samples one control period at a time, so that stop() from another thread
+        ends the motion where the arm is (the HAL contract); each second of motion takes REAL_TIME_FACTOR s."""
         self.validate(trajectory)  # the shared pre-motion check every backend should run
-        self.clock.sleep(trajectory.duration)
-        self.q = np.asarray(trajectory.positions[-1], dtype=float).copy()
+        self._stop.clear()
+        start, t0 = self.clock.now(), float(trajectory.times[0])
+        for t, q in zip(trajectory.times, trajectory.positions, strict=True):
+            if self._stop.is_set():
+                elapsed = self.clock.now() - start
+                return ExecutionResult(False, 0.0, self.q.copy(), elapsed, stop_reason="stop() was called")
+            self._wait(start + float(t) - t0 - self.clock.now())
+            self.q = np.asarray(q, dtype=float).copy()
         return ExecutionResult(True, 0.0, self.q.copy(), trajectory.duration)
 
+    def _wait(self, seconds: float) -> None:
+        if seconds > 0:
+            self.clock.sleep(seconds)
+            time.sleep(seconds * REAL_TIME_FACTOR)  # a caller's thread gets its turn to stop the motion
+
     def stop(self) -> None:
-        pass
+        self._stop.set()
 
     def safety_state(self) -> SafetyState:
         return SafetyState.NORMAL
