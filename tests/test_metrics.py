@@ -4,7 +4,10 @@ against its known values, round endings and the recovered-event counts."""
 
 from __future__ import annotations
 
+import csv
+import json
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -18,6 +21,7 @@ from cell.experiment.metrics import (
     end_kind,
     label_source_of,
     round_rows_from_attempts,
+    summarize_run,
     verify_success,
     wilson_interval,
 )
@@ -105,7 +109,8 @@ def _run() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     attempts[1]["timings"] = {"plan": 3.0}
     attempts[3]["transitions"] = [{"outcome": "protective_stop"}, {"outcome": "ok"}, {"outcome": "contact"}]
     rounds = [
-        {"round_index": 0, "scene_seed": 7, "objects_placed": 3, "objects_removed": 2, "end_state": "DONE"},
+        # 3 removed while 2 attempts succeeded: one was pushed out of the work area (the row's count wins)
+        {"round_index": 0, "scene_seed": 7, "objects_placed": 3, "objects_removed": 3, "end_state": "DONE"},
         {"round_index": 1, "scene_seed": 8, "objects_placed": 2, "end_state": "FAULT", "end_reason": "fault: X"},
         {"round_index": 2, "scene_seed": 9, "objects_placed": 0, "objects_removed": 0, "end_state": "SKIPPED"},
     ]
@@ -119,19 +124,51 @@ def test_summary_counts_by_hand() -> None:
     assert s["label_source"] == GROUND_TRUTH
     assert s["verify_agrees_with_ground_truth"] == 0.5  # attempts 0 and 3 agree, 1 and 2 do not
     # round 1 has no objects_removed: its successes (none) stand in
-    assert (s["objects_placed"], s["objects_removed"], s["dr"]) == (5, 2, 0.4)
-    assert s["gsr_ci"] == wilson_interval(2, 4) and s["dr_ci"] == wilson_interval(2, 5)
-    assert s["dr_mean_over_rounds"] == pytest.approx((2 / 3 + 0.0) / 2)  # the skipped round has no DR
-    assert [r["gsr"] for r in s["per_round"]] == [2 / 3, 0.0, None]
-    assert [r["dr"] for r in s["per_round"]] == [2 / 3, 0.0, None]
-    assert [r["scene_seed"] for r in s["per_round"]] == [7, 8, 9]
-    assert s["per_round"][1]["end_reason"] == "fault: X"
+    assert (s["objects_placed"], s["objects_removed"], s["dr"]) == (5, 3, 0.6)
+    assert s["gsr_ci"] == wilson_interval(2, 4) and s["dr_ci"] == wilson_interval(3, 5)
+    assert s["dr_mean_over_rounds"] == pytest.approx(0.5)  # rounds 0 and 1; the skipped round has no DR
+    assert s["per_round"] == [
+        {"round_index": 0, "scene_seed": 7, "attempts": 3, "successes": 2, "gsr": 2 / 3, "objects_placed": 3,
+         "objects_removed": 3, "dr": 1.0, "end_state": "DONE", "end_reason": None},
+        {"round_index": 1, "scene_seed": 8, "attempts": 1, "successes": 0, "gsr": 0.0, "objects_placed": 2,
+         "objects_removed": 0, "dr": 0.0, "end_state": "FAULT", "end_reason": "fault: X"},
+        {"round_index": 2, "scene_seed": 9, "attempts": 0, "successes": 0, "gsr": None, "objects_placed": 0,
+         "objects_removed": 0, "dr": None, "end_state": "SKIPPED", "end_reason": None},
+    ]  # fmt: skip
     assert list(s["per_object"]) == ["box", "mug"]
     assert s["per_object"]["mug"] == {"attempts": 2, "successes": 1, "gsr": 0.5, "gsr_ci": wilson_interval(1, 2)}
-    assert s["per_object"]["box"]["successes"] == 1
+    assert s["per_object"]["box"] == {"attempts": 2, "successes": 1, "gsr": 0.5, "gsr_ci": wilson_interval(1, 2)}
     assert s["timings"]["plan"] == {"mean": 2.0, "median": 2.0, "max": 3.0, "n": 2}
-    assert s["timings"]["score"]["n"] == 1
+    assert s["timings"]["score"] == {"mean": 0.2, "median": 0.2, "max": 0.2, "n": 1}
+    assert list(s["timings"]) == ["plan", "score"]
     assert s["recovered"] == {"contact": 1, "protective_stop": 1, "object_lost": 0, "closed_early": 1}
+
+
+def test_summary_has_these_fields_and_no_others() -> None:
+    assert set(compute_summary(*_run())) == {
+        "rounds", "rounds_skipped", "attempts", "label_source", "successes", "gsr", "gsr_ci", "gsr_verify",
+        "verify_agrees_with_ground_truth", "objects_placed", "objects_removed", "dr", "dr_ci",
+        "dr_mean_over_rounds", "per_round", "per_object", "timings", "recovered",
+    }  # fmt: skip
+
+
+def test_summarize_run_reads_the_folder_and_keeps_its_warnings(tmp_path: Path) -> None:
+    attempts, rounds = _run()
+    folder = tmp_path / "run"
+    folder.mkdir()
+    with (folder / "attempts.jsonl").open("w") as f:
+        for i, row in enumerate(attempts):
+            f.write(json.dumps({**row, "attempt_index": i}) + "\n")
+        f.write('{"torn": ')  # a run cut mid-write: the torn last line is a warning, not an error
+    fields = ["round_index", "scene_seed", "objects_placed", "objects_removed", "end_state", "end_reason"]
+    with (folder / "rounds.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in rounds:
+            w.writerow({k: r.get(k, "") for k in fields})
+    s = summarize_run(folder)
+    assert (s["attempts"], s["rounds"], s["successes"]) == (4, 3, 2)
+    assert s["warnings"] and any("attempts.jsonl" in str(w) for w in s["warnings"])
 
 
 def test_summary_of_a_real_cell_uses_verify() -> None:

@@ -106,7 +106,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
     placed_total = removed_total = 0
     for r in rounds:
         ri = int(r["round_index"])
-        counts = by_round.get(ri, {"attempts": 0, "successes": 0, "verify_successes": 0})
+        counts = by_round.get(ri, {"attempts": 0, "successes": 0})
         placed = int(r.get("objects_placed") or 0)
         removed = r.get("objects_removed")
         removed = counts["successes"] if removed is None else int(removed)
