@@ -202,14 +202,19 @@ def test_a_second_writer_is_refused_while_the_first_holds_the_folder(tmp_path: P
 @given(
     which=st.sampled_from([ATTEMPTS, TRANSITIONS, ROUNDS]),
     cut=st.floats(0.0, 1.0),
+    whole_lines=st.booleans(),  # cut after a newline: no torn line gives the loss away
     flip=st.one_of(st.none(), st.tuples(st.floats(0.0, 1.0), st.binary(min_size=1, max_size=4))),
 )
-def test_readers_survive_any_truncation_or_corruption(tmp_path: Path, which: str, cut: float, flip) -> None:  # type: ignore[no-untyped-def]
-    run = tmp_path / f"run-{abs(hash((which, cut, flip)))}"
+def test_readers_survive_any_truncation_or_corruption(  # type: ignore[no-untyped-def]
+    tmp_path: Path, which: str, cut: float, whole_lines: bool, flip
+) -> None:
+    run = tmp_path / f"run-{abs(hash((which, cut, whole_lines, flip)))}"
     _folder(run, rounds_done=2, cut=False)
     full = summarize_run(run)
     data = (run / which).read_bytes()
     data = data[: int(len(data) * cut)]
+    if whole_lines:
+        data = data[: data.rfind(b"\n") + 1]
     if flip is not None and data:
         at = int(len(data) * flip[0]) % len(data)
         data = data[:at] + flip[1] + data[at + len(flip[1]) :]
@@ -218,6 +223,10 @@ def test_readers_survive_any_truncation_or_corruption(tmp_path: Path, which: str
         got = summarize_run(run)
     except RunFolderError:
         return  # a named error
-    # read without complaint: then the metrics are those of the rows that are there, never more
+    # read: then the metrics are those of the rows that are there, never more
     assert got["attempts"] <= full["attempts"] and got["rounds"] <= full["rounds"]
     assert got["objects_removed"] <= full["objects_removed"]
+    # and never silently other: metrics that differ from the uncut folder's come with a warning
+    keys = ("attempts", "successes", "rounds", "objects_placed", "objects_removed", "gsr", "dr")
+    if any(got[k] != full[k] for k in keys):
+        assert got.get("warnings"), {k: (full[k], got[k]) for k in keys}
