@@ -235,8 +235,13 @@ def test_shipped_weights_give_their_pinned_scores(model: str, classes: int) -> N
     with torch.inference_mode():
         p = torch.softmax(net(to_input(crops, meta["model"])), dim=1).numpy()
     np.testing.assert_allclose(p, PINNED[(model, classes)], atol=2e-4)
-    # the scorer (its own inference path) gives the last class's probability of the same crops
+    # the scorer (its own inference path) gives the last class's probability of the same crops, in
+    # both precisions whatever this CPU's `auto` picks (bf16 is emulated where the CPU lacks bf16
+    # units): fp32 to the pinned rounding; bf16 measured 9e-4 (2-class) and 2.2e-3 (3-class) off on
+    # AVX512-BF16 (AMD Zen4)
     name = "gpd" if model == "gpd12" else "pointnetgpd"
-    scorer = make_scorer(name, ScoringConfig(classes=classes, threads=1))
-    q = scorer([_grasp(c) for c in crops], PointCloud(np.zeros((0, 3))))
-    np.testing.assert_allclose(q, np.asarray(PINNED[(model, classes)])[:, -1], atol=2e-2)
+    want = np.asarray(PINNED[(model, classes)])[:, -1]
+    for precision, atol in (("fp32", 2e-4), ("bf16", 1e-2)):
+        scorer = make_scorer(name, ScoringConfig(classes=classes, threads=1, precision=precision))
+        q = scorer([_grasp(c) for c in crops], PointCloud(np.zeros((0, 3))))
+        np.testing.assert_allclose(q, want, atol=atol, err_msg=f"{name} scorer in {precision}")
