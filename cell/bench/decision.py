@@ -16,6 +16,11 @@ is today / new per attempt, then the median.
 Floors: scoring = the network's FLOPs (on each crop's distinct points) at this process's measured
 matrix-product rate for the layer shape the engine runs ((2048 x 128) @ (128 x 1024)), fp32 and
 bf16; the other stages have no known floor.
+
+Where ``scoring.precision = auto`` runs bf16 (a CPU with AMX / AVX512-BF16), a third path runs the
+new path with the scorer in fp32 (``new fp32``), interleaved with the others on the same frames:
+its ``fp32/bf16`` ratio and how often both precisions choose the same grasp are the bf16 gain and
+its effect on decisions, measured in this process.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cell.bench.score import matmul_gflops, model_gflop
+from cell.bench.score import matmul_rates, model_gflop
 
 SEEDS = (100, 101, 102, 103)
 OBJECTS = (5, 3)
@@ -160,19 +165,24 @@ def run(threads: int = 2, repeats: int = 2) -> str:
         _Path("today", _today_scorer(cfg), _today_scene_cls(), None),
         _Path("new", new, PlanningScene, push_kernel.push_grid),
     ]
+    if new.precision == "bf16":  # the same new path in fp32: what bf16 gains and changes here
+        fp32_cfg = cfg.scoring.model_copy(update={"precision": "fp32"})
+        paths.append(_Path("new fp32", make_scorer("pointnetgpd", fp32_cfg), PlanningScene, push_kernel.push_grid))
     for p in paths:  # warm-up: imports, thread pools, TOPP-RA's first call
         _decide(p, frames[0][1], cfg, kin)
         p.stage_ms.clear()
         p.chosen.clear()
     for k, (_, frame) in enumerate(frames * repeats):
-        for p in paths if k % 2 == 0 else paths[::-1]:
+        for p in paths if k % 2 == 0 else paths[::-1]:  # which goes first alternates
             _decide(p, frame, cfg, kin)
     return _table(paths, frames * repeats, new, threads)
 
 
 def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads: int) -> str:
-    today, fast = paths
-    fp32, bf16 = matmul_gflops(torch.float32), matmul_gflops(torch.bfloat16)
+    today, fast = paths[:2]
+    other = paths[2] if len(paths) > 2 else None  # the new path in fp32, where new runs bf16
+    rates = matmul_rates()
+    fp32, bf16 = rates["fp32"], rates["bf16"]
     same = sum(a == b for a, b in zip(today.chosen, fast.chosen, strict=True))
     lines = [
         f"cell bench decision: {len(frames)} decisions (piles, seeds {SEEDS[0]}-{SEEDS[-1]}, {OBJECTS} objects), "
@@ -180,19 +190,28 @@ def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads:
         f"new scorer: {new.engine}",
         f"matmul (2048x128 @ 128x1024) here: fp32 {fp32:.0f} GFLOP/s, bf16 {bf16:.0f} GFLOP/s",
         "",
-        f"{'stage (median ms)':32s} {'today':>8s} {'new':>8s} {'ratio':>7s} {'floor':>8s}",
+        f"{'stage (median ms)':32s} {'today':>8s} {'new':>8s} {'ratio':>7s} {'floor':>8s}"
+        + (f" {'new fp32':>8s} {'fp32/bf16':>9s}" if other else ""),
     ]
     floor = 1e3 * statistics.median(fast.flop) / (bf16 if new.precision == "bf16" else fp32)
     for key in today.stage_ms:
         a, b = today.stage_ms[key], fast.stage_ms[key]
         ratio = statistics.median(x / y for x, y in zip(a, b, strict=True) if y > 0)
         f = f"{floor:8.1f}" if key == "score" else f"{'-':>8s}"
-        lines.append(f"{key:32s} {statistics.median(a):8.1f} {statistics.median(b):8.1f} {ratio:6.2f}x {f}")
+        line = f"{key:32s} {statistics.median(a):8.1f} {statistics.median(b):8.1f} {ratio:6.2f}x {f}"
+        if other:
+            c = other.stage_ms[key]
+            r32 = statistics.median(x / y for x, y in zip(c, b, strict=True) if y > 0)
+            line += f" {statistics.median(c):8.1f} {r32:8.2f}x"
+        lines.append(line)
     lines.append("")
     lines.append(
         f"same chosen grasp on both paths: {same}/{len(frames)} attempts; candidates per attempt "
         f"{statistics.median(c for c, _ in fast.chosen):.0f} (median)"
     )
+    if other:
+        same32 = sum(a == b for a, b in zip(other.chosen, fast.chosen, strict=True))
+        lines.append(f"same chosen grasp, new in bf16 and in fp32: {same32}/{len(frames)} attempts")
     lines.append(
         f"score floor: the network's FLOPs on each crop's distinct points ({statistics.median(fast.flop):.1f} GFLOP "
         f"per attempt, median) at the matmul rate above: fp32 {1e3 * statistics.median(fast.flop) / fp32:.0f} ms, "

@@ -11,7 +11,8 @@ the scorer's crops of GPG candidates on a simulated pile (seed 100), which repea
 ``resample`` fills a small crop. Floor = the network's FLOPs on the points it must see (all of
 a dense crop, the distinct points of a real one) at this process's matmul rate for the engine's
 widest layer, (2048 x 128) @ (128 x 1024); ``x floor`` compares the engine with the floor of
-its own precision. Best of 2 after a warm-up (wall clock).
+its own precision. Best of 2 after a warm-up (wall clock), the engines (and the two matmul rates)
+timed in turn so that on a shared machine their ratios see the same load.
 """
 
 from __future__ import annotations
@@ -21,16 +22,19 @@ import os
 import numpy as np
 import torch
 
-from cell.bench.timing import best_time
+from cell.bench.timing import best_times
 from cell.scoring.inference import FoldedPointNet, PointNetEngine, cpu_support, unique_rows
 
 CANDIDATES = 256
 
 
-def matmul_gflops(dtype: torch.dtype = torch.float32, shape: tuple[int, int, int] = (2048, 128, 1024)) -> float:
+def matmul_rates(shape: tuple[int, int, int] = (2048, 128, 1024), repeats: int = 10) -> dict[str, float]:
+    """GFLOP/s of ``shape`` in fp32 and bf16, timed in turn (the same load for both)."""
     m, k, n = shape
-    a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
-    return 2.0 * m * k * n / best_time(lambda: torch.mm(a, b), 5) / 1e9
+    a, b = torch.randn(m, k), torch.randn(k, n)
+    a16, b16 = a.bfloat16(), b.bfloat16()
+    t = best_times({"fp32": lambda: torch.mm(a, b), "bf16": lambda: torch.mm(a16, b16)}, repeats)
+    return {key: 2.0 * m * k * n / s / 1e9 for key, s in t.items()}
 
 
 def model_gflop(points: int, tnet: bool) -> float:
@@ -65,7 +69,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
     torch.set_num_threads(threads)
     net, _ = load_weights(shipped_weights(2))
     support = cpu_support()
-    rate = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
+    rate = matmul_rates()
     engines = {"fp32": PointNetEngine(net, "fp32"), "bf16": PointNetEngine(net, "bf16")}  # type: ignore[arg-type]
     folded = FoldedPointNet(net)  # type: ignore[arg-type]
     emul = "" if support.bf16 else " emul."
@@ -92,13 +96,15 @@ def run(threads: int = 2, repeats: int = 2) -> str:
             distinct = int(unique_rows(crops)[1].sum())
             fc = model_gflop(0, True)
             flop = (model_gflop(1, True) - fc) * distinct + fc * CANDIDATES
-            t = {
-                "naive": best_time(lambda x=x: naive(x), repeats),
-                "folded": best_time(lambda x=x: folded.logits(x), repeats),
-                "fp32": best_time(lambda c=crops: engines["fp32"].logits(c), repeats),
-                # emulated bf16 runs at a few percent of fp32: not worth minutes of waiting
-                "bf16": best_time(lambda c=crops: engines["bf16"].logits(c), repeats) if support.bf16 else np.nan,
+            fns = {
+                "naive": lambda x=x: naive(x),
+                "folded": lambda x=x: folded.logits(x),
+                "fp32": lambda c=crops: engines["fp32"].logits(c),
+                "bf16": lambda c=crops: engines["bf16"].logits(c),
             }
+            if not support.bf16:  # emulated bf16 runs at a few percent of fp32: not worth minutes of waiting
+                del fns["bf16"]
+            t = {"bf16": np.nan} | best_times(fns, repeats)
             floor = {k: flop / r for k, r in rate.items()}
             lines.append(
                 f"{name:6s} {points:6d} {distinct / CANDIDATES:8.0f} {1e3 * t['naive']:8.1f} {1e3 * t['folded']:8.1f} "
