@@ -20,7 +20,8 @@ class ScoringConfig(Section):
     precision: Literal["auto", "fp32", "bf16"] = Field(
         "auto",
         description="PointNet matrix products: bf16 where the CPU has bf16 units (AMX, AVX512-BF16), else fp32; "
-        "auto picks by the CPU, and `cell run` writes the choice into the run's config",
+        "auto picks by the CPU, and `cell run` writes the choice into the run's config (scores differ in the "
+        "3rd-4th digit between the two; fp32 runs fp32 on any machine)",
     )
     batch_size: int = Field(
         8,
