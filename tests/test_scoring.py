@@ -118,7 +118,9 @@ def _grasp(points: np.ndarray | None) -> Grasp:
     return Grasp(T_world_grasp=np.eye(4), width=0.085, points_in_hand=points)
 
 
-def test_network_scorer_via_make_scorer(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("precision", "atol"), [("fp32", 1e-5), ("bf16", 1e-2)])
+def test_network_scorer_via_make_scorer(tmp_path: Path, precision: str, atol: float) -> None:
+    """Both precisions, whatever this CPU's ``auto`` picks (bf16 emulated where it has no bf16 units)."""
     m = _trained_like(True)
     f = tmp_path / "p.pt"
     save_weights(f, m, {"model": "pointnetgpd", "classes": 2, "points": 128})
@@ -126,7 +128,7 @@ def test_network_scorer_via_make_scorer(tmp_path: Path) -> None:
     crops = [synthetic_crop(rng, 0.1, 300), synthetic_crop(rng, 0.9, 60), np.zeros((0, 3))]
     cloud_pts = synthetic_crop(rng, 0.2, 400).astype(np.float64)  # cloud in world = grasp frame here
     grasps = [_grasp(c) for c in crops] + [_grasp(None)]
-    scorer = make_scorer("pointnetgpd", ScoringConfig(weights=str(f), threads=1))
+    scorer = make_scorer("pointnetgpd", ScoringConfig(weights=str(f), threads=1, precision=precision))
     q = scorer(grasps, PointCloud(points=cloud_pts))
     assert q.shape == (4,) and np.all((q >= 0) & (q <= 1))
     assert q[2] == 0.0  # nothing between the fingers
@@ -135,7 +137,7 @@ def test_network_scorer_via_make_scorer(tmp_path: Path) -> None:
     batch, valid = scorer.crops(grasps, PointCloud(points=cloud_pts))  # type: ignore[attr-defined]
     with torch.inference_mode():
         ref = torch.softmax(m(torch.from_numpy(batch[valid])), 1)[:, 1].numpy()
-    np.testing.assert_allclose(q[valid], ref, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(q[valid], ref, rtol=1e-4 if precision == "fp32" else 0.0, atol=atol)
     np.testing.assert_array_equal(scorer(grasps, PointCloud(points=cloud_pts)), q)  # deterministic
 
     with pytest.raises(WeightsError, match="gpd scorer needs gpd3/gpd12"):
