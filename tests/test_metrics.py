@@ -67,6 +67,9 @@ def test_wilson_interval_matches_published_values(k: int, n: int, low: float, hi
 
 def test_wilson_interval_edges() -> None:
     assert wilson_interval(0, 0) is None and wilson_interval(1, -1) is None
+    assert wilson_interval(1, 1) == pytest.approx((0.2065, 1.0), abs=6e-5)
+    # unclamped, k = n and k = 0 overshoot [0, 1] by a rounding error for hundreds of n
+    assert all(wilson_interval(n, n)[1] <= 1.0 and wilson_interval(0, n)[0] >= 0.0 for n in range(1, 300))  # type: ignore[index]
     lo, hi = wilson_interval(85, 100)  # type: ignore[misc]
     assert 0.0 < lo < 0.85 < hi < 1.0 and math.isclose(hi - lo, 0.14, abs_tol=0.01)  # the README's +-7 points
     lo99, hi99 = wilson_interval(85, 100, z=2.5758)  # type: ignore[misc]
@@ -74,9 +77,9 @@ def test_wilson_interval_edges() -> None:
 
 
 def test_round_rows_count_attempts_successes_and_verify_separately() -> None:
-    rows = round_rows_from_attempts([_attempt(0, True, False), _attempt(0, False, False), _attempt(2, None, True)])
+    rows = round_rows_from_attempts([_attempt(0, True, True), _attempt(0, False, True), _attempt(2, None, True)])
     assert rows == {
-        0: {"attempts": 2, "successes": 1, "verify_successes": 0},
+        0: {"attempts": 2, "successes": 1, "verify_successes": 2},
         2: {"attempts": 1, "successes": 1, "verify_successes": 1},
     }
 
@@ -87,6 +90,7 @@ def test_round_rows_count_attempts_successes_and_verify_separately() -> None:
         ("DONE", "area_clear: no object left", "area_clear"),
         ("DONE", "max_consecutive_failures: 3 in a row", "max_consecutive_failures"),
         ("FAULT", "fault: PlanningError: no path", "fault: PlanningError"),
+        ("FAULT", "fault: PlanningError: no path: joint 3 at its limit", "fault: PlanningError"),
         ("FAULT", "fault:SafetyStopError", "fault: SafetyStopError"),
         ("SKIPPED", "scene: could not place", "skipped"),
         ("DONE", None, "done"),
@@ -102,7 +106,7 @@ def _run() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     attempts = [
         _attempt(0, True, True, "mug"),
         _attempt(0, False, True, "mug"),
-        _attempt(0, True, False, "box", approach_contact={"closed_early_m": 0.01}),
+        _attempt(0, True, True, "box", approach_contact={"closed_early_m": 0.01}),
         _attempt(1, False, False, "box"),
     ]
     attempts[0]["timings"] = {"plan": 1.0, "score": 0.2}
@@ -120,9 +124,9 @@ def _run() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
 def test_summary_counts_by_hand() -> None:
     s = compute_summary(*_run())
     assert (s["rounds"], s["rounds_skipped"], s["attempts"]) == (3, 1, 4)
-    assert (s["successes"], s["gsr"], s["gsr_verify"]) == (2, 0.5, 0.5)
+    assert (s["successes"], s["gsr"], s["gsr_verify"]) == (2, 0.5, 0.75)
     assert s["label_source"] == GROUND_TRUTH
-    assert s["verify_agrees_with_ground_truth"] == 0.5  # attempts 0 and 3 agree, 1 and 2 do not
+    assert s["verify_agrees_with_ground_truth"] == 0.75  # attempts 0, 2 and 3 agree, 1 does not
     # round 1 has no objects_removed: its successes (none) stand in
     assert (s["objects_placed"], s["objects_removed"], s["dr"]) == (5, 3, 0.6)
     assert s["gsr_ci"] == wilson_interval(2, 4) and s["dr_ci"] == wilson_interval(3, 5)

@@ -96,8 +96,8 @@ def end_kind(state: str | None, reason: str | None) -> str:
     if state == "SKIPPED":
         return "skipped"
     if state == "FAULT" and head == "fault":
-        return "fault: " + rest.strip().split(":", 1)[0].strip()
-    return head.strip() or str(state or "unknown").lower()
+        return "fault: " + rest.partition(":")[0].strip()
+    return head.strip() or (str(state).lower() if state else "unknown")
 
 
 def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
