@@ -180,3 +180,18 @@ def test_small_positive_limits_are_limits() -> None:
     slow = dataclasses.replace(SPECS, velocity_limits=np.full(6, 0.5), acceleration_limits=np.full(6, 0.5))
     check_trajectory(_traj(_still()), slow)
     _refused(_traj(_still(), qd=_with(_still(), 1, 0, 0.6)), "velocity limit violated .* bound 0.5000 rad/s", slow)
+
+
+def test_the_start_is_compared_where_the_arm_stands_away_from_zero() -> None:
+    q = _still(value=0.7)
+    check_trajectory(_traj(q), SPECS, current=np.full(6, 0.7))  # the arm stands at the first sample
+    check_trajectory(_traj(q), SPECS, current=[0.7] * 6)  # a measured list of joints is read as floats
+    _refused(_traj(q), r"^trajectory starts 0\.0300 rad away", current=np.full(6, 0.67))
+
+
+def test_the_default_start_tolerance_is_two_centiradians() -> None:
+    here = np.zeros(6)
+    here[0] = 0.02
+    check_trajectory(_traj(_still()), SPECS, current=here)
+    here[0] = 0.02 + EPS
+    _refused(_traj(_still()), r"^trajectory starts 0\.0200 rad away .* on joint j0$", current=here)
