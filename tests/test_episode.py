@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cell.cli import app
+from cell.experiment.failure_classes import CLASSES
 from cell.experiment.metrics import summarize_run
 from cell.experiment.runfolder import read_jsonl
 from cell.replay.rrd import format_attempt_table, read_recording
@@ -50,6 +51,12 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
         assert not r["ground_truth_success"] or r["extra"]["object"]  # a labelled success names what it held
         assert r["transitions"][0]["source"] == "PERCEIVE" and all(t["reason"] for t in r["transitions"])
         assert "decision_wall_s" in r["timings"] and "attempt_sim_s" in r["timings"]
+        # the failure taxonomy (docs/failures.md): a class on every attempt that failed or was not
+        # delivered, none on a delivered success
+        delivered_here = r["ground_truth_success"] and r["extra"]["object"] in r["extra"].get("delivered_to_bin", [])
+        failure = r["extra"].get("failure")
+        assert (failure is None) == bool(delivered_here), r["extra"]
+        assert failure is None or (failure["class"] in CLASSES and failure["target"])
     with open(out / "rounds.csv") as f:
         rounds = list(csv.DictReader(f))
     assert len(rounds) == 1 and rounds[0]["end_state"] in ("DONE", "FAULT") and rounds[0]["objects_placed"] == "3"

@@ -83,3 +83,24 @@ def test_sim_scene_turns_a_capacity_error_into_a_skipped_round() -> None:
         assert not cell.world.objects  # nothing half-built left behind
     finally:
         cell.world.close()
+
+
+def test_single_protocol_takes_the_listed_objects_in_turn_on_fresh_scenes() -> None:
+    """A simulated run builds a fresh cell and scene per round: round r still gets name r mod n
+    (every in-process round got the first name before)."""
+    from cell.experiment.sim.scene import SimScene
+    from robots.sim.backend import make_backend
+
+    names = ["cube_40", "sphere_50", "cylinder_60x80"]
+    cfg = CellConfig.model_validate(
+        {"scene": {"protocol": "single", "object_set": "primitives", "object_names": names}}
+    )
+    got = []
+    for r in (0, 1, 2, 4):
+        cell = make_backend(cfg)
+        try:
+            SimScene(cell, cfg, round_index=r).reset(100 + r)
+            got.append([o.name for o in cell.world.objects])
+        finally:
+            cell.world.close()
+    assert got == [["cube_40"], ["sphere_50"], ["cylinder_60x80"], ["sphere_50"]]

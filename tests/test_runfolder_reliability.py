@@ -109,6 +109,8 @@ BAD_ATTEMPT_LINES = {
     "no round_index": '{"attempt_index": 1}',
     "round_index not an integer": '{"round_index": "x", "attempt_index": 1}',
     "extra a string": '{"round_index": 0, "attempt_index": 3, "extra": "oops"}',
+    "a failure class not in the taxonomy": '{"round_index": 0, "attempt_index": 4, "extra": {"failure": {"class": 1}}}',
+    "a failure not an object": '{"round_index": 0, "attempt_index": 5, "extra": {"failure": "slipped"}}',
 }
 
 

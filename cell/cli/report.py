@@ -15,6 +15,10 @@ def register(app: typer.Typer) -> None:
         per_object: Annotated[bool, typer.Option("--per-object", help="also GSR per object (Table II layout)")] = False,
         markdown: Annotated[bool, typer.Option("--markdown", help="Markdown tables")] = False,
         ends: Annotated[bool, typer.Option("--ends", help="also how the rounds ended (rule, fault type)")] = False,
+        failures: Annotated[
+            bool,
+            typer.Option("--failures", help="also why attempts failed: counts per class, per run and per object"),
+        ] = False,
         plots: Annotated[
             Path | None,
             typer.Option("--plots", help="also write PNG charts here (rates with 95% intervals, per object, ...)"),
@@ -31,4 +35,14 @@ def register(app: typer.Typer) -> None:
         """GSR, DR and decision time of runs, recomputed from their attempts.jsonl and rounds.csv."""
         from cell.experiment.report import report
 
-        typer.echo(report(list(runs), per_object=per_object, markdown=markdown, sets=sets, ends=ends, plots=plots))
+        typer.echo(
+            report(
+                list(runs),
+                per_object=per_object,
+                markdown=markdown,
+                sets=sets,
+                ends=ends,
+                plots=plots,
+                failures=failures,
+            )
+        )

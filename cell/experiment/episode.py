@@ -11,6 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from cell.config import CellConfig
+from cell.experiment.failure_classes import FAILURE_KEY
 from cell.experiment.metrics import summarize_run
 from cell.experiment.runfolder import RunFolder
 from cell.logging.base import EpisodeLog, NullLog
@@ -38,6 +39,12 @@ class GroundTruth(Protocol):
 
     def target_object(self, ctx: Context) -> str | None:
         """Name of the object nearest the chosen grasp (attributes failures to objects)."""
+
+    def observe(self, ctx: Context, transition: Transition) -> None:
+        """Every transition, after ``mark``/``label_held``: the stage the attempt is in."""
+
+    def failure(self, ctx: Context, record: AttemptRecord, delivered: bool) -> dict[str, Any] | None:
+        """Why the attempt failed (docs/failures.md: the class and its evidence), or None."""
 
     def after_attempt(self, ctx: Context) -> Tidied:
         """Tidy the scene between attempts: remove objects in the bin or off the table, and say which."""
@@ -127,6 +134,7 @@ class EpisodeObserver:
             if name:
                 rec.extra["object"] = name
             ctx.log.sim_label(ctx, rec.attempt_index, bool(held), name, rec.verify_outcome)
+        oracle.observe(ctx, transition)
 
     def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
         oracle = self.oracle
@@ -137,6 +145,9 @@ class EpisodeObserver:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
                 ctx.log.sim_label(ctx, record.attempt_index, False, record.extra.get("object"), record.verify_outcome)
             tidied = oracle.after_attempt(ctx)
+            failure = oracle.failure(ctx, record, record.extra.get("object") in tidied.in_bin)
+            if failure is not None:
+                record.extra[FAILURE_KEY] = failure
             if tidied.in_bin:
                 record.extra["delivered_to_bin"] = list(tidied.in_bin)
             if tidied.off_table:

@@ -164,6 +164,7 @@ def report(
     sets: int | None = None,
     ends: bool = False,
     plots: Path | None = None,
+    failures: bool = False,
 ) -> str:
     runs = find_runs(paths)
     summaries = {label: summarize_run(d) for label, d in runs.items()}
@@ -175,6 +176,10 @@ def report(
         parts.append(ends_table(summaries, markdown))
     if per_object:
         parts.append(per_object_table(summaries, markdown))
+    if failures:
+        from cell.experiment.failure_report import failures_tables
+
+        parts.append(failures_tables(runs, _table, markdown))
     if sets is not None:
         parts.append(sets_table(summaries, sets, markdown))
     if plots is not None:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from cell.errors import UserError
+from cell.experiment.failure_classes import FAILURE_KEY, check_failure
 
 ATTEMPTS = "attempts.jsonl"
 TRANSITIONS = "transitions.jsonl"
@@ -119,6 +120,9 @@ def check_attempts(rows: list[dict[str, Any]], path: Path) -> None:
             raise RunFolderError(f"{path}: {where}: 'extra' must be an object and 'transitions' a list")
         if not isinstance(r.get("timings", {}), dict):
             raise RunFolderError(f"{path}: {where}: 'timings' must be an object")
+        extra = r.get("extra", {})
+        if FAILURE_KEY in extra and (why := check_failure(extra[FAILURE_KEY])) is not None:
+            raise RunFolderError(f"{path}: {where}: {why}")
         if key in seen:
             raise RunFolderError(f"{path}: {where}: round {key[0]}, attempt {key[1]} is there twice")
         seen.add(key)

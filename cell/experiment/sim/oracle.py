@@ -13,12 +13,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cell.experiment.episode import Tidied
+from cell.experiment.failure_classes import failure_row
+from cell.experiment.sim.probe import AttemptProbe
 from cell.types import SceneMesh
 from robots.types import FloatArray, pos_quat_from_pose
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
     from cell.supervisor.context import Context
+    from cell.supervisor.runner import Transition
+    from cell.types import AttemptRecord
     from robots.sim.backend import SimCell
 
 
@@ -32,6 +36,7 @@ class SimGroundTruth:
         table_clearance: float = 0.02,
         near_tcp: float = 0.03,
         area_height: float = 0.10,
+        probe: bool = True,
     ) -> None:
         self.cell = cell
         self.world = cell.world
@@ -41,6 +46,9 @@ class SimGroundTruth:
         self.table_clearance = table_clearance
         self.near_tcp = near_tcp
         self._start_z: dict[str, float] = {}
+        # the failure taxonomy's probe; it watches the arm's hand (the floating hand's attempts go
+        # unclassified) and hears the gripper's commands through ``ProbedGripper``
+        self.probe = AttemptProbe(self.world, float(cell.gripper.specs.max_width)) if probe else None
 
     def object_body_ids(self) -> list[int]:
         return [o.body_id for o in self.world.objects]
@@ -62,6 +70,29 @@ class SimGroundTruth:
     def mark(self, ctx: Context | None = None) -> None:
         """Remember every object's height at the start of an attempt."""
         self._start_z = {o.name: float(self.world.aabb(o.body_id)[0][2]) for o in self.world.objects}
+        if self.probe is not None:
+            self.probe.begin()
+
+    def observe(self, ctx: Context, transition: Transition) -> None:
+        """Every transition of the attempt: the probe learns the stage (after ``mark``)."""
+        if self.probe is None:
+            return
+        src, outcome = transition.source, transition.outcome
+        if src == "PLAN" and outcome == "ok":
+            self.probe.target_chosen(self.target_object(ctx))
+        elif src == "GRASP":
+            self.probe.grasp_ended(outcome, transition.reason)
+        elif src == "VERIFY":
+            self.probe.verified(bool(ctx.record is not None and ctx.record.ground_truth_success))
+
+    def failure(self, ctx: Context, record: AttemptRecord, delivered: bool) -> dict[str, Any] | None:
+        """The attempt's failure class and evidence (``cell.experiment.failure_classes``), or None."""
+        if self.probe is None:
+            return None
+        ev = self.probe.end()
+        if ev.target is None:
+            return None  # the probe saw no grasp chosen
+        return failure_row(ev, bool(record.ground_truth_success), delivered)
 
     def scene_state(self) -> dict[str, Any]:
         """What ``cell replay --resim`` needs to rebuild this moment: objects, arm, gripper."""

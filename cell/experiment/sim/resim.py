@@ -122,7 +122,7 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
             world.add_object(spec, o["position"], o["quaternion_xyzw"])
         cell.arm.move_to(np.asarray(scene["q"], dtype=float))
         cell.gripper.open()
-        oracle = SimGroundTruth(cell, config)
+        oracle = SimGroundTruth(cell, config, probe=False)
         oracle.mark()
         log = None if rerun is None else _record_steps(config, cell, oracle, Path(rerun), round_index, attempt)
         cell.arm.allow_contact(oracle.object_body_ids())

@@ -11,6 +11,7 @@ import numpy as np
 
 from cell.experiment.episode import RoundSkipped
 from cell.experiment.sim.oracle import SimGroundTruth
+from cell.experiment.sim.probe import ProbedGripper
 from cell.experiment.sim.scenes import SceneCapacityError, build_scene
 from robots.sim.objects import find_object, list_objects
 
@@ -29,13 +30,19 @@ class SimScene:
         *,
         home_q: Any = None,
         after_reset: Any = None,
+        probe: bool = True,
+        round_index: int = 0,
     ) -> None:
         self.cell = cell
         self.config = config
         self.home_q = np.asarray(config.robot.home if home_q is None else home_q, dtype=float)
         self.after_reset = after_reset  # e.g. park the floating hand
-        self.oracle = SimGroundTruth(cell, config)
-        self._resets = -1
+        self.oracle = SimGroundTruth(cell, config, probe=probe)
+        if self.oracle.probe is not None:  # the probe hears the gripper's commands (the close, the release)
+            cell.gripper = ProbedGripper(cell.gripper, self.oracle.probe)
+        # the single protocol takes the listed objects in turn: round r gets name r mod n (a fresh
+        # scene per round starts at its round's index, as ``parallel.round_config`` does)
+        self._resets = round_index - 1
         scfg = config.scene
         objects_dir = None if scfg.objects_dir is None else Path(scfg.objects_dir)
         specs = list_objects(scfg.object_set, objects_dir)

@@ -20,16 +20,17 @@ if TYPE_CHECKING:
     from cell.config import CellConfig
 
 
-def sim_parts(hw: SimCell, config: CellConfig, scorer: Any = None) -> RoundParts:
-    """(cell, stages, scene) for ``supervisor.hand`` = arm or floating."""
+def sim_parts(hw: SimCell, config: CellConfig, scorer: Any = None, round_index: int = 0) -> RoundParts:
+    """(cell, stages, scene) for ``supervisor.hand`` = arm or floating; ``round_index``: the round
+    these parts run (which of the single protocol's objects it takes)."""
     if config.supervisor.hand == "floating":
         from cell.experiment.sim.floating import FloatingStages
         from robots.sim.floating import PARK_Q, make_floating
 
         hw, hand_body = make_floating(hw, config)
-        scene = SimScene(hw, config, home_q=PARK_Q, after_reset=hand_body.park)
+        scene = SimScene(hw, config, home_q=PARK_Q, after_reset=hand_body.park, probe=False, round_index=round_index)
         return RoundParts(hw, FloatingStages(config, hw, hand_body, scorer), scene)
-    scene = SimScene(hw, config)
+    scene = SimScene(hw, config, round_index=round_index)
     contact = SimContactPolicy(hw.controls, scene.oracle.object_body_ids)
     # in the simulator nothing can be damaged: a retreat that cannot be planned moves home unchecked
     stages = RealStages(config, hw, scorer, contact=contact, unplanned_home=unplanned_home)
@@ -61,7 +62,7 @@ class SimRounds:
                 "instead (hardware runs; see docs/hardware.md)"
             )
         try:
-            self.current = sim_parts(hw, self.config, self._scorer)
+            self.current = sim_parts(hw, self.config, self._scorer, round_index=r)
         except BaseException:
             hw.close()
             raise
