@@ -38,7 +38,7 @@ class Thresholds:
     moved: float = 0.015  # the target moved this far before the close
     turned: float = 12.0  # or turned this much
     open_margin: float = 0.005  # a close that ends within this of the stroke did not close on it
-    follow: float = 0.03  # a held target that rose this much less than the hand slid in the grip
+    slid: float = 0.03  # a held target whose grip point moved this far on it slid in the grip
     lifted: float = 0.02  # a target whose centre rose this much was lifted
 
 
@@ -66,6 +66,7 @@ class AttemptEvidence:
     # the lift (from the close until VERIFY's hold ended; or until GRASP stopped)
     lost_in_lift_at: float | None = None  # m the TCP had risen when the fingers lost the target for good
     tcp_risen: float | None = None  # m the hand rose from the close
+    slid_in_grip: float | None = None  # m the grip point moved on the target from the close (its frame)
     target_risen: float | None = None  # m the target's centre rose from the attempt's start
     held_after_lift: bool | None = None  # the finger links press on the target
     touching_table_after_lift: bool | None = None
@@ -123,8 +124,8 @@ def classify(ev: AttemptEvidence, success: bool, delivered: bool, th: Thresholds
     risen = ev.target_risen if ev.target_risen is not None else 0.0
     if ev.touching_table_after_lift and risen >= th.lifted:
         return "lifted_but_touching_table"
-    if ev.tcp_risen is not None and risen < ev.tcp_risen - th.follow:
-        return "slipped_in_lift"  # held, but the fingers slid along it
+    if ev.slid_in_grip is not None and ev.slid_in_grip >= th.slid:
+        return "slipped_in_lift"  # held, but the fingers slid along it (turning in the grip is not sliding)
     return "other"
 
 

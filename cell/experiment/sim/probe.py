@@ -44,13 +44,14 @@ class AttemptProbe:
         self._start: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         self._t0 = 0.0
         self._tcp_close_z: float | None = None
+        self._grip_in_target: np.ndarray | None = None
         self._steps = 0
         world.add_step_hook(self._on_step)
 
     # --- the attempt's stages ------------------------------------------------------------------
     def begin(self) -> None:
         """An attempt begins (after PERCEIVE): every object's pose now is its start."""
-        self.phase, self._target, self._tcp_close_z = IDLE, None, None
+        self.phase, self._target, self._tcp_close_z, self._grip_in_target = IDLE, None, None, None
         self.evidence = AttemptEvidence(stroke=self.stroke)
         self._start = {}
         for o in self.world.objects:
@@ -82,6 +83,7 @@ class AttemptProbe:
         ev.grip_force = round(force, 2)
         ev.finger_contact_after_close = force >= HELD_FORCE
         self._tcp_close_z = self._tcp_z()
+        self._grip_in_target = self._tcp_in_target()
         self.phase = LIFT
 
     def grasp_ended(self, outcome: str, reason: str) -> None:
@@ -172,6 +174,12 @@ class AttemptProbe:
         if final:
             ev.moved_before_close, ev.turned_before_close = round(d, 4), round(turned, 1)
 
+    def _tcp_in_target(self) -> np.ndarray:
+        """The TCP in the target's frame (fixed while the grip holds, turning included)."""
+        T = self.world.object_pose(self._target)  # type: ignore[arg-type]
+        tcp = self.world.link_pose("tcp")[:3, 3]
+        return T[:3, :3].T @ (tcp - T[:3, 3])
+
     def _tcp_z(self) -> float:
         return float(self.world.link_pose("tcp")[2, 3])
 
@@ -184,6 +192,8 @@ class AttemptProbe:
         ev.target_risen = round(float(pos[2]) - float(start[0][2]), 4) if start is not None else None
         if self._tcp_close_z is not None:
             ev.tcp_risen = round(self._tcp_z() - self._tcp_close_z, 4)
+        if self._grip_in_target is not None:  # where on the target the grip is, against the close
+            ev.slid_in_grip = round(float(np.linalg.norm(self._tcp_in_target() - self._grip_in_target)), 4)
         ev.clearance_after_lift = round(float(lo[2]) - float(w.table_height), 4)  # the box's: coarse when turned
         table = p.getContactPoints(bodyA=self._target, bodyB=w.table_id, physicsClientId=w.client)
         ev.touching_table_after_lift = bool(table)
