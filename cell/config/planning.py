@@ -36,6 +36,15 @@ class PlanningConfig(Section):
         0.03, ge=0.0, le=0.2, description="m of the approach where fingers may touch"
     )
     lift_height: float = Field(0.15, gt=0.0, le=1.0, description="m straight up after closing")
+    hang_clearance: float = Field(
+        0.10,
+        ge=0.0,
+        le=0.5,
+        description="m; the lift goes higher than lift_height where the perceived object could hang from the grip "
+        "(its farthest observed point from the grasp) and still touch the table: by this much above the table "
+        "(a rim held at its edge slides some cm in the grip)",
+    )
+    max_lift_height: float = Field(0.40, gt=0.0, le=1.0, description="m; the highest such a lift goes")
     drop_height: float = Field(0.25, gt=0.0, le=1.0, description="m above the bin's rim for the TCP at the drop")
     tip_clearance: float = Field(
         0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"

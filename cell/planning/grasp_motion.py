@@ -22,11 +22,13 @@ Running a plan on the arm and gripper is ``cell.execution.run_plan``'s.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.planning.kinematics import Kinematics
@@ -304,6 +306,9 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
         raise _Fail("no_ik", "approach", f"grasp pose has no IK within the joint limits ({kin.reachable_hint(T_tcp)})")
 
     region = contact_region(grasp, hand, pcfg.finger_contact_distance)
+    # how high the lift goes, from the scene as perceived (a failed candidate below leaves it
+    # without the target's voxels); every candidate puts the TCP at the same place
+    high = hang_lift_height(scene, target_points(scene, grasp, hand, pcfg), cands[0][2], cfg)
     last: _Fail | None = None
     for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
         try:
@@ -323,6 +328,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
                 lim,
                 opts,
                 timings,
+                high,
             )
             plan.grasp, plan.grasp_shift = original, shift
             return plan
@@ -335,7 +341,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 
 
 def _plan_from(
-    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings
+    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
     t = time.perf_counter()
     approach_path = _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg)
@@ -349,19 +355,7 @@ def _plan_from(
     obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg, target)  # the target's voxels move with the hand
     timings["attach"] = time.perf_counter() - t
     t = time.perf_counter()
-    T_lift = T_goal.copy()
-    T_lift[2, 3] += pcfg.lift_height
-    lift_path = _path(
-        "lift",
-        cartesian_line,
-        kin,
-        scene,
-        q_grasp,
-        T_lift,
-        step=pcfg.cartesian_step,
-        max_joint_jump=pcfg.cartesian_max_joint_jump,
-        check_from=1e-9,
-    )
+    lift_path = _lift_path(scene, kin, q_grasp, T_goal, high, pcfg)
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
     transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts)
@@ -434,6 +428,61 @@ def _transit_path(
     if q_drop is None:
         raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
     return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop
+
+
+def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray, cfg: object) -> float:
+    """How high to lift so that the grasped object clears the table by ``hang_clearance`` even if it
+    swings to hang from the grip (a plate held by its rim, a bottle by its cap): the observed
+    points connected to the target (voxel neighbours, grown from the points between the jaws) give
+    its farthest point from the TCP. At least ``lift_height``, at most ``max_lift_height``."""
+    pcfg = cfg.planning  # type: ignore[attr-defined]
+    base = float(pcfg.lift_height)
+    pts = scene.observed_points
+    if len(target) == 0 or len(pts) == 0:
+        return base
+    part = pts[connected_to(pts, target, 1.5 * scene.resolution)]
+    if len(part) == 0:
+        return base
+    tcp = np.asarray(T_tcp, float)[:3, 3]
+    reach = float(np.max(np.linalg.norm(part - tcp, axis=1)))
+    above_table = float(tcp[2]) - float(cfg.world.table_top_z)  # type: ignore[attr-defined]
+    need = reach + float(pcfg.hang_clearance) - above_table
+    return float(min(max(base, need), max(base, float(pcfg.max_lift_height))))
+
+
+def connected_to(points: FloatArray, seeds: FloatArray, radius: float) -> NDArray[np.bool_]:
+    """Which ``points`` are connected to ``seeds`` through neighbours closer than ``radius``."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(points)
+    seen = np.zeros(len(points), dtype=bool)
+    frontier = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in tree.query_ball_point(seeds, radius)]))
+    while len(frontier):
+        seen[frontier] = True
+        near = tree.query_ball_point(points[frontier], radius)
+        nxt = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in near]))
+        frontier = nxt[~seen[nxt]]
+    return seen
+
+
+def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
+    """Straight up from the grasp by ``lift_height``, then on up to ``high`` (``hang_lift_height``)
+    where that is free and reachable (else the lift ends at ``lift_height``)."""
+    base = float(pcfg.lift_height)
+    path = _path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)
+    if high > base:
+        T_up = np.array(T_goal, dtype=float)
+        T_up[2, 3] += base
+        with contextlib.suppress(PathError):  # not free or not reachable that high: the usual lift
+            path = path + _straight_up(scene, kin, path[-1], T_up, high - base, pcfg)[1:]
+    return path
+
+
+def _straight_up(scene, kin, q_from, T_from, height, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
+    T_lift = np.array(T_from, dtype=float)
+    T_lift[2, 3] += height
+    jump = pcfg.cartesian_max_joint_jump
+    return cartesian_line(kin, scene, q_from, T_lift, step=pcfg.cartesian_step, max_joint_jump=jump, check_from=1e-9)
 
 
 def _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg) -> list[Stage]:  # type: ignore[no-untyped-def]

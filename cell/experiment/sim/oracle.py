@@ -2,7 +2,8 @@
 
 Ground-truth success (the label): after VERIFY, an object has risen more than ``lift_threshold``
 since the attempt began, is clear of the table by ``table_clearance`` (out of the work area where the
-pile lies) and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
+pile lies: its geometry, not only its bounding box, which PyBullet makes larger than a turned object)
+and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
 objects in the bin or off the table are removed (tidying).
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pybullet as p
 
 from cell.experiment.episode import Tidied
 from cell.experiment.failure_classes import failure_row
@@ -133,10 +135,18 @@ class SimGroundTruth:
             lo, hi = self.world.aabb(o.body_id)
             risen = lo[2] - self._start_z.get(o.name, lo[2])
             gap = float(np.linalg.norm(np.clip(tcp, lo, hi) - tcp))  # 0 when the TCP is inside its box
-            held = risen > self.lift_threshold and lo[2] > table + self.table_clearance and gap < self.near_tcp
+            held = risen > self.lift_threshold and self._clear_of_table(o.body_id, lo, table) and gap < self.near_tcp
             if held and (best is None or gap < best[0]):
                 best = (gap, o.name)
         return (best is not None), (None if best is None else best[1])
+
+    def _clear_of_table(self, body: int, lo: np.ndarray, table: float) -> bool:
+        """More than ``table_clearance`` above the table top: by the bounding box where that says
+        so, else by the body's own geometry (a turned object's box reaches below the object)."""
+        if lo[2] > table + self.table_clearance:
+            return True
+        w = self.world
+        return not p.getClosestPoints(body, w.table_id, self.table_clearance, physicsClientId=w.client)
 
     def target_object(self, ctx: Context) -> str | None:
         if ctx.chosen is None or not self.world.objects:
