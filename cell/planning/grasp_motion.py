@@ -355,7 +355,8 @@ def _plan_from(
     obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg, target)  # the target's voxels move with the hand
     timings["attach"] = time.perf_counter() - t
     t = time.perf_counter()
-    lift_path = _lift_path(scene, kin, q_grasp, T_goal, high, pcfg)
+    lift_pieces = _lift_path(scene, kin, q_grasp, T_goal, high, pcfg)
+    lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
     transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts)
@@ -365,7 +366,7 @@ def _plan_from(
     home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
     timings["home_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    stages = _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg)
+    stages = _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg)
     timings["timing"] = time.perf_counter() - t
     return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target)
 
@@ -465,17 +466,18 @@ def connected_to(points: FloatArray, seeds: FloatArray, radius: float) -> NDArra
     return seen
 
 
-def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
+def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg) -> list[list[FloatArray]]:  # type: ignore[no-untyped-def]
     """Straight up from the grasp by ``lift_height``, then on up to ``high`` (``hang_lift_height``)
-    where that is free and reachable (else the lift ends at ``lift_height``)."""
+    where that is free and reachable: the pieces, each timed on its own (the first as the usual
+    lift, from rest to rest)."""
     base = float(pcfg.lift_height)
-    path = _path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)
+    pieces = [_path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)]
     if high > base:
         T_up = np.array(T_goal, dtype=float)
         T_up[2, 3] += base
         with contextlib.suppress(PathError):  # not free or not reachable that high: the usual lift
-            path = path + _straight_up(scene, kin, path[-1], T_up, high - base, pcfg)[1:]
-    return path
+            pieces.append(_straight_up(scene, kin, pieces[0][-1], T_up, high - base, pcfg))
+    return pieces
 
 
 def _straight_up(scene, kin, q_from, T_from, height, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
@@ -485,18 +487,37 @@ def _straight_up(scene, kin, q_from, T_from, height, pcfg) -> list[FloatArray]: 
     return cartesian_line(kin, scene, q_from, T_lift, step=pcfg.cartesian_step, max_joint_jump=jump, check_from=1e-9)
 
 
-def _timed_stages(pre_path, approach_path, lift_path, transit_path, home_path, lim, pcfg) -> list[Stage]:  # type: ignore[no-untyped-def]
-    """Every stage in order, each arm stage timed by TOPP-RA and checked against the limits."""
+def _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg) -> list[Stage]:  # type: ignore[no-untyped-def]
+    """Every stage in order, each arm stage timed by TOPP-RA and checked against the limits (the
+    lift's pieces each on its own, one after the other)."""
+    lift = _chain([_time("lift", piece, lim, True, pcfg, pcfg.approach_speed_scale) for piece in lift_pieces])
     return [
         Stage("open", "gripper", gripper_command="open"),
         Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)),
         Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg, pcfg.approach_speed_scale)),
         Stage("close", "gripper", gripper_command="close"),
-        Stage("lift", "arm", _time("lift", lift_path, lim, True, pcfg, pcfg.approach_speed_scale)),
+        Stage("lift", "arm", lift),
         Stage("transit", "arm", _time("transit", transit_path, lim, False, pcfg, pcfg.carry_speed_scale)),
         Stage("release", "gripper", gripper_command="open"),
         Stage("home", "arm", _time("home", home_path, lim, False, pcfg)),
     ]
+
+
+def _chain(parts: list[JointTrajectory]) -> JointTrajectory:
+    """Trajectories that each end where (and at rest as) the next begins, as one."""
+    out = parts[0]
+    for b in parts[1:]:
+        acc = None
+        if out.accelerations is not None and b.accelerations is not None:
+            acc = np.vstack([out.accelerations, b.accelerations[1:]])
+        out = JointTrajectory(
+            times=np.concatenate([out.times, out.times[-1] + b.times[1:]]),
+            positions=np.vstack([out.positions, b.positions[1:]]),
+            velocities=np.vstack([out.velocities, b.velocities[1:]]),
+            accelerations=acc,
+            joint_names=out.joint_names,
+        )
+    return out
 
 
 def replan_from_contact(
