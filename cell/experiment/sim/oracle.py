@@ -2,7 +2,8 @@
 
 Ground-truth success (the label): after VERIFY, an object has risen more than ``lift_threshold``
 since the attempt began, is clear of the table by ``table_clearance`` (out of the work area where the
-pile lies) and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
+pile lies: its geometry, not only its bounding box, which PyBullet makes larger than a turned object)
+and is in the hand (its bounding box within ``near_tcp`` of the TCP). Between attempts,
 objects in the bin or off the table are removed (tidying).
 """
 
@@ -11,14 +12,19 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pybullet as p
 
 from cell.experiment.episode import Tidied
+from cell.experiment.failure_classes import failure_row
+from cell.experiment.sim.probe import AttemptProbe
 from cell.types import SceneMesh
 from robots.types import FloatArray, pos_quat_from_pose
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
     from cell.supervisor.context import Context
+    from cell.supervisor.runner import Transition
+    from cell.types import AttemptRecord
     from robots.sim.backend import SimCell
 
 
@@ -32,6 +38,7 @@ class SimGroundTruth:
         table_clearance: float = 0.02,
         near_tcp: float = 0.03,
         area_height: float = 0.10,
+        probe: bool = True,
     ) -> None:
         self.cell = cell
         self.world = cell.world
@@ -41,6 +48,9 @@ class SimGroundTruth:
         self.table_clearance = table_clearance
         self.near_tcp = near_tcp
         self._start_z: dict[str, float] = {}
+        # the failure taxonomy's probe; it watches the arm's hand (the floating hand's attempts go
+        # unclassified) and hears the gripper's commands through ``ProbedGripper``
+        self.probe = AttemptProbe(self.world, float(cell.gripper.specs.max_width)) if probe else None
 
     def object_body_ids(self) -> list[int]:
         return [o.body_id for o in self.world.objects]
@@ -62,6 +72,29 @@ class SimGroundTruth:
     def mark(self, ctx: Context | None = None) -> None:
         """Remember every object's height at the start of an attempt."""
         self._start_z = {o.name: float(self.world.aabb(o.body_id)[0][2]) for o in self.world.objects}
+        if self.probe is not None:
+            self.probe.begin()
+
+    def observe(self, ctx: Context, transition: Transition) -> None:
+        """Every transition of the attempt: the probe learns the stage (after ``mark``)."""
+        if self.probe is None:
+            return
+        src, outcome = transition.source, transition.outcome
+        if src == "PLAN" and outcome == "ok":
+            self.probe.target_chosen(self.target_object(ctx))
+        elif src == "GRASP":
+            self.probe.grasp_ended(outcome, transition.reason)
+        elif src == "VERIFY":
+            self.probe.verified(bool(ctx.record is not None and ctx.record.ground_truth_success))
+
+    def failure(self, ctx: Context, record: AttemptRecord, delivered: bool) -> dict[str, Any] | None:
+        """The attempt's failure class and evidence (``cell.experiment.failure_classes``), or None."""
+        if self.probe is None:
+            return None
+        ev = self.probe.end()
+        if ev.target is None:
+            return None  # the probe saw no grasp chosen
+        return failure_row(ev, bool(record.ground_truth_success), delivered)
 
     def scene_state(self) -> dict[str, Any]:
         """What ``cell replay --resim`` needs to rebuild this moment: objects, arm, gripper."""
@@ -102,10 +135,18 @@ class SimGroundTruth:
             lo, hi = self.world.aabb(o.body_id)
             risen = lo[2] - self._start_z.get(o.name, lo[2])
             gap = float(np.linalg.norm(np.clip(tcp, lo, hi) - tcp))  # 0 when the TCP is inside its box
-            held = risen > self.lift_threshold and lo[2] > table + self.table_clearance and gap < self.near_tcp
+            held = risen > self.lift_threshold and self._clear_of_table(o.body_id, lo, table) and gap < self.near_tcp
             if held and (best is None or gap < best[0]):
                 best = (gap, o.name)
         return (best is not None), (None if best is None else best[1])
+
+    def _clear_of_table(self, body: int, lo: np.ndarray, table: float) -> bool:
+        """More than ``table_clearance`` above the table top: by the bounding box where that says
+        so, else by the body's own geometry (a turned object's box reaches below the object)."""
+        if lo[2] > table + self.table_clearance:
+            return True
+        w = self.world
+        return not p.getClosestPoints(body, w.table_id, self.table_clearance, physicsClientId=w.client)
 
     def target_object(self, ctx: Context) -> str | None:
         if ctx.chosen is None or not self.world.objects:
