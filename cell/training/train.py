@@ -26,7 +26,7 @@ from torch import nn
 from cell.errors import UserError
 from cell.scoring.pointnet import count_parameters, gaussian_init
 from cell.scoring.weights import MODEL_KINDS, build_model, save_weights
-from cell.training.data import load_split, point_indices, random_offsets, select_points, to_input
+from cell.training.data import load_split, select_points
 from cell.training.metrics import accuracy_metrics, predict
 from robots.fileio import write_text_atomic
 
@@ -57,6 +57,9 @@ class TrainOptions:
     max_train: int | None = None  # cap on training rows (quick runs)
     max_test: int | None = None  # cap on the test rows scored each epoch (`cell evaluate` scores all)
     progress: bool = True
+    engine: str = "fast"  # fast (cell/training/fast.py) | reference (the conv1d module, fp32: today's step)
+    precision: str = "auto"  # auto | fp32 | bf16 (fast PointNet step only; auto = bf16 where the CPU has it)
+    prefetch: int = 2  # batches prepared ahead in a background thread (0 = inline)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def check(self) -> None:
@@ -72,6 +75,21 @@ class TrainOptions:
             raise UserError("--batch-size must be at least 2 (BatchNorm)")
         if self.views not in ("single", "full", "all"):
             raise UserError(f"--views must be single, full or all, got {self.views!r}")
+        if self.engine not in ("fast", "reference"):
+            raise UserError(f"--engine must be fast or reference, got {self.engine!r}")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise UserError(f"--precision must be auto, fp32 or bf16, got {self.precision!r}")
+        if self.precision == "bf16" and (self.engine == "reference" or not self.model.startswith("pointnet")):
+            raise UserError("--precision bf16 needs --engine fast and a PointNet model (the reference is fp32)")
+
+    def resolved_precision(self) -> str:
+        """What the run computes in: ``auto`` is bf16 on a CPU with bf16 units for the fast PointNet
+        step, fp32 otherwise."""
+        if self.engine == "reference" or not self.model.startswith("pointnet"):
+            return "fp32"
+        from cell.training.fast import resolve_precision
+
+        return resolve_precision(self.precision)
 
     @property
     def step(self) -> int:
@@ -150,6 +168,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
+    precision = opts.resolved_precision()
     train_set, test_set = _load_sets(opts)
     model = build_model(opts.model, opts.classes, opts.dropout)
     gaussian_init(model, opts.seed)
@@ -172,11 +191,13 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "thresholds": load_thresholds(opts.dataset),
         "dataset": str(opts.dataset),
         "seed": opts.seed,
+        "engine": opts.engine,
+        "precision": precision,
     }
     for epoch in range(start + 1, opts.epochs + 1):
         t0 = time.time()
         lr = optimizer.param_groups[0]["lr"]
-        loss, acc = _train_epoch(model, optimizer, train_set, opts, epoch)
+        loss, acc = _train_epoch(model, optimizer, train_set, opts, epoch, precision)
         scheduler.step()
         m = _test_metrics(model, test_set, opts)
         row = {
@@ -210,6 +231,8 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "best": best,
         "epochs_done": len(history),
         "weights": str(out / BEST),
+        "engine": opts.engine,
+        "precision": precision,
     }
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
@@ -252,37 +275,58 @@ def _resume(ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: An
 
 
 def _train_epoch(
-    model: nn.Module, optimizer: Any, train_set: Any, opts: TrainOptions, epoch: int
+    model: nn.Module, optimizer: Any, train_set: Any, opts: TrainOptions, epoch: int, precision: str = "fp32"
 ) -> tuple[float, float]:
     """One pass over the training rows in a seeded order; (mean loss, accuracy)."""
     from tqdm import tqdm
 
+    from cell.training.loader import BatchLoader
+
     loss_fn = nn.CrossEntropyLoss()
     rng, tgen = _epoch_rng(opts.seed, epoch)
+    torch.manual_seed(opts.seed * 100003 + epoch + 1)  # dropout draws: per epoch, so a resume equals a run
     model.train()
-    n_train = len(train_set)
-    order = torch.randperm(n_train, generator=tgen).numpy()
-    n_batches = n_train // opts.batch_size  # drop the last partial batch (BatchNorm wants > 1)
+    order = torch.randperm(len(train_set), generator=tgen).numpy()
+    # the last partial batch is dropped (BatchNorm wants > 1)
+    loader = BatchLoader(
+        train_set,
+        order,
+        opts.batch_size,
+        rng,
+        points=opts.points,
+        augment=opts.augment,
+        max_offset=opts.max_offset,
+        model=opts.model,
+        ahead=opts.prefetch,
+    )
+    forward = make_forward(model, opts.engine, precision)
     loss_sum, correct, seen = 0.0, 0, 0
-    bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{opts.epochs}", leave=False, disable=not opts.progress)
-    for b in bar:
-        idx = order[b * opts.batch_size : (b + 1) * opts.batch_size]
-        crops = train_set.crops[idx]
-        crops = crops[:, point_indices(crops.shape[1], opts.points, rng)]
-        if opts.augment:
-            crops = random_offsets(crops, rng, max_offset=opts.max_offset)
-        x = to_input(crops, opts.model)
-        y = torch.from_numpy(train_set.labels[idx])
+    bar = tqdm(loader, desc=f"epoch {epoch}/{opts.epochs}", leave=False, disable=not opts.progress)
+    for x, y in bar:
         optimizer.zero_grad(set_to_none=True)
-        logits = model(x)
+        logits = forward(x)
         loss = loss_fn(logits, y)
         loss.backward()
         optimizer.step()
-        loss_sum += float(loss.detach()) * len(idx)
-        correct += int((logits.argmax(1) == y).sum())
-        seen += len(idx)
+        loss_sum += float(loss.detach()) * len(y)
+        correct += int((logits.detach().argmax(1) == y).sum())
+        seen += len(y)
         bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}")
     return loss_sum / max(seen, 1), correct / max(seen, 1)
+
+
+def make_forward(model: nn.Module, engine: str, precision: str) -> Any:
+    """The training forward pass: the fast channels-last PointNet step (cell/training/fast.py)
+    or the model's own forward (the reference step, and the GPD models)."""
+    from cell.scoring.pointnet import PointNetGPD
+
+    if engine == "fast" and isinstance(model, PointNetGPD):
+        from cell.training.fast import fast_forward
+
+        return lambda x: fast_forward(model, x, precision)
+    if precision != "fp32":
+        raise ValueError(f"the {engine} step of a {type(model).__name__} runs fp32 only, got {precision!r}")
+    return model
 
 
 def _test_metrics(model: nn.Module, test_set: Any, opts: TrainOptions) -> dict[str, float]:
