@@ -14,6 +14,7 @@ BENCHES = {
     "score": "candidates per second: naive PyTorch vs the optimised inference path",
     "decision": "frame -> planned grasp per stage (render excluded): today's path and the new one, with floors",
     "plan": "IK + path + TOPP-RA time per grasp and the share of plannable candidates",
+    "train": "training samples per second: today's step vs the fast one (fp32, bf16), against the FLOP floor",
     "dataset": "grasps scored per second per core, clouds rendered per second",
     "scale": "rounds per hour and dataset grasps per hour at 1 and 2 workers; cluster estimates",
     "hardware": "UR driver: pre-motion check time per trajectory, servoJ loop period vs the control rate (fake)",

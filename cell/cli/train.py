@@ -28,10 +28,21 @@ def register(app: typer.Typer) -> None:
         max_test: Annotated[int | None, typer.Option(help="cap on test rows scored each epoch")] = None,
         no_augment: Annotated[bool, typer.Option("--no-augment")] = False,
         restart: Annotated[bool, typer.Option("--restart", help="ignore an existing checkpoint")] = False,
+        resume: Annotated[
+            bool, typer.Option("--resume", help="continue OUT/checkpoint.pt (an error when there is none)")
+        ] = False,
+        engine: Annotated[str, typer.Option(help="fast | reference (the conv1d step, fp32)")] = "fast",
+        precision: Annotated[str, typer.Option(help="auto | fp32 | bf16 (auto: bf16 where the CPU has it)")] = "auto",
         quiet: Annotated[bool, typer.Option("--quiet")] = False,
     ) -> None:
         """Train a grasp quality classifier; resumes from OUT/checkpoint.pt when present."""
-        from cell.training.train import TrainOptions, train
+        from cell.errors import UserError
+        from cell.training.train import CHECKPOINT, TrainOptions, train
+
+        if resume and restart:
+            raise UserError("--resume and --restart exclude each other")
+        if resume and not (out / CHECKPOINT).is_file():
+            raise UserError(f"--resume: {out / CHECKPOINT} does not exist (no run to continue in {out})")
 
         opts = TrainOptions(
             dataset=str(dataset),
@@ -51,6 +62,8 @@ def register(app: typer.Typer) -> None:
             max_test=max_test,
             augment=not no_augment,
             progress=not quiet,
+            engine=engine,
+            precision=precision,
         )
         s = train(opts, resume=not restart)
         b = s["best"]

@@ -104,7 +104,11 @@ def pooled_grads(
     if _scatter is not None:
         d_w = np.zeros((channels, x.shape[1]), dtype=np.float32)
         _scatter(
-            x.contiguous().numpy(), weight.detach().contiguous().numpy(), idx.numpy(), g.contiguous().numpy(), d_w,
+            x.contiguous().numpy(),
+            weight.detach().contiguous().numpy(),
+            idx.numpy(),
+            g.contiguous().numpy(),
+            d_w,
             d_x.numpy(),
         )
         return torch.from_numpy(d_w)
