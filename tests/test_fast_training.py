@@ -226,3 +226,18 @@ def test_interrupted_run_resumed_equals_uninterrupted(tmp_path: Path, monkeypatc
     hb = list(csv.DictReader((tmp_path / "b" / "history.csv").open()))
     for ra, rb in zip(ha, hb, strict=True):
         assert (ra["train_loss"], ra["test_acc"], ra["lr"]) == (rb["train_loss"], rb["test_acc"], rb["lr"])
+
+
+def test_cli_resume_needs_a_checkpoint_and_excludes_restart(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cell.cli import app
+
+    ds = write_synthetic_dataset(tmp_path / "ds", grasps_per_object=4, objects=2, points=16)
+    base = ["train", "--dataset", str(ds), "--out", str(tmp_path / "run")]
+    r = CliRunner().invoke(app, [*base, "--resume"])
+    assert "--resume: " in str(r.exception) and "checkpoint.pt does not exist" in str(r.exception)
+    r = CliRunner().invoke(app, [*base, "--resume", "--restart"])
+    assert "--resume and --restart exclude each other" in str(r.exception)
+    r = CliRunner().invoke(app, [*base, "--precision", "fp16"])
+    assert "--precision must be auto, fp32 or bf16, got 'fp16'" in str(r.exception)

@@ -84,7 +84,12 @@ def _path(name: str, train_set: Any, batches: int) -> Any:
     return run
 
 
-def run(threads: int = 2, rounds: int = 3, batches: int = 3) -> str:
+def run(threads: tuple[int, ...] = (2, 1), rounds: int = 3, batches: int = 3) -> str:
+    """The table at each thread count (2 = the target; 1 shows how much of it is threading)."""
+    return "\n\n".join(_run(t, rounds, batches) for t in threads)
+
+
+def _run(threads: int, rounds: int, batches: int) -> str:
     from cell.scoring.inference import cpu_support
 
     torch.set_num_threads(threads)
