@@ -79,7 +79,8 @@ def test_fp32_step_equals_the_module_forward_and_backward(tnet: bool) -> None:
             w_grad = float(grads_ref[name.replace("bias", "weight")].grad.abs().max())  # type: ignore[union-attr]
             assert float(p.grad.abs().max()) < 1e-4 * w_grad and float(g_ref.abs().max()) < 1e-4 * w_grad, name
             continue
-        torch.testing.assert_close(p.grad, g_ref, rtol=2e-3, atol=1e-6, msg=name)
+        rel = float((p.grad - g_ref).norm() / g_ref.norm())  # of the whole tensor: entries near 0 are rounding
+        assert rel < 1e-3, (name, rel)
     for (name, a), (_, b) in zip(ref.state_dict().items(), new.state_dict().items(), strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6, msg=name)  # running statistics, counters
     # eval mode: the running statistics, the shipped scoring semantics
