@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cell.bench.score import matmul_gflops
+from cell.bench.score import matmul_rates
 
 BATCH, POINTS, STORED = 32, 256, 1000
 STACK = [(3, 64), (64, 128), (128, 1024)]  # the per-point layers of the T-Net and of the features
@@ -105,9 +105,9 @@ def _run(threads: int, rounds: int, batches: int) -> str:
             for n in names[r % len(names) :] + names[: r % len(names)]:
                 rates[n].append(paths[n]())
     shape = (BATCH * POINTS, 128, 1024)
-    mm = {"fp32": matmul_gflops(torch.float32, shape)}
-    if support.bf16:
-        mm["bf16"] = matmul_gflops(torch.bfloat16, shape)
+    mm = matmul_rates(shape)  # fp32 and bf16 timed in turn
+    if not support.bf16:
+        mm.pop("bf16")  # emulated: no floor worth printing
     conv, fused = step_gflop(), step_gflop(fused=True)
     lines = [
         f"cell bench train: 2-class PointNetGPD, batch {BATCH}, {POINTS} of {STORED} points, Adam, "
