@@ -186,3 +186,53 @@ def test_an_object_dropped_in_transit_is_a_failed_attempt_and_the_round_goes_on(
         assert cell.arm.safety_state() is SafetyState.NORMAL
     finally:
         cell.close()
+
+
+@pytest.mark.slow
+def test_the_supervisors_grasp_is_guarded_closes_early_and_delivers() -> None:
+    """The real GRASP through RealStages (not a guard built by the test): the cube stands higher
+    than planned, the approach stops at the contact and closes there, DROP goes on with the lift and
+    transit re-planned from there, and the cube is delivered."""
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=True)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
+        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        dropped_with: list[GraspPlan] = []
+
+        def drop_seen(ctx: Context) -> O:
+            dropped_with.append(ctx.plan)
+            return drop.run(ctx)
+
+        res, _ = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: drop_seen})
+        path = [(t.source, t.outcome, t.target) for t in res.transitions]
+        assert ("GRASP", "ok", "VERIFY") in path and ("DROP", "ok", "PERCEIVE") in path, path
+        contact = res.attempts[0].extra["approach_contact"]
+        assert contact["closed_early_m"] is not None and 0.0 < contact["closed_early_m"] < 0.05, contact
+        # DROP went on with the re-planned rest: its transit starts where the re-planned lift ended
+        (used,) = dropped_with
+        assert used is not plan
+        lift_end = used.stage("lift").trajectory.positions[-1]
+        assert np.allclose(used.stage("transit").trajectory.positions[0], lift_end)
+        assert res.attempts[0].verify_success is True
+        assert cell.arm.safety_state() is SafetyState.NORMAL
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+def test_the_supervisors_grasp_backs_off_a_contact_beside_the_target() -> None:
+    cfg = CellConfig()
+    cell, _ = _world(cfg, raised=False)
+    try:
+        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, np.zeros((0, 3)))
+        plan = plan_grasp(_top_down(y=0.045), cell.arm.joint_positions(), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        res, _ = _scripted_round(cfg, cell, plan, np.zeros((0, 3)))
+        path = [(t.source, t.outcome, t.target) for t in res.transitions]
+        assert ("GRASP", "contact", "RECOVER") in path, path
+        assert res.attempts[0].extra["approach_contact"]["backed_off"] is True
+        assert cell.arm.safety_state() is SafetyState.NORMAL
+    finally:
+        cell.close()

@@ -17,13 +17,13 @@ import numpy as np
 
 from cell.execution.contact import ContactPolicy, NoContactPolicy
 from cell.execution.retreat import UnplannedMove, retreat_home
-from cell.execution.run_plan import GRASP_STAGES, execute_grasp_plan
+from cell.execution.run_plan import GRASP_STAGES, ApproachGuard, execute_grasp_plan
 from cell.execution.verify import verify_hold
 from cell.grasping.gpg import sample_grasps
 from cell.grasping.hand import ROBOTIQ_2F85
 from cell.perception import process_frame
 from cell.perception.pipeline import PerceptionResult
-from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp
+from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp, replan_from_contact
 from cell.planning.kinematics import kinematics_from_config
 from cell.planning.scene import PlanningScene, scene_from_config
 from cell.supervisor.records import GraspExecution, PlanResult
@@ -100,8 +100,28 @@ class RealStages:
         pre = res.stage("pre_grasp").trajectory
         return PlanResult(True, plan=res, trajectory=pre)
 
+    def approach_guard(self, ctx: Context) -> ApproachGuard | None:
+        """The guarded approach of [planning] (None when ``approach_guard_force`` is 0): the arm
+        stops at a contact felt above the force, closes there when the perceived target lies between
+        the jaws (the rest re-planned in this perception's scene), else backs off. Only an arm whose
+        specs say it feels contact is guarded (``execute_grasp_plan``)."""
+        p = self.config.planning
+        if p.approach_guard_force <= 0:
+            return None
+        scene, limits = self.planning_scene(ctx), arm_limits_from_specs(self.hw.arm.specs)
+
+        def replan(plan: GraspPlan, q_now: np.ndarray) -> object:
+            return replan_from_contact(plan, q_now, scene, self.config, limits=limits)
+
+        return ApproachGuard(p.approach_guard_force, p.early_close_min_points, p.back_off_speed_scale, replan)
+
     def execute(self, plan: GraspPlan, ctx: Context) -> GraspExecution:
-        ex = execute_grasp_plan(plan, self.hw, self.config, stages=GRASP_STAGES, verify=False, contact=self.contact)
+        ex = execute_grasp_plan(
+            plan, self.hw, self.config, stages=GRASP_STAGES, verify=False, contact=self.contact,
+            guard=self.approach_guard(ctx),
+        )  # fmt: skip
+        if ex.plan is not plan:  # closed early: DROP goes on with the lift and transit re-planned from there
+            ctx.plan = ex.plan
         seq = list(ex.results)
         trajectories = dict(ex.trajectories)
         if ex.failed_stage and ex.failed_stage in {st.name for st in plan.stages}:
