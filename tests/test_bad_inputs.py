@@ -110,22 +110,3 @@ def test_a_mesh_path_escaping_the_objects_folder_is_refused(tmp_path: Path) -> N
         list_objects("ycb", objs)
 
 
-class _Bomb:
-    """Unpickling this runs code (writes a marker file): what a malicious weights file would do."""
-
-    def __init__(self, marker: Path) -> None:
-        self.marker = marker
-
-    def __reduce__(self):  # type: ignore[no-untyped-def]
-        return (Path.write_text, (self.marker, "pwned"))
-
-
-def test_malicious_weights_are_refused_without_running(tmp_path: Path) -> None:
-    marker = tmp_path / "ran"
-    f = tmp_path / "evil.pt"
-    state = {k: v for k, v in PointNetGPD(2).state_dict().items()}
-    torch.save({"format": "cell.scoring.weights/1", "meta": {"model": "pointnetgpd", "classes": 2, "points": 256,
-                "x": _Bomb(marker)}, "state_dict": state}, f)  # fmt: skip
-    with pytest.raises(WeightsError, match="corrupt or not a torch weights file"):
-        load_weights(f)
-    assert not marker.exists()

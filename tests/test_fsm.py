@@ -153,7 +153,14 @@ def test_printed_table_and_graph():
     assert rows[0].split() == ["state", "outcome", "next"] and set(rows[1]) == {"-", " "}
     edges = [(s.value, o.value, n.value) for s, r in TABLE.items() for o, n in r.items()]
     assert [tuple(r.split()) for r in rows[2:]] == edges
+    widths = [len(c) for c in rows[1].split("  ")]
+    assert rows[1] == "  ".join("-" * w for w in widths) and widths[2] == len("next") + 4  # next's column: 8
     dot = to_dot()
+    # a file Graphviz reads: the header as written, one statement per line
+    assert dot.splitlines()[:3] == [
+        "digraph cell_fsm {", "  rankdir=LR;", '  node [shape=box, style=rounded, fontname="Helvetica"];'
+    ]  # fmt: skip
+    assert all(line.endswith((";", "{", "}")) for line in dot.splitlines())
     assert dot.startswith("digraph cell_fsm {") and dot.endswith("}")
     assert "start -> PERCEIVE;" in dot
     assert "FAULT [shape=doublecircle];" in dot and "DONE [shape=doublecircle];" in dot

@@ -152,3 +152,73 @@ def test_shipped_weights(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
         f"no shipped 2-class gpd3 weights in this package ({tmp_path / 'gpd3_2class.pt'} is missing); "
         "train one with `cell train` and pass it with scoring.weights=FILE"
     )
+
+
+class _Bomb:
+    """Unpickling this runs code (writes a marker file): what a malicious weights file would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        return (Path.write_text, (self.marker, "pwned"))
+
+
+def test_malicious_weights_are_refused_without_running(tmp_path: Path) -> None:
+    marker = tmp_path / "ran"
+    f = tmp_path / "evil.pt"
+    state = {k: v for k, v in PointNetGPD(2).state_dict().items()}
+    torch.save({"format": "cell.scoring.weights/1", "meta": {"model": "pointnetgpd", "classes": 2, "points": 256,
+                "x": _Bomb(marker)}, "state_dict": state}, f)  # fmt: skip
+    with pytest.raises(WeightsError, match="corrupt or not a torch weights file"):
+        load_weights(f)
+    assert not marker.exists()
+
+
+def test_a_file_is_written_into_missing_folders(tmp_path: Path) -> None:
+    path = _saved(tmp_path / "a" / "b")
+    assert path.parent == tmp_path / "a" / "b" and read_weights(path)[0]["model"] == "pointnetgpd"
+
+
+def test_the_temporary_file_is_a_hidden_sibling_of_the_target(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beside the target (os.replace is atomic only within one file system), named after it."""
+    written: list[Path] = []
+    save = torch.save
+
+    def spy(obj: object, where: str) -> None:
+        written.append(Path(where))
+        save(obj, where)
+
+    monkeypatch.setattr(torch, "save", spy)
+    target = tmp_path / "w.pt"
+    save_weights(target, build_model("gpd3", 2), {**META, "model": "gpd3", "classes": 2})
+    (tmp,) = written
+    assert tmp.parent == tmp_path and tmp.name.startswith(".w.pt.") and not tmp.exists() and target.is_file()
+
+
+def test_a_corrupt_file_names_the_kind_of_error(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"PK\x03\x04 a torn zip")
+    with pytest.raises(WeightsError) as info:
+        read_weights(junk)
+    kind = re.search(r"\((\w+)\)$", str(info.value))
+    assert kind is not None and kind.group(1) not in ("NoneType", "Exception"), str(info.value)
+
+
+def test_a_file_without_a_dropout_flag_has_no_dropout(tmp_path: Path) -> None:
+    net = build_model("gpd12", 2, False)
+    path = _blob(tmp_path / "old.pt", _file(net.state_dict(), model="gpd12", classes=2))  # no "dropout" key
+    loaded, meta = load_weights(path)
+    assert "dropout" not in meta and not any(isinstance(m, nn.Dropout) for m in loaded.modules())
+
+
+def test_a_misfit_quotes_the_first_three_lines_of_torchs_report(tmp_path: Path) -> None:
+    state = build_model("gpd12", 3).state_dict()  # 12 channels and a 3-class head, saved as a 2-class gpd3
+    path = _blob(tmp_path / "misfit.pt", _file(state, model="gpd3", classes=2))
+    with pytest.raises(RuntimeError) as torch_says:
+        build_model("gpd3", 2).load_state_dict(state)
+    lines = [line.strip() for line in str(torch_says.value).strip().splitlines()]
+    assert len(lines) > 3  # else the cut would not show
+    with pytest.raises(WeightsError) as info:
+        load_weights(path)
+    assert str(info.value).endswith("model: " + " ".join(lines[:3]))

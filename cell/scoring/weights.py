@@ -30,10 +30,8 @@ def build_model(kind: str, classes: int, dropout: bool = False) -> nn.Module:
     from cell.scoring.gpd import GPDNet
     from cell.scoring.pointnet import PointNetGPD
 
-    if kind == "pointnetgpd":
-        return PointNetGPD(classes, use_tnet=True)
-    if kind == "pointnet-notnet":
-        return PointNetGPD(classes, use_tnet=False)
+    if kind in ("pointnetgpd", "pointnet-notnet"):
+        return PointNetGPD(classes, use_tnet=kind == "pointnetgpd")
     if kind in ("gpd3", "gpd12"):
         return GPDNet(int(kind[3:]), classes, dropout=dropout)
     raise ValueError(f"unknown model kind {kind!r} (expected one of {', '.join(MODEL_KINDS)})")
@@ -105,7 +103,7 @@ def load_weights(
         raise WeightsError(f"weights file {p} expects {meta['points']} points per crop, got {points}")
     net = build_model(meta["model"], int(meta["classes"]), bool(meta.get("dropout", False)))
     try:
-        net.load_state_dict(state, strict=True)
+        net.load_state_dict(state)  # strict (torch's default): every key, every shape
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()
         raise WeightsError(
