@@ -101,7 +101,7 @@ def load_weights(
         raise WeightsError(f"weights file {p} holds a {meta['model']} model, not {model}")
     if points is not None and points != int(meta["points"]):
         raise WeightsError(f"weights file {p} expects {meta['points']} points per crop, got {points}")
-    net = build_model(meta["model"], int(meta["classes"]), bool(meta.get("dropout", False)))
+    net = build_model(meta["model"], int(meta["classes"]), meta.get("dropout") is True)
     try:
         net.load_state_dict(state)  # strict (torch's default): every key, every shape
     except RuntimeError as exc:
