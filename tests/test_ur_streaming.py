@@ -7,8 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robots.errors import InvalidTrajectoryError
 from robots.types import JointTrajectory
-from robots.ur.streaming import resample
+from robots.ur.kinematics import flange_poses, tcp_poses
+from robots.ur.streaming import ServoStream, check_stream, resample
 
 RATE = 125.0  # Hz, a UR's servo rate
 
@@ -77,3 +79,107 @@ def test_on_the_samples_the_targets_are_the_samples() -> None:
 def test_another_rate_gives_its_own_period() -> None:
     stream = resample(_traj([0.0, 0.5, 1.0]), 500.0)
     assert stream.dt == pytest.approx(0.002) and len(stream) == 501
+
+
+# --- check_stream: what is refused before a target is sent ----------------------------------------
+NAMES = tuple(f"j{i}" for i in range(6))
+LO, HI, VEL = np.full(6, -3.0), np.full(6, 3.0), np.full(6, 1.0)
+TOL = 1e-3
+Q0 = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])  # TCP at (-0.487, -0.109, 0.282), flange 15 cm above
+BOX = (np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 1.0]))
+
+
+def _stream(*targets: np.ndarray, dt: float = 0.01) -> ServoStream:
+    return ServoStream(dt=dt, positions=np.array(targets, dtype=float))
+
+
+def _check(stream: ServoStream, **kw) -> None:  # type: ignore[no-untyped-def]
+    args = dict(joint_names=NAMES, lower=LO, upper=HI, velocity_limits=VEL, workspace_min=BOX[0],
+                workspace_max=BOX[1], model="ur5", tcp_offset=0.15)  # fmt: skip
+    check_stream(stream, **{**args, **kw})
+
+
+def _refused(stream: ServoStream, match: str, **kw) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(InvalidTrajectoryError, match=match):
+        _check(stream, **kw)
+
+
+def _at(j: int, value: float, q: np.ndarray = Q0) -> np.ndarray:
+    out = q.copy()
+    out[j] = value
+    return out
+
+
+def test_a_stream_inside_every_bound_passes() -> None:
+    _check(_stream(Q0, Q0, Q0))
+    _check(_stream(Q0))  # one target: no velocity between targets
+
+
+@pytest.mark.parametrize(
+    ("name", "key"),
+    [("joint lower limits", "lower"), ("joint upper limits", "upper"), ("velocity limits", "velocity_limits"),
+     ("workspace_min", "workspace_min"), ("workspace_max", "workspace_max")],
+)  # fmt: skip
+def test_non_finite_bounds_are_named_and_refused(name: str, key: str) -> None:
+    bad = {"lower": LO, "upper": HI, "velocity_limits": VEL, "workspace_min": BOX[0], "workspace_max": BOX[1]}[key]
+    bad = np.array(bad, dtype=float)
+    bad[1] = np.nan
+    _refused(_stream(Q0), rf"^{name} \[.*nan.*\] are not finite: refusing to stream$", **{key: bad})
+
+
+def test_non_finite_targets_are_refused() -> None:
+    _refused(_stream(Q0, _at(2, np.inf)), "^servo targets contain NaN or inf$")
+
+
+@pytest.mark.parametrize("side", ["below", "above"])
+def test_joint_limits_at_their_edge_and_just_past(side: str) -> None:
+    lo, hi = np.full(6, -1.0), np.full(6, 1.0)
+    q = np.clip(Q0, -0.9, 0.9)
+    edge = -1.0 - TOL if side == "below" else 1.0 + TOL
+    past = edge + (-1e-6 if side == "below" else 1e-6)
+    # one joint moved slowly to its edge (velocity and workspace stay fine)
+    _check(_stream(_at(5, edge, q), _at(5, edge, q)), lower=lo, upper=hi, velocity_limits=np.full(6, 1e3))
+    bound = "-1.0000, 1.0000"
+    _refused(
+        _stream(_at(5, edge, q), _at(5, past, q)),
+        rf"^servo target 1 \(t=0\.010s\): joint j5 = {past:.4f} rad outside \[{bound}\]$",
+        lower=lo, upper=hi, velocity_limits=np.full(6, 1e3),
+    )  # fmt: skip
+
+
+def test_velocity_between_targets_at_its_edge_and_just_past() -> None:
+    dt = 0.01
+    allowed = (1.0 * (1 + TOL) + TOL) * dt  # rad per period at the limit with its tolerance
+    _check(_stream(Q0, _at(0, allowed * (1 - 1e-9)), dt=dt))
+    step = allowed * 1.001
+    _refused(
+        _stream(Q0, Q0, _at(0, step), dt=dt),
+        rf"^servo targets 1->2 \(t=0\.010s\): joint j0 would move at {step / dt:.3f} rad/s, limit 1\.000 rad/s$",
+    )
+
+
+def test_the_tcp_and_the_flange_must_stay_in_the_box() -> None:
+    tcp = tcp_poses(Q0[None], "ur5", 0.15)[0][:3, 3]
+    flange = flange_poses(Q0[None], "ur5")[0][:3, 3]
+    assert flange[2] > tcp[2] + 0.1  # pointing down: the flange above the TCP
+    # the floor of the box between the two: the TCP leaves it, the flange does not
+    floor = np.array([-1.0, -1.0, (tcp[2] + flange[2]) / 2])
+    message = (r"^servo target 0 \(t=0\.000s\): TCP at \(-0\.487, -0\.109, 0\.282\) m leaves the workspace box "
+               r"\[-1\.000, 1\.000\] x \[-1\.000, 1\.000\] x \[0\.357, 1\.000\] m \(robot base frame\)$")  # fmt: skip
+    _refused(_stream(Q0, Q0), message, workspace_min=floor)
+    # a tool 0 m long: the TCP is the flange, inside
+    _check(_stream(Q0), workspace_min=floor, tcp_offset=0.0)
+    # the ceiling between them: the flange leaves it
+    ceiling = np.array([1.0, 1.0, (tcp[2] + flange[2]) / 2])
+    _refused(_stream(Q0), r"^servo target 0 .*: flange at \(-0\.487, -0\.109, 0\.432\) m leaves", workspace_max=ceiling)
+    # the box's edge itself, with the tolerance, is inside
+    _check(_stream(Q0), workspace_min=np.array([-1.0, -1.0, tcp[2] + TOL * 0.99]))
+    _refused(_stream(Q0), "TCP at", workspace_min=np.array([-1.0, -1.0, tcp[2] + TOL * 1.01]))
+    _check(_stream(Q0), workspace_max=np.array([1.0, 1.0, flange[2] - TOL * 0.99]))
+
+
+def test_the_first_target_out_of_the_box_is_named() -> None:
+    low = _at(1, -1.2)  # the shoulder turned: the TCP lower
+    assert tcp_poses(low[None], "ur5", 0.15)[0][2, 3] < 0.2 < tcp_poses(Q0[None], "ur5", 0.15)[0][2, 3]
+    _refused(_stream(Q0, Q0, low, low), r"^servo target 2 \(t=0\.020s\): TCP at", workspace_min=np.array([-1, -1, 0.2]),
+             velocity_limits=np.full(6, 1e3))  # fmt: skip

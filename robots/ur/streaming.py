@@ -77,15 +77,14 @@ def check_stream(
             f"servo target {k} (t={k * stream.dt:.3f}s): joint {joint_names[j]} = {q[k, j]:.4f} rad "
             f"outside [{lower[j]:.4f}, {upper[j]:.4f}]"
         )
-    if len(q) > 1:
-        vel = np.abs(np.diff(q, axis=0)) / stream.dt
-        vbad = ~(vel <= velocity_limits * (1 + tolerance) + tolerance)
-        if vbad.any():
-            k, j = np.argwhere(vbad)[0]
-            raise InvalidTrajectoryError(
-                f"servo targets {k}->{k + 1} (t={k * stream.dt:.3f}s): joint {joint_names[j]} would move at "
-                f"{vel[k, j]:.3f} rad/s, limit {velocity_limits[j]:.3f} rad/s"
-            )
+    vel = np.abs(np.diff(q, axis=0)) / stream.dt  # none for a single target
+    vbad = ~(vel <= velocity_limits * (1 + tolerance) + tolerance)
+    if vbad.any():
+        k, j = np.argwhere(vbad)[0]
+        raise InvalidTrajectoryError(
+            f"servo targets {k}->{k + 1} (t={k * stream.dt:.3f}s): joint {joint_names[j]} would move at "
+            f"{vel[k, j]:.3f} rad/s, limit {velocity_limits[j]:.3f} rad/s"
+        )
     lo, hi = np.asarray(workspace_min, dtype=float), np.asarray(workspace_max, dtype=float)
     for what, poses in (
         ("TCP", tcp_poses(q, model, tcp_offset)),
