@@ -175,6 +175,13 @@ def test_malicious_weights_are_refused_without_running(tmp_path: Path) -> None:
     assert not marker.exists()
 
 
+def test_the_environment_cannot_switch_the_safe_loader_off(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """torch honours TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD where weights_only is left to its default:
+    the loader must ask for weights_only=True itself."""
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    test_malicious_weights_are_refused_without_running(tmp_path)
+
+
 def test_a_file_is_written_into_missing_folders(tmp_path: Path) -> None:
     path = _saved(tmp_path / "a" / "b")
     assert path.parent == tmp_path / "a" / "b" and read_weights(path)[0]["model"] == "pointnetgpd"
