@@ -183,3 +183,9 @@ def test_the_first_target_out_of_the_box_is_named() -> None:
     assert tcp_poses(low[None], "ur5", 0.15)[0][2, 3] < 0.2 < tcp_poses(Q0[None], "ur5", 0.15)[0][2, 3]
     _refused(_stream(Q0, Q0, low, low), r"^servo target 2 \(t=0\.020s\): TCP at", workspace_min=np.array([-1, -1, 0.2]),
              velocity_limits=np.full(6, 1e3))  # fmt: skip
+
+
+def test_a_velocity_exactly_at_the_limit_passes() -> None:
+    # binary fractions and no tolerance: the step is exactly the limit times the period
+    _check(_stream(Q0, _at(0, 0.5), dt=0.5), tolerance=0.0)
+    _refused(_stream(Q0, _at(0, 0.5 + 2**-20), dt=0.5), r"^servo targets 0->1 .*limit 1\.000 rad/s$", tolerance=0.0)
