@@ -189,3 +189,37 @@ def test_a_velocity_exactly_at_the_limit_passes() -> None:
     # binary fractions and no tolerance: the step is exactly the limit times the period
     _check(_stream(Q0, _at(0, 0.5), dt=0.5), tolerance=0.0)
     _refused(_stream(Q0, _at(0, 0.5 + 2**-20), dt=0.5), r"^servo targets 0->1 .*limit 1\.000 rad/s$", tolerance=0.0)
+
+
+# --- ur_specs and prepare_stream: the arm as the project drives it ---------------------------------
+def test_ur_specs_scale_speed_by_the_project_and_the_speed_scaling() -> None:
+    from robots.settings.devices import RobotConfig
+    from robots.settings.hardware import URConfig
+    from robots.ur.checks import ur_specs
+
+    cfg = URConfig(speed_scaling=0.5, control_rate_hz=125.0, max_tracking_error=0.07, unlock_wait_s=6.0)
+    robot = RobotConfig(velocity_scale=0.8)
+    specs = ur_specs(cfg, robot)
+    np.testing.assert_allclose(specs.velocity_limits, np.asarray(cfg.velocity_limits) * 0.8 * 0.5)
+    np.testing.assert_allclose(specs.acceleration_limits, np.asarray(robot.acceleration_limits) * 0.25)
+    np.testing.assert_array_equal(specs.lower_limits, cfg.lower_limits)
+    np.testing.assert_array_equal(specs.upper_limits, cfg.upper_limits)
+    assert specs.lower_limits.dtype == specs.upper_limits.dtype == np.float64
+    assert (specs.control_rate_hz, specs.max_tracking_error, specs.unlock_wait_s) == (125.0, 0.07, 6.0)
+    assert specs.feels_contact is True  # the controller's contact detection
+
+
+def test_prepare_stream_uses_the_configured_start_tolerance() -> None:
+    from robots.settings.devices import RobotConfig
+    from robots.settings.hardware import URConfig
+    from robots.ur.checks import prepare_stream, ur_specs
+
+    cfg = URConfig(model="ur5", start_tolerance=0.05, workspace_min=(-1.0, -1.0, 0.0), workspace_max=(1.0, 1.0, 1.0))
+    specs = ur_specs(cfg, RobotConfig())
+    t = np.linspace(0.0, 0.5, 6)
+    traj = JointTrajectory(t, np.tile(Q0, (6, 1)), np.zeros((6, 6)), joint_names=specs.joint_names)
+    here = _at(0, 0.03)  # 0.03 rad off: inside 0.05, outside the checker's default 0.02
+    stream = prepare_stream(traj, here, cfg, specs)
+    assert len(stream) == int(round(0.5 * cfg.control_rate_hz)) + 1
+    with pytest.raises(InvalidTrajectoryError, match="starts 0.0600 rad away"):
+        prepare_stream(traj, _at(0, 0.06), cfg, specs)
