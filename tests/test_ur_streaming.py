@@ -223,3 +223,15 @@ def test_prepare_stream_uses_the_configured_start_tolerance() -> None:
     assert len(stream) == int(round(0.5 * cfg.control_rate_hz)) + 1
     with pytest.raises(InvalidTrajectoryError, match="starts 0.0600 rad away"):
         prepare_stream(traj, _at(0, 0.06), cfg, specs)
+
+
+def test_the_box_holds_its_own_faces_and_names_each_bound() -> None:
+    tcp = tcp_poses(Q0[None], "ur5", 0.15)[0][:3, 3]
+    flange = flange_poses(Q0[None], "ur5")[0][:3, 3]
+    # no tolerance: a TCP exactly on the floor and a flange exactly on the ceiling are inside
+    _check(_stream(Q0), workspace_min=np.array([-1.0, -1.0, tcp[2]]), tolerance=0.0)
+    _check(_stream(Q0), workspace_max=np.array([1.0, 1.0, flange[2]]), tolerance=0.0)
+    # every bound of a box with six different faces appears where it belongs
+    lo, hi = np.array([-1.1, -1.3, 0.3]), np.array([1.2, 1.4, 1.5])
+    _refused(_stream(Q0), r"box \[-1\.100, 1\.200\] x \[-1\.300, 1\.400\] x \[0\.300, 1\.500\] m", workspace_min=lo,
+             workspace_max=hi)  # fmt: skip
