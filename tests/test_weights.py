@@ -182,6 +182,22 @@ def test_the_environment_cannot_switch_the_safe_loader_off(tmp_path: Path, monke
     test_malicious_weights_are_refused_without_running(tmp_path)
 
 
+def test_a_file_saved_on_a_gpu_loads_on_a_cpu(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Weights trained on a GPU record their tensors' device; this CPU must map them to itself."""
+    import torch.serialization as serialization
+
+    net = build_model("gpd3", 2)
+    with monkeypatch.context() as m:
+        m.setattr(serialization, "location_tag", lambda storage: "cuda:0")  # as a CUDA tensor is tagged
+        path = _blob(tmp_path / "gpu.pt", _file(net.state_dict(), model="gpd3", classes=2))
+    if not torch.cuda.is_available():
+        with pytest.raises(RuntimeError, match="CUDA"):
+            torch.load(path, weights_only=True)  # what an unmapped load does here
+    loaded, _ = load_weights(path)
+    for key, value in net.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value)
+
+
 def test_a_file_is_written_into_missing_folders(tmp_path: Path) -> None:
     path = _saved(tmp_path / "a" / "b")
     assert path.parent == tmp_path / "a" / "b" and read_weights(path)[0]["model"] == "pointnetgpd"

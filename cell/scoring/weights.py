@@ -7,6 +7,7 @@ weights are for: ``model`` (pointnetgpd | pointnet-notnet | gpd3 | gpd12), ``cla
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -51,7 +52,8 @@ def save_weights(path: str | Path, model: nn.Module, meta: dict[str, Any]) -> No
         torch.save({"format": FORMAT, "meta": dict(meta), "state_dict": state}, tmp)
         os.replace(tmp, p)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        with contextlib.suppress(FileNotFoundError):  # never hide the error that got us here
+            os.unlink(tmp)
         raise
 
 
