@@ -198,6 +198,19 @@ def test_a_file_saved_on_a_gpu_loads_on_a_cpu(tmp_path: Path, monkeypatch: pytes
         assert torch.equal(loaded.state_dict()[key], value)
 
 
+def test_a_failed_write_reports_its_own_error_even_when_the_temporary_is_gone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def save_then_fail(obj: object, where: str) -> None:
+        Path(where).unlink()  # e.g. a disk cleaner took it
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", save_then_fail)
+    with pytest.raises(OSError, match="^disk full$"):
+        save_weights(tmp_path / "w.pt", build_model("gpd3", 2), {**META, "model": "gpd3", "classes": 2})
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_file_is_written_into_missing_folders(tmp_path: Path) -> None:
     path = _saved(tmp_path / "a" / "b")
     assert path.parent == tmp_path / "a" / "b" and read_weights(path)[0]["model"] == "pointnetgpd"
