@@ -18,10 +18,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import time
 
 import numpy as np
 import torch
+
+from cell.bench.timing import best_time
 
 
 def _scenes(seeds: range, objects: tuple[int, ...]):
@@ -41,15 +42,6 @@ def _scenes(seeds: range, objects: tuple[int, ...]):
             scorer = make_scorer("pointnetgpd", cfg.scoring)
             crops, valid = scorer.crops(grasps, per.cloud)
             yield f"{seed}/{n}", scorer._net, crops[valid]  # type: ignore[attr-defined]
-
-
-def _best(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main() -> None:
@@ -83,7 +75,7 @@ def main() -> None:
         again = engines["bf16"].probabilities(crops)[:, -1].numpy()
         t = {k: float("inf") for k in engines}
         for k in ("fp32", "bf16", "bf16", "fp32"):  # interleaved: both see the same load
-            t[k] = min(t[k], _best(lambda e=engines[k], c=crops: e.logits(c), max(1, args.repeats // 2)))
+            t[k] = min(t[k], best_time(lambda e=engines[k], c=crops: e.logits(c), max(1, args.repeats // 2)))
         o32, o16 = np.argsort(-p["fp32"], kind="stable"), np.argsort(-p["bf16"], kind="stable")
         row = {
             "cands": len(crops),

@@ -55,6 +55,14 @@ def _world(cfg: CellConfig, raised: bool):  # type: ignore[no-untyped-def]
     return cell, cube
 
 
+def _plan(cfg: CellConfig, cell, cloud: np.ndarray, grasp):  # type: ignore[no-untyped-def]
+    """The planning scene of ``cloud`` and ``grasp`` planned in it from where the arm stands."""
+    scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, cloud)
+    plan = plan_grasp(grasp, cell.arm.joint_positions(), scene, cfg)
+    assert isinstance(plan, GraspPlan), str(plan)
+    return scene, plan
+
+
 def _guard(cfg: CellConfig, scene) -> ApproachGuard:  # type: ignore[no-untyped-def]
     return ApproachGuard(10.0, 10, 0.1, lambda plan, q: replan_from_contact(plan, q, scene, cfg))
 
@@ -70,9 +78,7 @@ def test_a_contact_where_the_jaws_miss_the_target_backs_off() -> None:
     cfg = CellConfig()
     cell, cube = _world(cfg, raised=False)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, np.zeros((0, 3)))
-        plan = plan_grasp(_top_down(y=0.045), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, np.zeros((0, 3)), _top_down(y=0.045))
         ex = execute_grasp_plan(
             plan, cell, cfg, stages=GRASP_STAGES, contact=_all_objects(cell), guard=_guard(cfg, scene)
         )
@@ -94,9 +100,7 @@ def test_a_contact_where_the_jaws_straddle_the_target_closes_there() -> None:
     cfg = CellConfig()
     cell, cube = _world(cfg, raised=True)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
-        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
         ex = execute_grasp_plan(
             plan, cell, cfg, stages=GRASP_STAGES, contact=_all_objects(cell), guard=_guard(cfg, scene)
         )
@@ -148,9 +152,7 @@ def test_a_protective_stop_in_the_pile_is_unlocked_and_the_arm_retreats_the_way_
     cfg = load_config(overrides=["planning.approach_guard_force=0"])
     cell, _ = _world(cfg, raised=True)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
-        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
         res, ctx = _scripted_round(cfg, cell, plan, _cube_cloud())
         path = [(t.source, t.outcome, t.target) for t in res.transitions]
         assert ("GRASP", "protective_stop", "UNLOCK") in path, path
@@ -168,9 +170,7 @@ def test_an_object_dropped_in_transit_is_a_failed_attempt_and_the_round_goes_on(
     cfg = CellConfig()
     cell, cube = _world(cfg, raised=False)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
-        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
 
         def slips(ctx: Context) -> O:  # the cube slips out of the hand as the transit begins
             p.resetBasePositionAndOrientation(
@@ -196,9 +196,7 @@ def test_the_supervisors_grasp_is_guarded_closes_early_and_delivers() -> None:
     cfg = CellConfig()
     cell, cube = _world(cfg, raised=True)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, _cube_cloud())
-        plan = plan_grasp(_top_down(), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
         dropped_with: list[GraspPlan] = []
 
         def drop_seen(ctx: Context) -> O:
@@ -226,9 +224,7 @@ def test_the_supervisors_grasp_backs_off_a_contact_beside_the_target() -> None:
     cfg = CellConfig()
     cell, _ = _world(cfg, raised=False)
     try:
-        scene = scene_from_config(RealStages(cfg, cell, scorer=object()).kin, cfg, np.zeros((0, 3)))
-        plan = plan_grasp(_top_down(y=0.045), cell.arm.joint_positions(), scene, cfg)
-        assert isinstance(plan, GraspPlan), str(plan)
+        scene, plan = _plan(cfg, cell, np.zeros((0, 3)), _top_down(y=0.045))
         res, _ = _scripted_round(cfg, cell, plan, np.zeros((0, 3)))
         path = [(t.source, t.outcome, t.target) for t in res.transitions]
         assert ("GRASP", "contact", "RECOVER") in path, path
