@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robots.types import FloatArray
+from robots.types import CameraFrame, FloatArray
 
 
 @dataclass
@@ -46,6 +46,26 @@ class PlaneModel:
 
     def signed_distance(self, points: FloatArray) -> FloatArray:
         return points @ self.normal + self.d
+
+
+@dataclass(frozen=True)
+class DepthView:
+    """What free-space reasoning needs of one capture: the metric depth image (0 or NaN: no
+    return), the pinhole intrinsics and the optical frame's pose in the world."""
+
+    depth: np.ndarray  # H x W, metres (z along the optical axis)
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    T_world_camera: FloatArray
+
+    @classmethod
+    def of(cls, frame: CameraFrame) -> DepthView:
+        k = frame.intrinsics
+        return cls(
+            np.asarray(frame.depth, dtype=np.float32), k.fx, k.fy, k.cx, k.cy, np.asarray(frame.T_world_camera, float)
+        )
 
 
 @dataclass

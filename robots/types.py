@@ -85,10 +85,34 @@ class JointTrajectory:
 
 @dataclass(frozen=True)
 class ContactGuard:
-    """A guarded motion: stop at the first contact the arm feels above ``force`` (N)."""
+    """A guarded motion: stop at the first contact the arm feels above ``force`` (N).
+
+    With a ``direction`` (where the motion goes) and a felt force vector, only the force *against*
+    the motion is held to ``force``; across it (a finger pad sliding along an object's side) the
+    motion stops above ``max_force`` (default: ``force``, i.e. any direction). A NaN always stops."""
 
     force: float  # N
     direction: tuple[float, float, float] | None = None  # world frame: where the motion goes (None: any)
+    max_force: float | None = None  # N, any direction, when a direction is given (None: = force)
+
+    def against_motion(self, vec: FloatArray) -> float:
+        """The part (N) of the net force ``vec`` (world, on the tool) that pushes against the motion;
+        the whole magnitude when there is no direction."""
+        v = np.asarray(vec, dtype=float)
+        if self.direction is None:
+            return float(np.linalg.norm(v))
+        d = np.asarray(self.direction, dtype=float)
+        return -float(v @ d) / float(np.linalg.norm(d))
+
+    def trips(self, felt: float, vec: FloatArray | None = None) -> bool:
+        """Whether a felt force stops the motion: ``felt`` = the magnitude the arm feels (N), ``vec``
+        = the net force vector on the tool (world, N) where the arm knows it."""
+        if felt <= self.force:
+            return False
+        if self.direction is None or vec is None:
+            return True  # NaN included: it never passed the comparison above
+        limit = self.force if self.max_force is None else max(self.force, self.max_force)
+        return not (self.against_motion(vec) <= self.force and felt <= limit)
 
 
 @dataclass(frozen=True)

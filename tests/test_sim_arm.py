@@ -97,8 +97,9 @@ def test_pressing_on_object_stops_unless_allowed(home: SimCell, kin: Kinematics)
     q_touch = _ik(kin, top_down_pose([0.5, 0.0, 0.06]), q_above)
     res = arm.execute(joint_move(q_above, q_touch, arm.specs))
     assert res.completed  # allowed: no protective stop ...
-    force, link = arm.felt_contact()
+    force, link, vec = arm.felt_contact()
     assert force > 30.0 and link  # ... though the wrist feels it pressing (a force sensor would)
+    assert vec[2] > 0.8 * np.linalg.norm(vec) > 0  # the cube pushes the hand up: against a descent
     arm.execute(joint_move(arm.joint_positions(), q_above, arm.specs))
     arm.clear_allowed_contacts()
     assert not arm.allowed_contacts
@@ -107,4 +108,10 @@ def test_pressing_on_object_stops_unless_allowed(home: SimCell, kin: Kinematics)
     guarded = arm.execute_guarded(joint_move(q_above, q_touch, arm.specs), ContactGuard(10.0))
     assert not guarded.completed and guarded.contact is not None and guarded.contact.force > 10.0
     assert guarded.contact.fraction < 1.0 and arm.safety_state() is SafetyState.NORMAL
+    arm.execute(joint_move(arm.joint_positions(), q_above, arm.specs))
+    # guarded in the motion's direction with a high limit across it: landing on the top is a
+    # force against the motion, which still stops it
+    down = ContactGuard(10.0, (0.0, 0.0, -1.0), max_force=200.0)
+    landed = arm.execute_guarded(joint_move(q_above, q_touch, arm.specs), down)
+    assert landed.contact is not None and "against the motion" in landed.contact.where
     arm.clear_allowed_contacts()

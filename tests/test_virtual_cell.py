@@ -154,3 +154,24 @@ def test_pressing_on_the_bin_is_a_protective_stop(hw: CellHardware) -> None:
     hw.gripper.open()
     assert hw.arm.execute(_move(hw.arm.joint_positions(), above - hw.arm.joint_positions(), 1.0)).completed
     assert hw.arm.execute(_move(above, q - above, slow)).completed
+
+
+def test_contact_detection_watches_the_direction_it_was_given(hw: CellHardware) -> None:
+    """ur-rtde's startContactDetection(direction): contacts against that direction (base frame)
+    stop the motion; an all-zero direction watches every direction."""
+    ctl = _controller(hw)
+    control = hw.arm.control
+    R = ctl.cell.world.T_world_base[:3, :3]
+    down_base = R.T @ np.array([0.0, 0.0, -1.0])
+    try:
+        assert control.startContactDetection([*down_base.tolist(), 0.0, 0.0, 0.0])
+        assert np.allclose(ctl.state.contact_direction, down_base)
+        assert ctl._detects(np.array([0.0, 0.0, 20.0]))  # pushed up against a downward motion
+        assert not ctl._detects(np.array([20.0, 0.0, 0.0]))  # a side force across it
+        assert not ctl._detects(np.array([0.0, 0.0, -20.0]))  # pulled along it
+        assert np.allclose(ctl.base_force(np.array([0.0, 0.0, 20.0])), R.T @ [0.0, 0.0, 20.0])
+        assert control.startContactDetection()  # ur-rtde's default: all directions
+        assert ctl._detects(np.array([20.0, 0.0, 0.0]))
+        assert not ctl._detects(np.array([5.0, 0.0, 0.0]))  # below the controller's threshold
+    finally:
+        control.stopContactDetection()

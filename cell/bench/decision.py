@@ -117,7 +117,9 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     tm: dict[str, float] = {}
     gpg.push_grid = path.kernel  # same results either way (tests/test_gpg_kernel.py)
     try:
-        grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0), timings=tm)
+        grasps = sample_grasps(
+            per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0), timings=tm, views=per.views
+        )
     finally:
         gpg.push_grid = push_kernel.push_grid
     t2 = time.perf_counter()

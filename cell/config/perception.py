@@ -65,6 +65,16 @@ class SamplingConfig(Section):
     pull_back: bool = Field(True, description="change 3: pull a colliding grasp back along -approach")
     max_pull_back: float = Field(0.03, ge=0.0, description="change 3: farthest pull-back (m)")
     plane_margin: float = Field(0.002, ge=0.0, description="the hand must stay this far above the plane (m)")
+    # free space: a finger may only go where the camera looked through (cell.grasping.visibility)
+    min_seen_finger_face: float = Field(
+        0.25,
+        ge=0.0,
+        le=1.0,
+        description="each finger's inner face must have been seen free over this fraction (0 = no check)",
+    )
+    seen_free_tolerance: float = Field(
+        0.004, ge=0.0, description="a view sees a point free when its depth there lies this much beyond it (m)"
+    )
     # scoring crop
     crop_points: int = Field(500, ge=1, le=8192, description="points per candidate crop (N)")
     crop_min_points: int = Field(50, ge=1, description="candidates with a smaller crop are dropped")

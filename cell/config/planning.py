@@ -59,6 +59,12 @@ class PlanningConfig(Section):
     approach_guard_force: float = Field(
         10.0, ge=0.0, le=200.0, description="N; the approach stops at a contact felt above this (0: not guarded)"
     )
+    approach_guard_max_force: float = Field(
+        10.0,
+        ge=0.0,
+        le=200.0,
+        description="N; across the approach (a pad sliding along a side) the approach stops above this (>= the force)",
+    )
     early_close_min_points: int = Field(
         10, ge=1, description="perceived target points between the jaws where it stopped to close there"
     )

@@ -54,6 +54,7 @@ class ApproachGuard:
     min_points: int
     back_off_speed: float
     replan: Callable[[GraspPlan, FloatArray], object] | None = None
+    max_force: float | None = None  # N across the approach (None: = force)
 
 
 def execute_grasp_plan(
@@ -138,7 +139,9 @@ def _run_arm_stage(
     guarded = st.name == "approach" and guard is not None and arm.specs.feels_contact
     if guarded:
         assert guard is not None
-        res = arm.execute_guarded(traj, ContactGuard(guard.force, tuple(_approach_direction(arm, traj))))
+        res = arm.execute_guarded(
+            traj, ContactGuard(guard.force, tuple(_approach_direction(arm, traj)), guard.max_force)
+        )
     else:
         res = arm.execute(traj)
     out.results[st.name] = res

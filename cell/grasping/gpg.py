@@ -11,12 +11,14 @@ The paper's changes (each a switch in ``SamplingConfig``):
 2. grasps approaching from below the support surface (approach . n > ``max_approach_up``) are removed;
 3. a grasp that collides (with the support plane) is pulled back along -approach until it is free,
    and kept only if the closing area still holds points.
-Every kept grasp passes the exact ``HandCollisionChecker`` and carries the scoring crop.
+Every kept grasp passes the exact ``HandCollisionChecker`` and carries the scoring crop. Given the
+depth views, a grasp whose finger would go where no view looked through is dropped too.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,7 +31,8 @@ from cell.grasping.crop import grasp_crop
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
 from cell.grasping.push_kernel import push_grid
-from cell.types import Grasp, PlaneModel, PointCloud
+from cell.grasping.visibility import seen_finger_fractions
+from cell.types import DepthView, Grasp, PlaneModel, PointCloud
 from robots.types import FloatArray
 
 
@@ -146,12 +149,15 @@ def sample_grasps(
     crop_cloud: PointCloud | None = None,
     timings: dict[str, float] | None = None,
     stats: dict[str, int] | None = None,
+    views: Sequence[DepthView] = (),
 ) -> list[Grasp]:
     """Collision-free grasp candidates on ``cloud`` (objects only, normals toward the camera).
 
     ``plane`` is the support surface (None: no support changes, no plane collision).
     ``crop_cloud`` supplies the scoring crop (default: ``cloud``). ``timings`` / ``stats``
-    (optional dicts) receive seconds per stage and counts."""
+    (optional dicts) receive seconds per stage and counts. With the depth ``views`` the cloud
+    came from, a candidate whose finger would go where no view looked through is dropped
+    (``min_seen_finger_face``; ``cell.grasping.visibility``): without them, no such check."""
     t_start = time.perf_counter()
     timings = {} if timings is None else timings
     stats = {} if stats is None else stats
@@ -176,6 +182,7 @@ def sample_grasps(
     checker = HandCollisionChecker(fine_pts, hand, plane, plane_margin=cfg.plane_margin)
     search = _Search.of(hand, cfg)
     kept = _exact_check(hyps, pts, sample_idx, normal, axis, plane, checker, search.b0, cfg, stats)  # change 3
+    kept = _seen_free_fingers(kept, views, hand, cfg, stats)
     timings["collision"] = time.perf_counter() - t_col
 
     t_crop = time.perf_counter()
@@ -441,6 +448,27 @@ def _exact_pull_back(
             Ts[i], pulled[i], n_in_all[i], free[j] = T, pulled[i] + d, n, True
             counts["rescued_exact"] += 1
     return free
+
+
+def _seen_free_fingers(
+    kept: list[tuple[FloatArray, dict[str, Any]]],
+    views: Sequence[DepthView],
+    hand: HandGeometry,
+    cfg: SamplingConfig,
+    stats: dict[str, int],
+) -> list[tuple[FloatArray, dict[str, Any]]]:
+    """The poses whose two finger faces the views saw free over ``min_seen_finger_face`` each
+    (all of them when there are no views or no threshold); the fractions go into the info."""
+    if not views or cfg.min_seen_finger_face <= 0 or not kept:
+        stats["unseen_finger_rejected"] = 0
+        return kept
+    frac = seen_finger_fractions(np.stack([T for T, _ in kept]), views, hand, cfg.seen_free_tolerance)
+    out = []
+    for (T, info), f in zip(kept, frac, strict=True):
+        if f.min() >= cfg.min_seen_finger_face:
+            out.append((T, {**info, "seen_finger_face": round(float(f.min()), 3)}))
+    stats["unseen_finger_rejected"] = len(kept) - len(out)
+    return out
 
 
 def _with_crops(

@@ -70,7 +70,7 @@ def detect(
         return Detection(res, [], timings, {})
     st: dict[str, int] = {}
     tm: dict[str, float] = {}
-    grasps = sample_grasps(res.cloud, res.plane, hand, cfg.sampling, rng, timings=tm, stats=st)
+    grasps = sample_grasps(res.cloud, res.plane, hand, cfg.sampling, rng, timings=tm, stats=st, views=res.views)
     timings.update(tm)
     timings["total"] = time.perf_counter() - t0
     return Detection(res, grasps, timings, st)

@@ -15,7 +15,7 @@ import numpy as np
 from cell.config.perception import PerceptionConfig
 from cell.perception.backproject import frame_to_world_points
 from cell.perception.plane import find_support_plane
-from cell.types import PlaneModel, PointCloud
+from cell.types import DepthView, PlaneModel, PointCloud
 from robots.types import CameraFrame
 
 
@@ -28,6 +28,7 @@ class PerceptionResult:
     scene_cloud: PointCloud  # work-area cloud including the table (for collision checks)
     timings: dict[str, float] = field(default_factory=dict)  # seconds per step
     counts: dict[str, int] = field(default_factory=dict)
+    views: tuple[DepthView, ...] = ()  # the captures the cloud came from (free-space checks)
 
 
 def _empty() -> PointCloud:
@@ -187,7 +188,14 @@ def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResu
             cloud=objects,
         )
     return PerceptionResult(
-        ok=True, reason=None, cloud=objects, plane=plane, scene_cloud=scene, timings=timings, counts=counts
+        ok=True,
+        reason=None,
+        cloud=objects,
+        plane=plane,
+        scene_cloud=scene,
+        timings=timings,
+        counts=counts,
+        views=tuple(DepthView.of(f) for f in frames),
     )
 
 

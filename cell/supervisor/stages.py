@@ -66,7 +66,9 @@ class RealStages:
         return process_frame(frame, self.config.perception)
 
     def sample(self, perception: PerceptionResult, rng: np.random.Generator) -> list[Grasp]:
-        return sample_grasps(perception.cloud, perception.plane, self.hand, self.config.sampling, rng)
+        return sample_grasps(
+            perception.cloud, perception.plane, self.hand, self.config.sampling, rng, views=perception.views
+        )
 
     def score(self, grasps: list[Grasp], cloud: PointCloud | None) -> np.ndarray:
         return self.scorer(grasps, cloud)
@@ -113,7 +115,9 @@ class RealStages:
         def replan(plan: GraspPlan, q_now: np.ndarray) -> object:
             return replan_from_contact(plan, q_now, scene, self.config, limits=limits)
 
-        return ApproachGuard(p.approach_guard_force, p.early_close_min_points, p.back_off_speed_scale, replan)
+        return ApproachGuard(
+            p.approach_guard_force, p.early_close_min_points, p.back_off_speed_scale, replan, p.approach_guard_max_force
+        )
 
     def execute(self, plan: GraspPlan, ctx: Context) -> GraspExecution:
         ex = execute_grasp_plan(

@@ -158,28 +158,39 @@ class SimArm(Arm):
                 return f"robot link {names.get(link, link)!r} pressed on {what} with {f:.1f} N"
         return None
 
-    def felt_contact(self) -> tuple[float, str]:
+    def felt_contact(self) -> tuple[float, str, FloatArray]:
         """The normal force (N) on the gripper and wrist from anything else (objects, table, bin),
-        summed, and which link felt the most: what a force/torque sensor at the flange would feel."""
+        summed; which link felt the most; and the net force vector on them (world, N): what a
+        force/torque sensor at the flange would feel."""
         w = self.world
-        total, per_link = 0.0, {}
+        total, per_link, vec = 0.0, {}, np.zeros(3)
         for cp in p.getContactPoints(bodyA=w.robot, physicsClientId=w.client):
             other, link = cp[2], cp[3]
             if other == w.robot or link not in self._felt_links:
                 continue
             total += cp[9]
             per_link[link] = per_link.get(link, 0.0) + cp[9]
+            vec += cp[9] * np.asarray(cp[7], float)  # the normal on B points from B onto the robot
         if not per_link:
-            return 0.0, ""
+            return 0.0, "", vec
         names = {i: n for n, i in w.link_index.items()}
         top = max(per_link, key=per_link.__getitem__)
-        return total, f"{names.get(top, top)}"
+        return total, f"{names.get(top, top)}", vec
 
     def _stopped_at_contact(
-        self, times: FloatArray, t: float, force: float, link: str, max_err: float, t0: float
+        self,
+        times: FloatArray,
+        t: float,
+        force: float,
+        link: str,
+        vec: FloatArray,
+        guard: ContactGuard,
+        max_err: float,
+        t0: float,
     ) -> ExecutionResult:
         sample = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
-        event = ContactEvent(sample, t, min(1.0, t / max(float(times[-1]), 1e-9)), force, f"{link} touched something")
+        where = f"{link} touched something, {guard.against_motion(vec):.0f} N against the motion"
+        event = ContactEvent(sample, t, min(1.0, t / max(float(times[-1]), 1e-9)), force, where)
         q = self.world.arm_state()[0]
         return ExecutionResult(False, max_err, q, self.world.time - t0, f"contact: {event.where}", event)
 
@@ -244,10 +255,10 @@ class SimArm(Arm):
             err = float(np.max(np.abs(q - q_ref[k])))
             max_err = max(max_err, err)
             if guard is not None:
-                force, link = self.felt_contact()
-                if not (force <= guard.force):  # a guarded move stops here, before any protective stop
+                force, link, vec = self.felt_contact()
+                if guard.trips(force, vec):  # a guarded move stops here, before any protective stop
                     self.stop()
-                    return self._stopped_at_contact(times, (k + 1) * w.time_step, force, link, max_err, t0)
+                    return self._stopped_at_contact(times, (k + 1) * w.time_step, force, link, vec, guard, max_err, t0)
             reason = self.unexpected_contact()
             if reason is not None:
                 # like a UR protective stop: halt, and relax the contact by backing off along the

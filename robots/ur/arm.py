@@ -290,12 +290,16 @@ class URArm(Arm):
         return max_err, contact
 
     def _felt(self, guard: ContactGuard, k: int, s: float, last: int, dt: float) -> ContactEvent | None:
-        """A contact the controller detected, or a TCP force above the guard's, as a ContactEvent."""
+        """A contact the controller detected, or a TCP force the guard stops at (against the motion
+        above its force, any way above its ``max_force``), as a ContactEvent."""
         detected = bool(self._call(self.control.readContactDetection))
-        f = float(np.linalg.norm(np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]))
-        if not (detected or not (f <= guard.force)):
+        f_base = np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]
+        vec = self.T_world_base[:3, :3] @ f_base
+        f = float(np.linalg.norm(f_base))
+        if not (detected or guard.trips(f, vec)):
             return None
         why = "the controller detected contact" if detected else f"TCP force {f:.1f} N"
+        why += f", {guard.against_motion(vec):.0f} N against the motion"
         return ContactEvent(int(s), k * dt, min(1.0, s / max(last, 1)), f, why)
 
     def _servo_loop(

@@ -106,6 +106,9 @@ class VirtualCell:
     def felt_force(self) -> float:
         return self.sim_arm.felt_contact()[0]
 
+    def felt_force_vector(self) -> np.ndarray:
+        return self.sim_arm.felt_contact()[2]
+
     def now(self) -> float:
         return self.world.time
 

@@ -11,7 +11,8 @@ the pendant's slider). The virtual cell runs in simulated time, so ``waitPeriod`
 the controller-side watchdog (``setWatchdog``) runs on wall time, like the network it guards.
 
 Contact detection (``startContactDetection``) stops all movement once the wrist and the gripper feel
-more than ``CONTACT_N``; the TCP force reports what they feel. A dashboard server
+more than ``CONTACT_N`` against the direction it watches (any direction when none is given); the
+TCP force reports the net force they feel, in the base frame. A dashboard server
 (``VirtualDashboard``) releases a protective stop, refusing to sooner than 5 s (simulated) after it.
 
 ``VirtualFaults`` injects what the safety tests need: a protective or emergency stop, a dropped
@@ -63,6 +64,7 @@ class ControllerState:
     servo_count: int = 0
     events: list[str] = field(default_factory=list)  # why the controller stopped, in order
     contact_detection: bool = False  # startContactDetection is on
+    contact_direction: tuple[float, float, float] = (0.0, 0.0, 0.0)  # base frame; zero: any direction
     contact_hit: bool = False  # ... and has seen a contact: all movement stopped
     stopped_at: float | None = None  # simulated time of the last protective stop
 
@@ -159,6 +161,18 @@ class VirtualController:
         """A ``robots.ur.rtde_loader.DashboardFactory`` onto this controller."""
         return VirtualDashboard(self)
 
+    def base_force(self, vec_world: np.ndarray) -> np.ndarray:
+        """A world-frame force in the robot's base frame (how the controller reports it)."""
+        return self.cell.world.T_world_base[:3, :3].T @ np.asarray(vec_world, float)
+
+    def _detects(self, vec_world: np.ndarray) -> bool:
+        """Contact detection: the force against the watched direction (base frame) above CONTACT_N,
+        or any force above it when no direction was given (ur-rtde's all-zero default)."""
+        f = self.base_force(vec_world)
+        d = np.asarray(self.state.contact_direction, float)
+        n = float(np.linalg.norm(d))
+        return (-float(f @ d) / n if n > 0 else float(np.linalg.norm(f))) > CONTACT_N
+
     def _step_towards(self, q_new: np.ndarray, period: float) -> None:
         cell = self.cell
         w = cell.world
@@ -171,7 +185,7 @@ class VirtualController:
             for k in range(n):
                 w.command_arm(q_old + (q_new - q_old) * (k + 1) / n, qd)
                 w.step(1)
-                if self.state.contact_detection and cell.felt_force() > CONTACT_N:
+                if self.state.contact_detection and self._detects(cell.felt_force_vector()):
                     self.state.contact_hit = True
                     self._target = w.arm_state()[0]
                     w.hold_arm(self._target)
@@ -250,7 +264,9 @@ class VirtualRTDEControl:
 
     def startContactDetection(self, direction: list[float] = [0.0] * 6) -> bool:  # noqa: B006 (ur-rtde's default)
         self.controller.live()
-        self.controller.state.contact_detection, self.controller.state.contact_hit = True, False
+        st = self.controller.state
+        st.contact_detection, st.contact_hit = True, False
+        st.contact_direction = (float(direction[0]), float(direction[1]), float(direction[2]))
         return True
 
     def readContactDetection(self) -> bool:
@@ -306,7 +322,8 @@ class VirtualRTDEReceive:
     def getActualTCPForce(self) -> list[float]:
         self._live()
         with self.controller.cell.lock:
-            return [0.0, 0.0, float(self.controller.cell.felt_force()), 0.0, 0.0, 0.0]
+            f = self.controller.base_force(self.controller.cell.felt_force_vector())
+            return [float(f[0]), float(f[1]), float(f[2]), 0.0, 0.0, 0.0]
 
     def getTargetSpeedFraction(self) -> float:
         self._live()

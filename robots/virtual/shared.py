@@ -6,6 +6,8 @@ from __future__ import annotations
 import threading
 from typing import Protocol
 
+import numpy as np
+
 from robots.settings import CellSettings
 from robots.sim.camera import SimCamera
 from robots.sim.gripper import SimGripper
@@ -25,6 +27,9 @@ class SharedWorld(Protocol):
     def felt_force(self) -> float:
         """The contact force (N) on the wrist and everything mounted on it: what the controller's
         TCP force estimate and contact detection see."""
+
+    def felt_force_vector(self) -> np.ndarray:
+        """The net contact force (world, N) on the wrist and everything mounted on it."""
 
     def now(self) -> float:
         """Simulated seconds (the controller's own clock)."""
