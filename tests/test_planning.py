@@ -367,3 +367,57 @@ def test_malformed_input_is_refused_clearly(cfg: CellConfig, cube_scene: Plannin
         plan_grasp(skew, home, cube_scene, cfg)
     with pytest.raises(ValueError, match="q_current"):
         plan_grasp(top_down_grasp(0.5, 0.0, 0.03), home[:5], cube_scene, cfg)
+
+
+def _tilted_grasp(x: float, width: float = 0.06) -> Grasp:
+    """A grasp from 45 degrees (approach toward +x and down), closing along y, its TCP at the
+    middle of a 5 cm cube resting on the table at (x, 0)."""
+    T = np.eye(4)
+    T[:3, 0] = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)
+    T[:3, 1] = (0.0, 1.0, 0.0)
+    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
+    T[:3, 3] = np.array([x, 0.0, 0.03]) - ROBOTIQ_2F85.tcp_offset * T[:3, 0]
+    return Grasp(T, width)
+
+
+def test_a_tilted_grasp_lifts_its_object_off_the_table_with_its_points(kin: Kinematics, cfg: CellConfig) -> None:
+    # the attached box (the points between the jaws plus a margin, turned with the hand) reaches
+    # into the table when the jaws close on an object resting on it; straight up it only leaves
+    # it, so the lift may start there. The plan keeps the target's points (the guarded approach
+    # counts them between the jaws to close early)
+    from cell.execution.approach import points_between_jaws
+
+    scene = scene_from_config(kin, cfg, cube_points(np.array([0.5, 0.0, 0.025]), 0.05))
+    plan = plan_grasp(_tilted_grasp(0.5), np.asarray(cfg.robot.home), scene, cfg)
+    assert isinstance(plan, GraspPlan), str(plan)
+    assert points_between_jaws(plan.target_points, plan.T_world_tcp, plan.grasp.width) >= 100
+    q_lift = plan.stage("lift").trajectory.positions
+    z = [kin.fk(q)[2, 3] for q in q_lift]
+    assert z[-1] - z[0] >= cfg.planning.lift_height - 1e-3 and np.all(np.diff(z) >= -1e-4)
+    # allowing the table is for the lift only: the same box held still at the close touches it
+    scene.attach_object(plan.T_world_tcp, box=plan.object_box)
+    try:
+        assert ("attached_object", "table") in scene.collisions(plan.q_grasp)
+        with scene.attached_may_touch("table"):
+            assert ("attached_object", "table") not in scene.collisions(plan.q_grasp)
+        assert ("attached_object", "table") in scene.collisions(plan.q_grasp)
+    finally:
+        scene.detach_object()
+
+
+def test_a_failed_ik_candidate_leaves_the_scene_as_perceived_for_the_next(kin: Kinematics, cfg: CellConfig) -> None:
+    # every candidate attaches the target (its points leave the observed scene), then fails: a
+    # lift far out of reach. The next candidate, and the caller, must find the scene as perceived
+    import cell.planning.grasp_motion as gm
+
+    scene = scene_from_config(kin, cfg, cube_points(np.array([0.5, 0.0, 0.025]), 0.05))
+    n = len(scene.observed_points)
+    high = cfg.model_copy(update={"planning": cfg.planning.model_copy(update={"lift_height": 1.0, "ik_candidates": 2})})
+    pcfg = high.planning
+    lim = arm_limits_from_config(kin, high)
+    opts = gm.PathOptions(pcfg.edge_resolution, pcfg.planner_timeout, seed=pcfg.planner_seed, planner=pcfg.planner)
+    home = np.asarray(cfg.robot.home, float)
+    with pytest.raises(gm._Fail) as err:
+        gm._plan(_tilted_grasp(0.5), home, home, scene, kin, pcfg, high, ROBOTIQ_2F85, lim, opts, {})
+    assert err.value.stage == "lift", err.value
+    assert len(scene.observed_points) == n and scene.attached is None

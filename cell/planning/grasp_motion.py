@@ -310,6 +310,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
     # without the target's voxels); every candidate puts the TCP at the same place
     high = hang_lift_height(scene, target_points(scene, grasp, hand, pcfg), cands[0][2], cfg)
     last: _Fail | None = None
+    state = scene.snapshot()  # each IK candidate plans in the scene as perceived
     for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
         try:
             plan = _plan_from(
@@ -334,8 +335,9 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
             return plan
         except _Fail as f:
             last = f
-            scene.clear_finger_contact()
-            scene.detach_object()
+            # attaching took the target's points out of the observed scene: put them back, or
+            # the next candidate would plan as if the target (and what its box held) were gone
+            scene.restore(state)
     assert last is not None
     raise last
 
@@ -471,7 +473,10 @@ def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg) -> list[list[FloatArray]
     where that is free and reachable: the pieces, each timed on its own (the first as the usual
     lift, from rest to rest)."""
     base = float(pcfg.lift_height)
-    pieces = [_path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)]
+    # the object rests on the table when the jaws close, and its box (the points' box plus a
+    # margin, turned with the hand) may reach into it: straight up, it only leaves the table
+    with scene.attached_may_touch("table"):
+        pieces = [_path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)]
     if high > base:
         T_up = np.array(T_goal, dtype=float)
         T_up[2, 3] += base
@@ -538,8 +543,9 @@ def replan_from_contact(
             scene.attach_object(T_now, box=plan.object_box)  # the object stays where it is; it moves with the hand
         T_lift = T_now.copy()
         T_lift[2, 3] += pcfg.lift_height
-        lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
-                     max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
+        with scene.attached_may_touch("table"):  # straight up off the table, as in plan_grasp
+            lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
+                         max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
         transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts)
         scene.detach_object()
         home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)

@@ -17,6 +17,9 @@ overlapping pairs; most states need a handful of fcl calls.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import fcl
@@ -119,6 +122,7 @@ class _Attached:
     box: Box  # in the TCP frame (T_world is T_tcp_box here)
     obj: fcl.CollisionObject
     corners: FloatArray = field(default_factory=lambda: np.zeros((8, 3)))
+    may_touch: frozenset[str] = frozenset()  # world objects it may touch now (its support, lifting off)
 
 
 _GEOM_CACHE: dict[tuple[str, tuple[int, ...]], list[_Geom]] = {}
@@ -275,6 +279,21 @@ class PlanningScene:
     def detach_object(self) -> None:
         self.attached = None
 
+    @contextlib.contextmanager
+    def attached_may_touch(self, *names: str) -> Iterator[None]:
+        """While inside: the attached object may touch these world objects (the support it is
+        lifted off: an object resting on the table touches it until it has risen)."""
+        att = self.attached
+        if att is None:
+            yield
+            return
+        self.attached = dataclasses.replace(att, may_touch=att.may_touch | frozenset(names))
+        try:
+            yield
+        finally:
+            if self.attached is not None:
+                self.attached = dataclasses.replace(self.attached, may_touch=att.may_touch)
+
     def snapshot(self) -> tuple:
         """The mutable state (observed scene, contact region, attached object) for ``restore``."""
         return (self.observed_points, self._observed, self._observed_outside, self.contact_region, self.attached)
@@ -368,6 +387,8 @@ class PlanningScene:
             if self._observed is not None:
                 others.append(self._observed)
             for env in others:
+                if env.name in self.attached.may_touch:
+                    continue
                 if (
                     np.all(olo <= env.hi)
                     and np.all(ohi >= env.lo)
