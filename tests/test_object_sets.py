@@ -22,10 +22,14 @@ def _manifest_ycb(split: str) -> set[str]:
     return {o["name"] for o in objs if o["library"] == "ycb" and o["split"] == split and o["status"] == "ok"}
 
 
-def test_ycb_sets_match_the_shipped_training_split():
-    assert set(get_object_set("ycb-train").names) == _manifest_ycb("train")
-    assert set(get_object_set("ycb-novel").names) == _manifest_ycb("test")
-    assert not set(get_object_set("ycb-train").names) & set(get_object_set("ycb-novel").names)
+def test_ycb_sets_lie_in_the_shipped_training_split():
+    # trained on (ycb-train) and never seen (ycb-novel) by the shipped weights; fixed lists, so a
+    # dataset that repairs more meshes may add objects to a split but the sets stay as they were
+    train, novel = set(get_object_set("ycb-train").names), set(get_object_set("ycb-novel").names)
+    assert len(train) == 32 and len(novel) == 9
+    assert train <= _manifest_ycb("train")
+    assert novel <= _manifest_ycb("test")
+    assert not train & novel
 
 
 @pytest.mark.ycb

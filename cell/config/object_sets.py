@@ -17,9 +17,11 @@ class ObjectSet:
     description: str
 
 
-# The YCB objects (of ../shared/ycb) the shipped PointNetGPD weights were trained on: the dataset's
-# train split, objects that were used (not skipped as too large or not watertight). A test keeps this
-# equal to cell/scoring/weights/dataset-manifest.json.
+# The YCB objects (of ../shared/ycb) of the first training dataset's train split that were used (not
+# skipped as too large or not watertight). Fixed, so that runs on this set compare across weights;
+# a later dataset that repairs more meshes adds objects to each split but moves none between them.
+# A test keeps this inside the train split of cell/scoring/weights/dataset-manifest.json (and the
+# novel set inside its test split).
 _YCB_TRAIN = (
     "a_cups",
     "a_lego_duplo",
@@ -99,7 +101,7 @@ _YCB_SET2 = (
 OBJECT_SETS: dict[str, ObjectSet] = {
     s.name: s
     for s in (
-        ObjectSet("ycb-train", "ycb", _YCB_TRAIN, "YCB objects the shipped weights were trained on (32)"),
+        ObjectSet("ycb-train", "ycb", _YCB_TRAIN, "YCB objects in the training split of the shipped weights (32)"),
         ObjectSet("ycb-novel", "ycb", _YCB_NOVEL, "YCB objects of the dataset's test split, unseen in training (9)"),
         ObjectSet("ycb-set1", "ycb", _YCB_SET1, "8 YCB objects every scorer grasped in every isolated trial (Set 1)"),
         ObjectSet("ycb-set2", "ycb", _YCB_SET2, "8 harder YCB objects every scorer grasped at least once (Set 2)"),
