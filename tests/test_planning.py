@@ -421,3 +421,27 @@ def test_a_failed_ik_candidate_leaves_the_scene_as_perceived_for_the_next(kin: K
         gm._plan(_tilted_grasp(0.5), home, home, scene, kin, pcfg, high, ROBOTIQ_2F85, lim, opts, {})
     assert err.value.stage == "lift", err.value
     assert len(scene.observed_points) == n and scene.attached is None
+
+
+def box_points(center: np.ndarray, size: tuple[float, float, float], n: int = 6000, seed: int = 0) -> np.ndarray:
+    """Points on the faces of a box of ``size`` (x, y, z), axis-aligned at ``center``."""
+    rng = np.random.default_rng(seed)
+    half = np.asarray(size) / 2
+    p = rng.uniform(-half, half, (n, 3))
+    ax = rng.integers(0, 3, n)
+    p[np.arange(n), ax] = np.where(rng.uniform(size=n) < 0.5, -half[ax], half[ax])
+    return p + center
+
+
+def test_the_rest_of_a_long_object_is_no_obstacle_to_its_own_lift(kin: Kinematics, cfg: CellConfig) -> None:
+    # a 30 cm bar grasped from 45 degrees across its middle: the attached box holds the part
+    # within attach_half_height of the pads, turned with the hand; the rest of the bar stays in
+    # the observed scene beside that slanted box, and goes up with it
+    scene = scene_from_config(kin, cfg, box_points(np.array([0.5, 0.0, 0.02]), (0.3, 0.04, 0.04)))
+    n = len(scene.observed_points)
+    plan = plan_grasp(_tilted_grasp(0.5), np.asarray(cfg.robot.home), scene, cfg)
+    assert isinstance(plan, GraspPlan), str(plan)
+    z = [kin.fk(q)[2, 3] for q in plan.stage("lift").trajectory.positions]
+    assert z[-1] - z[0] >= cfg.planning.lift_height - 1e-3
+    # the bar's ends are obstacles again for everything after the lift: the scene is as perceived
+    assert len(scene.observed_points) == n

@@ -39,6 +39,7 @@ from cell.types import Grasp
 from robots.types import FloatArray, JointTrajectory
 
 REASONS = ("no_ik", "in_collision", "planning_timeout", "limit_violation", "ik_discontinuity")
+ATTACH_MARGIN = 0.005  # m around the held points' box
 STAGES = ("open", "pre_grasp", "approach", "close", "lift", "transit", "release", "home")
 
 
@@ -357,7 +358,7 @@ def _plan_from(
     obj_box = _attach_target(scene, grasp, T_goal, hand, pcfg, target)  # the target's voxels move with the hand
     timings["attach"] = time.perf_counter() - t
     t = time.perf_counter()
-    lift_pieces = _lift_path(scene, kin, q_grasp, T_goal, high, pcfg)
+    lift_pieces = _lift_path(scene, kin, q_grasp, T_goal, high, pcfg, target)
     lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -409,7 +410,7 @@ def _attach_target(
     """Close + attach: the observed points between the jaws become an object box that moves with
     the hand (an object as wide as the grasp when nothing was observed there)."""
     if len(pts):
-        obj_box = box_from_points(pts, T_goal, margin=0.005)
+        obj_box = box_from_points(pts, T_goal, margin=ATTACH_MARGIN)
     else:
         half_height = pcfg.attach_half_height  # type: ignore[attr-defined]
         obj_box = Box(T_goal.copy(), (hand.finger_length, max(grasp.width, 0.01), 2 * half_height))
@@ -453,13 +454,17 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
     return float(min(max(base, need), max(base, float(pcfg.max_lift_height))))
 
 
-def connected_to(points: FloatArray, seeds: FloatArray, radius: float) -> NDArray[np.bool_]:
-    """Which ``points`` are connected to ``seeds`` through neighbours closer than ``radius``."""
+def connected_to(
+    points: FloatArray, seeds: FloatArray, radius: float, seed_radius: float | None = None
+) -> NDArray[np.bool_]:
+    """Which ``points`` are connected to ``seeds`` through neighbours closer than ``radius`` (the
+    first step from the seeds may be ``seed_radius`` long: across the gap an attached box leaves)."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(points)
     seen = np.zeros(len(points), dtype=bool)
-    frontier = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in tree.query_ball_point(seeds, radius)]))
+    first = tree.query_ball_point(seeds, radius if seed_radius is None else max(radius, seed_radius))
+    frontier = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in first]))
     while len(frontier):
         seen[frontier] = True
         near = tree.query_ball_point(points[frontier], radius)
@@ -468,20 +473,30 @@ def connected_to(points: FloatArray, seeds: FloatArray, radius: float) -> NDArra
     return seen
 
 
-def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg) -> list[list[FloatArray]]:  # type: ignore[no-untyped-def]
+def _rest_of_target(scene: PlanningScene, target: FloatArray) -> NDArray[np.bool_]:
+    """The observed points of the held object outside its attached box: connected to the target's
+    points, across the gap that attaching left (the box's margin and a voxel)."""
+    pts = scene.observed_points
+    if len(target) == 0 or len(pts) == 0:
+        return np.zeros(len(pts), dtype=bool)
+    r = 1.5 * scene.resolution
+    return connected_to(pts, target, r, seed_radius=ATTACH_MARGIN + scene.resolution + r)
+
+
+def _lift_path(scene, kin, q_grasp, T_goal, high, pcfg, target) -> list[list[FloatArray]]:  # type: ignore[no-untyped-def]
     """Straight up from the grasp by ``lift_height``, then on up to ``high`` (``hang_lift_height``)
     where that is free and reachable: the pieces, each timed on its own (the first as the usual
-    lift, from rest to rest)."""
+    lift, from rest to rest). The held object leaves what it rests on: its box may touch the table,
+    and the rest of it (observed points connected to the part held, outside the box) is no obstacle."""
     base = float(pcfg.lift_height)
-    # the object rests on the table when the jaws close, and its box (the points' box plus a
-    # margin, turned with the hand) may reach into it: straight up, it only leaves the table
-    with scene.attached_may_touch("table"):
+    rest = _rest_of_target(scene, target)
+    with scene.attached_may_touch("table"), scene.without_observed(rest):
         pieces = [_path("lift", _straight_up, scene, kin, q_grasp, T_goal, base, pcfg)]
-    if high > base:
-        T_up = np.array(T_goal, dtype=float)
-        T_up[2, 3] += base
-        with contextlib.suppress(PathError):  # not free or not reachable that high: the usual lift
-            pieces.append(_straight_up(scene, kin, pieces[0][-1], T_up, high - base, pcfg))
+        if high > base:
+            T_up = np.array(T_goal, dtype=float)
+            T_up[2, 3] += base
+            with contextlib.suppress(PathError):  # not free or not reachable that high: the usual lift
+                pieces.append(_straight_up(scene, kin, pieces[0][-1], T_up, high - base, pcfg))
     return pieces
 
 
@@ -543,7 +558,8 @@ def replan_from_contact(
             scene.attach_object(T_now, box=plan.object_box)  # the object stays where it is; it moves with the hand
         T_lift = T_now.copy()
         T_lift[2, 3] += pcfg.lift_height
-        with scene.attached_may_touch("table"):  # straight up off the table, as in plan_grasp
+        rest = _rest_of_target(scene, plan.target_points)
+        with scene.attached_may_touch("table"), scene.without_observed(rest):  # as in plan_grasp's lift
             lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
                          max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
         transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts)

@@ -280,6 +280,19 @@ class PlanningScene:
         self.attached = None
 
     @contextlib.contextmanager
+    def without_observed(self, mask: np.ndarray) -> Iterator[None]:
+        """While inside: the observed points under ``mask`` are not obstacles (the rest of a
+        lifted object, which moves with the part held)."""
+        state = self.snapshot()
+        if np.any(mask):
+            self.observed_points = self.observed_points[~np.asarray(mask, bool)]
+            self._rebuild_observed()
+        try:
+            yield
+        finally:
+            self.restore(state)
+
+    @contextlib.contextmanager
     def attached_may_touch(self, *names: str) -> Iterator[None]:
         """While inside: the attached object may touch these world objects (the support it is
         lifted off: an object resting on the table touches it until it has risen)."""
