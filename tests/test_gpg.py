@@ -358,3 +358,22 @@ def test_sim_piles_that_used_to_crash_the_sampler(seed: int) -> None:
     Ts = np.stack([g.T_world_grasp for g in grasps])
     assert not HandCollisionChecker(per.cloud.points, HAND, None).collisions(Ts).any()
     assert all(g.info["points_in_closing_area"] >= cfg.sampling.min_points_in_hand for g in grasps)
+
+
+def test_no_grasp_where_the_pads_sweep_across_more_than_the_opening() -> None:
+    # a 40 mm post on an 84 mm base, 12 mm below where the fingertips of a top grasp end: closing,
+    # the 2F-85's pads travel closing_rise (13.9 mm) further along the approach, onto the base, and
+    # would stop near the end of their stroke. Such grasps are dropped; with no margin, kept.
+    Pb, Nb = box_cloud((0.5, 0.0, 0.01), (0.084, 0.084, 0.02))
+    Pt, Nt = box_cloud((0.5, 0.0, 0.045), (0.04, 0.04, 0.05))
+    P, N = np.vstack([Pb, Pt]), np.vstack([Nb, Nt])
+    keep = (P[:, 2] <= 0.0201) | (P[:, 2] >= 0.0199) & (np.abs(P[:, :2] - [0.5, 0.0]).max(axis=1) <= 0.0201)
+    P, N = P[keep], N[keep]  # the post stands on the base: no base points under it, no post inside
+    stats: dict[str, int] = {}
+    grasps = grasps_on(P, N, stats=stats)
+    limit = HAND.max_width - SamplingConfig().width_margin
+    assert stats["too_wide_rejected"] > 0
+    assert all(g.info["span"] <= limit for g in grasps)
+    loose = grasps_on(P, N, cfg=SamplingConfig(width_margin=0.0))
+    wide = [g for g in loose if g.info["span"] > limit]
+    assert wide and all(g.approach[2] < -0.5 for g in wide)  # from above, over the base

@@ -65,6 +65,12 @@ class SamplingConfig(Section):
     pull_back: bool = Field(True, description="change 3: pull a colliding grasp back along -approach")
     max_pull_back: float = Field(0.03, ge=0.0, description="change 3: farthest pull-back (m)")
     plane_margin: float = Field(0.002, ge=0.0, description="the hand must stay this far above the plane (m)")
+    width_margin: float = Field(
+        0.006,
+        ge=0.0,
+        description="drop a candidate whose closing-area points span more than the opening less this (m): "
+        "the close would end at the end of the stroke",
+    )
     # free space: a finger may only go where the camera looked through (cell.grasping.visibility)
     min_seen_finger_face: float = Field(
         0.25,

@@ -191,22 +191,23 @@ class HandCollisionChecker:
             np.maximum.at(need, pid[hits], np.where(x >= 0.0, self.hand.finger_length - x, -x))
         return hit, need
 
-    def _closing_box(self, w: float) -> Box:
+    def _closing_box(self, w: float, beyond: float = 0.0) -> Box:
         h = self.hand
         return Box(
             "closing",
             np.array([0.0, -w / 2, -h.finger_width / 2]),
-            np.array([h.finger_length, w / 2, h.finger_width / 2]),
+            np.array([h.finger_length + beyond, w / 2, h.finger_width / 2]),
         )
 
-    def closing_candidates(self, Ts: FloatArray, width: float | None = None) -> list[np.ndarray]:
-        """Per pose, the sorted indices of cloud points that may lie in the closing area (a
-        superset: filter with ``cell.grasping.crop``)."""
+    def closing_candidates(self, Ts: FloatArray, width: float | None = None, beyond: float = 0.0) -> list[np.ndarray]:
+        """Per pose, the sorted indices of cloud points that may lie in the closing area, or
+        ``beyond`` further along the approach past the fingertips (a superset: filter with
+        ``cell.grasping.crop``)."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         if len(Ts) == 0:  # np.split would give one (empty) piece
             return []
-        pid, idx = self._gather_indices(Ts, [self._closing_box(w)], [(1, 3, 1)], unique=True)
+        pid, idx = self._gather_indices(Ts, [self._closing_box(w, beyond)], [(1, 3, 1)], unique=True)
         cuts = np.searchsorted(pid, np.arange(len(Ts) + 1)).tolist()
         return [idx[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]  # np.split is 15x slower here
 

@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from cell.config.perception import SamplingConfig
 from cell.grasping.collision import HandCollisionChecker
-from cell.grasping.crop import grasp_crop
+from cell.grasping.crop import closing_area_mask, resample, to_grasp_frame
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
 from cell.grasping.push_kernel import push_grid
@@ -471,6 +471,16 @@ def _seen_free_fingers(
     return out
 
 
+def _closing_span(local: FloatArray, hand: HandGeometry) -> float:
+    """How much of the opening the cloud fills where the pads sweep as they close: the extent along
+    the closing axis of the grasp-frame points between the fingers, from the hand bottom to
+    ``closing_rise`` past the fingertips (the pads move that far along the approach)."""
+    x, y, z = local[:, 0], local[:, 1], local[:, 2]
+    m = (x >= 0.0) & (x <= hand.finger_length + hand.closing_rise)
+    m &= (np.abs(y) <= hand.max_width / 2) & (np.abs(z) <= hand.finger_width / 2)
+    return float(np.ptp(y[m])) if m.any() else 0.0
+
+
 def _with_crops(
     kept: list[tuple[FloatArray, dict[str, Any]]],
     fine_pts: FloatArray,
@@ -489,13 +499,24 @@ def _with_crops(
     if kept:
         # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
         # cloud), gathered for all grasps in one batched query
-        lists = crop_checker.closing_candidates(np.stack([T for T, _ in kept]))
+        # ... reaching as far past the fingertips as the pads travel along the approach closing
+        # (the 2F-85's linkage), where the width check looks too
+        lists = crop_checker.closing_candidates(np.stack([T for T, _ in kept]), beyond=hand.closing_rise)
+        too_wide = 0
         for (T, info), near in zip(kept, lists, strict=True):
-            crop = grasp_crop(crop_pts[near], T, hand, cfg.crop_points, rng, min_points=cfg.crop_min_points)
-            if crop is None:
+            local = to_grasp_frame(crop_pts[near], T)
+            inside = local[closing_area_mask(local, hand)]
+            if len(inside) < cfg.crop_min_points:
                 continue
+            span = _closing_span(local, hand)
+            if span > hand.max_width - cfg.width_margin:
+                too_wide += 1  # the jaws would stop at the end of their stroke
+                continue
+            crop = resample(inside, cfg.crop_points, rng).astype(np.float32)
+            info = {**info, "span": round(span, 5)}
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
-    stats["too_few_crop_points"] = len(kept) - len(grasps)
+        stats["too_wide_rejected"] = too_wide
+    stats["too_few_crop_points"] = len(kept) - len(grasps) - stats.get("too_wide_rejected", 0)
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]
