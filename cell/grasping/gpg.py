@@ -491,18 +491,17 @@ def _with_crops(
     rng: np.random.Generator,
     stats: dict[str, int],
 ) -> list[Grasp]:
-    """The scoring crop of every kept pose (poses without enough points dropped), then at most
-    ``max_candidates`` of them drawn at random."""
+    """The scoring crop of every kept pose (poses without enough points, or spanning more than the
+    opening less ``width_margin``, dropped), then at most ``max_candidates`` of them at random."""
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
     crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
+    too_wide = 0
     if kept:
         # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
-        # cloud), gathered for all grasps in one batched query
-        # ... reaching as far past the fingertips as the pads travel along the approach closing
-        # (the 2F-85's linkage), where the width check looks too
+        # cloud), gathered for all grasps in one batched query, as far past the fingertips as the
+        # pads travel closing (the width check looks there too)
         lists = crop_checker.closing_candidates(np.stack([T for T, _ in kept]), beyond=hand.closing_rise)
-        too_wide = 0
         for (T, info), near in zip(kept, lists, strict=True):
             local = to_grasp_frame(crop_pts[near], T)
             inside = local[closing_area_mask(local, hand)]
@@ -515,8 +514,8 @@ def _with_crops(
             crop = resample(inside, cfg.crop_points, rng).astype(np.float32)
             info = {**info, "span": round(span, 5)}
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
-        stats["too_wide_rejected"] = too_wide
-    stats["too_few_crop_points"] = len(kept) - len(grasps) - stats.get("too_wide_rejected", 0)
+    stats["too_wide_rejected"] = too_wide
+    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]
