@@ -57,9 +57,12 @@ class Arm(abc.ABC):
         it violates the specs, SafetyStopError / TrackingError during motion."""
 
     def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
-        """Track a trajectory, stopping at the first contact felt above ``guard.force``: then the
-        result is ``completed=False`` with ``contact`` set, and the arm holds where it stopped. Only
-        arms whose specs say ``feels_contact``."""
+        """Track a trajectory, stopping at the first contact the guard trips on (``guard.trips``:
+        the force against ``guard.direction`` above ``guard.force``, any force above
+        ``guard.max_force``; a backend that knows only a magnitude passes no vector, and then any
+        force above ``guard.force`` stops it): then the result is ``completed=False`` with
+        ``contact`` set, and the arm holds where it stopped. Only arms whose specs say
+        ``feels_contact``."""
         raise HardwareError(f"{type(self).__name__} cannot feel contact (specs.feels_contact is False)")
 
     def unlock_protective_stop(self) -> None:
