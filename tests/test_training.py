@@ -61,6 +61,22 @@ def test_metrics_best_class_precision() -> None:
     assert m["confusion"][0] == [1, 0, 1]
 
 
+def test_predict_in_batches_gives_the_whole_batchs_probabilities() -> None:
+    # a whole test split through the folded path at once held every point's features (tens of
+    # GB): predict goes in batches, and a batch that does not divide the crops changes nothing
+    from cell.scoring.inference import FoldedPointNet
+    from cell.scoring.pointnet import PointNetGPD, gaussian_init
+
+    net = PointNetGPD(3)
+    gaussian_init(net, 0)
+    net.eval()
+    crops = np.random.default_rng(0).uniform(-0.04, 0.04, (23, 64, 3)).astype(np.float32)
+    whole = FoldedPointNet(net).probabilities(torch.from_numpy(crops)).numpy()
+    for bs in (1, 5, 23, 256):
+        np.testing.assert_allclose(predict(net, crops, "pointnetgpd", batch_size=bs), whole, atol=1e-5)
+    assert predict(net, crops[:0], "pointnetgpd").shape[0] == 0
+
+
 @pytest.mark.slow
 def test_tiny_training_lowers_loss_beats_chance_and_resumes(dataset: Path, tmp_path: Path) -> None:
     s = train(_opts(dataset, tmp_path / "a"))

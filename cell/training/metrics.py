@@ -28,16 +28,21 @@ def accuracy_metrics(pred: np.ndarray, labels: np.ndarray, classes: int) -> dict
 
 
 def predict(model: nn.Module, crops: np.ndarray, model_kind: str, batch_size: int = 256) -> np.ndarray:
-    """Class probabilities (M, C) of the model in eval mode (PointNets through the folded path)."""
+    """Class probabilities (M, C) of the model in eval mode (PointNets through the folded path), in
+    batches of ``batch_size`` crops: a whole test split at once would hold every point's 1024
+    features (40,000 crops x 256 points: 42 GB)."""
     was_training = model.training
     model.eval()
+    outs = []
     if model_kind.startswith("pointnet") and len(crops):
         from cell.scoring.inference import FoldedPointNet
 
-        probs = FoldedPointNet(model).probabilities(torch.from_numpy(np.ascontiguousarray(crops))).numpy()  # type: ignore[arg-type]
+        folded = FoldedPointNet(model)  # type: ignore[arg-type]
+        for i in range(0, len(crops), batch_size):
+            batch = torch.from_numpy(np.ascontiguousarray(crops[i : i + batch_size]))
+            outs.append(folded.probabilities(batch).numpy())
         model.train(was_training)
-        return probs
-    outs = []
+        return np.concatenate(outs)
     with torch.inference_mode():
         for i in range(0, len(crops), batch_size):
             outs.append(torch.softmax(model(to_input(crops[i : i + batch_size], model_kind)), dim=1).numpy())
