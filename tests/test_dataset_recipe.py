@@ -54,3 +54,17 @@ def test_recipe_lists_the_manifest_objects_and_split(ycb_path: Path) -> None:
     want = [(o["library"], o["name"], o["split"]) for o in man["objects"]]
     assert got == want
     assert sum(o["split"] == "train" and o["status"] == "ok" for o in man["objects"]) == 83  # the README's count
+
+
+def test_the_full_dataset_manifest_is_the_recipe_run_with_todays_code() -> None:
+    # dataset-manifest-full.json: the recipe run on 2026-12-21, the dataset of the *_full.pt weights
+    man = json.loads((WEIGHTS / "dataset-manifest-full.json").read_text())
+    recipe = json.loads(_recipe().model_dump_json())
+    differ = {k: (v, recipe.get(k, "<absent>")) for k, v in man["config"].items() if recipe.get(k) != v}
+    assert not differ, differ
+    assert man["thresholds"] == recipe["thresholds"]
+    train = {o["name"] for o in man["objects"] if o["split"] == "train" and o["status"] == "ok"}
+    assert len(train) == 96 and man["counts"]["train"]["rows"] == 186830
+    # the objects of the first dataset keep their split (repaired meshes only add objects)
+    first = {(o["library"], o["name"]): o["split"] for o in _manifest()["objects"]}
+    assert all(first[(o["library"], o["name"])] == o["split"] for o in man["objects"])

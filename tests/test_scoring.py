@@ -247,3 +247,18 @@ def test_shipped_weights_give_their_pinned_scores(model: str, classes: int) -> N
         scorer = make_scorer(name, ScoringConfig(classes=classes, threads=1, precision=precision))
         q = scorer([_grasp(c) for c in crops], PointCloud(np.zeros((0, 3))))
         np.testing.assert_allclose(q, want, atol=atol, err_msg=f"{name} scorer in {precision}")
+
+
+@pytest.mark.parametrize("classes", [2, 3])
+def test_the_full_split_weights_load_and_score(classes: int) -> None:
+    # the models trained on the whole regenerated dataset (cell/scoring/weights/README.md), chosen
+    # with scoring.weights; not the default until the clutter tables are re-run with them
+    from cell.scoring.weights import SHIPPED_DIR
+
+    path = SHIPPED_DIR / f"pointnetgpd_{classes}class_full.pt"
+    net, meta = load_weights(path)
+    assert meta["classes"] == classes and meta["points"] == 256 and meta["model"] == "pointnetgpd"
+    scorer = make_scorer("pointnetgpd", ScoringConfig(classes=classes, threads=1, weights=str(path)))
+    rng = np.random.default_rng(0)
+    q = scorer([_grasp(synthetic_crop(rng, th, 300)) for th in (0.0, 1.2)], PointCloud(np.zeros((0, 3))))
+    assert np.all((q >= 0.0) & (q <= 1.0))
