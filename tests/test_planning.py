@@ -445,3 +445,34 @@ def test_the_rest_of_a_long_object_is_no_obstacle_to_its_own_lift(kin: Kinematic
     assert z[-1] - z[0] >= cfg.planning.lift_height - 1e-3
     # the bar's ends are obstacles again for everything after the lift: the scene is as perceived
     assert len(scene.observed_points) == n
+
+
+@pytest.mark.parametrize("sample", [0, 1, 2])
+@pytest.mark.parametrize("off", [1e-7, 1e-5, 3e-4])
+def test_a_back_off_from_a_stop_near_the_approach_start_can_be_timed(sample: int, off: float) -> None:
+    # a contact 4 mm into the approach (a procedural pile): the arm stopped a hair past an approach
+    # sample; a spline through the stop and that sample had no TOPP-RA timing and the round faulted
+    from cell.execution.approach import MIN_SPACING, retrace_path
+
+    q0 = np.array([0.5, -1.7, 1.6, -1.4, -1.57, 0.0])
+    approach = q0 + np.arange(60)[:, None] * np.array([0.001, 0.002, -0.001, 0.0005, 0.0, 0.001])
+    q_now = approach[sample] + off * np.array([1.0, -1.0, 1.0, 0.0, 1.0, 0.0])
+    path = retrace_path(q_now, approach, sample)
+    np.testing.assert_array_equal(path[0], q_now)
+    if np.linalg.norm(q_now - approach[0]) < MIN_SPACING:
+        assert len(path) == 1  # already at the start: no motion
+    else:
+        np.testing.assert_array_equal(path[-1], approach[0])  # back at the approach's start
+        assert np.linalg.norm(np.diff(path, axis=0), axis=1).min() >= MIN_SPACING
+    traj = time_path(path, Limits(np.full(6, 1.5), np.full(6, 5.0), 125.0), smooth=True)
+    np.testing.assert_allclose(traj.positions[-1], path[-1], atol=1e-9)
+
+
+def test_a_long_back_off_keeps_to_the_approach_samples() -> None:
+    from cell.execution.approach import retrace_path
+
+    approach = np.linspace(0.0, 1.0, 200)[:, None] * np.ones(6)
+    path = retrace_path(approach[150] + 1e-6, approach, 150)
+    assert 20 <= len(path) <= 30
+    assert all(np.isclose(approach, q).all(axis=1).any() for q in path[1:])  # the checked samples
+    assert np.all(np.diff(path[:, 0]) < 0)  # straight back, no turn

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
-from cell.planning.timing import Limits, time_path
+from cell.planning.timing import Limits, TimingError, time_path
 from robots.hal import Arm
 from robots.types import ContactEvent, ExecutionResult, FloatArray, JointTrajectory
 
@@ -33,15 +33,39 @@ def points_between_jaws(
     return int(np.count_nonzero(inside))
 
 
+MIN_SPACING = 1e-3  # rad between the back-off's waypoints: a spline through near-repeats has no timing
+
+
+def retrace_path(q_now: FloatArray, approach: FloatArray, sample: int) -> FloatArray:
+    """Waypoints from ``q_now`` back along the approach's samples ``sample .. 0`` to its start, about
+    25 of them, none closer than ``MIN_SPACING`` to the one before (just ``q_now`` when that close to
+    the start already). A stop a hair past a sample, or
+    at the approach's very start, otherwise gives a spline TOPP-RA cannot time (a fault in sim,
+    found on a procedural pile: a contact 4 mm into the approach)."""
+    k = int(np.clip(sample, 0, len(approach) - 1))
+    back = np.asarray(approach, float)[k::-1]
+    step = max(1, len(back) // 25)
+    pts = [np.asarray(q_now, float)]
+    for q in back[:-1:step]:
+        if np.linalg.norm(q - pts[-1]) >= MIN_SPACING:
+            pts.append(q)
+    if np.linalg.norm(back[-1] - pts[-1]) >= MIN_SPACING:
+        pts.append(back[-1])
+    elif len(pts) > 1:
+        pts[-1] = back[-1]  # end exactly at the approach's start
+    # else: stopped within MIN_SPACING of the start, already there (no motion)
+    return np.vstack(pts)
+
+
 def back_off(arm: Arm, approach: JointTrajectory, contact: ContactEvent, speed_scale: float) -> ExecutionResult:
     """Retrace the approach from where the arm stopped back to its start (the pre-grasp pose), at
-    ``speed_scale`` of the arm's limits. The waypoints are the planned approach's own samples."""
-    q_now = np.asarray(arm.joint_positions(), float)
-    k = int(np.clip(contact.sample, 0, len(approach) - 1))
-    path = np.vstack([q_now, approach.positions[k::-1]])
-    step = max(1, len(path) // 25)  # a smooth spline through ~25 of the samples
-    path = np.vstack([path[::step], path[-1:]])
-    specs = arm.specs
+    ``speed_scale`` of the arm's limits. The waypoints are the planned approach's own samples: one
+    spline through them, or where that cannot be timed, straight between them (stopping at each)."""
+    path = retrace_path(np.asarray(arm.joint_positions(), float), approach.positions, contact.sample)
     rate = 1.0 / float(approach.times[1] - approach.times[0])
-    lim = Limits.of(specs, speed_scale, rate)
-    return arm.execute(time_path(path, lim, smooth=True, joint_names=approach.joint_names))
+    lim = Limits.of(arm.specs, speed_scale, rate)
+    try:
+        traj = time_path(path, lim, smooth=True, joint_names=approach.joint_names)
+    except TimingError:
+        traj = time_path(path, lim, smooth=False, joint_names=approach.joint_names)
+    return arm.execute(traj)
