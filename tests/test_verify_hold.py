@@ -161,3 +161,18 @@ def test_as_dict_has_every_field() -> None:
         "width_after_hold": 0.04,
         "object_detected": True,
     }
+
+
+def test_an_object_as_wide_as_the_stroke_that_the_gripper_detected_holds() -> None:
+    # a foam brick held at 82.7 mm of 85: the close stopped on it (the gripper's flag), so the
+    # jaws are not "still open"; VERIFY once let such objects go. Without the flag, still open.
+    held = _verify(0.0827, 0.0826, detected=True)
+    assert held.holding and held.reason == "holding at 82.6 mm"
+    for detected in (False, None):
+        empty = _verify(0.0827, 0.0826, detected=detected)
+        assert not empty.holding and "did not close" in empty.reason
+    # the flag does not excuse the closed end, a slip during the hold, or a width that is no number
+    assert "nothing between the fingers" in _verify(0.003, detected=True).reason
+    assert "slipping" in _verify(0.0827, 0.078, detected=True).reason
+    assert not _verify(math.nan, detected=True).holding
+    assert classify_width(0.0849, SPECS.min_width, SPECS.max_width, CFG, detected=True) is None

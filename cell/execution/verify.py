@@ -28,8 +28,12 @@ class VerifyResult:
         }
 
 
-def classify_width(width: float, min_width: float, open_width: float, cfg: object) -> str | None:
-    """Why this width means 'not holding', or None when it is between closed and open."""
+def classify_width(
+    width: float, min_width: float, open_width: float, cfg: object, detected: bool | None = None
+) -> str | None:
+    """Why this width means 'not holding', or None when it is between closed and open. Near the open
+    end, a close the gripper says stopped on an object (``detected``) is an object as wide as the
+    stroke, not a close that never happened (a foam brick held at 82.7 mm of 85 was let go)."""
     closed_margin = float(cfg.verify_closed_margin)  # type: ignore[attr-defined]
     open_margin = float(cfg.verify_open_margin)  # type: ignore[attr-defined]
     # a width that is not a number says nothing: it must fail the check (a NaN compares False both ways)
@@ -37,7 +41,7 @@ def classify_width(width: float, min_width: float, open_width: float, cfg: objec
         return f"jaw width {width} is not finite: the gripper's reading cannot be trusted"
     if width <= min_width + closed_margin:
         return f"jaws closed to {width * 1000:.1f} mm: nothing between the fingers"
-    if width >= open_width - open_margin:
+    if width >= open_width - open_margin and detected is not True:
         return f"jaws still open at {width * 1000:.1f} mm: the gripper did not close"
     return None
 
@@ -50,7 +54,7 @@ def verify_hold(gripper: object, clock: object, close_result: GripperResult | No
     specs = gripper.specs  # type: ignore[attr-defined]
     w0 = float(gripper.width())  # type: ignore[attr-defined]
     detected = None if close_result is None else bool(close_result.object_detected)
-    why = classify_width(w0, specs.min_width, specs.max_width, cfg)
+    why = classify_width(w0, specs.min_width, specs.max_width, cfg, detected)
     if why is not None:
         return VerifyResult(False, why, w0, None, detected)
     if detected is False:
@@ -59,7 +63,7 @@ def verify_hold(gripper: object, clock: object, close_result: GripperResult | No
     if hold > 0:
         clock.sleep(hold)  # type: ignore[attr-defined]
     w1 = float(gripper.width())  # type: ignore[attr-defined]
-    why = classify_width(w1, specs.min_width, specs.max_width, cfg)
+    why = classify_width(w1, specs.min_width, specs.max_width, cfg, detected)
     if why is not None:
         return VerifyResult(False, f"after a {hold:.1f} s hold: {why}", w0, w1, detected)
     slip = abs(w1 - w0)
