@@ -258,6 +258,47 @@ def test_dropped_in_transit(rig) -> None:  # type: ignore[no-untyped-def]
     ev = probe.end()
     assert classify(ev, True, delivered=False) == "dropped_in_transit", ev
     assert classify(ev, True, delivered=True) is None
+    assert not ev.held_at_release  # the gripper never opened: the grip gave on the way
+
+
+def _held_and_verified(rig, verify_holding: bool):  # type: ignore[no-untyped-def]
+    """A cube closed on, lifted 10 cm, held (by the label) through VERIFY, whose own outcome is
+    ``verify_holding``."""
+    a = Attempt(rig, [(_spec("cube_40", mass=0.2), CENTRE)])
+    _approach(a, a.centre()[:2], 0.035)
+    a.close()
+    T = np.array(a.cell.arm.tcp_pose(), float)
+    T[2, 3] += 0.10
+    a.move(T)
+    a.oracle.probe.grasp_ended("ok", "scripted")
+    a.cell.clock.sleep(0.5)
+    held = a.oracle.label_held(None)[0]
+    assert held
+    a.oracle.probe.verified(held, verify_holding)
+    return a, T
+
+
+def test_let_go_after_verify(rig) -> None:  # type: ignore[no-untyped-def]
+    # held, but VERIFY said missed: the recovery opens the gripper over the table
+    a, _ = _held_and_verified(rig, verify_holding=False)
+    a.cell.gripper.open()
+    a.cell.clock.sleep(0.5)
+    ev = a.oracle.probe.end()
+    assert ev.verify_holding is False and ev.held_at_release
+    assert classify(ev, True, delivered=False) == "let_go_after_verify", ev
+
+
+def test_missed_the_bin(rig) -> None:  # type: ignore[no-untyped-def]
+    # held to the release, but released 10 cm aside of where it was taken, far from the bin
+    a, T = _held_and_verified(rig, verify_holding=True)
+    T[1, 3] += 0.10
+    a.move(T)
+    a.cell.gripper.open()
+    a.cell.clock.sleep(0.5)
+    ev = a.oracle.probe.end()
+    assert ev.verify_holding and ev.held_at_release and not ev.lost_in_transit
+    assert classify(ev, True, delivered=False) == "missed_the_bin", ev
+    assert classify(ev, True, delivered=True) is None
 
 
 def test_the_rules_in_order() -> None:

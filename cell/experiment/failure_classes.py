@@ -23,7 +23,9 @@ CLASSES: dict[str, str] = {
     "squeezed_out_in_close": "the target was between the jaws when they began to close, but not held when closed",
     "slipped_in_lift": "the fingers held the target after the close and lost it during the lift",
     "lifted_but_touching_table": "held and risen at VERIFY, but not clear of the table",
+    "let_go_after_verify": "held at VERIFY, but VERIFY judged it not held and the recovery let it go",
     "dropped_in_transit": "held at VERIFY, lost on the way to the bin",
+    "missed_the_bin": "held to the release over the bin, but it came to rest outside the bin",
     "other": "none of the above (the evidence is in the row)",
 }
 
@@ -72,7 +74,9 @@ class AttemptEvidence:
     touching_table_after_lift: bool | None = None
     clearance_after_lift: float | None = None  # m between the target's bottom and the table top
     # the transit (VERIFY until the release)
+    verify_holding: bool | None = None  # VERIFY's own outcome (robot-side signals): holding
     lost_in_transit: bool | None = None
+    held_at_release: bool | None = None  # the finger links pressed on the target when the gripper opened
     # what the supervisor saw (its own outcomes, not the simulator's)
     grasp_outcome: str | None = None
     stop_reason: str | None = None
@@ -107,7 +111,11 @@ def classify(ev: AttemptEvidence, success: bool, delivered: bool, th: Thresholds
     if success:
         if delivered:
             return None
-        return "dropped_in_transit" if ev.lost_in_transit else "other"
+        if ev.verify_holding is False:
+            return "let_go_after_verify"
+        if ev.lost_in_transit:
+            return "dropped_in_transit"
+        return "missed_the_bin" if ev.held_at_release else "other"
     early = _first_before_close(ev, th)
     if early is not None:
         return early

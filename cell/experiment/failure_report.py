@@ -28,7 +28,9 @@ SHORT = {
     "squeezed_out_in_close": "squeezed",
     "slipped_in_lift": "slipped",
     "lifted_but_touching_table": "on_table",
+    "let_go_after_verify": "let_go",
     "dropped_in_transit": "dropped",
+    "missed_the_bin": "off_bin",
     "other": "other",
     UNCLASSIFIED: "unclassified",
 }

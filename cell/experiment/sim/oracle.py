@@ -85,7 +85,7 @@ class SimGroundTruth:
         elif src == "GRASP":
             self.probe.grasp_ended(outcome, transition.reason)
         elif src == "VERIFY":
-            self.probe.verified(bool(ctx.record is not None and ctx.record.ground_truth_success))
+            self.probe.verified(bool(ctx.record is not None and ctx.record.ground_truth_success), outcome == "holding")
 
     def failure(self, ctx: Context, record: AttemptRecord, delivered: bool) -> dict[str, Any] | None:
         """The attempt's failure class and evidence (``cell.experiment.failure_classes``), or None."""

@@ -94,15 +94,19 @@ class AttemptProbe:
         if outcome != "ok":
             self.phase = IDLE
 
-    def verified(self, holding_label: bool) -> None:
-        """VERIFY's transition: the state after its hold; the transit begins when it held."""
+    def verified(self, holding_label: bool, verify_holding: bool | None = None) -> None:
+        """VERIFY's transition: the state after its hold; the transit begins when it held (by the
+        label). ``verify_holding``: what VERIFY itself decided from the robot's signals."""
         if self._target is None or not self.evidence.closed:
             return
         self._after_lift()
+        self.evidence.verify_holding = verify_holding
         self.phase = TRANSIT if holding_label else IDLE
 
     def opened(self) -> None:
         """The gripper opens: after a close, this is the release (or the recovery's open)."""
+        if self.phase == TRANSIT and self._target is not None:
+            self.evidence.held_at_release = self._finger_force() >= HELD_FORCE
         if self.phase in (LIFT, TRANSIT):
             self.phase = IDLE
 
