@@ -115,3 +115,26 @@ def test_pressing_on_object_stops_unless_allowed(home: SimCell, kin: Kinematics)
     landed = arm.execute_guarded(joint_move(q_above, q_touch, arm.specs), down)
     assert landed.contact is not None and "against the motion" in landed.contact.where
     arm.clear_allowed_contacts()
+
+
+def test_an_object_only_the_gripper_carries_does_not_stop_the_arm(home: SimCell, kin: Kinematics) -> None:
+    # a cube pinched and lifted, then contacts no longer allowed (as after a release that left an
+    # object hanging on a finger): the pinch is internal, a real arm feels only the weight. Set down
+    # on the table and pressed there, the same cube stops the arm again.
+    arm, w = home.arm, home.world
+    cube = w.add_object(find_object(list_objects("primitives"), "cube_40"), (0.5, 0.0, 0.02))
+    w.step(60)
+    q_above = _ik(kin, top_down_pose([0.5, 0.0, 0.15]), arm.joint_positions())
+    arm.execute(joint_move(arm.joint_positions(), q_above, arm.specs))
+    arm.allow_contact([cube.body_id])
+    q_grip = _ik(kin, top_down_pose([0.5, 0.0, 0.035]), q_above)
+    arm.execute(joint_move(q_above, q_grip, arm.specs, min_duration=1.0))
+    home.gripper.close(force=120.0)  # pinched hard: well over the 30 N contact limit
+    arm.execute(joint_move(q_grip, q_above, arm.specs, min_duration=1.0))
+    arm.clear_allowed_contacts()
+    assert w.object_pose(cube.body_id)[2, 3] > 0.1  # held up in the air
+    q_side = _ik(kin, top_down_pose([0.45, 0.1, 0.15]), q_above)
+    assert arm.execute(joint_move(q_above, q_side, arm.specs, min_duration=1.0)).completed
+    q_down = _ik(kin, top_down_pose([0.45, 0.1, 0.0]), q_side)  # pushes the held cube into the table
+    with pytest.raises(SafetyStopError, match="cube_40"):
+        arm.execute(joint_move(q_side, q_down, arm.specs, min_duration=1.0))

@@ -4,7 +4,9 @@ Each physics step commands the trajectory interpolated to that instant (cubic He
 samples' positions and velocities), measures tracking error, and checks contacts: a robot link
 pressing on the table, bin, pedestal or an object not named by ``allow_contact`` harder than
 ``sim.contact_force_limit`` triggers a protective stop (``SafetyStopError``), as a real UR's force
-monitoring would. Contacts between the fingers and allowed bodies (the object being grasped) pass.
+monitoring would. Contacts between the fingers and allowed bodies (the object being grasped) pass,
+and so does any contact with an object that touches nothing but the robot (it is carried: only
+its weight loads the arm).
 """
 
 from __future__ import annotations
@@ -137,8 +139,20 @@ class SimArm(Arm):
         self._hold = np.asarray(q, dtype=float).copy()
 
     # ------------------------------------------------------------------ contacts
+    def _fixtures(self) -> frozenset[int]:
+        w = self.world
+        return frozenset((w.table_id, w.bin_id, w.pedestal_id, w.floor_id))
+
+    def _carried(self, body: int) -> bool:
+        """The object touches nothing but the robot: it hangs on the gripper (a cup left on a finger
+        after the release). The forces between them are internal; a real arm's force monitoring
+        feels the object's weight, not how hard the fingers pinch it."""
+        w = self.world
+        return all(cp[2] == w.robot for cp in p.getContactPoints(bodyA=body, physicsClientId=w.client))
+
     def unexpected_contact(self) -> str | None:
-        """Describe the first robot contact that should stop the arm, or None."""
+        """Describe the first robot contact that should stop the arm, or None. A contact with an
+        object the robot alone carries is not one (``_carried``)."""
         w = self.world
         forces: dict[tuple[int, int], float] = {}
         for cp in p.getContactPoints(bodyA=w.robot, physicsClientId=w.client):
@@ -148,8 +162,11 @@ class SimArm(Arm):
             if other in self._allowed and link in w.gripper_links:
                 continue
             forces[(other, link)] = forces.get((other, link), 0.0) + cp[9]
+        carried: dict[int, bool] = {}
         for (other, link), f in sorted(forces.items()):
             if not (f <= self.contact_force_limit):
+                if other not in self._fixtures() and carried.setdefault(other, self._carried(other)):
+                    continue  # the gripper's own load: only its weight reaches the arm's joints
                 names = {i: n for n, i in w.link_index.items()}
                 what = {w.table_id: "table", w.bin_id: "bin", w.pedestal_id: "pedestal", w.floor_id: "floor"}.get(other)
                 if what is None:
