@@ -377,3 +377,27 @@ def test_no_grasp_where_the_pads_sweep_across_more_than_the_opening() -> None:
     loose = grasps_on(P, N, cfg=SamplingConfig(width_margin=0.0))
     wide = [g for g in loose if g.info["span"] > limit]
     assert wide and all(g.approach[2] < -0.5 for g in wide)  # from above, over the base
+
+
+def test_no_grasp_that_holds_an_edge_of_a_larger_object_with_the_pads_tips() -> None:
+    # a standing box (160 x 60 x 210 mm): a pad that takes its edge with the tips, the box going on
+    # past the fingertips, slips in the lift; such grasps are dropped (with no minimum, kept)
+    P, N = box_cloud((0.5, 0.0, 0.105), (0.16, 0.06, 0.21))
+    P, N = P[P[:, 2] > 0.0005], N[P[:, 2] > 0.0005]  # the bottom face rests on the table: unseen
+    stats: dict[str, int] = {}
+    need = 0.025
+    grasps = grasps_on(P, N, cfg=SamplingConfig(min_grasp_depth=need), stats=stats)
+    assert stats["shallow_rejected"] > 0 and grasps
+    assert all(g.info["depth"] >= need for g in grasps if "depth" in g.info)
+    loose = grasps_on(P, N)  # off by default
+    assert any(g.info["depth"] < need for g in loose)
+
+
+def test_a_low_object_held_down_to_the_table_is_not_shallow() -> None:
+    # a low box (60 x 60 x 18 mm): from above the fingers stop on the table with the box at most
+    # 18 mm in from the fingertips, but the pads cover all of it: those grasps stay
+    P, N = box_cloud((0.5, 0.0, 0.009), (0.06, 0.06, 0.018))
+    P, N = P[P[:, 2] > 0.0005], N[P[:, 2] > 0.0005]
+    grasps = grasps_on(P, N, cfg=SamplingConfig(min_grasp_depth=0.025))
+    top = [g for g in grasps if g.approach[2] < -0.9]
+    assert top and all("depth" not in g.info for g in top)

@@ -71,6 +71,13 @@ class SamplingConfig(Section):
         description="drop a candidate whose closing-area points span more than the opening less this (m): "
         "the close would end at the end of the stroke",
     )
+    min_grasp_depth: float = Field(
+        0.0,
+        ge=0.0,
+        description="drop a candidate on an object that goes on past the closed pads when its cloud between the "
+        "fingers reaches less than this far in from the fingertips (m): the pads' tips would hold an edge. "
+        "0 = no check (the default: 0.025 helped heavy YCB objects and hurt light ones, docs/hand.md)",
+    )
     # free space: a finger may only go where the camera looked through (cell.grasping.visibility)
     min_seen_finger_face: float = Field(
         0.25,

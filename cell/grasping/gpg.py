@@ -481,6 +481,23 @@ def _closing_span(local: FloatArray, hand: HandGeometry) -> float:
     return float(np.ptp(y[m])) if m.any() else 0.0
 
 
+PAST_TIPS = 0.01  # m past where the closed pads end that the depth check looks for more of the object
+
+
+def _grasp_depth(local: FloatArray, hand: HandGeometry, min_points: int) -> float | None:
+    """How far in from the fingertips the cloud between the fingers reaches (m): ``finger_length``
+    less the smallest approach coordinate of the closing-area points. None when the object does not
+    go on past the pads (fewer than ``min_points`` within ``PAST_TIPS`` beyond where the closed pads
+    end): a low object the pads cover down to the table is held over all it has. Where it goes on,
+    a pad holds over the depth at most: a shallow grasp takes an edge with the pads' tips."""
+    x, m = local[:, 0], (np.abs(local[:, 1]) <= hand.max_width / 2) & (np.abs(local[:, 2]) <= hand.finger_width / 2)
+    tips = hand.finger_length + hand.closing_rise
+    if np.count_nonzero(m & (x > tips) & (x <= tips + PAST_TIPS)) < min_points:
+        return None
+    m &= (x >= 0.0) & (x <= hand.finger_length)
+    return float(hand.finger_length - x[m].min()) if m.any() else 0.0
+
+
 def _with_crops(
     kept: list[tuple[FloatArray, dict[str, Any]]],
     fine_pts: FloatArray,
@@ -491,17 +508,19 @@ def _with_crops(
     rng: np.random.Generator,
     stats: dict[str, int],
 ) -> list[Grasp]:
-    """The scoring crop of every kept pose (poses without enough points, or spanning more than the
-    opening less ``width_margin``, dropped), then at most ``max_candidates`` of them at random."""
+    """The scoring crop of every kept pose (poses without enough points, spanning more than the
+    opening less ``width_margin`` or reaching less than ``min_grasp_depth`` in between the fingers,
+    dropped), then at most ``max_candidates`` of them at random."""
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
     crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
-    too_wide = 0
+    too_wide = shallow = 0
     if kept:
         # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
         # cloud), gathered for all grasps in one batched query, as far past the fingertips as the
-        # pads travel closing (the width check looks there too)
-        lists = crop_checker.closing_candidates(np.stack([T for T, _ in kept]), beyond=hand.closing_rise)
+        # pads travel closing (the width check looks there) and PAST_TIPS more (the depth check)
+        Ts = np.stack([T for T, _ in kept])
+        lists = crop_checker.closing_candidates(Ts, beyond=hand.closing_rise + PAST_TIPS)
         for (T, info), near in zip(kept, lists, strict=True):
             local = to_grasp_frame(crop_pts[near], T)
             inside = local[closing_area_mask(local, hand)]
@@ -511,11 +530,18 @@ def _with_crops(
             if span > hand.max_width - cfg.width_margin:
                 too_wide += 1  # the jaws would stop at the end of their stroke
                 continue
+            depth = _grasp_depth(local, hand, cfg.min_points_in_hand)
+            if depth is not None and depth < cfg.min_grasp_depth:
+                shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
+                continue
             crop = resample(inside, cfg.crop_points, rng).astype(np.float32)
             info = {**info, "span": round(span, 5)}
+            if depth is not None:
+                info["depth"] = round(depth, 5)
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
     stats["too_wide_rejected"] = too_wide
-    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide
+    stats["shallow_rejected"] = shallow
+    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide - shallow
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]

@@ -39,5 +39,8 @@ def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:
         "width": round(float(grasp.width), 6),
         "score": None if grasp.score is None else round(float(grasp.score), 6),
     }
+    for key in ("span", "depth"):  # what the sampler measured in the cloud between the fingers (m)
+        if key in grasp.info:
+            out[key] = grasp.info[key]
     out.update(extra)
     return out
