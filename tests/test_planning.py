@@ -476,35 +476,3 @@ def test_a_long_back_off_keeps_to_the_approach_samples() -> None:
     assert 20 <= len(path) <= 30
     assert all(np.isclose(approach, q).all(axis=1).any() for q in path[1:])  # the checked samples
     assert np.all(np.diff(path[:, 0]) < 0)  # straight back, no turn
-
-
-def test_drop_poses_put_the_held_objects_centre_over_the_bin(cfg: CellConfig) -> None:
-    from cell.planning.grasp_motion import drop_pose_candidates
-
-    w = cfg.world
-    centre = np.asarray(w.bin_center[:2])
-    plain = drop_pose_candidates(cfg)
-    assert all(np.allclose(T[:2, 3], centre) for T in plain)  # no object: the TCP over the centre
-    held = np.array([0.0, 0.06, 0.02])  # 6 cm along the closing axis from the TCP
-    for T, T0 in zip(drop_pose_candidates(cfg, held=held), plain, strict=True):
-        np.testing.assert_allclose((T[:3, :3] @ held + T[:3, 3])[:2], centre, atol=1e-9)
-        assert np.allclose(T[:3, :3], T0[:3, :3]) and T[2, 3] == T0[2, 3]
-    cap = 0.5 * min(w.bin_size[:2]) - w.bin_wall
-    far = drop_pose_candidates(cfg, held=np.array([0.0, 0.5, 0.0]))  # more than the bin is wide
-    assert all(abs(np.linalg.norm(T[:2, 3] - centre) - cap) < 1e-9 for T in far)  # the TCP stays over it
-    assert all(np.allclose(T[:2, 3], centre) for T in drop_pose_candidates(cfg, held=np.full(3, np.nan)))
-
-
-def test_a_bar_held_near_one_end_is_released_with_its_middle_over_the_bin(kin: Kinematics, cfg: CellConfig) -> None:
-    # a 24 cm bar taken 8 cm from one end: with the TCP over the bin's centre its far end would
-    # land on the rim; the drop pose puts the bar's middle there instead
-    scene = scene_from_config(kin, cfg, box_points(np.array([0.5, 0.0, 0.02]), (0.04, 0.24, 0.04)))
-    g = top_down_grasp(0.5, -0.04, 0.03, yaw=0.0, width=0.06)
-    plan = plan_grasp(g, np.asarray(cfg.robot.home), scene, cfg)
-    assert isinstance(plan, GraspPlan), str(plan)
-    T_drop = kin.fk(plan.stage("transit").trajectory.positions[-1])
-    bar_mid = T_drop[:3, :3] @ ((np.array([0.5, 0.0, 0.02]) - plan.T_world_tcp[:3, 3]) @ plan.T_world_tcp[:3, :3])
-    bar_mid += T_drop[:3, 3]
-    centre = np.asarray(cfg.world.bin_center[:2])
-    assert np.linalg.norm(bar_mid[:2] - centre) < 0.01  # the middle over the centre (observed points' mean)
-    assert np.linalg.norm(T_drop[:2, 3] - centre) > 0.03  # the TCP beside it

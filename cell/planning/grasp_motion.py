@@ -203,15 +203,11 @@ def _path(stage: str, fn, *args, **kw) -> list[FloatArray]:  # type: ignore[no-u
         raise _Fail(reason, stage, exc.detail) from exc
 
 
-def drop_pose_candidates(cfg: object, n_yaw: int = 8, held: FloatArray | None = None) -> list[FloatArray]:
-    """TCP poses above the bin pointing down (approach = -z), at several yaws. ``held``: the held
-    object's centre in the TCP frame; each pose is then shifted so that this centre, not the TCP,
-    is above the bin's centre (a hammer held by its handle drops its head into the bin, not onto the
-    rim), by at most the bin's inner half-width (the TCP stays above the bin)."""
+def drop_pose_candidates(cfg: object, n_yaw: int = 8) -> list[FloatArray]:
+    """TCP poses above the bin pointing down (approach = -z), at several yaws."""
     p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
     cx, cy, cz = w.bin_center
     z = cz + w.bin_size[2] + p.drop_height
-    cap = max(0.0, 0.5 * min(w.bin_size[0], w.bin_size[1]) - w.bin_wall)
     out = []
     for k in range(n_yaw):
         a = 2 * np.pi * k / n_yaw
@@ -220,22 +216,8 @@ def drop_pose_candidates(cfg: object, n_yaw: int = 8, held: FloatArray | None = 
         T = np.eye(4)
         T[:3, :3] = np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=1)
         T[:3, 3] = [cx, cy, z]
-        if held is not None and np.all(np.isfinite(held)):
-            shift = -(T[:3, :3] @ np.asarray(held, float))[:2]
-            n = float(np.linalg.norm(shift))
-            T[:2, 3] += shift * (min(1.0, cap / n) if n > 0 else 0.0)
         out.append(T)
     return out
-
-
-def held_centre(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray) -> FloatArray | None:
-    """The centre of the observed points connected to ``target`` (the object about to be held), in
-    the TCP frame ``T_tcp``; None when nothing was observed."""
-    part = held_object_points(scene, target)
-    if len(part) == 0:
-        return None
-    T = np.asarray(T_tcp, float)
-    return (part.mean(axis=0) - T[:3, 3]) @ T[:3, :3]
 
 
 def _check_inputs(grasp: Grasp, q_current: FloatArray) -> None:
@@ -327,10 +309,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
     region = contact_region(grasp, hand, pcfg.finger_contact_distance)
     # how high the lift goes, from the scene as perceived (a failed candidate below leaves it
     # without the target's voxels); every candidate puts the TCP at the same place
-    target = target_points(scene, grasp, hand, pcfg)
-    high = hang_lift_height(scene, target, cands[0][2], cfg)
-    part = held_object_points(scene, target)  # the scene as perceived, before any attach
-    centre = part.mean(axis=0) if len(part) else None
+    high = hang_lift_height(scene, target_points(scene, grasp, hand, pcfg), cands[0][2], cfg)
     last: _Fail | None = None
     state = scene.snapshot()  # each IK candidate plans in the scene as perceived
     for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
@@ -352,7 +331,6 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
                 opts,
                 timings,
                 high,
-                None if centre is None else (centre - T_goal[:3, 3]) @ T_goal[:3, :3],
             )
             plan.grasp, plan.grasp_shift = original, shift
             return plan
@@ -366,8 +344,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 
 
 def _plan_from(
-    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high,
-    held,
+    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
     t = time.perf_counter()
     approach_path = _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg)
@@ -385,7 +362,7 @@ def _plan_from(
     lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts, held)
+    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts)
     timings["transit_path"] = time.perf_counter() - t
     scene.detach_object()
     t = time.perf_counter()
@@ -442,17 +419,12 @@ def _attach_target(
 
 
 def _transit_path(
-    q_lift: FloatArray,
-    scene: PlanningScene,
-    kin: Kinematics,
-    cfg: object,
-    opts: PathOptions,
-    held: FloatArray | None = None,
+    q_lift: FloatArray, scene: PlanningScene, kin: Kinematics, cfg: object, opts: PathOptions
 ) -> tuple[list[FloatArray], FloatArray]:
     """(path, drop configuration) to the drop pose above the bin: the nearest IK over several yaws
-    that is free with the object (its centre ``held``, TCP frame, over the bin's centre)."""
+    that is free with the object."""
     drops = []
-    for T_drop in drop_pose_candidates(cfg, held=held):
+    for T_drop in drop_pose_candidates(cfg):
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
             drops.append((float(np.linalg.norm(q - q_lift)), q))
     drops.sort(key=lambda d: d[0])
@@ -469,7 +441,10 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
     its farthest point from the TCP. At least ``lift_height``, at most ``max_lift_height``."""
     pcfg = cfg.planning  # type: ignore[attr-defined]
     base = float(pcfg.lift_height)
-    part = held_object_points(scene, target)
+    pts = scene.observed_points
+    if len(target) == 0 or len(pts) == 0:
+        return base
+    part = pts[connected_to(pts, target, 1.5 * scene.resolution)]
     if len(part) == 0:
         return base
     tcp = np.asarray(T_tcp, float)[:3, 3]
@@ -477,15 +452,6 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
     above_table = float(tcp[2]) - float(cfg.world.table_top_z)  # type: ignore[attr-defined]
     need = reach + float(pcfg.hang_clearance) - above_table
     return float(min(max(base, need), max(base, float(pcfg.max_lift_height))))
-
-
-def held_object_points(scene: PlanningScene, target: FloatArray) -> FloatArray:
-    """The observed points connected to ``target`` (voxel neighbours, grown from the points between
-    the jaws): the object the grasp will hold, as far as the camera saw it."""
-    pts = scene.observed_points
-    if len(target) == 0 or len(pts) == 0:
-        return np.zeros((0, 3))
-    return pts[connected_to(pts, target, 1.5 * scene.resolution)]
 
 
 def connected_to(
@@ -587,7 +553,6 @@ def replan_from_contact(
     q_now = np.asarray(q_now, float)
     T_now = kin.fk(q_now)
     state = scene.snapshot()
-    held = held_centre(scene, plan.target_points, T_now)  # before the attach takes its voxels out
     try:
         if plan.object_box is not None:
             scene.attach_object(T_now, box=plan.object_box)  # the object stays where it is; it moves with the hand
@@ -597,7 +562,7 @@ def replan_from_contact(
         with scene.attached_may_touch("table"), scene.without_observed(rest):  # as in plan_grasp's lift
             lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
                          max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
-        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts, held)
+        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts)
         scene.detach_object()
         home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
         later = {
