@@ -144,10 +144,12 @@ class SimArm(Arm):
         return frozenset((w.table_id, w.bin_id, w.pedestal_id, w.floor_id))
 
     def _carried(self, body: int) -> bool:
-        """The object touches nothing but the robot: it hangs on the gripper (a cup left on a finger
-        after the release). The forces between them are internal; a real arm's force monitoring
-        feels the object's weight, not how hard the fingers pinch it."""
+        """The object moves (it has mass) and touches nothing but the robot: it hangs on the gripper
+        (a cup left on a finger after the release). The forces between them are internal; a real
+        arm's force monitoring feels the object's weight, not how hard the fingers pinch it."""
         w = self.world
+        if not p.getDynamicsInfo(body, -1, physicsClientId=w.client)[0] > 0:
+            return False  # a static body is fixed to the world, whatever it touches
         return all(cp[2] == w.robot for cp in p.getContactPoints(bodyA=body, physicsClientId=w.client))
 
     def unexpected_contact(self) -> str | None:
