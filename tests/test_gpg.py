@@ -389,8 +389,9 @@ def test_no_grasp_that_holds_an_edge_of_a_larger_object_with_the_pads_tips() -> 
     grasps = grasps_on(P, N, cfg=SamplingConfig(min_grasp_depth=need), stats=stats)
     assert stats["shallow_rejected"] > 0 and grasps
     assert all(g.info["depth"] >= need for g in grasps if "depth" in g.info)
-    loose = grasps_on(P, N)  # off by default
+    loose = grasps_on(P, N, cfg=SamplingConfig(min_grasp_depth=1e-6))  # measured, nothing dropped
     assert any(g.info["depth"] < need for g in loose)
+    assert all("depth" not in g.info for g in grasps_on(P, N))  # off by default: not measured
 
 
 def test_a_low_object_held_down_to_the_table_is_not_shallow() -> None:

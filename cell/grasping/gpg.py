@@ -518,9 +518,11 @@ def _with_crops(
     if kept:
         # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
         # cloud), gathered for all grasps in one batched query, as far past the fingertips as the
-        # pads travel closing (the width check looks there) and PAST_TIPS more (the depth check)
+        # pads travel closing (the width check looks there) and PAST_TIPS more when the depth
+        # check is on
         Ts = np.stack([T for T, _ in kept])
-        lists = crop_checker.closing_candidates(Ts, beyond=hand.closing_rise + PAST_TIPS)
+        check_depth = cfg.min_grasp_depth > 0
+        lists = crop_checker.closing_candidates(Ts, beyond=hand.closing_rise + (PAST_TIPS if check_depth else 0.0))
         for (T, info), near in zip(kept, lists, strict=True):
             local = to_grasp_frame(crop_pts[near], T)
             inside = local[closing_area_mask(local, hand)]
@@ -530,7 +532,7 @@ def _with_crops(
             if span > hand.max_width - cfg.width_margin:
                 too_wide += 1  # the jaws would stop at the end of their stroke
                 continue
-            depth = _grasp_depth(local, hand, cfg.min_points_in_hand)
+            depth = _grasp_depth(local, hand, cfg.min_points_in_hand) if check_depth else None
             if depth is not None and depth < cfg.min_grasp_depth:
                 shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
                 continue
