@@ -139,9 +139,9 @@ class SimArm(Arm):
         self._hold = np.asarray(q, dtype=float).copy()
 
     # ------------------------------------------------------------------ contacts
-    def _fixtures(self) -> frozenset[int]:
+    def _fixtures(self) -> dict[int, str]:
         w = self.world
-        return frozenset((w.table_id, w.bin_id, w.pedestal_id, w.floor_id))
+        return {w.table_id: "table", w.bin_id: "bin", w.pedestal_id: "pedestal", w.floor_id: "floor"}
 
     def _carried(self, body: int) -> bool:
         """The object moves (it has mass) and touches nothing but the robot: it hangs on the gripper
@@ -164,13 +164,17 @@ class SimArm(Arm):
             if other in self._allowed and link in w.gripper_links:
                 continue
             forces[(other, link)] = forces.get((other, link), 0.0) + cp[9]
+        fixtures = self._fixtures()
         carried: dict[int, bool] = {}
         for (other, link), f in sorted(forces.items()):
             if not (f <= self.contact_force_limit):
-                if other not in self._fixtures() and carried.setdefault(other, self._carried(other)):
-                    continue  # the gripper's own load: only its weight reaches the arm's joints
+                if other not in fixtures:
+                    if other not in carried:
+                        carried[other] = self._carried(other)
+                    if carried[other]:
+                        continue  # the gripper's own load: only its weight reaches the arm's joints
                 names = {i: n for n, i in w.link_index.items()}
-                what = {w.table_id: "table", w.bin_id: "bin", w.pedestal_id: "pedestal", w.floor_id: "floor"}.get(other)
+                what = fixtures.get(other)
                 if what is None:
                     obj = next((o.name for o in w.objects if o.body_id == other), f"body {other}")
                     what = f"object {obj!r} (not allowed)"
