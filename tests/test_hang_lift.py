@@ -39,6 +39,35 @@ def test_connected_to_grows_through_neighbours_only() -> None:
     assert connected_to(pts, np.array([[0.5, 0, 0]]), 0.015).tolist() == [False] * 4
 
 
+def _bfs_reference(pts: np.ndarray, seeds: np.ndarray, r: float, r0: float) -> np.ndarray:
+    """The definition, step by step on the full distance matrix."""
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    seen = np.linalg.norm(pts[:, None] - seeds[None], axis=2).min(axis=1) <= r0
+    while True:
+        grown = seen | (d[seen] <= r).any(axis=0)
+        if (grown == seen).all():
+            return seen
+        seen = grown
+
+
+def test_connected_to_is_the_step_by_step_growth_and_the_scene_reuses_its_labels(setup) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(3)
+    for k in range(20):
+        pts = rng.uniform(0, 0.2, (300, 3)) * (1, 1, 0.2)
+        seeds = pts[rng.choice(300, 3)] + rng.normal(0, 0.01, (3, 3))
+        r, r0 = 0.012 + 0.001 * (k % 5), (None, 0.03)[k % 2]
+        want = _bfs_reference(pts, seeds, r, r if r0 is None else max(r, r0))
+        assert connected_to(pts, seeds, r, seed_radius=r0).tolist() == want.tolist()
+    cfg, kin = setup
+    scene = scene_from_config(kin, cfg, pts + (0.4, 0, cfg.world.table_top_z + 0.05))
+    first = scene.observed_components(0.015)
+    assert scene.observed_components(0.015) is first  # same points, same labels
+    assert scene.observed_components(0.02) is not first
+    with scene.without_observed(np.arange(len(scene.observed_points)) < 10):
+        assert len(scene.observed_components(0.015)[1]) == len(scene.observed_points)
+    assert scene.observed_components(0.015)[1].tolist() == first[1].tolist()
+
+
 def test_a_plate_held_by_its_rim_is_lifted_clear_and_a_cube_as_before(setup) -> None:  # type: ignore[no-untyped-def]
     cfg, kin = setup
     top = cfg.world.table_top_z

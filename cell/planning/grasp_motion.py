@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.planning.kinematics import Kinematics
 from cell.planning.paths import PathError, PathOptions, cartesian_line, plan_joint_path
-from cell.planning.scene import Box, PlanningScene, box_from_points
+from cell.planning.scene import Box, PlanningScene, box_from_points, point_components
 from cell.planning.timing import Limits, TimingError, check_limits, time_path
 from cell.types import Grasp
 from robots.types import FloatArray, JointTrajectory
@@ -444,7 +444,8 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
     pts = scene.observed_points
     if len(target) == 0 or len(pts) == 0:
         return base
-    part = pts[connected_to(pts, target, 1.5 * scene.resolution)]
+    r = 1.5 * scene.resolution
+    part = pts[connected_to(pts, target, r, components=scene.observed_components(r))]
     if len(part) == 0:
         return base
     tcp = np.asarray(T_tcp, float)[:3, 3]
@@ -455,22 +456,22 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
 
 
 def connected_to(
-    points: FloatArray, seeds: FloatArray, radius: float, seed_radius: float | None = None
+    points: FloatArray,
+    seeds: FloatArray,
+    radius: float,
+    seed_radius: float | None = None,
+    components: tuple[object, NDArray[np.int64]] | None = None,
 ) -> NDArray[np.bool_]:
     """Which ``points`` are connected to ``seeds`` through neighbours closer than ``radius`` (the
-    first step from the seeds may be ``seed_radius`` long: across the gap an attached box leaves)."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(points)
-    seen = np.zeros(len(points), dtype=bool)
-    first = tree.query_ball_point(seeds, radius if seed_radius is None else max(radius, seed_radius))
-    frontier = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in first]))
-    while len(frontier):
-        seen[frontier] = True
-        near = tree.query_ball_point(points[frontier], radius)
-        nxt = np.unique(np.concatenate([np.asarray(i, dtype=int) for i in near]))
-        frontier = nxt[~seen[nxt]]
-    return seen
+    first step from the seeds may be ``seed_radius`` long: across the gap an attached box leaves):
+    the whole ``radius`` components of the points within the first step. ``components`` =
+    ``point_components(points, radius)`` where the caller has it already (the scene caches its own)."""
+    if len(points) == 0 or len(seeds) == 0:
+        return np.zeros(len(points), dtype=bool)
+    tree, labels = point_components(points, radius) if components is None else components
+    first = tree.query_ball_point(seeds, radius if seed_radius is None else max(radius, seed_radius))  # type: ignore[attr-defined]
+    hit = np.unique(np.concatenate([np.asarray(i, dtype=np.int64) for i in first]))
+    return np.isin(labels, labels[hit]) if len(hit) else np.zeros(len(points), dtype=bool)
 
 
 def _rest_of_target(scene: PlanningScene, target: FloatArray) -> NDArray[np.bool_]:

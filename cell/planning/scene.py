@@ -25,6 +25,9 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 import pinocchio as pin
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from cell.planning.kinematics import Kinematics
 from cell.types import PointCloud
@@ -78,6 +81,16 @@ def _box_corners(half: FloatArray) -> FloatArray:
 
 def _tf(T: FloatArray) -> fcl.Transform:
     return fcl.Transform(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+def point_components(points: FloatArray, radius: float) -> tuple[cKDTree, np.ndarray]:
+    """(a k-d tree of ``points``, the label of each point's component): points closer than
+    ``radius`` are neighbours. One pair query and a graph labelling, not a search per point."""
+    tree = cKDTree(points)
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    n = len(points)
+    graph = coo_matrix((np.ones(len(pairs), dtype=bool), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return tree, connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 def octree_from_points(points: FloatArray, resolution: float) -> fcl.OcTree | None:
@@ -202,6 +215,7 @@ class PlanningScene:
         self._pair_i = np.array([i for i, _ in self._self_pairs], dtype=int)
         self._pair_j = np.array([j for _, j in self._self_pairs], dtype=int)
         self.n_checks = 0
+        self._components: tuple[FloatArray, float, tuple[cKDTree, np.ndarray]] | None = None
 
     # ------------------------------------------------------------------ world
     def add_box(self, name: str, size: tuple[float, float, float], T_world: FloatArray) -> None:
@@ -224,6 +238,14 @@ class PlanningScene:
             pts = pts[pts[:, 2] >= min_z]
         self.observed_points = pts
         self._rebuild_observed()
+
+    def observed_components(self, radius: float) -> tuple[cKDTree, np.ndarray]:
+        """``point_components`` of the observed points, kept while they are the same array (every
+        candidate of a decision plans from the scene as perceived)."""
+        c = self._components
+        if c is None or c[0] is not self.observed_points or c[1] != radius:
+            c = self._components = (self.observed_points, radius, point_components(self.observed_points, radius))
+        return c[2]
 
     def _make_observed(self, pts: FloatArray, kind: str) -> _EnvObject | None:
         tree = octree_from_points(pts, self.resolution)
