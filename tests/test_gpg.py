@@ -402,3 +402,21 @@ def test_a_low_object_held_down_to_the_table_is_not_shallow() -> None:
     grasps = grasps_on(P, N, cfg=SamplingConfig(min_grasp_depth=0.025))
     top = [g for g in grasps if g.approach[2] < -0.9]
     assert top and all("depth" not in g.info for g in top)
+
+
+def test_closing_spans_of_many_grasps_are_each_grasps_own() -> None:
+    """The batched span (one pass over all grasps' points) is, per grasp, the extent along the
+    closing axis of its points between the fingers up to ``closing_rise`` past the tips."""
+    from cell.grasping.gpg import _closing_spans
+
+    rng = np.random.default_rng(4)
+    pid = np.sort(rng.integers(0, 30, 3000))
+    pid = pid[pid != 7]  # a grasp with no points at all: span 0
+    local = rng.uniform(-0.1, 0.2, (len(pid), 3)) * (1, 0.6, 0.3)
+    spans = _closing_spans(local, pid, 30, HAND)
+    for i in range(30):
+        p = local[pid == i]
+        m = (p[:, 0] >= 0) & (p[:, 0] <= HAND.finger_length + HAND.closing_rise)
+        m &= (np.abs(p[:, 1]) <= HAND.max_width / 2) & (np.abs(p[:, 2]) <= HAND.finger_width / 2)
+        assert spans[i] == (np.ptp(p[m, 1]) if m.any() else 0.0)
+    assert spans[7] == 0.0 and spans.max() > 0.5 * HAND.max_width

@@ -140,7 +140,7 @@ class HandCollisionChecker:
             radius = max(radius, 0.5 * float(np.linalg.norm(e)))
         C = np.vstack(centres)
         cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], C) + Ts[:, None, :3, 3]
-        lists = self._tree.query_ball_point(cw.reshape(-1, 3), radius + 1e-9)
+        lists = self._tree.query_ball_point(cw.reshape(-1, 3), radius + 1e-9, return_sorted=False)
         lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
         idx = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))
         pid = np.repeat(np.repeat(np.arange(M), len(C)), lens)
@@ -199,6 +199,15 @@ class HandCollisionChecker:
             np.array([h.finger_length + beyond, w / 2, h.finger_width / 2]),
         )
 
+    def closing_candidate_pairs(
+        self, Ts: FloatArray, width: float | None = None, beyond: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``closing_candidates`` as (pose index, cloud index) pairs, pose-major, each pose's
+        cloud indices sorted."""
+        Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+        w = self.hand.max_width if width is None else width
+        return self._gather_indices(Ts, [self._closing_box(w, beyond)], [(1, 3, 1)], unique=True)
+
     def closing_candidates(self, Ts: FloatArray, width: float | None = None, beyond: float = 0.0) -> list[np.ndarray]:
         """Per pose, the sorted indices of cloud points that may lie in the closing area, or
         ``beyond`` further along the approach past the fingertips (a superset: filter with
@@ -207,7 +216,7 @@ class HandCollisionChecker:
         w = self.hand.max_width if width is None else width
         if len(Ts) == 0:  # np.split would give one (empty) piece
             return []
-        pid, idx = self._gather_indices(Ts, [self._closing_box(w, beyond)], [(1, 3, 1)], unique=True)
+        pid, idx = self.closing_candidate_pairs(Ts, w, beyond)
         cuts = np.searchsorted(pid, np.arange(len(Ts) + 1)).tolist()
         return [idx[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]  # np.split is 15x slower here
 

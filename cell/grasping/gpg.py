@@ -471,14 +471,18 @@ def _seen_free_fingers(
     return out
 
 
-def _closing_span(local: FloatArray, hand: HandGeometry) -> float:
-    """How much of the opening the cloud fills where the pads sweep as they close: the extent along
-    the closing axis of the grasp-frame points between the fingers, from the hand bottom to
-    ``closing_rise`` past the fingertips (the pads move that far along the approach)."""
+def _closing_spans(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometry) -> FloatArray:
+    """How much of the opening the cloud fills where the pads sweep as they close, per grasp (``n``
+    of them; ``local`` holds grasp ``pid``'s points in its frame): the extent along the closing
+    axis of the points between the fingers, from the hand bottom to ``closing_rise`` past the
+    fingertips (the pads move that far along the approach); 0 with none there."""
     x, y, z = local[:, 0], local[:, 1], local[:, 2]
     m = (x >= 0.0) & (x <= hand.finger_length + hand.closing_rise)
     m &= (np.abs(y) <= hand.max_width / 2) & (np.abs(z) <= hand.finger_width / 2)
-    return float(np.ptp(y[m])) if m.any() else 0.0
+    hi, lo = np.full(n, -np.inf), np.full(n, np.inf)
+    np.maximum.at(hi, pid[m], y[m])
+    np.minimum.at(lo, pid[m], y[m])
+    return np.where(hi >= lo, hi - lo, 0.0)
 
 
 PAST_TIPS = 0.01  # m past where the closed pads end that the depth check looks for more of the object
@@ -516,28 +520,34 @@ def _with_crops(
     grasps: list[Grasp] = []
     too_wide = shallow = 0
     if kept:
-        # candidate points per grasp in index order (so the crop is exactly grasp_crop's on the whole
-        # cloud), gathered for all grasps in one batched query, as far past the fingertips as the
-        # pads travel closing (the width check looks there) and PAST_TIPS more when the depth
-        # check is on
+        # candidate points of all grasps in one batched query (per grasp in index order, so a crop
+        # is exactly grasp_crop's on the whole cloud), as far past the fingertips as the pads travel
+        # closing (the width check looks there) and PAST_TIPS more when the depth check is on; the
+        # masks and spans of all at once, then each kept grasp's crop in order (one rng stream)
         Ts = np.stack([T for T, _ in kept])
         check_depth = cfg.min_grasp_depth > 0
-        lists = crop_checker.closing_candidates(Ts, beyond=hand.closing_rise + (PAST_TIPS if check_depth else 0.0))
-        for (T, info), near in zip(kept, lists, strict=True):
-            local = to_grasp_frame(crop_pts[near], T)
-            inside = local[closing_area_mask(local, hand)]
-            if len(inside) < cfg.crop_min_points:
+        beyond = hand.closing_rise + (PAST_TIPS if check_depth else 0.0)
+        pid, idx = crop_checker.closing_candidate_pairs(Ts, beyond=beyond)
+        cuts = np.searchsorted(pid, np.arange(len(kept) + 1)).tolist()
+        local = crop_pts[idx]
+        for i, T in enumerate(Ts):  # a small product per grasp beats one gathered einsum over all
+            local[cuts[i] : cuts[i + 1]] = to_grasp_frame(local[cuts[i] : cuts[i + 1]], T)
+        inside = closing_area_mask(local, hand)
+        n_inside = np.bincount(pid[inside], minlength=len(kept))
+        spans = _closing_spans(local, pid, len(kept), hand)
+        for i, (T, info) in enumerate(kept):
+            if n_inside[i] < cfg.crop_min_points:
                 continue
-            span = _closing_span(local, hand)
-            if span > hand.max_width - cfg.width_margin:
+            if spans[i] > hand.max_width - cfg.width_margin:
                 too_wide += 1  # the jaws would stop at the end of their stroke
                 continue
-            depth = _grasp_depth(local, hand, cfg.min_points_in_hand) if check_depth else None
+            seg = slice(cuts[i], cuts[i + 1])
+            depth = _grasp_depth(local[seg], hand, cfg.min_points_in_hand) if check_depth else None
             if depth is not None and depth < cfg.min_grasp_depth:
                 shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
                 continue
-            crop = resample(inside, cfg.crop_points, rng).astype(np.float32)
-            info = {**info, "span": round(span, 5)}
+            crop = resample(local[seg][inside[seg]], cfg.crop_points, rng).astype(np.float32)
+            info = {**info, "span": round(float(spans[i]), 5)}
             if depth is not None:
                 info["depth"] = round(depth, 5)
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
