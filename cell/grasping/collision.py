@@ -9,7 +9,6 @@ The plane collides when any box corner lies less than ``plane_margin`` above it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -124,11 +123,12 @@ class HandCollisionChecker:
     def _gather_indices(
         self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]], unique: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(pose index, cloud index) pairs of the points that may lie in ``boxes``, pose-major.
+        """(pose index, cloud index) pairs of the points that may lie in ``boxes``.
 
         Each box is cut into ``splits`` cells and each cell's bounding ball queried (one batched
         tree query): much fewer points come back than from one ball around the whole hand.
-        ``unique`` drops the repeats where cells' balls overlap and sorts by cloud index."""
+        ``unique`` drops the repeats where cells' balls overlap and sorts the pairs (pose-major, then by
+        cloud index); without it they come in no particular order."""
         M = len(Ts)
         if self._tree is None or M == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
@@ -140,10 +140,11 @@ class HandCollisionChecker:
             radius = max(radius, 0.5 * float(np.linalg.norm(e)))
         C = np.vstack(centres)
         cw = np.einsum("mij,cj->mci", Ts[:, :3, :3], C) + Ts[:, None, :3, 3]
-        lists = self._tree.query_ball_point(cw.reshape(-1, 3), radius + 1e-9, return_sorted=False)
-        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-        idx = np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))
-        pid = np.repeat(np.repeat(np.arange(M), len(C)), lens)
+        # the balls as a second tree, joined with the cloud's: the pairs come back as arrays (per-ball
+        # Python lists from query_ball_point cost twice the time)
+        balls = cKDTree(cw.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+        pairs = self._tree.sparse_distance_matrix(balls, radius + 1e-9, output_type="ndarray")
+        idx, pid = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64) // len(C)
         if unique:
             n = len(self.points)
             key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
