@@ -108,8 +108,6 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     from cell.perception import process_frame
     from cell.planning.grasp_motion import GraspPlan, plan_grasp
     from cell.planning.scene import add_table_and_bin
-    from cell.scoring.inference import unique_rows
-    from cell.scoring.scorers import NetworkScorer
 
     t0 = time.perf_counter()
     per = process_frame(frame, cfg.perception)
@@ -122,6 +120,8 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
         )
     finally:
         gpg.push_grid = push_kernel.push_grid
+    engine = getattr(path.scorer, "_engine", None)  # the new scorer's PointNet engine counts its work
+    ran = list(engine.tally) if engine is not None else [0, 0]
     t2 = time.perf_counter()
     q = path.scorer(grasps, per.cloud)
     t3 = time.perf_counter()
@@ -145,10 +145,10 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     path.add("  plans to the first feasible", t5 - t4)
     path.add("decision", t5 - t0)
     path.chosen.append((len(grasps), chosen))
-    if isinstance(path.scorer, NetworkScorer):  # untimed: the work the floor counts
-        crops, valid = path.scorer.crops(grasps, per.cloud)
-        fc = model_gflop(0, True)  # the head and the T-Net's head, once per candidate
-        path.flop.append((model_gflop(1, True) - fc) * int(unique_rows(crops[valid])[1].sum()) + fc * int(valid.sum()))
+    if engine is not None:  # the work the floor counts: fc once per crop, the rest per distinct point
+        crops_run, points_run = engine.tally[0] - ran[0], engine.tally[1] - ran[1]
+        fc = model_gflop(0, True)
+        path.flop.append((model_gflop(1, True) - fc) * points_run + fc * crops_run)
 
 
 def run(threads: int = 2, repeats: int = 2) -> str:

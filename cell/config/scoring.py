@@ -34,3 +34,11 @@ class ScoringConfig(Section):
         1, ge=1, description="a crop with fewer points gets quality 0 (nothing between the fingers)"
     )
     seed: int = Field(0, description="seed for resampling crops and for the random scorer")
+    cascade_points: int = Field(
+        64,
+        ge=0,
+        le=4096,
+        description="PointNet in two passes: this many of each crop's points rank every candidate, then only the "
+        "best cascade_keep get the full crop (0, or as many as the model's own count: one full pass for all)",
+    )
+    cascade_keep: int = Field(32, ge=1, le=100000, description="candidates the full pass scores after the first one")

@@ -181,6 +181,7 @@ class PointNetEngine:
         self.tnet_head = _fold_sequential(model.tnet.head) if model.tnet is not None else None
         self.features = self._stack(model.features)
         self.head = _fold_sequential(model.head)
+        self.tally = [0, 0]  # crops and distinct points run so far (what a benchmark's floor counts)
 
     def _stack(self, seq: nn.Sequential) -> list[Layer]:
         layers = _fold_sequential(seq)
@@ -231,6 +232,8 @@ class PointNetEngine:
         if len(pts) == 0:
             return out
         order, counts = unique_rows(pts)
+        self.tally[0] += len(pts)
+        self.tally[1] += int(counts.sum())
         with torch.inference_mode():
             for idx, n in self.batches(counts):
                 cols = np.arange(n)[None, :] % counts[idx][:, None]  # pad a crop with its own points

@@ -75,19 +75,27 @@ class NetworkScorer:
             support = cpu_support() if support is None else support
             self.precision = choose_precision(cfg.precision, support)
             self._engine = PointNetEngine(net, self.precision, rows=cfg.batch_size * self.points)  # type: ignore[arg-type]
-            self.engine = pointnet_engine_name(self.precision, support)
+            self.engine = pointnet_engine_name(self.precision, support, cfg)
 
     def crops(self, grasps: list[Grasp], cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
         """(crops (B, points, 3) float32, valid mask) with a fresh seeded resampling per call."""
+        crops, valid, _ = self._crops(grasps, cloud)
+        return crops, valid
+
+    def _crops(self, grasps: list[Grasp], cloud: PointCloud) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``crops``, and how many leading rows of each crop are distinct points (``resample``
+        puts a small crop's own points first, then repeats)."""
         rng = np.random.default_rng(self.cfg.seed)
         out = np.zeros((len(grasps), self.points, 3), dtype=np.float32)
         valid = np.zeros(len(grasps), dtype=bool)
+        distinct = np.zeros(len(grasps), dtype=np.int64)
         for i, g in enumerate(grasps):
             pts = grasp_crop_points(g, cloud, self.hand)
             if len(pts) >= self.cfg.min_points:
                 out[i] = resample(pts, self.points, rng)
                 valid[i] = True
-        return out, valid
+                distinct[i] = min(len(pts), self.points)
+        return out, valid, distinct
 
     def probabilities(self, crops: np.ndarray) -> np.ndarray:
         if self._engine is not None:
@@ -103,11 +111,34 @@ class NetworkScorer:
         return np.concatenate(outs) if outs else np.zeros((0, self.classes), dtype=np.float32)
 
     def __call__(self, grasps: list[Grasp], cloud: PointCloud) -> np.ndarray:
-        crops, valid = self.crops(grasps, cloud)
+        crops, valid, distinct = self._crops(grasps, cloud)
         q = np.zeros(len(grasps), dtype=np.float64)
         if valid.any():
-            q[valid] = self.probabilities(crops[valid])[:, -1]  # the highest-quality class is the last
+            q[valid] = self._quality(crops[valid], distinct[valid])
         return np.clip(q, 0.0, 1.0)
+
+    @property
+    def cascades(self) -> bool:
+        return self._engine is not None and 0 < self.cfg.cascade_points < self.points
+
+    def _quality(self, crops: np.ndarray, distinct: np.ndarray) -> np.ndarray:
+        """Probability of the highest-quality class (the last). Cascading: a first pass on
+        ``cascade_points`` random distinct points of each crop ranks all; the best ``cascade_keep``
+        get the full crop. One left out keeps its first-pass estimate, capped just below the lowest
+        full-pass score: every fully scored candidate ranks before it."""
+        keep = self.cfg.cascade_keep
+        if not self.cascades or len(crops) <= keep:
+            return self.probabilities(crops)[:, -1].astype(np.float64)
+        rng = np.random.default_rng(self.cfg.seed + 1)
+        key = rng.random(crops.shape[:2])
+        key[np.arange(self.points)[None, :] >= distinct[:, None]] = np.inf  # repeats only after the distinct ones
+        pick = np.argsort(key, axis=1)[:, : self.cfg.cascade_points]
+        first = self.probabilities(np.take_along_axis(crops, pick[:, :, None], axis=1))[:, -1].astype(np.float64)
+        best = np.argsort(-first, kind="stable")[:keep]
+        full = self.probabilities(crops[best])[:, -1].astype(np.float64)
+        q = np.minimum(first, float(full.min())) * (1.0 - 1e-6)
+        q[best] = full
+        return q
 
 
 class AntipodalScorer:
@@ -159,15 +190,21 @@ class RandomScorer:
         return self._rng.uniform(0.0, 1.0, size=len(grasps))
 
 
-def pointnet_engine_name(precision: str, support: CpuSupport) -> str:
-    return f"torch {torch.__version__} {precision}, distinct crop points only (CPU: {support.describe()})"
+def pointnet_engine_name(precision: str, support: CpuSupport, cfg: ScoringConfig | None = None) -> str:
+    passes = ""
+    if cfg is not None and cfg.cascade_points:
+        passes = (
+            f", a first pass on {cfg.cascade_points} points per crop (where the model takes more), then the "
+            f"full crop for the best {cfg.cascade_keep}"
+        )
+    return f"torch {torch.__version__} {precision}, distinct crop points only{passes} (CPU: {support.describe()})"
 
 
 def engine_description(cfg: ScoringConfig) -> str:
     """What computes the scores of ``cfg.scorer`` on this machine (for the run folder's summary)."""
     if cfg.scorer == "pointnetgpd":
         support = cpu_support()
-        return pointnet_engine_name(choose_precision(cfg.precision, support), support)
+        return pointnet_engine_name(choose_precision(cfg.precision, support), support, cfg)
     if cfg.scorer == "gpd":
         return "torch fp32 (GPD CNN on grasp images)"
     return "numpy (no network)"
