@@ -30,7 +30,7 @@ from cell.grasping.collision import HandCollisionChecker
 from cell.grasping.crop import closing_area_mask, resample, to_grasp_frame
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
-from cell.grasping.push_kernel import push_grid
+from cell.grasping.push_kernel import push_all, push_grid
 from cell.grasping.visibility import seen_finger_fractions
 from cell.types import DepthView, Grasp, PlaneModel, PointCloud
 from robots.types import FloatArray
@@ -221,10 +221,9 @@ def _hand_search(
     below the support are dropped before any work (change 2)."""
     angles = search.angles
     ca, sa = np.cos(angles), np.sin(angles)
-    pushed: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    n_tried = n_below = 0
+    jobs: list[tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]] = []
+    n_below = 0
     for si in range(len(sample_idx)):
-        p = pts[sample_idx[si]]
         x0 = -normal[si]
         z0 = axis[si]
         y0 = _cross(z0, x0)  # = n x a: closing axis of the unrotated hand
@@ -235,12 +234,17 @@ def _hand_search(
             n_below += int(np.count_nonzero(~ok_angle))
         else:
             ok_angle = np.ones(len(angles), dtype=bool)
-        if not ok_angle.any():
-            continue
-        a_ok = np.flatnonzero(ok_angle)
-        bottom, n_in, valid = _push(pts - p, x0, y0, z0, ca[a_ok], sa[a_ok], search, cfg)
-        n_tried += valid.size
-        pushed.append((si, a_ok, bottom, n_in, valid))
+        if ok_angle.any():
+            jobs.append((si, np.flatnonzero(ok_angle), x0, y0, z0))
+
+    if push_grid is not None and push_all is not None and jobs:  # compiled: all samples in one call
+        pushed = _push_batched(pts, sample_idx, jobs, ca, sa, search, cfg)
+    else:
+        pushed = [
+            (si, a_ok, *_push(pts - pts[sample_idx[si]], x0, y0, z0, ca[a_ok], sa[a_ok], search, cfg))
+            for si, a_ok, x0, y0, z0 in jobs
+        ]
+    n_tried = sum(p[-1].size for p in pushed)
     hyps = _picked(pushed, angles, search.slides)
     stats["hypotheses"] = n_tried
     stats["from_below_removed"] = n_below
@@ -279,10 +283,8 @@ def _push(
     """For the points ``d`` around one sample (relative to it) and the hand rotations (ca, sa) x
     slides: how far each hand bottom may advance (O x K), the points then between the fingers,
     and which placements start free and hold enough points."""
-    hand, pad, b0 = search.hand, search.pad, search.b0
-    w, L, t, fw, PW = hand.max_width, hand.finger_length, hand.finger_thickness, hand.finger_width, hand.palm_width
-    wz = d @ z0
-    u, v = d @ x0, d @ y0
+    pad, b0, fw = search.pad, search.b0, search.hand.finger_width
+    wz, u, v = _dot3(d, z0), _dot3(d, x0), _dot3(d, y0)
     near = (np.abs(wz) <= search.half_z) & (u * u + v * v <= search.r_xy2)
     u, v, wz = u[near], v[near], wz[near]
     # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
@@ -294,15 +296,58 @@ def _push(
     az = np.abs(wz)
     zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
     if push_grid is not None:
-        # numpy rounds a Python float to float32 next to a float32 array: so do the constants here
-        box = [b0, w / 2, w / 2 - pad, w / 2 + t + pad, PW / 2 + pad]
-        offsets = [L + pad + 1e-6, cfg.palm_clearance + pad, pad + 1e-6, L]
-        consts = np.array(box + offsets, dtype=np.float32)
-        bottom, n_in = push_grid(X, Y, zf, az <= fw / 2 + pad, slides32, consts)
+        bottom, n_in = push_grid(X, Y, zf, az <= fw / 2 + pad, slides32, _push_consts(search, cfg))
     else:
         bottom, n_in = _push_numpy(X, Y, az, zf, search, cfg)
     valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
     return bottom, n_in, valid
+
+
+def _dot3(d: FloatArray, a: FloatArray) -> FloatArray:
+    """``d @ a`` as three products and two sums in this order: the compiled batch does the same,
+    so both paths pick the same points bit for bit (BLAS may order or fuse them otherwise)."""
+    return d[:, 0] * a[0] + d[:, 1] * a[1] + d[:, 2] * a[2]
+
+
+def _push_consts(search: _Search, cfg: SamplingConfig) -> np.ndarray:
+    """The push's box edges and offsets as float32, rounded as numpy rounds a Python float next to
+    a float32 array."""
+    hand, pad = search.hand, search.pad
+    w, L, t, PW = hand.max_width, hand.finger_length, hand.finger_thickness, hand.palm_width
+    box = [search.b0, w / 2, w / 2 - pad, w / 2 + t + pad, PW / 2 + pad]
+    offsets = [L + pad + 1e-6, cfg.palm_clearance + pad, pad + 1e-6, L]
+    return np.array(box + offsets, dtype=np.float32)
+
+
+def _push_batched(
+    pts: FloatArray,
+    sample_idx: np.ndarray,
+    jobs: list[tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]],
+    ca: np.ndarray,
+    sa: np.ndarray,
+    search: _Search,
+    cfg: SamplingConfig,
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """``_push`` of every sample in one compiled call (the per-sample numpy calls cost as much as
+    the grid itself): the same values bit for bit."""
+    assert push_all is not None
+    si = np.array([j[0] for j in jobs])
+    frames = np.stack([np.stack([j[2], j[3], j[4]]) for j in jobs])  # S x (x0, y0, z0) x 3
+    ok = np.zeros((len(jobs), len(ca)), dtype=np.bool_)
+    for k, j in enumerate(jobs):
+        ok[k, j[1]] = True
+    fw, pad = search.hand.finger_width, search.pad
+    slabs = np.array([search.half_z, search.r_xy2, fw / 2, fw / 2 + pad])
+    bottom, n_in = push_all(
+        np.ascontiguousarray(pts), np.ascontiguousarray(pts[sample_idx[si]]), frames, ok,
+        ca.astype(np.float32), sa.astype(np.float32), search.slides.astype(np.float32),
+        _push_consts(search, cfg), slabs,
+    )  # fmt: skip
+    out = []
+    for k, (s, a_ok, *_) in enumerate(jobs):
+        b, n = bottom[k, a_ok], n_in[k, a_ok]
+        out.append((s, a_ok, b, n, (b >= search.b0) & (n >= cfg.min_points_in_hand)))
+    return out
 
 
 def _push_numpy(
