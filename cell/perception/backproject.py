@@ -55,12 +55,15 @@ def frame_to_world_points(
     wz = (T[2, 0] * rx + T[2, 1] * ry + T[2, 2]) * z + T[2, 3]
     with np.errstate(invalid="ignore"):  # NaN depth compares False
         idx = np.flatnonzero((z > 0.0) & (z <= max_depth) & (wz >= lo[2]) & (wz <= hi[2]))
-    zc, xc, yc = z[idx], rx[idx] * z[idx], ry[idx] * z[idx]
+    zc = z[idx]
+    xc, yc = rx[idx] * zc, ry[idx] * zc
     out = np.empty((len(idx), 3))
     out[:, 2] = wz[idx]
     for i in (0, 1):
         out[:, i] = T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * zc + T[i, 3]
-    keep = np.all((out >= lo) & (out <= hi), axis=1)
+    # x and y per column (z was cropped above): np.all over a row of 3 costs 4x as much
+    x, y = out[:, 0], out[:, 1]
+    keep = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
     return out[keep], idx[keep]
 
 
