@@ -476,3 +476,28 @@ def test_a_long_back_off_keeps_to_the_approach_samples() -> None:
     assert 20 <= len(path) <= 30
     assert all(np.isclose(approach, q).all(axis=1).any() for q in path[1:])  # the checked samples
     assert np.all(np.diff(path[:, 0]) < 0)  # straight back, no turn
+
+
+def test_timing_samples_toppras_const_accel_output() -> None:
+    """The sampled trajectory is TOPP-RA's ParametrizeConstAccel output, evaluated here for all
+    samples at once (toppra's own evaluator loops over them in Python)."""
+    import toppra as ta
+    import toppra.algorithm as algo
+
+    from cell.planning.timing import _constraints, _toppra_segment
+
+    rng = np.random.default_rng(5)
+    lim = Limits(np.full(6, 2.0), np.full(6, 6.0), 250.0)
+    for n in (2, 4, 12):
+        W = np.cumsum(rng.normal(0, 0.2, (n, 6)), axis=0)
+        ours = _toppra_segment(W, lim, 20)
+        d = np.linalg.norm(np.diff(W, axis=0), axis=1)
+        ss = np.concatenate([[0.0], np.cumsum(d)]) / d.sum()
+        grid = np.linspace(0.0, 1.0, 8 if n == 2 else max(20, 2 * n + 1))
+        inst = algo.TOPPRA(list(_constraints(lim)), ta.SplineInterpolator(ss, W), gridpoints=grid,
+                           parametrizer="ParametrizeConstAccel")  # fmt: skip
+        theirs = inst.compute_trajectory(0.0, 0.0)
+        assert theirs is not None and ours.duration == pytest.approx(theirs.duration, abs=1e-12)
+        t = np.linspace(0.0, ours.duration, 97)
+        for order, got in enumerate(ours.sample(t)):
+            np.testing.assert_allclose(got, theirs(t, order), atol=1e-10)

@@ -61,7 +61,41 @@ def _constraints(lim: Limits) -> tuple:
     return _CONSTRAINTS[key]
 
 
-def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int):  # type: ignore[no-untyped-def]
+@dataclass(frozen=True)
+class _ConstAccel:
+    """TOPP-RA's output as ParametrizeConstAccel defines it, evaluated for all sample times at
+    once: constant path acceleration between grid points (toppra's own evaluator loops over the
+    samples in Python, once per derivative)."""
+
+    path: object  # toppra.SplineInterpolator, s in [0, 1]
+    ss: FloatArray  # grid points
+    vs: FloatArray  # path velocity at each
+    ts: FloatArray  # time at each
+    us: FloatArray  # path acceleration after each
+
+    @classmethod
+    def of(cls, path: object, ss: FloatArray, vs: FloatArray) -> _ConstAccel:
+        ss, vs = np.asarray(ss, float), np.asarray(vs, float)
+        ds = np.diff(ss)
+        us = 0.5 * (vs[1:] ** 2 - vs[:-1] ** 2) / ds
+        ts = np.concatenate([[0.0], np.cumsum(2 * ds / (vs[:-1] + vs[1:]))])
+        return cls(path, ss, vs, ts, us)
+
+    @property
+    def duration(self) -> float:
+        return float(self.ts[-1])
+
+    def sample(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Joint positions, velocities and accelerations at times ``t``."""
+        i = np.minimum(np.searchsorted(self.ts, t, side="right") - 1, len(self.us) - 1)
+        dt = t - self.ts[i]
+        u, v = self.us[i], self.vs[i] + dt * self.us[i]
+        s = self.ss[i] + dt * self.vs[i] + 0.5 * dt**2 * self.us[i]
+        d1 = self.path(s, 1)  # type: ignore[operator]
+        return self.path(s), d1 * v[:, None], self.path(s, 2) * (v**2)[:, None] + d1 * u[:, None]  # type: ignore[operator]
+
+
+def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int) -> _ConstAccel:
     import toppra as ta
     import toppra.algorithm as algo
 
@@ -72,24 +106,24 @@ def _toppra_segment(waypoints: FloatArray, lim: Limits, gridpoints: int):  # typ
     pc_v, pc_a = _constraints(lim)
     # a straight segment has the same constraints all along: a coarse grid gives the same profile
     n_grid = 8 if len(waypoints) == 2 else max(gridpoints, 2 * len(waypoints) + 1)
-    inst = algo.TOPPRA(
-        [pc_v, pc_a], path, gridpoints=np.linspace(0.0, 1.0, n_grid), parametrizer="ParametrizeConstAccel"
-    )
-    traj = inst.compute_trajectory(0.0, 0.0)
-    if traj is None:
+    grid = np.linspace(0.0, 1.0, n_grid)
+    inst = algo.TOPPRA([pc_v, pc_a], path, gridpoints=grid)
+    sd = inst.compute_parameterization(0.0, 0.0)[1]
+    if sd is None or not np.all(np.isfinite(sd)):
         raise TimingError("TOPP-RA found no feasible parameterisation")
-    return traj
+    return _ConstAccel.of(path, inst.problem_data.gridpoints, sd)
 
 
-def _sample(traj, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:  # type: ignore[no-untyped-def]
+def _sample(traj: _ConstAccel, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Sample at a fixed step, stretching time so the duration is a whole number of steps
     (slower by at most one step: velocities and accelerations only shrink)."""
-    T = float(traj.duration)
+    T = traj.duration
     n = max(int(np.ceil(T / dt - 1e-9)), 1)
     k = T / (n * dt)  # <= 1
     t = np.arange(n + 1) * dt
     s = np.minimum(t * k, T)
-    return traj(s), traj(s, 1) * k, traj(s, 2) * k * k
+    q, v, a = traj.sample(s)
+    return q, v * k, a * k * k
 
 
 def _timed_segment(seg: FloatArray, lim: Limits, gridpoints: int, dt: float) -> tuple[FloatArray, ...]:
