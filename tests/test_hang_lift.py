@@ -68,6 +68,30 @@ def test_connected_to_is_the_step_by_step_growth_and_the_scene_reuses_its_labels
     assert scene.observed_components(0.015)[1].tolist() == first[1].tolist()
 
 
+def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:
+    return len(set(zip(a.tolist(), b.tolist(), strict=True))) == len(set(a.tolist())) == len(set(b.tolist()))
+
+
+def test_compiled_components_are_the_graph_labellings_partition() -> None:
+    from cell.planning import components
+
+    rng = np.random.default_rng(8)
+    for k in range(12):
+        # near the percolation threshold (about 1.5 neighbours a point): a missed neighbour cell
+        # splits or merges components
+        n = int(rng.integers(300, 1500))
+        pts = rng.uniform(0.0, 1.0, (n, 3)) * (0.4, 0.3, 0.1) - (0.1, 0.2, 0.0)
+        pts[: n // 20] = pts[0]  # repeated points
+        r = (1.5 * 0.012 / n / (4 / 3 * np.pi)) ** (1 / 3)
+        _, fast = components.point_components(pts, r)
+        _, ref = components.point_components(pts, r, compiled=False)
+        assert _same_partition(fast, ref)
+        assert n / 20 < len(set(ref.tolist())) < n / 1.5  # neither all one nor all apart
+    assert len(components.point_components(np.zeros((0, 3)), 0.01)[1]) == 0
+    if components.njit is not None:
+        assert components._join_cells_compiled is not None  # the compiled path is what ran
+
+
 def test_a_plate_held_by_its_rim_is_lifted_clear_and_a_cube_as_before(setup) -> None:  # type: ignore[no-untyped-def]
     cfg, kin = setup
     top = cfg.world.table_top_z

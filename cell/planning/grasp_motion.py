@@ -31,9 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
+from cell.planning.components import point_components
 from cell.planning.kinematics import Kinematics
 from cell.planning.paths import PathError, PathOptions, cartesian_line, plan_joint_path
-from cell.planning.scene import Box, PlanningScene, box_from_points, point_components
+from cell.planning.scene import Box, PlanningScene, box_from_points
 from cell.planning.timing import Limits, TimingError, check_limits, time_path
 from cell.types import Grasp
 from robots.types import FloatArray, JointTrajectory

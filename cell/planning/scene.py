@@ -25,10 +25,9 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 import pinocchio as pin
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from cell.planning.components import point_components
 from cell.planning.kinematics import Kinematics
 from cell.types import PointCloud
 from robots.types import FloatArray
@@ -81,16 +80,6 @@ def _box_corners(half: FloatArray) -> FloatArray:
 
 def _tf(T: FloatArray) -> fcl.Transform:
     return fcl.Transform(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
-
-
-def point_components(points: FloatArray, radius: float) -> tuple[cKDTree, np.ndarray]:
-    """(a k-d tree of ``points``, the label of each point's component): points closer than
-    ``radius`` are neighbours. One pair query and a graph labelling, not a search per point."""
-    tree = cKDTree(points)
-    pairs = tree.query_pairs(radius, output_type="ndarray")
-    n = len(points)
-    graph = coo_matrix((np.ones(len(pairs), dtype=bool), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return tree, connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 def octree_from_points(points: FloatArray, resolution: float) -> fcl.OcTree | None:
