@@ -349,7 +349,7 @@ class PlanningScene:
 
     def _self_hits(self, q: FloatArray, pairs: list[tuple[int, int]]) -> set[tuple[int, int]]:
         T = self._geom_poses(q)
-        cw = np.einsum("gij,gkj->gki", T[:, :3, :3], self._corners) + T[:, None, :3, 3]
+        cw = self._corners @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # matmul: 4x einsum here
         lo, hi = cw.min(axis=1), cw.max(axis=1)
         out = set()
         for i, j in pairs:
@@ -375,7 +375,7 @@ class PlanningScene:
         """Colliding (robot part, other) pairs at ``q``; empty when the state is free."""
         self.n_checks += 1
         T = self._geom_poses(q)
-        cw = np.einsum("gij,gkj->gki", T[:, :3, :3], self._corners) + T[:, None, :3, 3]
+        cw = self._corners @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # matmul: 4x einsum here
         lo, hi = cw.min(axis=1), cw.max(axis=1)
         hits: list[tuple[str, str]] = []
 
@@ -384,11 +384,7 @@ class PlanningScene:
 
         # robot vs static world and the observed octree: all AABB overlaps at once
         envs, elo, ehi, emask = self._env_table()
-        near = (
-            emask
-            & np.all(lo[None, :, :] <= ehi[:, None, :], axis=2)
-            & np.all(hi[None, :, :] >= elo[:, None, :], axis=2)
-        )
+        near = emask & ((lo[None, :, :] <= ehi[:, None, :]) & (hi[None, :, :] >= elo[:, None, :])).all(axis=2)
         for e, g in zip(*np.nonzero(near), strict=True):
             if self._collide_pair(self.geoms[g].obj, T[g], envs[e].obj, None):
                 hits.append((self.geoms[g].name, envs[e].name))
@@ -396,7 +392,7 @@ class PlanningScene:
                     return hits
         # self-collision between non-adjacent links (AABB overlap of all pairs at once)
         I, J = self._pair_i, self._pair_j
-        near = np.all(lo[I] <= hi[J], axis=1) & np.all(hi[I] >= lo[J], axis=1)
+        near = ((lo[I] <= hi[J]) & (hi[I] >= lo[J])).all(axis=1)
         for i, j in zip(I[near], J[near], strict=True):
             if self._collide_pair(self.geoms[i].obj, T[i], self.geoms[j].obj, T[j]):
                 hits.append((self.geoms[i].name, self.geoms[j].name))
@@ -421,12 +417,9 @@ class PlanningScene:
                     hits.append(("attached_object", env.name))
                     if done():
                         return hits
-            for g in np.nonzero(self._moving & ~self._is_gripper)[0]:
-                if (
-                    np.all(olo <= hi[g])
-                    and np.all(ohi >= lo[g])
-                    and self._collide_pair(self.attached.obj, T_obj, self.geoms[g].obj, T[g])
-                ):
+            overlap = self._moving & ~self._is_gripper & ((olo <= hi) & (ohi >= lo)).all(axis=1)
+            for g in np.flatnonzero(overlap):
+                if self._collide_pair(self.attached.obj, T_obj, self.geoms[g].obj, T[g]):
                     hits.append(("attached_object", self.geoms[g].name))
                     if done():
                         return hits
