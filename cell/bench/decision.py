@@ -7,15 +7,19 @@ one camera frame each, rendered before anything is timed. Each attempt runs both
 stages: PERCEIVE (``process_frame``), SAMPLE (GPG), SCORE (the shipped 2-class PointNetGPD), PLAN
 (the planning scene of the frame, then ``plan_grasp`` down the ranking until one plans, at most
 ``supervisor.max_plan_candidates``). Today's path = the folded fp32 scorer on every crop point
-(``FoldedPointNet``), the hand search's numpy expression (``gpg._push_numpy``, which the compiled
-grid matches bit for bit) and a planning scene that rebuilds the observed octree for every
-approach; perception runs the same code on both sides (its ratio shows the noise of the machine).
-Each frame is decided ``repeats`` times per path. Medians over attempts (wall clock); the ratio
-is today / new per attempt, then the median.
+of every candidate in one pass (``FoldedPointNet``), the hand search's numpy expression one sample
+at a time (``gpg._push_numpy``, which the compiled batch matches bit for bit) and a planning scene
+that rebuilds the observed octree for every approach. The new path = the shipped scorer (its
+engine, two passes: ``scoring.cascade_points`` / ``cascade_keep``), the compiled hand search and
+the scene as it is. Code both paths share (perception, the collision and crop queries, the planner,
+TOPP-RA's sampling, the held object's components) is measured against an earlier version by
+running this benchmark from that version's checkout: README, Speed. Each frame is decided
+``repeats`` times per path. Medians over attempts (wall clock); the ratio is today / new per
+attempt, then the median.
 
-Floors: scoring = the network's FLOPs (on each crop's distinct points) at this process's measured
-matrix-product rate for the layer shape the engine runs ((2048 x 128) @ (128 x 1024)), fp32 and
-bf16; the other stages have no known floor.
+Floors: scoring = the network's FLOPs on the distinct crop points the new scorer's engine ran
+(both passes) at this process's measured matrix-product rate for the layer shape the engine runs
+((2048 x 128) @ (128 x 1024)), fp32 and bf16; the other stages have no known floor.
 
 Where ``scoring.precision = auto`` runs bf16 (a CPU with AMX / AVX512-BF16), a third path runs the
 new path with the scorer in fp32 (``new fp32``), interleaved with the others on the same frames:
@@ -215,7 +219,8 @@ def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads:
         same32 = sum(a == b for a, b in zip(other.chosen, fast.chosen, strict=True))
         lines.append(f"same chosen grasp, new in bf16 and in fp32: {same32}/{len(frames)} attempts")
     lines.append(
-        f"score floor: the network's FLOPs on each crop's distinct points ({statistics.median(fast.flop):.1f} GFLOP "
+        f"score floor: the network's FLOPs on the distinct crop points the engine ran "
+        f"({statistics.median(fast.flop):.1f} GFLOP "
         f"per attempt, median) at the matmul rate above: fp32 {1e3 * statistics.median(fast.flop) / fp32:.0f} ms, "
         f"bf16 {1e3 * statistics.median(fast.flop) / bf16:.0f} ms"
     )
