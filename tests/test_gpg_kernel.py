@@ -67,3 +67,20 @@ def test_sampler_gives_the_same_grasps_with_and_without_the_kernel(monkeypatch: 
     assert len(fast) == len(slow) > 10
     for a, b in zip(fast, slow, strict=True):
         assert np.array_equal(a.T_world_grasp, b.T_world_grasp) and np.array_equal(a.points_in_hand, b.points_in_hand)
+
+
+def test_the_hand_search_in_threads_gives_the_same_grasps() -> None:
+    """The compiled push on several threads (each a part of the samples) is the one-thread result."""
+    eye = (0.95, 0.0, 0.75)
+    pts_b, n_b = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06), viewpoint=eye)
+    pts_c, n_c = cylinder_cloud((0.5, 0.12), 0.03, 0.08, viewpoint=eye)
+    cloud = PointCloud(np.vstack([pts_b, pts_c]), np.vstack([n_b, n_c]))
+    table = PlaneModel(normal=np.array([0.0, 0.0, 1.0]), d=0.0)
+    runs = [
+        gpg.sample_grasps(cloud, table, HAND, SamplingConfig(threads=n), np.random.default_rng(3)) for n in (1, 2, 3)
+    ]
+    assert len(runs[0]) > 10
+    for other in runs[1:]:
+        assert len(other) == len(runs[0])
+        for a, b in zip(runs[0], other, strict=True):
+            assert np.array_equal(a.T_world_grasp, b.T_world_grasp) and a.info == b.info

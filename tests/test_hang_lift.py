@@ -76,7 +76,7 @@ def test_compiled_components_are_the_graph_labellings_partition() -> None:
     from cell.planning import components
 
     rng = np.random.default_rng(8)
-    for k in range(12):
+    for _ in range(12):
         # near the percolation threshold (about 1.5 neighbours a point): a missed neighbour cell
         # splits or merges components
         n = int(rng.integers(300, 1500))

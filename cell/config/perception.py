@@ -50,6 +50,9 @@ class SamplingConfig(Section):
     frame_max_nn: int = Field(40, ge=3)
     num_orientations: int = Field(8, ge=1, le=64, description="hand rotations about the curvature axis")
     num_slides: int = Field(9, ge=1, le=64, description="finger placements along the closing axis")
+    threads: int = Field(
+        2, ge=1, le=64, description="threads of the hand search's compiled push (it runs without Python's lock)"
+    )
     start_back: float = Field(
         0.02, ge=0.0, description="the approach starts with the fingertips this far before the point (m)"
     )

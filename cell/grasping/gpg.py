@@ -17,8 +17,10 @@ depth views, a grasp whose finger would go where no view looked through is dropp
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -338,16 +340,35 @@ def _push_batched(
         ok[k, j[1]] = True
     fw, pad = search.hand.finger_width, search.pad
     slabs = np.array([search.half_z, search.r_xy2, fw / 2, fw / 2 + pad])
-    bottom, n_in = push_all(
-        np.ascontiguousarray(pts), np.ascontiguousarray(pts[sample_idx[si]]), frames, ok,
-        ca.astype(np.float32), sa.astype(np.float32), search.slides.astype(np.float32),
-        _push_consts(search, cfg), slabs,
-    )  # fmt: skip
+    cloud, samples = np.ascontiguousarray(pts), np.ascontiguousarray(pts[sample_idx[si]])
+    rest = (
+        ca.astype(np.float32),
+        sa.astype(np.float32),
+        search.slides.astype(np.float32),
+        _push_consts(search, cfg),
+        slabs,
+    )
+
+    def part(rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        return push_all(cloud, samples[rows], frames[rows], ok[rows], *rest)
+
+    # the kernel releases Python's lock: the samples in ``threads`` parts, each on its own thread
+    n_parts = max(1, min(cfg.threads, len(jobs) // 16))
+    cuts = np.linspace(0, len(jobs), n_parts + 1).astype(int)
+    parts = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    done = list(_pool(n_parts).map(part, parts)) if n_parts > 1 else [part(parts[0])]
+    bottom, n_in = np.concatenate([b for b, _ in done]), np.concatenate([n for _, n in done])
     out = []
     for k, (s, a_ok, *_) in enumerate(jobs):
         b, n = bottom[k, a_ok], n_in[k, a_ok]
         out.append((s, a_ok, b, n, (b >= search.b0) & (n >= cfg.min_points_in_hand)))
     return out
+
+
+@functools.lru_cache(maxsize=4)
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """The hand search's threads (one pool per count for the process: it runs every decision)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="hand-search")
 
 
 def _push_numpy(
