@@ -1,8 +1,11 @@
 """PointNet scoring in two passes (``scoring.cascade_points`` / ``cascade_keep``): a first pass on
 a few points of every crop ranks all candidates, the full crop scores only the best. It must make
-the one-pass scorer's decisions on real candidates. Measured (12 piles, seeds 100-105, 5 and 3
-objects, both shipped models, 64 points then the best 32): the same top-1 on 24 of 24, at least
-9 of the top-10 shared. Thresholds here: the same top-1, at least 8 of the top-10 shared."""
+the one-pass scorer's decisions on real candidates. Measured with 64 points, both shipped models:
+on 12 procedural piles (seeds 100-105, 5 and 3 objects) the same top-1 on 24 of 24 with the best
+32 rescored, at least 9 of the top 10 shared; the one-pass best ranked at most 8th in the first
+pass on 24 more (seeds 120-131) and at most 26th on 26 piles of YCB training objects (seeds
+300-315), so the default rescored count is 64. Thresholds here: the same top-1, at least 8 of the
+top 10 shared."""
 
 from __future__ import annotations
 

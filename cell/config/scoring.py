@@ -41,4 +41,4 @@ class ScoringConfig(Section):
         description="PointNet in two passes: this many of each crop's points rank every candidate, then only the "
         "best cascade_keep get the full crop (0, or as many as the model's own count: one full pass for all)",
     )
-    cascade_keep: int = Field(32, ge=1, le=100000, description="candidates the full pass scores after the first one")
+    cascade_keep: int = Field(64, ge=1, le=100000, description="candidates the full pass scores after the first one")
