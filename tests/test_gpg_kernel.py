@@ -84,3 +84,30 @@ def test_the_hand_search_in_threads_gives_the_same_grasps() -> None:
         assert len(other) == len(runs[0])
         for a, b in zip(runs[0], other, strict=True):
             assert np.array_equal(a.T_world_grasp, b.T_world_grasp) and a.info == b.info
+
+
+def test_the_hand_search_threads_survive_a_fork() -> None:
+    """A forked child (a worker pool started by fork) has none of the parent's threads: its hand
+    search must start its own, not wait on the parent's pool for ever."""
+    import os
+    import time
+
+    eye = (0.95, 0.0, 0.75)
+    pts, normals = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06), viewpoint=eye)
+    cloud = PointCloud(pts, normals)
+    table = PlaneModel(normal=np.array([0.0, 0.0, 1.0]), d=0.0)
+    want = len(gpg.sample_grasps(cloud, table, HAND, SamplingConfig(threads=2), np.random.default_rng(3)))
+    pid = os.fork()
+    if pid == 0:  # the child: the same search, then exit at once (no pytest teardown)
+        got = len(gpg.sample_grasps(cloud, table, HAND, SamplingConfig(threads=2), np.random.default_rng(3)))
+        os._exit(0 if got == want else 3)
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            assert os.waitstatus_to_exitcode(status) == 0
+            return
+        time.sleep(0.05)
+    os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    raise AssertionError("the forked child's hand search hung")

@@ -18,6 +18,7 @@ depth views, a grasp whose finger would go where no view looked through is dropp
 from __future__ import annotations
 
 import functools
+import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -369,6 +370,9 @@ def _push_batched(
 def _pool(threads: int) -> ThreadPoolExecutor:
     """The hand search's threads (one pool per count for the process: it runs every decision)."""
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="hand-search")
+
+
+os.register_at_fork(after_in_child=_pool.cache_clear)  # a forked child has none of the parent's threads
 
 
 def _push_numpy(
