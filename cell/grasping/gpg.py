@@ -533,10 +533,11 @@ def _seen_free_fingers(
         stats["unseen_finger_rejected"] = 0
         return kept
     frac = seen_finger_fractions(np.stack([T for T, _ in kept]), views, hand, cfg.seen_free_tolerance)
+    worse = frac.min(axis=1).tolist()  # the less seen face of each pose, as Python floats at once
     out = []
-    for (T, info), f in zip(kept, frac, strict=True):
-        if f.min() >= cfg.min_seen_finger_face:
-            out.append((T, {**info, "seen_finger_face": round(float(f.min()), 3)}))
+    for (T, info), f in zip(kept, worse, strict=True):
+        if f >= cfg.min_seen_finger_face:
+            out.append((T, {**info, "seen_finger_face": round(f, 3)}))
     stats["unseen_finger_rejected"] = len(kept) - len(out)
     return out
 
