@@ -320,8 +320,8 @@ def test_empty_closing_area_counts_zero_not_index_error() -> None:
     far[:3, 3] = [2.0, 2.0, 2.0]
     assert checker.points_in_closing_area(far) == 0
     assert checker.closing_counts(np.stack([far, far])).tolist() == [0, 0]
-    lists = checker.closing_candidates(np.stack([far, far]))
-    assert len(lists) == 2 and all(len(a) == 0 and a.dtype == np.int64 for a in lists)
+    pid, idx = checker.closing_candidate_pairs(np.stack([far, far]))
+    assert len(pid) == len(idx) == 0 and pid.dtype == idx.dtype == np.int64
     # mixed with a pose that holds points, the empty one still counts 0
     on = np.eye(4)
     on[:3, :3] = rotation_from_axes(np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]))
@@ -336,7 +336,7 @@ def test_empty_closing_area_counts_zero_not_index_error() -> None:
     hit, need = checker.collisions_and_shift(none)
     assert hit.shape == need.shape == (0,)
     assert checker.closing_counts(none).shape == (0,)
-    assert checker.closing_candidates(none) == []
+    assert all(len(a) == 0 for a in checker.closing_candidate_pairs(none))
 
 
 @pytest.mark.slow

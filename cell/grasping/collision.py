@@ -203,23 +203,12 @@ class HandCollisionChecker:
     def closing_candidate_pairs(
         self, Ts: FloatArray, width: float | None = None, beyond: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``closing_candidates`` as (pose index, cloud index) pairs, pose-major, each pose's
-        cloud indices sorted."""
+        """(pose index, cloud index) of the cloud points that may lie in each pose's closing area,
+        or ``beyond`` further along the approach past the fingertips (a superset: filter with
+        ``cell.grasping.crop``); pose-major, each pose's cloud indices sorted."""
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         return self._gather_indices(Ts, [self._closing_box(w, beyond)], [(1, 3, 1)], unique=True)
-
-    def closing_candidates(self, Ts: FloatArray, width: float | None = None, beyond: float = 0.0) -> list[np.ndarray]:
-        """Per pose, the sorted indices of cloud points that may lie in the closing area, or
-        ``beyond`` further along the approach past the fingertips (a superset: filter with
-        ``cell.grasping.crop``)."""
-        Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
-        w = self.hand.max_width if width is None else width
-        if len(Ts) == 0:  # np.split would give one (empty) piece
-            return []
-        pid, idx = self.closing_candidate_pairs(Ts, w, beyond)
-        cuts = np.searchsorted(pid, np.arange(len(Ts) + 1)).tolist()
-        return [idx[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]  # np.split is 15x slower here
 
     def closing_counts(self, Ts: FloatArray, width: float | None = None) -> np.ndarray:
         """Number of cloud points in the closing area per pose."""
