@@ -286,22 +286,18 @@ def _push(
     """For the points ``d`` around one sample (relative to it) and the hand rotations (ca, sa) x
     slides: how far each hand bottom may advance (O x K), the points then between the fingers,
     and which placements start free and hold enough points."""
-    pad, b0, fw = search.pad, search.b0, search.hand.finger_width
+    b0, fw = search.b0, search.hand.finger_width
     wz, u, v = _dot3(d, z0), _dot3(d, x0), _dot3(d, y0)
     near = (np.abs(wz) <= search.half_z) & (u * u + v * v <= search.r_xy2)
     u, v, wz = u[near], v[near], wz[near]
     # float32 from here on: the (angle x slide x point) arrays are the sampler's main cost
     ca32, sa32 = ca.astype(np.float32), sa.astype(np.float32)
-    slides32 = search.slides.astype(np.float32)
     u32, v32 = u.astype(np.float32), v.astype(np.float32)
     X = ca32[:, None] * u32 + sa32[:, None] * v32  # O x M
     Y = -sa32[:, None] * u32 + ca32[:, None] * v32
     az = np.abs(wz)
     zf = az <= fw / 2  # in the fingers' slab (else only the palm's)
-    if push_grid is not None:
-        bottom, n_in = push_grid(X, Y, zf, az <= fw / 2 + pad, slides32, _push_consts(search, cfg))
-    else:
-        bottom, n_in = _push_numpy(X, Y, az, zf, search, cfg)
+    bottom, n_in = _push_numpy(X, Y, az, zf, search, cfg)  # the numpy path: compiled, all go through _push_batched
     valid = (bottom >= b0) & (n_in >= cfg.min_points_in_hand)
     return bottom, n_in, valid
 

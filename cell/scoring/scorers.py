@@ -75,7 +75,7 @@ class NetworkScorer:
             support = cpu_support() if support is None else support
             self.precision = choose_precision(cfg.precision, support)
             self._engine = PointNetEngine(net, self.precision, rows=cfg.batch_size * self.points)  # type: ignore[arg-type]
-            self.engine = pointnet_engine_name(self.precision, support, cfg)
+            self.engine = pointnet_engine_name(self.precision, support, cfg if self.cascades else None)
 
     def crops(self, grasps: list[Grasp], cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
         """(crops (B, points, 3) float32, valid mask) with a fresh seeded resampling per call."""
