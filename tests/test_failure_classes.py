@@ -314,3 +314,35 @@ def test_the_rules_in_order() -> None:
     assert classify(done, False, False) == "other"
     row = failure_row(done, False, False)
     assert row is not None and row["class"] in CLASSES and "stroke" not in row
+
+
+@pytest.mark.parametrize("floor", [0.0, None])
+def test_a_one_gram_object_is_given_the_solvers_minimum_mass(floor: float | None) -> None:
+    # PyBullet pushes a 1 g cube out of a 30 N top-down pinch; raised to sim.min_object_mass
+    # (5 g) the same pinch holds it through the lift. 0 keeps the URDF's mass
+    cfg = CellConfig() if floor is None else CellConfig.model_validate({"sim": {"min_object_mass": floor}})
+    cell = make_backend(cfg)
+    try:
+        oracle = SimGroundTruth(cell, cfg)
+        cell.gripper = ProbedGripper(cell.gripper, oracle.probe)
+        kin = Kinematics(T_world_base=cell.world.T_world_base)
+        a = Attempt((cell, oracle, kin), [(_spec("cube_40", mass=0.001), CENTRE)])
+        w = cell.world
+        felt = p.getDynamicsInfo(a.target.body_id, -1, physicsClientId=w.client)[0]
+        expect = 0.001 if floor == 0.0 else cfg.sim.min_object_mass
+        assert a.target.mass == pytest.approx(expect) and felt == pytest.approx(expect)
+        _approach(a, a.centre()[:2], 0.035)
+        a.close()
+        cls, ev = a.finish()
+        held = oracle.label_held(None)[0]
+        if floor == 0.0:
+            assert cls == "squeezed_out_in_close" and not held, ev
+        else:
+            assert held, ev
+        # a static body (mass 0) stays static, a heavier one keeps its mass
+        static = w.add_object(_spec("cube_40", mass=0.0), (0.3, 0.2, 0.05))
+        heavy = w.add_object(_spec("cube_40", mass=0.2), (0.35, 0.25, 0.05))
+        assert static.mass == 0.0 and p.getDynamicsInfo(static.body_id, -1, physicsClientId=w.client)[0] == 0.0
+        assert heavy.mass == pytest.approx(0.2)
+    finally:
+        cell.close()

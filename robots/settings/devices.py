@@ -130,6 +130,13 @@ class SimConfig(Section):
     contact_force_limit: float = Field(
         30.0, gt=0.0, le=500.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
     )
+    min_object_mass: float = Field(
+        0.005,
+        ge=0.0,
+        le=1.0,
+        description="kg; a lighter object (not a static one, mass 0) is given this much: PyBullet pushes a "
+        "1 g body out of a 30 N pinch. 0 keeps every mass",
+    )
     gripper_torque_per_newton: float = Field(
         0.1,
         gt=0.0,

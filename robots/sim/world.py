@@ -37,6 +37,7 @@ class SimObject:
     name: str
     body_id: int
     spec: ObjectSpec
+    mass: float = 0.0  # kg the simulator gives it (the URDF's or the spec's, raised to sim.min_object_mass)
 
 
 class SimWorld:
@@ -270,8 +271,14 @@ class SimWorld:
 
             raise ObjectLibraryError(f"PyBullet could not load object URDF {spec.urdf}: {exc}") from None
         kw: dict[str, float] = {"lateralFriction": float(spec.friction)}
-        if spec.mass is not None:
-            kw["mass"] = float(spec.mass)
+        urdf_mass = float(p.getDynamicsInfo(body, -1, physicsClientId=c)[0])
+        mass = urdf_mass if spec.mass is None else float(spec.mass)
+        if 0.0 < mass < self.config.sim.min_object_mass:
+            # a placeholder mass (the YCB marbles' URDFs say 1 g for a fist-sized bag): the solver
+            # cannot hold so light a body in a pinch of tens of newtons and pushes it out of the pads
+            mass = float(self.config.sim.min_object_mass)
+        if mass != urdf_mass:
+            kw["mass"] = mass
         # objects may sleep once at rest (a settled 10-object pile steps ~15x faster); contact with
         # a moving body (the fingers) wakes them
         p.changeDynamics(
@@ -287,7 +294,7 @@ class SimWorld:
         while name in names:  # two copies of one model get distinct names
             k += 1
             name = f"{spec.name}#{k}"
-        obj = SimObject(name=name, body_id=body, spec=spec)
+        obj = SimObject(name=name, body_id=body, spec=spec, mass=mass)
         self.objects.append(obj)
         self._generation += 1
         return obj

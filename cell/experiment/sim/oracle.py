@@ -110,6 +110,7 @@ class SimGroundTruth:
                     "library": sp.library,
                     "scale": sp.scale,
                     "mass": sp.mass,
+                    "mass_kg": o.mass,
                     "friction": sp.friction,
                     "position": pos.tolist(),
                     "quaternion_xyzw": quat.tolist(),
