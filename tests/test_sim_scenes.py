@@ -9,7 +9,14 @@ import pytest
 
 from cell.config import CellConfig, SceneConfig
 from cell.errors import UserError
-from cell.experiment.sim.scenes import SceneCapacityError, WorkArea, build_scene, describe_scene, scene_rng
+from cell.experiment.sim.scenes import (
+    STILL_SPEED,
+    SceneCapacityError,
+    WorkArea,
+    build_scene,
+    describe_scene,
+    scene_rng,
+)
 from robots.sim.world import SimWorld
 
 
@@ -168,3 +175,27 @@ def test_packed_procedural_deterministic(world: SimWorld) -> None:
     b = _build(world, protocol="packed", object_set="procedural", objects=5, seed=3000)
     assert len(a) == 5
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", [3, 14])
+def test_a_built_pile_is_still_when_the_first_frame_is_taken(seed: int) -> None:
+    # with the fixed settle time alone, these procedural piles still move when the scene is handed
+    # over (in the next 2 s an object goes on 20-40 mm); settled until still, nothing does
+    moved = {}
+    for settle_max in (0.0, None):
+        cfg = CellConfig() if settle_max is None else CellConfig.model_validate({"sim": {"settle_max_time": 0}})
+        w = SimWorld(cfg)
+        try:
+            build_scene(w, SceneConfig(protocol="pile", objects=5, seed=seed), scene_rng(seed))
+            start = {o.name: w.object_pose(o.body_id)[:3, 3] for o in w.objects}
+            w.wake_objects()
+            w.step(round(2.0 / w.time_step))
+            moved[settle_max] = max(
+                float(np.linalg.norm(w.object_pose(o.body_id)[:3, 3] - start[o.name]))
+                for o in w.objects
+                if w.aabb(o.body_id)[1][2] > w.table_height
+            )
+        finally:
+            w.close()
+    assert moved[None] < 2.0 * STILL_SPEED, moved  # at most a creep below the threshold speed
+    assert moved[0.0] > 0.015, moved

@@ -127,6 +127,9 @@ class SimConfig(Section):
     time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.02)
     solver_iterations: int = Field(150, ge=10, le=10000)
     settle_time: float = Field(1.5, ge=0.0, le=60.0, description="s of sim time to let a scene settle")
+    settle_max_time: float = Field(
+        5.0, ge=0.0, le=60.0, description="s; then on until no object moves (5 mm/s, 0.05 rad/s), at most this"
+    )
     contact_force_limit: float = Field(
         30.0, gt=0.0, le=500.0, description="N; robot contact with the table/bin/other objects above this stops the arm"
     )

@@ -2,7 +2,8 @@
 ``packed`` (upright, random yaw, no overlaps) and ``single`` (one object, random orientation).
 
 Every random choice comes from the ``rng`` passed in, and the physics is stepped a fixed number
-of times, so one seed in a freshly built world gives bit-identical object poses.
+of times (then on, in fixed chunks, until nothing moves), so one seed in a freshly built world
+gives bit-identical object poses.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ PACKED_DROP = 0.004  # m above the table a packed object starts (PyBullet's coll
 PACKED_MAX_COVER = 0.7  # standing footprints above this share of the area cannot be laid out at random
 WALL_HEIGHT = 0.25
 STAGING = (0.0, 3.0, 2.0)  # where an object is loaded to measure it, far from everything
+STILL_SPEED = 0.005  # m/s: a scene is settled when no object moves faster than this
+STILL_SPIN = 0.05  # rad/s, and none turns faster than this
 
 
 class SceneCapacityError(UserError):
@@ -128,6 +131,7 @@ def build_scene(
     objs = _load_staged(world, specs)
     try:
         builder(world, cfg, area, rng, objs)
+        settle_until_still(world, float(world.config.sim.settle_max_time))
     except BaseException:
         world.clear_objects()
         raise
@@ -136,6 +140,30 @@ def build_scene(
 
 def _settle(world: SimWorld, seconds: float) -> None:
     world.step(round(seconds / world.time_step))
+
+
+def settle_until_still(world: SimWorld, max_seconds: float, chunk: float = 0.1) -> float:
+    """Step until no object moves faster than ``STILL_SPEED`` / ``STILL_SPIN`` (a sleeping one is
+    still), at most ``max_seconds``; returns the time stepped. A fixed settle time left a cup still
+    toppling or a plate still sliding when the first frame was taken: the grasp was planned on a
+    scene that then moved away from it (4 of 7 ``knocked_before_close`` on the YCB training pile)."""
+    steps, done = round(chunk / world.time_step), 0
+    while done * world.time_step < max_seconds and _moving(world):
+        world.step(steps)
+        done += steps
+    return done * world.time_step
+
+
+def _moving(world: SimWorld) -> bool:
+    """Whether an object on the table still moves (one fallen to the floor may roll on for ever;
+    tidying takes it away)."""
+    for o in world.objects:
+        if world.aabb(o.body_id)[1][2] < world.table_height:
+            continue
+        lin, ang = p.getBaseVelocity(o.body_id, physicsClientId=world.client)
+        if math.hypot(*lin) > STILL_SPEED or math.hypot(*ang) > STILL_SPIN:
+            return True
+    return False
 
 
 def _pile(world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Generator, objs: list[SimObject]) -> None:
