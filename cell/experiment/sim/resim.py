@@ -84,6 +84,46 @@ def _record_steps(config: Any, cell: Any, oracle: Any, path: Path, round_index: 
     return log
 
 
+def _run_sequence(cell: Any, config: Any, seq: list[str], trajs: dict[str, JointTrajectory]) -> tuple[Any, bool]:
+    """Run the recorded stages as the attempt ran them: the approach guarded as the run's config
+    guarded it (it stops at the same contact), then either the back-off along it or the close there
+    and the re-planned lift, each joined to where the arm stopped by the run's short bridge.
+    Returns the close's result (None when the gripper did not close) and whether it backed off."""
+    from cell.execution.approach import back_off
+    from cell.execution.run_plan import _approach_direction, _bridge
+    from robots.types import ContactGuard
+
+    arm, pcfg = cell.arm, config.planning
+    guarded = pcfg.approach_guard_force > 0 and arm.specs.feels_contact
+    close, contact, ran = None, None, set()
+    for name in seq:
+        if name == "back_off":
+            if contact is None:  # the recorded approach stopped at a contact, this one did not
+                return close, False
+            back_off(arm, trajs["approach"], contact, pcfg.back_off_speed_scale)
+            return close, True  # the attempt ended there (the stage named after it is the one that failed)
+        if name in ran:
+            break  # a failed stage is named again at the end of the record
+        ran.add(name)
+        if name in trajs:
+            traj = trajs[name]
+            bridge = _bridge(arm, traj, 0.005)
+            if bridge is not None:
+                arm.execute(bridge)
+            if name == "approach" and guarded:
+                guard = ContactGuard(
+                    pcfg.approach_guard_force, tuple(_approach_direction(arm, traj)), pcfg.approach_guard_max_force
+                )
+                contact = arm.execute_guarded(traj, guard).contact
+            else:
+                arm.execute(traj)
+        elif name == "close":
+            close = cell.gripper.close()
+        else:
+            cell.gripper.open()
+    return close, False
+
+
 def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None = None) -> ResimResult:
     from cell.config import load_config
     from cell.execution.verify import verify_hold
@@ -127,18 +167,12 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
         log = None if rerun is None else _record_steps(config, cell, oracle, Path(rerun), round_index, attempt)
         cell.arm.allow_contact(oracle.object_body_ids())
         close = None
-        stopped = None
+        stopped, backed_off = None, False
         try:
-            for name in seq:
-                if name in trajs:
-                    cell.arm.execute(trajs[name])
-                elif name == "close":
-                    close = cell.gripper.close()
-                else:
-                    cell.gripper.open()
+            close, backed_off = _run_sequence(cell, config, seq, trajs)
         except HardwareError as exc:
             stopped = f"{type(exc).__name__}: {exc}"
-        v = None if stopped else verify_hold(cell.gripper, cell.clock, close, config.planning)
+        v = None if stopped or backed_off else verify_hold(cell.gripper, cell.clock, close, config.planning)
         label, name = oracle.label_held(None)  # type: ignore[arg-type]
         if log is not None:
             log.sim_label(
@@ -148,7 +182,10 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
     finally:
         cell.close()
     # the same words as the run's record: a stop during the grasp stages is "fault in GRASP"
-    outcome = "fault in GRASP" if stopped or v is None else ("holding" if v.holding else "missed")
+    if backed_off:
+        outcome = "contact"  # GRASP's outcome for a guarded approach that backed off
+    else:
+        outcome = "fault in GRASP" if stopped or v is None else ("holding" if v.holding else "missed")
     return ResimResult(
         round_index, attempt, row.get("ground_truth_success"), row.get("verify_outcome"), bool(label), outcome, stopped
     )
