@@ -152,3 +152,29 @@ def test_floating_hand_round(tmp_path):
     assert "FAULT" not in (out / "rounds.csv").read_text()
     res = CliRunner().invoke(app, ["replay", str(out), "--attempt", "1", "--resim"])
     assert res.exit_code != 0 and "floating" in str(res.exception)
+
+
+def test_an_object_at_rest_outside_the_work_area_is_not_part_of_the_round() -> None:
+    # a scene that settles with a cup rolled out of the work area hands the cell an object it is
+    # not asked to clear (its camera crop may not hold it): the round starts without it
+    from cell.config import CellConfig
+    from cell.experiment.sim.oracle import SimGroundTruth
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import find_object, list_objects
+
+    cfg = CellConfig()
+    cell = make_backend(cfg)
+    try:
+        w = cell.world
+        cx, cy = cfg.world.work_area_center
+        half = cfg.world.work_area_size / 2
+        cube = find_object(list_objects("primitives"), "cube_40")
+        inside = w.add_object(cube, (cx + half - 0.03, cy, 0.03))
+        outside = w.add_object(cube, (cx, cy - half - 0.04, 0.03))
+        w.step(120)
+        gt = SimGroundTruth(cell, cfg, probe=False)
+        assert gt.drop_outside_area() == (outside.name,)
+        assert [o.name for o in w.objects] == [inside.name] and gt.objects_in_area() == 1
+        assert gt.drop_outside_area() == ()
+    finally:
+        cell.close()

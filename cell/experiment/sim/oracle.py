@@ -178,6 +178,18 @@ class SimGroundTruth:
                 (in_bin if in_bin_now else off).append(o.name)
         return Tidied(tuple(in_bin), tuple(off))
 
+    def drop_outside_area(self) -> tuple[str, ...]:
+        """Remove the objects whose centre lies outside the work area: a scene that settled with an
+        object there (a cup rolled off the pile) hands the cell an object it was never asked to clear
+        and its camera crop may not even hold, and the declutter rate counted it as left."""
+        gone = []
+        for o in list(self.world.objects):
+            lo, hi = self.world.aabb(o.body_id)
+            if not self._in_area_xy((lo + hi) / 2.0):
+                self.world.remove_object(o.body_id)
+                gone.append(o.name)
+        return tuple(gone)
+
     def objects_in_area(self) -> int:
         table = float(self.world.table_height)
         n = 0

@@ -70,6 +70,7 @@ class SimScene:
         except SceneCapacityError as exc:  # this seed's objects do not fit: skip the round, not the run
             raise RoundSkipped(str(exc)) from exc
         self.oracle.after_attempt()  # anything that fell off while settling does not count
+        self.oracle.drop_outside_area()  # nor what came to rest outside the area the cell is asked to clear
         if not world.objects:  # a round with nothing to clear is not a cleared round
             raise RoundSkipped("no object of this scene stayed on the table while it settled")
         return len(world.objects)
