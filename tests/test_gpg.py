@@ -54,13 +54,13 @@ def contact_angles(g: Grasp, P: np.ndarray, N: np.ndarray) -> tuple[float, float
 @pytest.fixture(scope="module")
 def cylinder() -> tuple[np.ndarray, np.ndarray, list[Grasp]]:
     P, N = cylinder_cloud((0.5, 0.0), 0.03, 0.08)
-    return P, N, grasps_on(P, N)
+    return P, N, grasps_on(P, N, SamplingConfig(max_approach_tilt_deg=180.0))  # GPG's own: side grasps too
 
 
 @pytest.fixture(scope="module")
 def box() -> tuple[np.ndarray, np.ndarray, list[Grasp]]:
     P, N = box_cloud((0.5, 0.0, 0.03), (0.05, 0.04, 0.06))
-    return P, N, grasps_on(P, N)
+    return P, N, grasps_on(P, N, SamplingConfig(max_approach_tilt_deg=180.0))
 
 
 def test_rotation_from_axes_is_right_handed() -> None:
@@ -137,11 +137,25 @@ def test_change2_removes_grasps_from_below() -> None:
     P, N = box_cloud((0.5, 0.0, 0.2), (0.05, 0.04, 0.06))
     stats: dict = {}
     on = grasps_on(P, N, SamplingConfig(), stats=stats)
-    off = grasps_on(P, N, SamplingConfig(reject_from_below=False))
+    off = grasps_on(P, N, SamplingConfig(reject_from_below=False, max_approach_tilt_deg=180.0))
     assert stats["from_below_removed"] > 0
     assert max(g.approach @ TABLE.normal for g in on) <= 1e-9
     assert max(g.approach @ TABLE.normal for g in off) > 0.1
     assert len(off) > len(on)
+
+
+def test_steep_approaches_are_dropped_beyond_the_tilt_limit() -> None:
+    # a box on the table: its sides give approaches near horizontal; the cell keeps those within
+    # max_approach_tilt_deg of straight down (60 by default), 180 keeps all above the support
+    P, N = box_cloud((0.5, 0.0, 0.04), (0.05, 0.04, 0.08))
+    stats: dict = {}
+    on = grasps_on(P, N, SamplingConfig(num_samples=400), stats=stats)
+    off = grasps_on(P, N, SamplingConfig(num_samples=400, max_approach_tilt_deg=180.0))
+    tilt = [np.degrees(np.arccos(np.clip(-g.approach @ TABLE.normal, -1, 1))) for g in on]
+    tilt_off = [np.degrees(np.arccos(np.clip(-g.approach @ TABLE.normal, -1, 1))) for g in off]
+    assert stats["too_steep_removed"] > 0 and on
+    assert max(tilt) <= 60.0 + 1e-6
+    assert max(tilt_off) > 70.0 and len(off) > len(on)
 
 
 def test_change3_pull_back_rescues_grasps_near_the_table() -> None:
@@ -257,11 +271,11 @@ def test_candidate_crops_are_cloud_points_in_the_grasp_frame(cylinder) -> None:
 
 def test_sampling_is_deterministic(box) -> None:
     P, N, grasps = box
-    again = grasps_on(P, N)
+    again = grasps_on(P, N, SamplingConfig(max_approach_tilt_deg=180.0))  # as the fixture
     assert len(again) == len(grasps)
     assert all(np.array_equal(a.T_world_grasp, b.T_world_grasp) for a, b in zip(again, grasps, strict=True))
     assert all(np.array_equal(a.points_in_hand, b.points_in_hand) for a, b in zip(again, grasps, strict=True))
-    other = grasps_on(P, N, seed=1)
+    other = grasps_on(P, N, SamplingConfig(max_approach_tilt_deg=180.0), seed=1)
     assert [g.info["sample"] for g in other] != [g.info["sample"] for g in grasps]
 
 

@@ -9,6 +9,8 @@ are kept (the middle one of the longest free run per angle, as GPG does).
 The paper's changes (each a switch in ``SamplingConfig``):
 1. sample points within ``support_distance`` of the support plane are discarded;
 2. grasps approaching from below the support surface (approach . n > ``max_approach_up``) are removed;
+   (the cell's own rule, not the paper's: so are those more than ``max_approach_tilt_deg`` off
+   straight down onto it)
 3. a grasp that collides (with the support plane) is pulled back along -approach until it is free,
    and kept only if the closing area still holds points.
 Every kept grasp passes the exact ``HandCollisionChecker`` and carries the scoring crop. Given the
@@ -225,16 +227,20 @@ def _hand_search(
     angles = search.angles
     ca, sa = np.cos(angles), np.sin(angles)
     jobs: list[tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]] = []
-    n_below = 0
+    n_below = n_steep = 0
+    below = cfg.max_approach_up if cfg.reject_from_below else np.inf
+    steep = -np.cos(np.deg2rad(cfg.max_approach_tilt_deg)) if cfg.max_approach_tilt_deg < 180.0 else np.inf
     for si in range(len(sample_idx)):
         x0 = -normal[si]
         z0 = axis[si]
         y0 = _cross(z0, x0)  # = n x a: closing axis of the unrotated hand
-        if cfg.reject_from_below and plane is not None:
+        if plane is not None and (np.isfinite(below) or np.isfinite(steep)):
             # approach of each rotated hand: c x0 + s y0
             up = ca * (x0 @ plane.normal) + sa * (y0 @ plane.normal)
-            ok_angle = up <= cfg.max_approach_up
-            n_below += int(np.count_nonzero(~ok_angle))
+            ok_below = up <= below
+            ok_angle = ok_below & (up <= steep)
+            n_below += int(np.count_nonzero(~ok_below))
+            n_steep += int(np.count_nonzero(ok_below & ~ok_angle))
         else:
             ok_angle = np.ones(len(angles), dtype=bool)
         if ok_angle.any():
@@ -251,6 +257,7 @@ def _hand_search(
     hyps = _picked(pushed, angles, search.slides)
     stats["hypotheses"] = n_tried
     stats["from_below_removed"] = n_below
+    stats["too_steep_removed"] = n_steep
     stats["pushed"] = len(hyps)
     return hyps
 
