@@ -126,7 +126,8 @@ def box_and_cylinder():
     from robots.sim.objects import list_objects
     from robots.sim.world import SimWorld
 
-    cfg = load_config()
+    # GPG's own sampler, side approaches too: the cylinder's side grasps approach horizontally
+    cfg = load_config(overrides=["sampling.max_approach_tilt_deg=180"])
     world = SimWorld(cfg)
     try:
         specs = {s.name: s for s in list_objects("primitives")}
