@@ -178,3 +178,43 @@ def test_an_object_at_rest_outside_the_work_area_is_not_part_of_the_round() -> N
         assert gt.drop_outside_area() == ()
     finally:
         cell.close()
+
+
+def test_a_failed_attempt_is_put_on_the_object_its_grasp_was_planned_on() -> None:
+    """A grasp that pushes its target away leaves a neighbour nearest the grasp: the row names the
+    object nearest it when PLAN passed it (per-object tables count the failure there)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+    import pybullet as p
+
+    from cell.config import CellConfig
+    from cell.experiment.sim.oracle import SimGroundTruth
+    from cell.supervisor.runner import Transition
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import find_object, list_objects
+
+    cfg = CellConfig()
+    cell = make_backend(cfg)
+    try:
+        w = cell.world
+        cx, cy = cfg.world.work_area_center
+        cube = find_object(list_objects("primitives"), "cube_40")
+        target = w.add_object(cube, (cx, cy, 0.03))
+        neighbour = w.add_object(cube, (cx + 0.08, cy, 0.03))
+        w.step(120)
+        gt = SimGroundTruth(cell, cfg, probe=False)
+        T = np.eye(4)
+        T[:3, 3] = w.object_pose(target.body_id)[:3, 3] + [0.03, 0.0, 0.0]  # beside it, towards the neighbour
+        ctx = SimpleNamespace(chosen=SimpleNamespace(T_world_grasp=T), record=None)
+        gt.mark(None)
+        assert gt.attempt_target(ctx) == target.name  # no plan yet: the nearest now
+        gt.observe(ctx, Transition(0, 1, 3, "PLAN", "ok", "GRASP", "planned", 0.0, 0.0, 0.0))
+        # the grasp knocked it off the table's middle: the neighbour is now the nearest
+        p.resetBasePositionAndOrientation(target.body_id, [cx - 0.2, cy, 0.03], [0, 0, 0, 1], physicsClientId=w.client)
+        assert gt.target_object(ctx) == neighbour.name
+        assert gt.attempt_target(ctx) == target.name
+        gt.mark(None)  # the next attempt
+        assert gt.attempt_target(ctx) == neighbour.name
+    finally:
+        cell.close()

@@ -37,8 +37,9 @@ class GroundTruth(Protocol):
     def label_held(self, ctx: Context) -> tuple[bool, str | None]:
         """After VERIFY: is an object lifted clear of the table and the work area, and which."""
 
-    def target_object(self, ctx: Context) -> str | None:
-        """Name of the object nearest the chosen grasp (attributes failures to objects)."""
+    def attempt_target(self, ctx: Context) -> str | None:
+        """Name of the object the attempt went for: nearest the chosen grasp when PLAN passed it
+        (attributes failures to objects)."""
 
     def observe(self, ctx: Context, transition: Transition) -> None:
         """Every transition, after ``mark``/``label_held``: the stage the attempt is in."""
@@ -140,7 +141,7 @@ class EpisodeObserver:
         oracle = self.oracle
         if oracle is not None:
             if "object" not in record.extra and ctx.chosen is not None:
-                record.extra["object"] = oracle.target_object(ctx)
+                record.extra["object"] = oracle.attempt_target(ctx)
             if record.ground_truth_success is None:
                 record.ground_truth_success = False  # the grasp never got as far as VERIFY
                 ctx.log.sim_label(ctx, record.attempt_index, False, record.extra.get("object"), record.verify_outcome)

@@ -48,6 +48,7 @@ class SimGroundTruth:
         self.table_clearance = table_clearance
         self.near_tcp = near_tcp
         self._start_z: dict[str, float] = {}
+        self._planned: str | None = None  # the object the attempt's grasp was planned on
         # the failure taxonomy's probe; it watches the arm's hand (the floating hand's attempts go
         # unclassified) and hears the gripper's commands through ``ProbedGripper``
         self.probe = AttemptProbe(self.world, float(cell.gripper.specs.max_width)) if probe else None
@@ -72,16 +73,19 @@ class SimGroundTruth:
     def mark(self, ctx: Context | None = None) -> None:
         """Remember every object's height at the start of an attempt."""
         self._start_z = {o.name: float(self.world.aabb(o.body_id)[0][2]) for o in self.world.objects}
+        self._planned = None
         if self.probe is not None:
             self.probe.begin()
 
     def observe(self, ctx: Context, transition: Transition) -> None:
-        """Every transition of the attempt: the probe learns the stage (after ``mark``)."""
-        if self.probe is None:
-            return
+        """Every transition of the attempt: the target at PLAN, the probe the stage (after ``mark``)."""
         src, outcome = transition.source, transition.outcome
         if src == "PLAN" and outcome == "ok":
-            self.probe.target_chosen(self.target_object(ctx))
+            self._planned = self.target_object(ctx)
+        if self.probe is None:
+            return
+        if src == "PLAN" and outcome == "ok":
+            self.probe.target_chosen(self._planned)
         elif src == "GRASP":
             self.probe.grasp_ended(outcome, transition.reason)
         elif src == "VERIFY":
@@ -148,6 +152,12 @@ class SimGroundTruth:
             return True
         w = self.world
         return not p.getClosestPoints(body, w.table_id, self.table_clearance, physicsClientId=w.client)
+
+    def attempt_target(self, ctx: Context) -> str | None:
+        """The object the attempt went for: the one nearest the chosen grasp when PLAN passed it
+        (a failed grasp may push its target away, and the nearest object afterwards is then a
+        neighbour), else the one nearest it now."""
+        return self._planned if self._planned is not None else self.target_object(ctx)
 
     def target_object(self, ctx: Context) -> str | None:
         if ctx.chosen is None or not self.world.objects:
