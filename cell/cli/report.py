@@ -19,6 +19,14 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option("--failures", help="also why attempts failed: counts per class, per run and per object"),
         ] = False,
+        footprints: Annotated[
+            bool,
+            typer.Option(
+                "--footprints",
+                help="also each object's attempts by how wide it lay seen from above (the narrowest width "
+                "of its footprint) against the gripper's opening",
+            ),
+        ] = False,
         plots: Annotated[
             Path | None,
             typer.Option("--plots", help="also write PNG charts here (rates with 95% intervals, per object, ...)"),
@@ -44,5 +52,6 @@ def register(app: typer.Typer) -> None:
                 ends=ends,
                 plots=plots,
                 failures=failures,
+                footprints=footprints,
             )
         )

@@ -165,6 +165,7 @@ def report(
     ends: bool = False,
     plots: Path | None = None,
     failures: bool = False,
+    footprints: bool = False,
 ) -> str:
     runs = find_runs(paths)
     summaries = {label: summarize_run(d) for label, d in runs.items()}
@@ -180,6 +181,10 @@ def report(
         from cell.experiment.failure_report import failures_tables
 
         parts.append(failures_tables(runs, _table, markdown))
+    if footprints:
+        from cell.experiment.footprints import footprints_table
+
+        parts.append(footprints_table(runs, _table, markdown))
     if sets is not None:
         parts.append(sets_table(summaries, sets, markdown))
     if plots is not None:
