@@ -146,11 +146,11 @@ def test_change2_removes_grasps_from_below() -> None:
 
 def test_steep_approaches_are_dropped_beyond_the_tilt_limit() -> None:
     # a box on the table: its sides give approaches near horizontal; the cell keeps those within
-    # max_approach_tilt_deg of straight down (60 by default), 180 keeps all above the support
+    # max_approach_tilt_deg of straight down; 180 (the default) keeps all above the support
     P, N = box_cloud((0.5, 0.0, 0.04), (0.05, 0.04, 0.08))
     stats: dict = {}
-    on = grasps_on(P, N, SamplingConfig(num_samples=400), stats=stats)
-    off = grasps_on(P, N, SamplingConfig(num_samples=400, max_approach_tilt_deg=180.0))
+    on = grasps_on(P, N, SamplingConfig(num_samples=400, max_approach_tilt_deg=60.0), stats=stats)
+    off = grasps_on(P, N, SamplingConfig(num_samples=400))
     tilt = [np.degrees(np.arccos(np.clip(-g.approach @ TABLE.normal, -1, 1))) for g in on]
     tilt_off = [np.degrees(np.arccos(np.clip(-g.approach @ TABLE.normal, -1, 1))) for g in off]
     assert stats["too_steep_removed"] > 0 and on

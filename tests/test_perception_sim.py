@@ -126,8 +126,7 @@ def box_and_cylinder():
     from robots.sim.objects import list_objects
     from robots.sim.world import SimWorld
 
-    # GPG's own sampler, side approaches too: the cylinder's side grasps approach horizontally
-    cfg = load_config(overrides=["sampling.max_approach_tilt_deg=180"])
+    cfg = load_config()
     world = SimWorld(cfg)
     try:
         specs = {s.name: s for s in list_objects("primitives")}

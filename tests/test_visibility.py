@@ -157,9 +157,9 @@ def test_a_finger_in_the_boxs_shadow_was_not_seen_free(box_view) -> None:
 
 
 def test_the_sampler_drops_candidates_with_a_hidden_finger(box_view) -> None:
-    # steep hands are where a finger hides, and the tilt limit already drops most of them (12
-    # hidden-finger candidates on this box without it, 1 with it): sample without the limit
-    cfg = SamplingConfig(max_approach_tilt_deg=180.0)
+    # steep hands are where a finger hides (12 hidden-finger candidates on this box; with
+    # max_approach_tilt_deg = 60, 1): the check matters without a tilt limit
+    cfg = SamplingConfig()
     per = box_view
 
     def run(views, c: SamplingConfig) -> tuple[list, dict]:

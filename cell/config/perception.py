@@ -66,11 +66,11 @@ class SamplingConfig(Section):
         0.0, ge=-1.0, le=1.0, description="change 2: largest allowed approach . plane normal"
     )
     max_approach_tilt_deg: float = Field(
-        60.0,
+        180.0,
         ge=0.0,
         le=180.0,
         description="drop grasps approaching more than this off straight down onto the support (deg; 180: "
-        "no limit): a steeper approach sends the far finger down a side one top-side view barely sees",
+        "no limit; 60 helps large objects seen from one view, costs small ones their side grasps)",
     )
     pull_back: bool = Field(True, description="change 3: pull a colliding grasp back along -approach")
     max_pull_back: float = Field(0.03, ge=0.0, description="change 3: farthest pull-back (m)")
