@@ -52,6 +52,9 @@ def test_a_primitive_box_and_a_scaled_mesh_as_they_lie(tmp_path) -> None:  # typ
     assert math.isclose(footprint_width({**mesh, "quaternion_xyzw": [0, 0, 0, 1]}), 0.05, abs_tol=1e-9)
     assert math.isclose(footprint_width({**mesh, "quaternion_xyzw": _rot("x", 90)}), 0.025, abs_tol=1e-9)
     assert footprint_width({"urdf": str(tmp_path / "gone.urdf"), "quaternion_xyzw": [0, 0, 0, 1]}) is None
+    assert footprint_width({**mesh, "quaternion_xyzw": [0, 0, 0, 0]}) is None
+    assert footprint_width({**mesh, "quaternion_xyzw": [0, 0, float("nan"), 1]}) is None
+    assert footprint_width(mesh) is None
 
 
 def test_attempts_are_counted_by_how_their_target_lay(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -138,10 +138,10 @@ def narrowest_width(points_xy: np.ndarray) -> float:
 def footprint_width(obj: dict[str, Any]) -> float | None:
     """Narrowest footprint width (m) of a scene row's object (``urdf``, ``scale``,
     ``quaternion_xyzw``), or None when its shape cannot be read."""
-    pts = hull_points(str(obj.get("urdf", "")))
-    if pts is None:
-        return None
-    world = (pts * float(obj.get("scale") or 1.0)) @ _quat_matrix(obj["quaternion_xyzw"]).T
+    pts, q = hull_points(str(obj.get("urdf", ""))), obj.get("quaternion_xyzw")
+    if pts is None or q is None or len(q) != 4 or not np.isfinite(q).all() or not np.any(q):
+        return None  # a row without a usable pose: nothing to say about how it lay
+    world = (pts * float(obj.get("scale") or 1.0)) @ _quat_matrix(q).T
     return narrowest_width(world[:, :2])
 
 
