@@ -155,3 +155,35 @@ def test_engine_matches_a_model_with_batchnorm_statistics(use_tnet: bool) -> Non
     got = PointNetEngine(m, "fp32", rows=700).logits(crops)
     assert ref.std() > 1e-3
     torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("classes", [2, 3])
+def test_logits_are_the_same_bits_on_any_number_of_threads(pile_crops, classes) -> None:
+    """The engine computes each group of crops on one thread, so 1, 2 or 3 threads (a worker's
+    share of the cores or the whole machine) give equal logits, bit for bit; torch's own threads,
+    left at 2 by someone else, do not change that."""
+    net, crops = pile_crops[classes]
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    one = PointNetEngine(net, "fp32", rows=2048, threads=1).logits(crops)
+    try:
+        for threads in (1, 2, 3):
+            torch.set_num_threads(2)  # torch's two threads on a product gave other bits on these crops
+            got = PointNetEngine(net, "fp32", rows=2048, threads=threads).logits(crops)
+            assert torch.equal(got, one), f"{threads} threads: max |d logit| {float((got - one).abs().max()):.3g}"
+    finally:
+        torch.set_num_threads(before)
+    np.testing.assert_allclose(torch.softmax(one, 1)[:, -1].numpy(), _reference(net, crops), atol=FP32_MAX_DP)
+    with pytest.raises(ValueError, match="threads"):
+        PointNetEngine(net, "fp32", threads=0)
+
+
+def test_the_scorer_keeps_to_the_process_thread_budget(monkeypatch) -> None:
+    from cell.executor.threads import BUDGET_VAR
+
+    cfg = load_config(overrides=["scoring.threads=2"]).scoring
+    monkeypatch.setenv(BUDGET_VAR, "1")  # a worker given one core
+    capped = NetworkScorer(cfg, str(shipped_weights(2)))
+    assert capped.threads == 1 and capped._engine is not None and capped._engine.threads == 1
+    monkeypatch.setenv(BUDGET_VAR, "4")
+    assert NetworkScorer(cfg, str(shipped_weights(2))).threads == 2  # never more than asked

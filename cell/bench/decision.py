@@ -10,11 +10,12 @@ stages: PERCEIVE (``process_frame``), SAMPLE (GPG), SCORE (the shipped 2-class P
 of every candidate in one pass (``FoldedPointNet``), the hand search's numpy expression one sample
 at a time (``gpg._push_numpy``, which the compiled batch matches bit for bit) and a planning scene
 that rebuilds the observed octree for every approach. The new path = the shipped scorer (its
-engine, two passes: ``scoring.cascade_points`` / ``cascade_keep``), the compiled hand search and
-the scene as it is. Code both paths share (perception, the collision and crop queries, the planner,
-TOPP-RA's sampling, the held object's components) is measured against an earlier version by
-running this benchmark from that version's checkout: README, Speed. Each frame is decided
-``repeats`` times per path. Medians over attempts (wall clock); the ratio is today / new per
+engine, two passes: ``scoring.cascade_points`` / ``cascade_keep``, its groups of crops on
+``scoring.threads`` threads of one product each), the compiled hand search and the scene as it
+is. Code both paths share (perception, the collision and crop queries, the planner, TOPP-RA's
+sampling, the held object's components) is measured against an earlier version by running this
+benchmark from that version's checkout: README, Speed. Each frame is decided ``repeats`` times
+per path. Medians over attempts (wall clock); the ratio is today / new per
 attempt, then the median.
 
 Floors: scoring = the network's FLOPs on the distinct crop points the new scorer's engine ran
@@ -83,6 +84,7 @@ def _today_scorer(cfg: Any) -> Any:
         name = "pointnetgpd (folded fp32, every crop point)"
 
         def __call__(self, grasps: list[Any], cloud: Any) -> np.ndarray:
+            torch.set_num_threads(cfg.scoring.threads)  # today's products on torch's threads (the new engine sets 1)
             crops, valid = scorer.crops(grasps, cloud)
             q = np.zeros(len(grasps))
             if valid.any():
@@ -187,6 +189,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
 def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads: int) -> str:
     today, fast = paths[:2]
     other = paths[2] if len(paths) > 2 else None  # the new path in fp32, where new runs bf16
+    torch.set_num_threads(threads)  # the floor's products on torch's threads (the engine leaves 1)
     rates = matmul_rates()
     fp32, bf16 = rates["fp32"], rates["bf16"]
     same = sum(a == b for a, b in zip(today.chosen, fast.chosen, strict=True))

@@ -70,7 +70,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
     net, _ = load_weights(shipped_weights(2))
     support = cpu_support()
     rate = matmul_rates()
-    engines = {"fp32": PointNetEngine(net, "fp32"), "bf16": PointNetEngine(net, "bf16")}  # type: ignore[arg-type]
+    engines = {p: PointNetEngine(net, p, threads=threads) for p in ("fp32", "bf16")}  # type: ignore[arg-type]
     folded = FoldedPointNet(net)  # type: ignore[arg-type]
     emul = "" if support.bf16 else " emul."
     best = "bf16" if support.bf16 else "fp32"  # what ``precision = auto`` runs here
@@ -85,6 +85,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
     ]
 
     def naive(x: torch.Tensor) -> None:
+        torch.set_num_threads(threads)  # on torch's threads (the engine runs its own, one product each)
         with torch.inference_mode():
             for i in range(0, len(x), 64):
                 net(x[i : i + 64])
@@ -98,7 +99,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
             flop = (model_gflop(1, True) - fc) * distinct + fc * CANDIDATES
             fns = {
                 "naive": lambda x=x: naive(x),
-                "folded": lambda x=x: folded.logits(x),
+                "folded": lambda x=x: (torch.set_num_threads(threads), folded.logits(x)),
                 "fp32": lambda c=crops: engines["fp32"].logits(c),
                 "bf16": lambda c=crops: engines["bf16"].logits(c),
             }

@@ -63,6 +63,9 @@ def resolve(fn: str) -> Callable[..., Any]:
 
 def limit_threads(threads: int) -> None:
     """Give this worker process its own small thread budget (no oversubscription)."""
+    from cell.executor.threads import set_budget
+
+    set_budget(threads)  # the stages' own thread counts are capped at it (cell.executor.threads)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
     try:

@@ -19,11 +19,8 @@ depth views, a grasp whose finger would go where no view looked through is dropp
 
 from __future__ import annotations
 
-import functools
-import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cell.config.perception import SamplingConfig
+from cell.executor.threads import capped, pool
 from cell.grasping.collision import HandCollisionChecker
 from cell.grasping.crop import closing_area_mask, resample, to_grasp_frame
 from cell.grasping.frames import rotation_from_axes
@@ -357,10 +355,10 @@ def _push_batched(
         return push_all(cloud, samples[rows], frames[rows], ok[rows], *rest)
 
     # the kernel releases Python's lock: the samples in ``threads`` parts, each on its own thread
-    n_parts = max(1, min(cfg.threads, len(jobs) // 16))
+    n_parts = max(1, min(capped(cfg.threads), len(jobs) // 16))
     cuts = np.linspace(0, len(jobs), n_parts + 1).astype(int)
     parts = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-    done = list(_pool(n_parts).map(part, parts)) if n_parts > 1 else [part(parts[0])]
+    done = list(pool(n_parts, "hand-search").map(part, parts)) if n_parts > 1 else [part(parts[0])]
     bottom, n_in = np.concatenate([b for b, _ in done]), np.concatenate([n for _, n in done])
     out = []
     for k, (s, a_ok, *_) in enumerate(jobs):
@@ -369,13 +367,6 @@ def _push_batched(
     return out
 
 
-@functools.lru_cache(maxsize=4)
-def _pool(threads: int) -> ThreadPoolExecutor:
-    """The hand search's threads (one pool per count for the process: it runs every decision)."""
-    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="hand-search")
-
-
-os.register_at_fork(after_in_child=_pool.cache_clear)  # a forked child has none of the parent's threads
 
 
 def _push_numpy(

@@ -47,10 +47,10 @@ class NetworkScorer:
         self, cfg: ScoringConfig, weights: str, expect_model: str | None = None, *, support: CpuSupport | None = None
     ) -> None:
         """``support``: the CPU's bf16 units (default: detected now; tests force a fallback)."""
+        from cell.executor.threads import capped
         from cell.scoring.inference import PointNetEngine, set_threads
         from cell.scoring.weights import load_weights
 
-        set_threads(cfg.threads)
         net, meta = load_weights(weights, classes=cfg.classes, points=cfg.points or None)
         if expect_model == "gpd" and meta["model"] not in ("gpd3", "gpd12"):
             from cell.scoring.weights import WeightsError
@@ -71,11 +71,15 @@ class NetworkScorer:
         self._engine: PointNetEngine | None = None
         self.engine = "torch fp32 (GPD CNN on grasp images)"
         self.precision = "fp32"
+        self.threads = capped(cfg.threads)  # at most the process's budget (a worker's share of the cores)
         if meta["model"].startswith("pointnet"):
             support = cpu_support() if support is None else support
             self.precision = choose_precision(cfg.precision, support)
-            self._engine = PointNetEngine(net, self.precision, rows=cfg.batch_size * self.points)  # type: ignore[arg-type]
+            rows = cfg.batch_size * self.points
+            self._engine = PointNetEngine(net, self.precision, rows=rows, threads=self.threads)  # type: ignore[arg-type]
             self.engine = pointnet_engine_name(self.precision, support, cfg if self.cascades else None)
+        else:
+            set_threads(self.threads)  # the GPD CNN runs on torch's own threads
 
     def crops(self, grasps: list[Grasp], cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
         """(crops (B, points, 3) float32, valid mask) with a fresh seeded resampling per call."""
