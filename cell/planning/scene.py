@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import cKDTree
 
+from cell.planning.broadphase import boxes_and_pairs
 from cell.planning.components import point_components
 from cell.planning.kinematics import Kinematics
 from cell.types import PointCloud
@@ -374,26 +375,27 @@ class PlanningScene:
     def collisions(self, q: FloatArray, *, first_only: bool = False) -> list[tuple[str, str]]:
         """Colliding (robot part, other) pairs at ``q``; empty when the state is free."""
         self.n_checks += 1
+        q = np.asarray(q, float)
+        if not np.all(np.isfinite(q)):  # no pose to check: a non-finite state is never free
+            return [("robot", "non-finite joint values")]
         T = self._geom_poses(q)
         cw = self._corners @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]  # matmul: 4x einsum here
-        lo, hi = cw.min(axis=1), cw.max(axis=1)
         hits: list[tuple[str, str]] = []
 
         def done() -> bool:
             return first_only and bool(hits)
 
-        # robot vs static world and the observed octree: all AABB overlaps at once
+        # the boxes' overlaps: robot vs static world and the observed octree, then the
+        # non-adjacent link pairs (cell.planning.broadphase), each pair then fcl's exact test
         envs, elo, ehi, emask = self._env_table()
-        near = emask & ((lo[None, :, :] <= ehi[:, None, :]) & (hi[None, :, :] >= elo[:, None, :])).all(axis=2)
-        for e, g in zip(*np.nonzero(near), strict=True):
+        I, J = self._pair_i, self._pair_j
+        lo, hi, env_e, env_g, self_k = boxes_and_pairs(cw, elo, ehi, emask, I, J)
+        for e, g in zip(env_e.tolist(), env_g.tolist(), strict=True):
             if self._collide_pair(self.geoms[g].obj, T[g], envs[e].obj, None):
                 hits.append((self.geoms[g].name, envs[e].name))
                 if done():
                     return hits
-        # self-collision between non-adjacent links (AABB overlap of all pairs at once)
-        I, J = self._pair_i, self._pair_j
-        near = ((lo[I] <= hi[J]) & (hi[I] >= lo[J])).all(axis=1)
-        for i, j in zip(I[near], J[near], strict=True):
+        for i, j in zip(I[self_k].tolist(), J[self_k].tolist(), strict=True):
             if self._collide_pair(self.geoms[i].obj, T[i], self.geoms[j].obj, T[j]):
                 hits.append((self.geoms[i].name, self.geoms[j].name))
                 if done():
