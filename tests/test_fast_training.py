@@ -144,17 +144,27 @@ def test_bf16_only_where_the_cpu_has_it(monkeypatch: pytest.MonkeyPatch) -> None
         TrainOptions(dataset="d", out="o", engine="gpu").check()
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
-def test_argmax_kernel_equals_torch_max_with_ties(dtype: torch.dtype) -> None:
-    g = torch.Generator().manual_seed(0)
-    h = torch.randn(5, 40, 33, generator=g)
-    h[:, 20:] = h[:, :20]  # every maximum tied with a later point: the first one wins
-    h[0, :, 0] = -0.0
-    h[1, :, 1] = -3.0  # all negative, equal
-    h = h.to(dtype)
-    top, idx = argmax_points(h)
-    ref_top, ref_idx = h.max(dim=1)
-    assert torch.equal(top, ref_top) and torch.equal(idx, ref_idx)
+def test_argmax_kernel_equals_torch_max_with_ties(dtype: torch.dtype, threads: int) -> None:
+    """The same indices as torch.max on any number of threads (the crops are split over torch's
+    thread count), channels few and many (1024: the vectorised loop)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        for crops, channels in ((5, 33), (7, 1024)):
+            g = torch.Generator().manual_seed(channels)
+            h = torch.randn(crops, 40, channels, generator=g)
+            h[:, 20:] = h[:, :20]  # every maximum tied with a later point: the first one wins
+            h[0, :, 0] = -0.0
+            h[1, :, 1] = -3.0  # all negative, equal
+            h[2, 30:, 2] = 1e6  # the last points hold the maximum
+            h = h.to(dtype)
+            top, idx = argmax_points(h)
+            ref_top, ref_idx = h.max(dim=1)
+            assert torch.equal(top, ref_top) and torch.equal(idx, ref_idx)
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_pooled_gradient_kernel_equals_dense_products() -> None:
@@ -242,3 +252,29 @@ def test_cli_resume_needs_a_checkpoint_and_excludes_restart(tmp_path: Path) -> N
     assert "--resume and --restart exclude each other" in str(r.exception)
     r = CliRunner().invoke(app, [*base, "--precision", "fp16"])
     assert "--precision must be auto, fp32 or bf16, got 'fp16'" in str(r.exception)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_product_and_argmax_in_groups_equal_the_whole_product(dtype: torch.dtype, threads: int) -> None:
+    """``mm_argmax_points`` (a few crops per group, the groups on torch's threads) gives the maxima
+    and first indices of the whole product. Small integers make every product exact, whatever
+    the blocking, and tie often: the first point must win in every group."""
+    from cell.training.pool_kernel import CHUNK_ROWS, mm_argmax_points
+
+    g = torch.Generator().manual_seed(threads)
+    crops, n = 7, 300  # groups of CHUNK_ROWS // 300 crops: the last one shorter
+    assert crops % max(1, CHUNK_ROWS // n)
+    x = torch.randint(-3, 4, (crops * n, 16), generator=g).to(dtype).requires_grad_(True)
+    wt = torch.randint(-3, 4, (16, 40), generator=g).to(dtype)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.no_grad():  # as in the autograd function's forward
+            top, idx = mm_argmax_points(x, wt, crops)
+            ref_top, ref_idx = (x @ wt).view(crops, n, -1).max(dim=1)
+        assert torch.get_num_threads() == threads  # torch's own count is given back
+    finally:
+        torch.set_num_threads(before)
+    assert torch.equal(top, ref_top) and torch.equal(idx, ref_idx)
+    assert not top.requires_grad

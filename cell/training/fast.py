@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from cell.scoring.pointnet import PointNetGPD
-from cell.training.pool_kernel import argmax_points, pooled_grads
+from cell.training.pool_kernel import mm_argmax_points, pooled_grads
 
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -66,7 +66,6 @@ class PooledBatchNormLinear(torch.autograd.Function):
         dtype: torch.dtype,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         m, k = x.shape
-        n = m // crops
         mean_x = x.mean(0)
         xc = x - mean_x
         cov_x = ((xc.t() @ xc) / m).double()  # (K, K), biased, of centred rows (no cancellation)
@@ -78,8 +77,7 @@ class PooledBatchNormLinear(torch.autograd.Function):
         scale = gamma * inv  # per channel; bn(h) = scale * h + shift
         sign = torch.where(scale >= 0, 1.0, -1.0)  # pool the max of sign * h: min where scale < 0
         ws = (weight * sign[:, None]).to(dtype)
-        hs = torch.mm(x.to(dtype), ws.t()).view(crops, n, -1)  # (B, N, C), without the bias
-        top, idx = argmax_points(hs)  # (B, C)
+        top, idx = mm_argmax_points(x.to(dtype), ws.t(), crops)  # of (B, N, C) = x ws^T, without the bias
         ext = sign * top.float() + bias  # (B, C): the pre-activation each crop pools, per channel
         z = scale * (ext - mean) + beta
         out = torch.relu(z)

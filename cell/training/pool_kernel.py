@@ -2,9 +2,11 @@
 
 torch's max-with-index over an axis runs several times slower than its amax (and than the
 matrix product before it, in bf16): this loop keeps a running best per channel, the channel
-axis innermost (contiguous, vectorised). bf16 values are compared through their bit patterns
-(an order-preserving integer key), so no float copy of the (B, N, C) array is made. Ties go to
-the first point, as ``torch.max`` does. Without numba, ``torch.max`` runs (same indices).
+axis innermost (contiguous, vectorised), the crops split over torch's thread count. bf16 values
+are compared through their bit patterns (an order-preserving integer key), so no float copy of
+the (B, N, C) array is made. Ties go to the first point, as ``torch.max`` does. Without numba,
+``torch.max`` runs (same indices). ``mm_argmax_points`` runs the product before it a few crops at
+a time, each group's product and argmax together on one thread.
 """
 
 from __future__ import annotations
@@ -12,50 +14,59 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from cell.executor.threads import pool
+
 try:
     from numba import njit
 except ImportError:  # numba is optional: torch.max is the reference
     njit = None
 
 
-def _argmax_f32(h: np.ndarray) -> np.ndarray:
-    b_n, n_n, c_n = h.shape
-    out = np.zeros((b_n, c_n), dtype=np.int64)
+def _argmax_f32(h: np.ndarray, b0: int, b1: int, out: np.ndarray) -> None:
+    """``out[b]`` = the first index of each channel's maximum over points, crops ``b0:b1``. The
+    running best is kept with selects, not a branch, and the indices as int32, so the channel loop
+    vectorises (1.7x the branching loop on one thread)."""
+    c_n = h.shape[2]
     best = np.empty(c_n, dtype=np.float32)
-    for b in range(b_n):
+    at = np.empty(c_n, dtype=np.int32)
+    for b in range(b0, b1):
         best[:] = h[b, 0]
-        idx = out[b]
-        for n in range(1, n_n):
+        at[:] = 0
+        for n in range(1, h.shape[1]):
             row = h[b, n]
+            k = np.int32(n)
             for c in range(c_n):
                 v = row[c]
-                if v > best[c]:
-                    best[c] = v
-                    idx[c] = n
-    return out
+                up = v > best[c]  # ties keep the first point; a NaN never wins, as before
+                best[c] = v if up else best[c]
+                at[c] = k if up else at[c]
+        for c in range(c_n):
+            out[b, c] = at[c]
 
 
-def _argmax_bf16(h: np.ndarray) -> np.ndarray:
-    """``h``: int16 bit patterns of bfloat16 values."""
-    b_n, n_n, c_n = h.shape
-    out = np.zeros((b_n, c_n), dtype=np.int64)
+def _argmax_bf16(h: np.ndarray, b0: int, b1: int, out: np.ndarray) -> None:
+    """As ``_argmax_f32``; ``h``: int16 bit patterns of bfloat16 values."""
+    c_n = h.shape[2]
     best = np.empty(c_n, dtype=np.int16)
+    at = np.empty(c_n, dtype=np.int32)
     flip = np.int16(0x7FFF)
     zero = np.int16(0)
-    for b in range(b_n):
+    for b in range(b0, b1):
         for c in range(c_n):
             v = h[b, 0, c]
             best[c] = v ^ flip if v < zero else v
-        idx = out[b]
-        for n in range(1, n_n):
+        at[:] = 0
+        for n in range(1, h.shape[1]):
             row = h[b, n]
+            k = np.int32(n)
             for c in range(c_n):
                 v = row[c]
                 key = v ^ flip if v < zero else v  # sign-magnitude -> two's-complement order
-                if key > best[c]:
-                    best[c] = key
-                    idx[c] = n
-    return out
+                up = key > best[c]
+                best[c] = key if up else best[c]
+                at[c] = k if up else at[c]
+        for c in range(c_n):
+            out[b, c] = at[c]
 
 
 def _scatter_pooled(
@@ -86,10 +97,18 @@ def argmax_points(h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     h = h.contiguous()
     if _f32 is None or _bf16 is None or h.dtype not in (torch.float32, torch.bfloat16):
         return h.max(dim=1)
-    if h.dtype == torch.float32:
-        idx = torch.from_numpy(_f32(h.numpy()))
+    kernel, arr = (_f32, h.numpy()) if h.dtype == torch.float32 else (_bf16, h.view(torch.int16).numpy())
+    out = np.zeros(h.shape[::2], dtype=np.int64)
+    # the crops split over torch's thread count (the kernel runs without Python's lock); each
+    # crop's indices are its own, so any split gives the same ones
+    parts = min(torch.get_num_threads(), len(arr))
+    cuts = np.linspace(0, len(arr), parts + 1).astype(int).tolist()
+    spans = list(zip(cuts[:-1], cuts[1:], strict=True))
+    if parts > 1:
+        list(pool(parts, "argmax").map(lambda s: kernel(arr, s[0], s[1], out), spans))
     else:
-        idx = torch.from_numpy(_bf16(h.view(torch.int16).numpy()))
+        kernel(arr, 0, len(arr), out)
+    idx = torch.from_numpy(out)
     return torch.take_along_dim(h, idx[:, None, :], dim=1).squeeze(1), idx
 
 
@@ -116,3 +135,43 @@ def pooled_grads(
     d_w = (g[:, :, None] * x[rows].view(crops, channels, -1)).sum(0)
     d_x.index_add_(0, rows, (g[:, :, None] * weight[None]).reshape(-1, x.shape[1]))
     return d_w
+
+
+CHUNK_ROWS = 1024  # rows of one product + argmax: its (rows, C) output stays in cache for the pass
+
+
+def mm_argmax_points(x: torch.Tensor, wt: torch.Tensor, crops: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``argmax_points((x @ wt).view(crops, N, C))`` without the whole (B*N, C) product in memory:
+    a few crops at a time, each group's product and argmax on one thread (torch's intra-op
+    threads at 1 meanwhile), the groups over torch's thread count. Measured at the training step's
+    shape (32 crops x 256 points, 128 -> 1024) on 2 threads: 16 ms against 32 ms for the whole
+    product on torch's threads followed by the argmax, the same maxima and indices."""
+    m, c_n = x.shape[0], wt.shape[1]
+    n = m // crops
+    if _f32 is None or _bf16 is None or x.dtype not in (torch.float32, torch.bfloat16):
+        return argmax_points(torch.mm(x, wt).view(crops, n, c_n))
+    per = max(1, CHUNK_ROWS // max(n, 1))
+    starts = list(range(0, crops, per))
+    top = torch.empty((crops, c_n), dtype=x.dtype)
+    out = np.zeros((crops, c_n), dtype=np.int64)
+    kernel = _f32 if x.dtype == torch.float32 else _bf16
+
+    def group(c0: int) -> None:
+        c1 = min(crops, c0 + per)
+        with torch.no_grad():  # grad mode is per thread: a pool thread's is on (no gradient flows here)
+            h = torch.mm(x[c0 * n : c1 * n], wt).view(c1 - c0, n, c_n)
+            kernel(h.numpy() if x.dtype == torch.float32 else h.view(torch.int16).numpy(), 0, c1 - c0, out[c0:c1])
+            top[c0:c1] = torch.take_along_dim(h, torch.from_numpy(out[c0:c1])[:, None, :], dim=1).squeeze(1)
+
+    threads = min(torch.get_num_threads(), len(starts))
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        if threads > 1:
+            list(pool(threads, "mm-argmax").map(group, starts))
+        else:
+            for c0 in starts:
+                group(c0)
+    finally:
+        torch.set_num_threads(before)
+    return top, torch.from_numpy(out)
