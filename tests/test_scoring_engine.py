@@ -171,6 +171,7 @@ def test_logits_are_the_same_bits_on_any_number_of_threads(pile_crops, classes) 
             torch.set_num_threads(2)  # torch's two threads on a product gave other bits on these crops
             got = PointNetEngine(net, "fp32", rows=2048, threads=threads).logits(crops)
             assert torch.equal(got, one), f"{threads} threads: max |d logit| {float((got - one).abs().max()):.3g}"
+            assert torch.get_num_threads() == 2  # given back as found
     finally:
         torch.set_num_threads(before)
     np.testing.assert_allclose(torch.softmax(one, 1)[:, -1].numpy(), _reference(net, crops), atol=FP32_MAX_DP)

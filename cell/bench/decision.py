@@ -84,7 +84,6 @@ def _today_scorer(cfg: Any) -> Any:
         name = "pointnetgpd (folded fp32, every crop point)"
 
         def __call__(self, grasps: list[Any], cloud: Any) -> np.ndarray:
-            torch.set_num_threads(cfg.scoring.threads)  # today's products on torch's threads (the new engine sets 1)
             crops, valid = scorer.crops(grasps, cloud)
             q = np.zeros(len(grasps))
             if valid.any():
@@ -189,7 +188,6 @@ def run(threads: int = 2, repeats: int = 2) -> str:
 def _table(paths: list[_Path], frames: list[tuple[str, Any]], new: Any, threads: int) -> str:
     today, fast = paths[:2]
     other = paths[2] if len(paths) > 2 else None  # the new path in fp32, where new runs bf16
-    torch.set_num_threads(threads)  # the floor's products on torch's threads (the engine leaves 1)
     rates = matmul_rates()
     fp32, bf16 = rates["fp32"], rates["bf16"]
     same = sum(a == b for a, b in zip(today.chosen, fast.chosen, strict=True))

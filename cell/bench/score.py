@@ -85,7 +85,6 @@ def run(threads: int = 2, repeats: int = 2) -> str:
     ]
 
     def naive(x: torch.Tensor) -> None:
-        torch.set_num_threads(threads)  # on torch's threads (the engine runs its own, one product each)
         with torch.inference_mode():
             for i in range(0, len(x), 64):
                 net(x[i : i + 64])
@@ -99,7 +98,7 @@ def run(threads: int = 2, repeats: int = 2) -> str:
             flop = (model_gflop(1, True) - fc) * distinct + fc * CANDIDATES
             fns = {
                 "naive": lambda x=x: naive(x),
-                "folded": lambda x=x: (torch.set_num_threads(threads), folded.logits(x)),
+                "folded": lambda x=x: folded.logits(x),
                 "fp32": lambda c=crops: engines["fp32"].logits(c),
                 "bf16": lambda c=crops: engines["bf16"].logits(c),
             }

@@ -172,7 +172,7 @@ class PointNetEngine:
     (``precision``: fp32 | bf16), the pool, head and T-Net output in fp32.
 
     ``threads``: the groups of crops run on that many threads, each group's products on one
-    (torch's own intra-op threads are set to 1 while the engine runs). A product's rounding
+    (torch's own intra-op threads are set to 1 while the engine runs, then put back). A product's rounding
     depends on how torch splits it over threads, so a scorer on torch's threads gave other bits
     with 1 or 2 of them; here every group is computed the same way whatever the count, and the
     logits are equal bit for bit with 1, 2 or more threads (workers capped to fewer threads keep
@@ -254,13 +254,16 @@ class PointNetEngine:
             with torch.inference_mode():
                 return self._chunk(torch.from_numpy(np.take_along_axis(pts[idx], sel[..., None], axis=1)))
 
-        if torch.get_num_threads() != 1:  # each product on one thread: the same bits for any count
-            torch.set_num_threads(1)
         jobs = self.batches(counts)
         threads = min(self.threads, len(jobs))
-        results = pool(threads, "pointnet").map(group, jobs) if threads > 1 else map(group, jobs)
-        for (idx, _), logit in zip(jobs, results, strict=True):
-            out[torch.from_numpy(idx)] = logit
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)  # each product on one thread: the same bits for any count
+        try:
+            results = pool(threads, "pointnet").map(group, jobs) if threads > 1 else map(group, jobs)
+            for (idx, _), logit in zip(jobs, results, strict=True):
+                out[torch.from_numpy(idx)] = logit
+        finally:
+            torch.set_num_threads(before)  # torch's own count as it was, for whatever runs next
         return out
 
     def probabilities(self, points: torch.Tensor | np.ndarray) -> torch.Tensor:
