@@ -160,3 +160,30 @@ def test_cli_train_rejects_bad_options(dataset: Path, tmp_path: Path) -> None:
     assert isinstance(r.exception, Exception) and "--classes must be 2 or 3" in str(r.exception)
     r = CliRunner().invoke(app, ["evaluate", "--dataset", str(dataset), "--weights", str(tmp_path / "x.pt")])
     assert "x.pt does not exist" in str(r.exception)
+
+
+def test_init_starts_from_a_weights_file_and_names_a_mismatch(dataset: Path, tmp_path: Path) -> None:
+    """--init: the run's first epoch starts from the file's parameters (with lr 0 they stay
+    exactly those), not from the seeded Gaussian init; a file of another class count or model is
+    refused naming the file."""
+    from cell.scoring.weights import load_weights
+
+    first = train(_opts(dataset, tmp_path / "a", epochs=1))
+    src = first["weights"]
+    tuned = train(_opts(dataset, tmp_path / "b", epochs=1, lr=0.0, init=src))
+    fresh = train(_opts(dataset, tmp_path / "c", epochs=1, lr=0.0))
+    a, meta = load_weights(tuned["weights"])
+    b, _ = load_weights(src)
+    c, _ = load_weights(fresh["weights"])
+    pa, pb, pc = (dict(m.named_parameters()) for m in (a, b, c))
+    assert all(torch.equal(pa[k], pb[k]) for k in pb)
+    assert not all(torch.equal(pc[k], pb[k]) for k in pb)
+    assert meta["init"] == src
+    import re
+
+    from cell.errors import UserError
+
+    with pytest.raises(UserError, match=f"--init {re.escape(src)}: .*2-class model, 3 classes"):
+        train(_opts(dataset, tmp_path / "d", epochs=1, classes=3, init=src))
+    with pytest.raises(UserError, match="--init .*missing.pt.*does not exist"):
+        train(_opts(dataset, tmp_path / "e", epochs=1, init=str(tmp_path / "missing.pt")))

@@ -33,6 +33,10 @@ def register(app: typer.Typer) -> None:
         ] = False,
         engine: Annotated[str, typer.Option(help="fast | reference (the conv1d step, fp32)")] = "fast",
         precision: Annotated[str, typer.Option(help="auto | fp32 | bf16 (auto: bf16 where the CPU has it)")] = "auto",
+        init: Annotated[
+            Path | None,
+            typer.Option(help="start from this weights file (fine-tuning, e.g. a shipped model), not a random init"),
+        ] = None,
         quiet: Annotated[bool, typer.Option("--quiet")] = False,
     ) -> None:
         """Train a grasp quality classifier; resumes from OUT/checkpoint.pt when present."""
@@ -64,6 +68,7 @@ def register(app: typer.Typer) -> None:
             progress=not quiet,
             engine=engine,
             precision=precision,
+            init=None if init is None else str(init),
         )
         s = train(opts, resume=not restart)
         b = s["best"]

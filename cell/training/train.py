@@ -60,6 +60,7 @@ class TrainOptions:
     engine: str = "fast"  # fast (cell/training/fast.py) | reference (the conv1d module, fp32: today's step)
     precision: str = "auto"  # auto | fp32 | bf16 (fast PointNet step only; auto = bf16 where the CPU has it)
     prefetch: int = 2  # batches prepared ahead in a background thread (0 = inline)
+    init: str | None = None  # a weights file to start from (fine-tuning) instead of the Gaussian init
     extra: dict[str, Any] = field(default_factory=dict)
 
     def check(self) -> None:
@@ -109,6 +110,7 @@ _RESUME_KEYS = (
     "augment",
     "max_train",  # the training subset is drawn from these two: another cap is another dataset
     "max_test",
+    "init",
 )
 
 
@@ -180,6 +182,8 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
         history, best, start = _resume(ckpt_path, opts, model, optimizer, scheduler)
+    elif opts.init is not None:
+        _start_from(model, opts)
     n_params = count_parameters(model)
     meta_base = {
         "model": opts.model,
@@ -193,6 +197,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "seed": opts.seed,
         "engine": opts.engine,
         "precision": precision,
+        "init": opts.init,
     }
     for epoch in range(start + 1, opts.epochs + 1):
         t0 = time.time()
@@ -253,6 +258,18 @@ def _load_sets(opts: TrainOptions) -> tuple[Any, Any]:
         test_set.crops, test_set.labels = test_set.crops[keep], test_set.labels[keep]
     test_set.crops = select_points(test_set.crops, opts.points, opts.seed + 1)  # the full-size copy goes
     return train_set, test_set
+
+
+def _start_from(model: nn.Module, opts: TrainOptions) -> None:
+    """The parameters and BatchNorm statistics of the weights file ``opts.init`` (the same model
+    kind and class count), for a run that fine-tunes it: the optimizer and schedule start fresh."""
+    from cell.scoring.weights import WeightsError, load_weights
+
+    try:
+        net, _ = load_weights(opts.init, classes=opts.classes, model=opts.model)  # type: ignore[arg-type]
+    except (WeightsError, OSError) as exc:
+        raise UserError(f"--init {opts.init}: {exc}") from None
+    model.load_state_dict(net.state_dict())
 
 
 def _resume(ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: Any, scheduler: Any) -> tuple:
