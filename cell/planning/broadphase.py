@@ -33,6 +33,18 @@ def boxes_and_pairs_numpy(
     return lo, hi, env_e, env_g, self_k
 
 
+def _overlap(alo: FloatArray, ahi: FloatArray, blo: FloatArray, bhi: FloatArray) -> bool:
+    """Boxes [alo, ahi] and [blo, bhi] overlap (touching counts; a NaN bound never overlaps)."""
+    for a in range(3):  # noqa: SIM110 (a loop numba compiles; all() of a generator it does not)
+        if not (alo[a] <= bhi[a] and ahi[a] >= blo[a]):
+            return False
+    return True
+
+
+if njit is not None:
+    _overlap = njit(cache=True, nogil=True, inline="always")(_overlap)
+
+
 def _boxes_and_pairs(
     cw: FloatArray, elo: FloatArray, ehi: FloatArray, emask: np.ndarray, pi: np.ndarray, pj: np.ndarray
 ) -> tuple[FloatArray, FloatArray, np.ndarray, np.ndarray, np.ndarray]:
@@ -58,27 +70,14 @@ def _boxes_and_pairs(
     n = 0
     for e in range(e_n):
         for g in range(g_n):
-            if not emask[e, g]:
-                continue
-            ok = True
-            for a in range(3):
-                if not (lo[g, a] <= ehi[e, a] and hi[g, a] >= elo[e, a]):
-                    ok = False
-                    break
-            if ok:
+            if emask[e, g] and _overlap(lo[g], hi[g], elo[e], ehi[e]):
                 env_e[n] = e
                 env_g[n] = g
                 n += 1
     self_k = np.empty(len(pi), dtype=np.int64)
     m = 0
     for k in range(len(pi)):
-        i, j = pi[k], pj[k]
-        ok = True
-        for a in range(3):
-            if not (lo[i, a] <= hi[j, a] and hi[i, a] >= lo[j, a]):
-                ok = False
-                break
-        if ok:
+        if _overlap(lo[pi[k]], hi[pi[k]], lo[pj[k]], hi[pj[k]]):
             self_k[m] = k
             m += 1
     return lo, hi, env_e[:n], env_g[:n], self_k[:m]
