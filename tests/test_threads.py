@@ -7,6 +7,7 @@ import os
 
 import pytest
 
+from cell.errors import UserError
 from cell.executor.base import limit_threads
 from cell.executor.threads import BUDGET_VAR, budget, capped
 
@@ -27,5 +28,5 @@ def test_budget_is_the_cores_outside_a_worker_and_the_share_inside(monkeypatch) 
 @pytest.mark.parametrize("raw", ["two", "0", "-3", ""])
 def test_a_bad_budget_names_the_variable_and_the_value(monkeypatch, raw) -> None:
     monkeypatch.setenv(BUDGET_VAR, raw)
-    with pytest.raises(ValueError, match=f"{BUDGET_VAR}={raw!r}"):
+    with pytest.raises(UserError, match=f"{BUDGET_VAR}={raw!r}"):
         budget()

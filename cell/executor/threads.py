@@ -14,6 +14,8 @@ import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 
+from cell.errors import UserError
+
 BUDGET_VAR = "CELL_THREADS"
 
 
@@ -31,9 +33,9 @@ def budget() -> int:
         try:
             value = int(raw)
         except ValueError:
-            raise ValueError(f"environment variable {BUDGET_VAR}={raw!r} is not a whole number of threads") from None
+            raise UserError(f"environment variable {BUDGET_VAR}={raw!r} is not a whole number of threads") from None
         if value < 1:
-            raise ValueError(f"environment variable {BUDGET_VAR}={raw!r}: a thread budget is at least 1")
+            raise UserError(f"environment variable {BUDGET_VAR}={raw!r}: a thread budget is at least 1")
         return value
     return os.cpu_count() or 1
 
