@@ -29,7 +29,8 @@ def run(ctx: Context) -> Outcome:
     if result.trajectory is not None:
         ctx.log.planned_path(ctx, result.trajectory)
     if ctx.record is not None:
-        ctx.record.grasp = grasp_summary(grasp, rank=rank, index=index)
+        opening = {} if result.opening is None else {"opening": result.opening}
+        ctx.record.grasp = grasp_summary(grasp, rank=rank, index=index, **opening)
         ctx.record.planning_outcome = "ok" if rank == 0 else f"ok after {rank} rejected"
         ctx.record.extra["plan_rejections"] = list(ctx.plan_rejections)
     ctx.reason = f"candidate rank {rank} (score {grasp.score:.3f}) planned"

@@ -65,6 +65,13 @@ class PlanningConfig(Section):
         le=200.0,
         description="N; across the approach (a pad sliding along a side) the approach stops above this (>= the force)",
     )
+    preshape_clearance: float = Field(
+        0.0,
+        ge=0.0,
+        le=0.1,
+        description="m; the jaws open for the approach only so far that each pad stands this far beyond the "
+        "farthest observed point between them (0: fully open, as the paper's hand)",
+    )
     early_close_min_points: int = Field(
         10, ge=1, description="perceived target points between the jaws where it stopped to close there"
     )

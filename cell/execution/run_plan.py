@@ -165,7 +165,7 @@ def _on_contact(arm: Arm, st: Stage, res: ExecutionResult, out: StageExecution, 
     out.contact = event
     plan = out.plan
     T_tcp = np.asarray(arm.tcp_pose(), float)
-    n = points_between_jaws(plan.target_points, T_tcp, plan.grasp.width)
+    n = points_between_jaws(plan.target_points, T_tcp, plan.grasp.width if plan.opening is None else plan.opening)
     short = float(np.linalg.norm(plan.T_world_tcp[:3, 3] - T_tcp[:3, 3]))
     where = f"contact ({event.force:.0f} N, {event.where}) {short * 1000:.0f} mm before the grasp"
     if n >= guard.min_points and guard.replan is not None:

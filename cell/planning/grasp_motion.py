@@ -63,6 +63,7 @@ class GraspPlan:
     timings: dict[str, float] = field(default_factory=dict)
     grasp_shift: float = 0.0  # m the grasp was backed off along its approach (table clearance)
     target_points: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # observed, world: the target
+    opening: float | None = None  # m the jaws open to for the approach (None: fully open)
 
     def stage(self, name: str) -> Stage:
         for s in self.stages:
@@ -151,6 +152,27 @@ def contact_region(grasp: Grasp, hand: HandGeometry, contact_distance: float) ->
     T = np.asarray(grasp.T_world_grasp, float).copy()
     T[:3, 3] = T[:3, :3] @ np.array([(x0 + x1) / 2, 0.0, 0.0]) + T[:3, 3]
     return Box(T, (x1 - x0, 2 * half_y, 2 * half_z))
+
+
+def preshape_opening(scene: PlanningScene, grasp: Grasp, hand: HandGeometry, clearance: float) -> float | None:
+    """How wide the jaws open for the approach (m): each pad ``clearance`` beyond the observed point
+    farthest from the grasp's centre plane along the closing axis, among those where the pads will
+    sweep as they close (hand bottom to ``closing_rise`` past the tips, the pads' width and a voxel
+    across); at most the full opening. None (fully open, as the paper's hand) when ``clearance`` is 0
+    or nothing was observed there. Opened fully, the 2F-85's fingers stand 43 mm out on each side:
+    taking a cup's wall, the inner one reaches the far wall; in a pile, a neighbour."""
+    pts = scene.observed_points
+    if not clearance > 0 or len(pts) == 0:
+        return None
+    T = np.asarray(grasp.T_world_grasp, float)
+    local = (pts - T[:3, 3]) @ T[:3, :3]
+    x, y, z = local[:, 0], np.abs(local[:, 1]), np.abs(local[:, 2])
+    m = (x >= 0.0) & (x <= hand.finger_length + hand.closing_rise)
+    m &= (y <= hand.max_width / 2) & (z <= hand.finger_width / 2 + scene.resolution)
+    if not m.any():
+        return None
+    opening = 2.0 * (float(y[m].max()) + float(clearance))
+    return None if opening >= hand.max_width else round(max(opening, hand.min_width), 5)
 
 
 def target_points(scene: PlanningScene, grasp: Grasp, hand: HandGeometry, cfg: object) -> FloatArray:
@@ -347,6 +369,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 def _plan_from(
     grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
+    opening = preshape_opening(scene, grasp, hand, pcfg.preshape_clearance)  # before attaching takes the target out
     t = time.perf_counter()
     approach_path = _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg)
     q_pre = approach_path[0]
@@ -370,9 +393,9 @@ def _plan_from(
     home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
     timings["home_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    stages = _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg)
+    stages = _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg, opening)
     timings["timing"] = time.perf_counter() - t
-    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target)
+    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target, opening=opening)
 
 
 def _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
@@ -509,12 +532,13 @@ def _straight_up(scene, kin, q_from, T_from, height, pcfg) -> list[FloatArray]: 
     return cartesian_line(kin, scene, q_from, T_lift, step=pcfg.cartesian_step, max_joint_jump=jump, check_from=1e-9)
 
 
-def _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg) -> list[Stage]:  # type: ignore[no-untyped-def]
+def _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg, opening) -> list[Stage]:  # type: ignore[no-untyped-def]
     """Every stage in order, each arm stage timed by TOPP-RA and checked against the limits (the
-    lift's pieces each on its own, one after the other)."""
+    lift's pieces each on its own, one after the other); the jaws open to ``opening`` before the
+    approach (None: fully) and fully at the release."""
     lift = _chain([_time("lift", piece, lim, True, pcfg, pcfg.approach_speed_scale) for piece in lift_pieces])
     return [
-        Stage("open", "gripper", gripper_command="open"),
+        Stage("open", "gripper", gripper_command="open", gripper_width=opening),
         Stage("pre_grasp", "arm", _time("pre_grasp", pre_path, lim, False, pcfg)),
         Stage("approach", "arm", _time("approach", approach_path, lim, True, pcfg, pcfg.approach_speed_scale)),
         Stage("close", "gripper", gripper_command="close"),
@@ -578,7 +602,7 @@ def replan_from_contact(
         scene.restore(state)
     stages = [later.get(st.name, st) for st in plan.stages]
     return GraspPlan(plan.grasp, stages, q_now, T_now, plan.object_box, dict(plan.timings), plan.grasp_shift,
-                     plan.target_points)  # fmt: skip
+                     plan.target_points, plan.opening)  # fmt: skip
 
 
 def plan_first_feasible(

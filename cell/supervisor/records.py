@@ -17,6 +17,7 @@ class PlanResult:
     plan: Any = None
     reason: str = ""
     trajectory: JointTrajectory | None = None  # the whole planned path, for the log
+    opening: float | None = None  # m the jaws open to for the approach (None: fully open)
 
 
 @dataclass

@@ -84,7 +84,9 @@ def _record_steps(config: Any, cell: Any, oracle: Any, path: Path, round_index: 
     return log
 
 
-def _run_sequence(cell: Any, config: Any, seq: list[str], trajs: dict[str, JointTrajectory]) -> tuple[Any, bool]:
+def _run_sequence(
+    cell: Any, config: Any, seq: list[str], trajs: dict[str, JointTrajectory], opening: float | None = None
+) -> tuple[Any, bool]:
     """Run the recorded stages as the attempt ran them: the approach guarded as the run's config
     guarded it (it stops at the same contact), then either the back-off along it or the close there
     and the re-planned lift, each joined to where the arm stopped by the run's short bridge.
@@ -119,8 +121,8 @@ def _run_sequence(cell: Any, config: Any, seq: list[str], trajs: dict[str, Joint
                 arm.execute(traj)
         elif name == "close":
             close = cell.gripper.close()
-        else:
-            cell.gripper.open()
+        else:  # the jaws opened for the approach as far as the run's plan said, fully at the release
+            cell.gripper.open(opening if name == "open" else None)
     return close, False
 
 
@@ -169,7 +171,7 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
         close = None
         stopped, backed_off = None, False
         try:
-            close, backed_off = _run_sequence(cell, config, seq, trajs)
+            close, backed_off = _run_sequence(cell, config, seq, trajs, (row.get("grasp") or {}).get("opening"))
         except HardwareError as exc:
             stopped = f"{type(exc).__name__}: {exc}"
         v = None if stopped or backed_off else verify_hold(cell.gripper, cell.clock, close, config.planning)
