@@ -12,8 +12,11 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -58,6 +61,7 @@ class SimWorld:
         self._snapshots: dict[int, tuple[int, list[object]]] = {}
         self._state_hooks: list[tuple[Callable[[], object], Callable[[object], None]]] = []
         self._step_hooks: list[Callable[[], None]] = []
+        self._tmp_collision: Path | None = None  # V-HACD pieces without a sim.collision_cache
         self._egl_plugin: int | None = None
         self.objects: list[SimObject] = []
         c = self.client
@@ -258,9 +262,14 @@ class SimWorld:
         quat_xyzw: FloatArray | tuple[float, float, float, float] = (0, 0, 0, 1),
     ) -> SimObject:
         c = self.client
+        urdf = spec.urdf
+        if self.config.sim.object_collision == "vhacd":
+            from robots.sim.decompose import decomposed_urdf
+
+            urdf = decomposed_urdf(spec, self._collision_folder(), self.config.sim.vhacd_resolution, c)
         try:
             body = p.loadURDF(
-                str(spec.urdf),
+                str(urdf),
                 basePosition=[float(v) for v in position],
                 baseOrientation=[float(v) for v in quat_xyzw],
                 globalScaling=float(spec.scale),
@@ -377,7 +386,18 @@ class SimWorld:
         """True when getCameraImage renders through OpenGL (EGL plugin, or the GUI's context)."""
         return self.gui or self._egl_plugin is not None
 
+    def _collision_folder(self) -> Path:
+        """Where the V-HACD pieces go: ``sim.collision_cache``, or a temporary folder of this world's."""
+        if self.config.sim.collision_cache:
+            return Path(self.config.sim.collision_cache).expanduser()
+        if self._tmp_collision is None:
+            self._tmp_collision = Path(tempfile.mkdtemp(prefix="cell-vhacd-"))
+        return self._tmp_collision
+
     def close(self) -> None:
+        if self._tmp_collision is not None:
+            shutil.rmtree(self._tmp_collision, ignore_errors=True)
+            self._tmp_collision = None
         if self.client >= 0 and p.isConnected(self.client):
             if self._egl_plugin is not None:
                 p.unloadPlugin(self._egl_plugin, physicsClientId=self.client)
