@@ -96,3 +96,17 @@ def test_a_primitive_keeps_its_urdf_and_the_temporary_folder_goes_at_close() -> 
     finally:
         world.close()
     assert not folder.exists()
+
+
+def test_auto_decomposes_folder_objects_only(cup: objects.ObjectSpec, tmp_path: Path) -> None:
+    """The default: an objects folder's models (YCB, a lab's own) get V-HACD pieces; the procedural
+    set (pybullet_data's, already decomposed) and the primitives keep their URDF's shapes."""
+    assert CellSettings().sim.object_collision == "auto"
+    assert _depth_in_the_middle("auto", cup, tmp_path / "c") < 0.02
+    world = SimWorld(CellSettings())
+    try:
+        for lib in ("procedural", "primitives"):
+            world.add_object(objects.list_objects(lib)[0], (0.5, 0.0, 0.1))
+        assert world._tmp_collision is None  # nothing was decomposed
+    finally:
+        world.close()

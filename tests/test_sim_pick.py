@@ -98,6 +98,7 @@ def test_close_blocked_from_the_start_reports_a_stall(ycb_path: Path) -> None:
     from cell.execution.verify import classify_width
 
     cfg = CellConfig()
+    cfg.sim.object_collision = "urdf"  # the packaged pieces: the wall where the knuckle lands, as measured
     cell = make_backend(cfg)
     try:
         w = cell.world

@@ -140,10 +140,12 @@ class SimConfig(Section):
         description="kg; a lighter object (not a static one, mass 0) is given this much: PyBullet pushes a "
         "1 g body out of a 30 N pinch. 0 keeps every mass",
     )
-    object_collision: Literal["urdf", "vhacd"] = Field(
-        "urdf",
+    object_collision: Literal["auto", "urdf", "vhacd"] = Field(
+        "auto",
         description="what objects collide with: their URDF's shapes, or V-HACD pieces of their visual mesh "
-        "(keeps a cup's cavity, which the YCB models' four packaged pieces fill; robots/sim/decompose.py)",
+        "(keeps a cup's cavity, which the YCB models' four packaged pieces fill; robots/sim/decompose.py); "
+        "auto: V-HACD for objects from an objects folder (--objects-dir), the URDF's for the procedural "
+        "set (already decomposed) and the primitives",
     )
     vhacd_resolution: int = Field(200_000, ge=10_000, le=16_000_000, description="V-HACD voxels per mesh")
     collision_cache: str = Field(

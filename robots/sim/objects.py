@@ -13,6 +13,7 @@ from pathlib import Path
 from robots.errors import SetupError
 
 LIBRARIES = ("procedural", "primitives", "ycb")
+FOLDER_LIBRARY = "ycb"  # the set read from an objects folder (../shared/ycb, a lab's own URDFs)
 DEFAULT_FRICTION = 1.0  # field notes: 0.5 lets every YCB object slip out of the pads
 
 

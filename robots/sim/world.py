@@ -25,7 +25,7 @@ from robots import description as D
 from robots.errors import HardwareError
 from robots.settings import CellSettings
 from robots.sim.gripper_joints import GripperJoints, link_pose
-from robots.sim.objects import ObjectSpec
+from robots.sim.objects import FOLDER_LIBRARY, ObjectSpec
 from robots.types import FloatArray, pose_from_pos_quat
 
 PAD_LATERAL_FRICTION_DEFAULT = 1.5
@@ -263,7 +263,8 @@ class SimWorld:
     ) -> SimObject:
         c = self.client
         urdf = spec.urdf
-        if self.config.sim.object_collision == "vhacd":
+        mode = self.config.sim.object_collision
+        if mode == "vhacd" or (mode == "auto" and spec.library == FOLDER_LIBRARY):
             from robots.sim.decompose import decomposed_urdf
 
             urdf = decomposed_urdf(spec, self._collision_folder(), self.config.sim.vhacd_resolution, c)
