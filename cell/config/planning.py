@@ -45,7 +45,17 @@ class PlanningConfig(Section):
         "(a rim held at its edge slides some cm in the grip)",
     )
     max_lift_height: float = Field(0.40, gt=0.0, le=1.0, description="m; the highest such a lift goes")
-    drop_height: float = Field(0.25, gt=0.0, le=1.0, description="m above the bin's rim for the TCP at the drop")
+    drop_height: float = Field(
+        0.25, gt=0.0, le=1.0, description="m above the bin's rim for the TCP at the drop: the highest it lets go"
+    )
+    min_drop_height: float = Field(
+        0.25,
+        gt=0.0,
+        le=1.0,
+        description="m; lower, down to this, where the held object's farthest observed point from the TCP "
+        "plus drop_clearance allows (= drop_height: always at drop_height)",
+    )
+    drop_clearance: float = Field(0.05, ge=0.0, le=0.5, description="m between the held object and the bin's rim")
     tip_clearance: float = Field(
         0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"
     )

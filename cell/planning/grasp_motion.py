@@ -226,11 +226,23 @@ def _path(stage: str, fn, *args, **kw) -> list[FloatArray]:  # type: ignore[no-u
         raise _Fail(reason, stage, exc.detail) from exc
 
 
-def drop_pose_candidates(cfg: object, n_yaw: int = 8) -> list[FloatArray]:
-    """TCP poses above the bin pointing down (approach = -z), at several yaws."""
+def drop_height(cfg: object, reach: float | None) -> float:
+    """How high above the bin's rim the TCP lets go (m): ``drop_clearance`` over the farthest
+    observed point of the held object from the TCP (``object_reach``: it clears the rim however it
+    hangs), at least ``min_drop_height``, at most ``drop_height`` (also where the reach is unknown).
+    A low release keeps what is dropped in a 10 cm deep bin: from 25 cm cups bounced out."""
+    p = cfg.planning  # type: ignore[attr-defined]
+    if reach is None or not np.isfinite(reach):
+        return float(p.drop_height)
+    return float(min(p.drop_height, max(p.min_drop_height, reach + p.drop_clearance)))
+
+
+def drop_pose_candidates(cfg: object, n_yaw: int = 8, height: float | None = None) -> list[FloatArray]:
+    """TCP poses above the bin pointing down (approach = -z), at several yaws, ``height`` above its
+    rim (``planning.drop_height`` when None)."""
     p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
     cx, cy, cz = w.bin_center
-    z = cz + w.bin_size[2] + p.drop_height
+    z = cz + w.bin_size[2] + (p.drop_height if height is None else height)
     out = []
     for k in range(n_yaw):
         a = 2 * np.pi * k / n_yaw
@@ -332,7 +344,10 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
     region = contact_region(grasp, hand, pcfg.finger_contact_distance)
     # how high the lift goes, from the scene as perceived (a failed candidate below leaves it
     # without the target's voxels); every candidate puts the TCP at the same place
-    high = hang_lift_height(scene, target_points(scene, grasp, hand, pcfg), cands[0][2], cfg)
+    target = target_points(scene, grasp, hand, pcfg)
+    reach = object_reach(scene, target, cands[0][2])
+    high = _hang_lift(reach, cands[0][2], cfg)
+    drop = drop_height(cfg, reach)
     last: _Fail | None = None
     state = scene.snapshot()  # each IK candidate plans in the scene as perceived
     for _, q_grasp, T_goal in cands[: pcfg.ik_candidates]:
@@ -354,6 +369,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
                 opts,
                 timings,
                 high,
+                drop,
             )
             plan.grasp, plan.grasp_shift = original, shift
             return plan
@@ -367,7 +383,8 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 
 
 def _plan_from(
-    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high
+    grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high,
+    drop,
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
     opening = preshape_opening(scene, grasp, hand, pcfg.preshape_clearance)  # before attaching takes the target out
     t = time.perf_counter()
@@ -386,7 +403,7 @@ def _plan_from(
     lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts)
+    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts, drop)
     timings["transit_path"] = time.perf_counter() - t
     scene.detach_object()
     t = time.perf_counter()
@@ -443,12 +460,12 @@ def _attach_target(
 
 
 def _transit_path(
-    q_lift: FloatArray, scene: PlanningScene, kin: Kinematics, cfg: object, opts: PathOptions
+    q_lift: FloatArray, scene: PlanningScene, kin: Kinematics, cfg: object, opts: PathOptions, height: float
 ) -> tuple[list[FloatArray], FloatArray]:
-    """(path, drop configuration) to the drop pose above the bin: the nearest IK over several yaws
-    that is free with the object."""
+    """(path, drop configuration) to the drop pose ``height`` above the bin's rim: the nearest IK
+    over several yaws that is free with the object."""
     drops = []
-    for T_drop in drop_pose_candidates(cfg):
+    for T_drop in drop_pose_candidates(cfg, height=height):
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
             drops.append((float(np.linalg.norm(q - q_lift)), q))
     drops.sort(key=lambda d: d[0])
@@ -463,20 +480,32 @@ def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray
     swings to hang from the grip (a plate held by its rim, a bottle by its cap): the observed
     points connected to the target (voxel neighbours, grown from the points between the jaws) give
     its farthest point from the TCP. At least ``lift_height``, at most ``max_lift_height``."""
+    return _hang_lift(object_reach(scene, target, T_tcp), T_tcp, cfg)
+
+
+def _hang_lift(reach: float | None, T_tcp: FloatArray, cfg: object) -> float:
     pcfg = cfg.planning  # type: ignore[attr-defined]
     base = float(pcfg.lift_height)
-    pts = scene.observed_points
-    if len(target) == 0 or len(pts) == 0:
-        return base
-    r = 1.5 * scene.resolution
-    part = pts[connected_to(pts, target, r, components=scene.observed_components(r))]
-    if len(part) == 0:
+    if reach is None:
         return base
     tcp = np.asarray(T_tcp, float)[:3, 3]
-    reach = float(np.max(np.linalg.norm(part - tcp, axis=1)))
     above_table = float(tcp[2]) - float(cfg.world.table_top_z)  # type: ignore[attr-defined]
     need = reach + float(pcfg.hang_clearance) - above_table
     return float(min(max(base, need), max(base, float(pcfg.max_lift_height))))
+
+
+def object_reach(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray) -> float | None:
+    """The farthest observed point of the grasped object from the TCP (m): the observed points
+    connected to the target's (voxel neighbours, grown from those between the jaws); None when
+    nothing is known of it."""
+    pts = scene.observed_points
+    if len(target) == 0 or len(pts) == 0:
+        return None
+    r = 1.5 * scene.resolution
+    part = pts[connected_to(pts, target, r, components=scene.observed_components(r))]
+    if len(part) == 0:
+        return None
+    return float(np.max(np.linalg.norm(part - np.asarray(T_tcp, float)[:3, 3], axis=1)))
 
 
 def connected_to(
@@ -578,6 +607,7 @@ def replan_from_contact(
     home = np.asarray(cfg.robot.home, float)  # type: ignore[attr-defined]
     q_now = np.asarray(q_now, float)
     T_now = kin.fk(q_now)
+    drop = drop_height(cfg, object_reach(scene, plan.target_points, T_now))  # before attaching takes them out
     state = scene.snapshot()
     try:
         if plan.object_box is not None:
@@ -588,7 +618,7 @@ def replan_from_contact(
         with scene.attached_may_touch("table"), scene.without_observed(rest):  # as in plan_grasp's lift
             lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
                          max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
-        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts)
+        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts, drop)
         scene.detach_object()
         home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
         later = {
