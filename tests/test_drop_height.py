@@ -1,0 +1,70 @@
+"""The drop height (``planning.min_drop_height``): the TCP lets go ``drop_clearance`` over the
+farthest observed point of the held object, between ``min_drop_height`` and ``drop_height``. Real
+planning scene, pinocchio IK, OMPL paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.config import CellConfig
+from cell.grasping.hand import ROBOTIQ_2F85
+from cell.planning.grasp_motion import GraspPlan, drop_height, object_reach, plan_grasp, target_points
+from cell.planning.kinematics import kinematics_from_config
+from cell.planning.scene import scene_from_config
+from cell.types import Grasp
+
+H = ROBOTIQ_2F85
+
+
+def _box(center: tuple[float, float, float], size: tuple[float, float, float], n: int = 4000) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-0.5, 0.5, (n, 3)) * np.asarray(size)
+    ax = rng.integers(0, 3, n)
+    p[np.arange(n), ax] = np.where(rng.uniform(size=n) < 0.5, -0.5, 0.5) * np.asarray(size)[ax]
+    return p + np.asarray(center)
+
+
+def _down(x: float, y: float, tcp_z: float) -> Grasp:
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1] = (0.0, 0.0, -1.0), (1.0, 0.0, 0.0)
+    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
+    T[:3, 3] = (x, y, tcp_z + H.tcp_offset)
+    return Grasp(T, H.max_width)
+
+
+def _drop_z(plan: GraspPlan, cfg: CellConfig) -> float:
+    kin = kinematics_from_config(cfg)
+    q = plan.stage("transit").trajectory.positions[-1]  # type: ignore[union-attr]
+    return float(kin.fk(q)[2, 3]) - (cfg.world.bin_center[2] + cfg.world.bin_size[2])
+
+
+@pytest.mark.parametrize("size", [(0.04, 0.04, 0.05), (0.04, 0.30, 0.05)])
+def test_a_small_object_is_let_go_low_and_a_long_one_high(size: tuple[float, float, float]) -> None:
+    cfg = CellConfig()
+    kin = kinematics_from_config(cfg)
+    pts = _box((0.5, 0.0, size[2] / 2), size)
+    g = _down(0.5, 0.0, size[2] - 0.01)
+    default = plan_grasp(g, np.asarray(cfg.robot.home), scene_from_config(kin, cfg, pts), cfg)
+    assert isinstance(default, GraspPlan), str(default)
+    assert _drop_z(default, cfg) == pytest.approx(cfg.planning.drop_height, abs=2e-3)  # the default: 25 cm
+    cfg.planning.min_drop_height = 0.05
+    scene = scene_from_config(kin, cfg, pts)
+    low = plan_grasp(g, np.asarray(cfg.robot.home), scene, cfg)
+    assert isinstance(low, GraspPlan), str(low)
+    reach = object_reach(scene, target_points(scene, g, H, cfg.planning), low.T_world_tcp)
+    assert reach is not None
+    want = min(cfg.planning.drop_height, max(0.05, reach + cfg.planning.drop_clearance))
+    assert _drop_z(low, cfg) == pytest.approx(want, abs=2e-3)
+    if size[1] < 0.1:
+        assert want < 0.15  # 4 x 4 x 5 cm: let go about 10 cm over the rim, not 25
+    else:
+        assert want > 0.19  # 30 cm long, held in the middle: 15 cm of it could swing below the TCP
+
+
+def test_unknown_or_broken_reach_keeps_the_highest() -> None:
+    cfg = CellConfig()
+    cfg.planning.min_drop_height = 0.05
+    assert drop_height(cfg, None) == cfg.planning.drop_height
+    assert drop_height(cfg, float("nan")) == cfg.planning.drop_height  # a NaN must not pass as low
+    assert drop_height(cfg, 0.0) == 0.05
