@@ -68,3 +68,24 @@ def test_unknown_or_broken_reach_keeps_the_highest() -> None:
     assert drop_height(cfg, None) == cfg.planning.drop_height
     assert drop_height(cfg, float("nan")) == cfg.planning.drop_height  # a NaN must not pass as low
     assert drop_height(cfg, 0.0) == 0.05
+
+
+def test_the_hardware_check_looks_at_the_lowest_drop_too() -> None:
+    """Before a real cell moves, both ends of the drop's range must lie in the workspace box."""
+    from pathlib import Path
+
+    from cell.config import load_config
+    from cell.experiment.hardware.checks import geometry_problems
+    from cell.planning.kinematics import kinematics_from_config
+
+    virtual = Path(__file__).resolve().parents[1] / "examples" / "virtual_cell.toml"
+    cfg = load_config(virtual)
+    kin = kinematics_from_config(cfg)
+    assert geometry_problems(cfg, kin) == []
+    rim = cfg.world.bin_center[2] + cfg.world.bin_size[2]
+    lo = list(cfg.hardware.ur.workspace_min)
+    lo[2] = rim + 0.1  # in the robot base frame; base at the world origin in this example
+    cfg = load_config(virtual, [f"hardware.ur.workspace_min={lo}", "planning.min_drop_height=0.05"])
+    problems = geometry_problems(cfg, kinematics_from_config(cfg))
+    assert any("planning.min_drop_height" in p for p in problems), problems
+    assert not any("planning.drop_height" in p for p in problems), problems  # 25 cm up is still inside

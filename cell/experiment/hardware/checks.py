@@ -66,15 +66,24 @@ def geometry_problems(config: CellConfig, kin: Kinematics) -> list[str]:
         if not _in_box(T[:3, 3], lo, hi):
             out.append(f"robot.home: the {what} at {tuple(np.round(T[:3, 3], 3))} m leaves {box}")
     base_T_world = np.linalg.inv(world_T_base(config.robot))
-    drops = drop_pose_candidates(config)
-    p_drop = (base_T_world @ drops[0])[:3, 3]
-    if not _in_box(p_drop, lo, hi):
-        out.append(
-            f"world.bin_center: the drop pose {config.planning.drop_height} m above the bin (planning.drop_height) "
-            f"is at {tuple(np.round(p_drop, 3))} m, outside {box}"
-        )
-    elif not any(kin.ik_nearest(T, home) is not None for T in drops):
-        out.append(f"world.bin_center: no IK for the drop pose above the bin at {config.world.bin_center}")
+    pl = config.planning
+    # the drop goes as high as drop_height and as low as min_drop_height: both ends must be safe
+    heights = {"drop_height": pl.drop_height}
+    if pl.min_drop_height < pl.drop_height:
+        heights["min_drop_height"] = pl.min_drop_height
+    for field, height in heights.items():
+        drops = drop_pose_candidates(config, height=height)
+        p_drop = (base_T_world @ drops[0])[:3, 3]
+        if not _in_box(p_drop, lo, hi):
+            out.append(
+                f"world.bin_center: the drop pose {height} m above the bin (planning.{field}) "
+                f"is at {tuple(np.round(p_drop, 3))} m, outside {box}"
+            )
+        elif not any(kin.ik_nearest(T, home) is not None for T in drops):
+            out.append(
+                f"world.bin_center: no IK for the drop pose {height} m above the bin at {config.world.bin_center} "
+                f"(planning.{field})"
+            )
     cx, cy = config.world.work_area_center
     h, z = config.world.work_area_size / 2, config.world.table_top_z + WORK_AREA_CHECK_HEIGHT
     for dx, dy in ((-h, -h), (-h, h), (h, -h), (h, h)):
