@@ -40,7 +40,7 @@ def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:
         "width": round(float(grasp.width), 6),
         "score": None if grasp.score is None else round(float(grasp.score), 6),
     }
-    for key in ("span", "depth"):  # what the sampler measured in the cloud between the fingers (m)
+    for key in ("span", "depth", "seen_finger_face"):  # what the sampler measured (m; the fraction seen free)
         if key in grasp.info:
             out[key] = grasp.info[key]
     out.update(extra)
