@@ -90,7 +90,7 @@ class SamplingConfig(Section):
     )
     # free space: a finger may only go where the camera looked through (cell.grasping.visibility)
     min_seen_finger_face: float = Field(
-        0.25,
+        0.5,
         ge=0.0,
         le=1.0,
         description="each finger's inner face must have been seen free over this fraction (0 = no check)",
