@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_planning import top_down_grasp
 
 from cell.config import CellConfig
 from cell.grasping.hand import ROBOTIQ_2F85
 from cell.planning.grasp_motion import GraspPlan, drop_height, object_reach, plan_grasp, target_points
 from cell.planning.kinematics import kinematics_from_config
 from cell.planning.scene import scene_from_config
-from cell.types import Grasp
 
 H = ROBOTIQ_2F85
 
@@ -24,13 +24,6 @@ def _box(center: tuple[float, float, float], size: tuple[float, float, float], n
     p[np.arange(n), ax] = np.where(rng.uniform(size=n) < 0.5, -0.5, 0.5) * np.asarray(size)[ax]
     return p + np.asarray(center)
 
-
-def _down(x: float, y: float, tcp_z: float) -> Grasp:
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1] = (0.0, 0.0, -1.0), (1.0, 0.0, 0.0)
-    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
-    T[:3, 3] = (x, y, tcp_z + H.tcp_offset)
-    return Grasp(T, H.max_width)
 
 
 def _drop_z(plan: GraspPlan, cfg: CellConfig) -> float:
@@ -44,7 +37,7 @@ def test_a_small_object_is_let_go_low_and_a_long_one_high(size: tuple[float, flo
     cfg = CellConfig()
     kin = kinematics_from_config(cfg)
     pts = _box((0.5, 0.0, size[2] / 2), size)
-    g = _down(0.5, 0.0, size[2] - 0.01)
+    g = top_down_grasp(0.5, 0.0, size[2] - 0.01, width=H.max_width)
     default = plan_grasp(g, np.asarray(cfg.robot.home), scene_from_config(kin, cfg, pts), cfg)
     assert isinstance(default, GraspPlan), str(default)
     assert _drop_z(default, cfg) == pytest.approx(cfg.planning.drop_height, abs=2e-3)  # the default: 25 cm

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_planning import top_down_grasp
 
 from cell.config import CellConfig
 from cell.execution.run_plan import execute_grasp_plan
@@ -14,7 +15,6 @@ from cell.grasping.hand import ROBOTIQ_2F85
 from cell.planning.grasp_motion import GraspPlan, plan_grasp, preshape_opening
 from cell.planning.kinematics import Kinematics, kinematics_from_config
 from cell.planning.scene import PlanningScene, scene_from_config
-from cell.types import Grasp
 from robots.sim import backend, objects
 
 H = ROBOTIQ_2F85
@@ -30,14 +30,6 @@ def _slab(center: tuple[float, float, float], size: tuple[float, float, float], 
     return np.asarray(center) + rng.uniform(-0.5, 0.5, (n, 3)) * np.asarray(size)
 
 
-def _down(x: float, y: float, tcp_z: float) -> Grasp:
-    """Straight down, closing along world x, TCP at (x, y, tcp_z)."""
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1] = (0.0, 0.0, -1.0), (1.0, 0.0, 0.0)
-    T[:3, 2] = np.cross(T[:3, 0], T[:3, 1])
-    T[:3, 3] = (x, y, tcp_z + H.tcp_offset)
-    return Grasp(T, H.max_width)
-
 
 def _scene(kin: Kinematics, points: np.ndarray) -> PlanningScene:
     return scene_from_config(kin, CellConfig(), points)
@@ -47,7 +39,7 @@ def test_the_opening_follows_the_farthest_point_between_the_jaws(kin: Kinematics
     # a 4 mm wall (along world x) 10 mm off the grasp's centre plane: farthest point 12 mm out
     wall = _slab((0.51, 0.0, 0.03), (0.004, 0.06, 0.06))
     scene = _scene(kin, wall)
-    g = _down(0.5, 0.0, 0.04)
+    g = top_down_grasp(0.5, 0.0, 0.04, width=H.max_width)
     res = scene.resolution
     opening = preshape_opening(scene, g, H, 0.015)
     assert opening is not None and abs(opening - 2 * (0.012 + 0.015)) <= 2 * res
@@ -58,7 +50,7 @@ def test_the_opening_follows_the_farthest_point_between_the_jaws(kin: Kinematics
 
 def test_points_outside_where_the_pads_sweep_do_not_widen_it(kin: Kinematics) -> None:
     wall = _slab((0.5, 0.0, 0.03), (0.004, 0.06, 0.06))
-    g = _down(0.5, 0.0, 0.04)
+    g = top_down_grasp(0.5, 0.0, 0.04, width=H.max_width)
     base = preshape_opening(_scene(kin, wall), g, H, 0.015)
     # beside the pads across the closing axis (world y beyond the pads' width and a voxel), and
     # behind the hand bottom (above the palm face): neither is where the pads close
@@ -74,7 +66,7 @@ def test_points_outside_where_the_pads_sweep_do_not_widen_it(kin: Kinematics) ->
 def test_the_plan_opens_to_it_and_releases_fully(kin: Kinematics) -> None:
     cfg = CellConfig()
     box = _slab((0.5, 0.0, 0.02), (0.02, 0.05, 0.04))
-    g = _down(0.5, 0.0, 0.035)
+    g = top_down_grasp(0.5, 0.0, 0.035, width=H.max_width)
     off = plan_grasp(g, np.asarray(cfg.robot.home), _scene(kin, box), cfg)
     assert isinstance(off, GraspPlan), str(off)
     assert off.opening is None and off.stage("open").gripper_width is None  # the default: fully open

@@ -62,6 +62,7 @@ class SimWorld:
         self._state_hooks: list[tuple[Callable[[], object], Callable[[object], None]]] = []
         self._step_hooks: list[Callable[[], None]] = []
         self._tmp_collision: Path | None = None  # V-HACD pieces without a sim.collision_cache
+        self._decomposed: dict[tuple[Path, int], Path] = {}  # (object URDF, resolution) -> its V-HACD copy
         self._egl_plugin: int | None = None
         self.objects: list[SimObject] = []
         c = self.client
@@ -267,7 +268,10 @@ class SimWorld:
         if mode == "vhacd" or (mode == "auto" and spec.library == FOLDER_LIBRARY):
             from robots.sim.decompose import decomposed_urdf
 
-            urdf = decomposed_urdf(spec, self._collision_folder(), self.config.sim.vhacd_resolution, c)
+            key = (spec.urdf, self.config.sim.vhacd_resolution)
+            if key not in self._decomposed:  # once per world: not the mesh read and hashed every round
+                self._decomposed[key] = decomposed_urdf(spec, self._collision_folder(), key[1], c)
+            urdf = self._decomposed[key]
         try:
             body = p.loadURDF(
                 str(urdf),
@@ -399,6 +403,7 @@ class SimWorld:
         if self._tmp_collision is not None:
             shutil.rmtree(self._tmp_collision, ignore_errors=True)
             self._tmp_collision = None
+            self._decomposed.clear()
         if self.client >= 0 and p.isConnected(self.client):
             if self._egl_plugin is not None:
                 p.unloadPlugin(self._egl_plugin, physicsClientId=self.client)
