@@ -51,7 +51,7 @@ def test_the_cavity_is_empty_with_vhacd_and_filled_with_the_urdf_piece(cup: obje
     filled = _depth_in_the_middle("urdf", cup, tmp_path / "c")
     hollow = _depth_in_the_middle("vhacd", cup, tmp_path / "c")
     assert filled > 0.075  # the hull of the one piece: the rim's height (80 mm)
-    assert hollow < 0.02  # the bottom (5 mm), or near it
+    assert 0.0 < hollow < 0.02  # the bottom (5 mm) at the visual's origin, or near it
 
 
 def test_the_pieces_are_reused_and_the_copy_names_them(cup: objects.ObjectSpec, tmp_path: Path) -> None:
@@ -84,29 +84,64 @@ def test_a_mesh_vhacd_cannot_read_is_refused_by_name(tmp_path: Path) -> None:
         p.disconnect(c)
 
 
-def test_a_primitive_keeps_its_urdf_and_the_temporary_folder_goes_at_close() -> None:
-    spec = objects.find_object(objects.list_objects("primitives"), "cube_50")
+def test_a_primitive_keeps_its_urdf_and_worlds_share_the_pieces(cup: objects.ObjectSpec) -> None:
+    """Without sim.collision_cache the pieces go to one temporary folder per process: a round builds
+    a new world, and must not decompose its objects again."""
+    prim = objects.find_object(objects.list_objects("primitives"), "cube_50")
     cfg = CellSettings()
     cfg.sim.object_collision = "vhacd"
-    world = SimWorld(cfg)
-    try:
+    with SimWorld(cfg) as w1:
+        w1.add_object(prim, (0.5, 0.0, 0.1))
+        w1.add_object(cup, (0.5, 0.2, 0.1))
+        assert w1._decomposed[(prim.urdf, cfg.sim.vhacd_resolution)] == prim.urdf  # nothing to decompose
+        first = w1._decomposed[(cup.urdf, cfg.sim.vhacd_resolution)]
+        pieces = [f for f in first.parent.iterdir() if f.suffix == ".obj" and f.name.startswith("cup_")]
+        mtimes = [f.stat().st_mtime_ns for f in pieces]
+    with SimWorld(cfg) as w2:
+        w2.add_object(cup, (0.5, 0.2, 0.1))
+        assert w2._decomposed[(cup.urdf, cfg.sim.vhacd_resolution)] == first
+    assert [f.stat().st_mtime_ns for f in pieces] == mtimes and first.is_file()  # reused, and kept
+
+
+def test_auto_keeps_the_urdf_shapes_of_a_model_vhacd_cannot_take(tmp_path: Path, caplog) -> None:
+    (tmp_path / "box").mkdir()
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "box" / "box.stl")
+    (tmp_path / "box.urdf").write_text(URDF.replace("cup/cup.obj", "box/box.stl").replace('"cup"', '"box"'))
+    spec = objects.find_object(objects.list_objects("ycb", tmp_path), "box")
+    cfg = CellSettings()
+    with SimWorld(cfg) as world:  # auto: a warning, and the URDF's own box
         world.add_object(spec, (0.5, 0.0, 0.1))
-        folder = world._collision_folder()
-        assert folder.is_dir() and decomposed_urdf(spec, folder, 20_000, world.client) == spec.urdf
-    finally:
-        world.close()
-    assert not folder.exists()
+        assert world._decomposed[(spec.urdf, cfg.sim.vhacd_resolution)] == spec.urdf
+    assert "keeps its URDF's collision shapes" in caplog.text and "box.stl" in caplog.text
+    cfg.sim.object_collision = "vhacd"
+    with SimWorld(cfg) as world, pytest.raises(objects.ObjectLibraryError, match="box.stl"):
+        world.add_object(spec, (0.5, 0.0, 0.1))  # asked for: an error naming the file
 
 
-def test_auto_decomposes_folder_objects_only(cup: objects.ObjectSpec, tmp_path: Path) -> None:
-    """The default: an objects folder's models (YCB, a lab's own) get V-HACD pieces; the procedural
-    set (pybullet_data's, already decomposed) and the primitives keep their URDF's shapes."""
-    assert CellSettings().sim.object_collision == "auto"
-    assert _depth_in_the_middle("auto", cup, tmp_path / "c") < 0.02
-    world = SimWorld(CellSettings())
+def test_each_visual_keeps_its_own_origin(cup: objects.ObjectSpec, tmp_path: Path) -> None:
+    two = URDF.replace(
+        '<visual><origin xyz="0 0 0.04" rpy="0 0 0"/><geometry><mesh filename="cup/cup.obj"/></geometry></visual>',
+        '<visual><geometry><mesh filename="cup/cup.obj"/></geometry></visual>'
+        '<visual><origin xyz="0 0 0.3" rpy="0 0 0"/><geometry><box size="0.01 0.01 0.01"/></geometry></visual>',
+    )
+    folder = tmp_path / "b"  # a folder of its own (a folder's listing is read once)
+    (folder / "cup").mkdir(parents=True)
+    (folder / "cup" / "cup.obj").write_bytes((tmp_path / "cup" / "cup.obj").read_bytes())
+    (folder / "two.urdf").write_text(two)
+    spec = objects.find_object(objects.list_objects("ycb", folder), "two")
+    c = p.connect(p.DIRECT)
     try:
-        for lib in ("procedural", "primitives"):
-            world.add_object(objects.list_objects(lib)[0], (0.5, 0.0, 0.1))
-        assert world._tmp_collision is None  # nothing was decomposed
+        text = decomposed_urdf(spec, tmp_path / "c", 20_000, c).read_text()
     finally:
-        world.close()
+        p.disconnect(c)
+    col = text[text.index("<collision") :]
+    assert col.count("<collision") == 1 and "0.3" not in col  # not the box visual's origin
+
+
+def test_old_run_folders_resimulate_with_the_shapes_they_ran_with(tmp_path: Path) -> None:
+    from cell.experiment.sim.resim import _collision_as_run
+
+    (tmp_path / "old.toml").write_text("[sim]\nmin_object_mass = 0.005\n")
+    (tmp_path / "new.toml").write_text('[sim]\nobject_collision = "auto"\n')
+    assert _collision_as_run(tmp_path / "old.toml") == ['sim.object_collision="urdf"']
+    assert _collision_as_run(tmp_path / "new.toml") == []

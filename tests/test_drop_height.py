@@ -82,3 +82,10 @@ def test_the_hardware_check_looks_at_the_lowest_drop_too() -> None:
     problems = geometry_problems(cfg, kinematics_from_config(cfg))
     assert any("planning.min_drop_height" in p for p in problems), problems
     assert not any("planning.drop_height" in p for p in problems), problems  # 25 cm up is still inside
+
+
+def test_a_lowest_drop_above_the_highest_is_refused_by_name() -> None:
+    from cell.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match="min_drop_height = 0.3 m must not exceed drop_height = 0.25 m"):
+        load_config(None, ["planning.min_drop_height=0.3"])

@@ -126,3 +126,23 @@ def test_resim_opens_as_the_run_opened() -> None:
         assert cell.gripper.width() > H.max_width - 0.005
     finally:
         cell.close()
+
+
+def test_an_opening_past_this_grippers_stroke_opens_fully() -> None:
+    """The hand model's stroke (86 mm) is wider than the sim gripper's calibrated one (85 mm): a
+    pre-shape between them opens as far as the gripper goes instead of failing the attempt."""
+    from cell.planning.grasp_motion import Stage
+
+    cfg = CellConfig()
+    cell = backend.make_backend(cfg)
+    try:
+        cell.gripper.open(0.04)
+        over = (H.max_width + cell.gripper.specs.max_width) / 2
+        plan = GraspPlan(top_down_grasp(0.5, 0.0, 0.04, width=H.max_width),
+                         [Stage("open", "gripper", gripper_command="open", gripper_width=over)],
+                         np.zeros(6), np.eye(4), None)  # fmt: skip
+        res = execute_grasp_plan(plan, cell, None, stages=("open",), verify=False)
+        assert res.completed and res.error is None, res.reason
+        assert res.results["open"].width > cell.gripper.specs.max_width - 0.002
+    finally:
+        cell.close()

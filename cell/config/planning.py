@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from robots.settings.base import Section
 
@@ -102,3 +102,11 @@ class PlanningConfig(Section):
     verify_open_margin: float = Field(0.003, ge=0.0, description="m under the commanded opening that still means empty")
     verify_hold_time: float = Field(0.5, ge=0.0, le=10.0, description="s to hold before re-checking the width")
     verify_slip_tolerance: float = Field(0.003, ge=0.0, description="m of width change during the hold that means slip")
+
+    @model_validator(mode="after")
+    def _drop_range(self) -> PlanningConfig:
+        if self.min_drop_height > self.drop_height:
+            raise ValueError(
+                f"min_drop_height = {self.min_drop_height} m must not exceed drop_height = {self.drop_height} m"
+            )
+        return self

@@ -97,7 +97,9 @@ def execute_grasp_plan(
                 out.gripper = gripper.close()
                 out.results[st.name] = out.gripper
             else:
-                out.results[st.name] = gripper.open(st.gripper_width if st.gripper_width is not None else None)
+                # a pre-shape the hand's model allows may lie past this gripper's calibrated stroke
+                width = None if st.gripper_width is None else min(st.gripper_width, gripper.specs.max_width)
+                out.results[st.name] = gripper.open(width)
                 if st.name == "release":
                     contact.target_contact(False)
         except (HardwareError, ValueError) as exc:

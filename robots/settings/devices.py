@@ -149,7 +149,7 @@ class SimConfig(Section):
     )
     vhacd_resolution: int = Field(200_000, ge=10_000, le=16_000_000, description="V-HACD voxels per mesh")
     collision_cache: str = Field(
-        "", description="folder for the V-HACD pieces, reused across runs ('': a temporary one, removed at close)"
+        "", description="folder for the V-HACD pieces, reused across runs ('': one temporary folder per process)"
     )
     gripper_torque_per_newton: float = Field(
         0.1,

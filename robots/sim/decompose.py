@@ -17,13 +17,14 @@ import contextlib
 import hashlib
 import os
 import sys
+import uuid
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from pathlib import Path
 
 import pybullet as p
 
-from robots.sim.objects import ObjectLibraryError, ObjectSpec
+from robots.sim.objects import ObjectLibraryError, ObjectSpec, check_mesh_file
 
 FORMAT = 1  # bump when what is written changes: the hash changes with it
 
@@ -47,57 +48,78 @@ def _quiet_stdout() -> Iterator[None]:
         os.close(saved)
 
 
+def _tmp_name(path: Path, suffix: str) -> Path:
+    """A temporary name beside ``path`` that no other process (another host sharing the folder too)
+    picks: a leading dot, a random part."""
+    return path.with_name(f".{path.name}.{uuid.uuid4().hex}{suffix}")
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    tmp = _tmp_name(path, ".tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _has_pieces(path: Path) -> bool:
+    """A decomposition with at least one vertex (V-HACD writes an 'o' line and nothing else for an
+    empty mesh; a file cut short by a crash is caught the same way)."""
+    with path.open("rb") as f:
+        return any(line.startswith(b"v ") for line in f)
 
 
 def decompose_mesh(mesh: Path, folder: Path, resolution: int, client: int) -> Path:
     """The V-HACD pieces of ``mesh`` (a Wavefront .obj) as one .obj in ``folder`` (reused when there)."""
     if mesh.suffix.lower() != ".obj":
         raise ObjectLibraryError(f"sim.object_collision = 'vhacd' needs an .obj visual mesh, got {mesh}")
+    check_mesh_file(mesh)  # V-HACD crashes the process on an OBJ without faces
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / f"{mesh.parent.name}_{mesh.stem}_{_key(mesh, resolution)}.obj"
-    if out.is_file():
+    if out.is_file() and _has_pieces(out):
         return out
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.obj")
-    log = out.with_name(f".{out.name}.{os.getpid()}.log")
-    with _quiet_stdout():  # V-HACD prints its progress from C, a hundred lines per mesh
-        p.vhacd(str(mesh), str(tmp), str(log), resolution=int(resolution), physicsClientId=client)
-    log.unlink(missing_ok=True)
-    if not tmp.is_file() or tmp.stat().st_size == 0:
+    tmp, log = _tmp_name(out, ".obj"), _tmp_name(out, ".log")
+    try:
+        with _quiet_stdout():  # V-HACD prints its progress from C, a hundred lines per mesh
+            p.vhacd(str(mesh), str(tmp), str(log), resolution=int(resolution), physicsClientId=client)
+        if not tmp.is_file() or not _has_pieces(tmp):
+            raise ObjectLibraryError(f"V-HACD produced no pieces for {mesh}")
+        os.replace(tmp, out)
+    finally:
         tmp.unlink(missing_ok=True)
-        raise ObjectLibraryError(f"V-HACD produced no pieces for {mesh}")
-    os.replace(tmp, out)
+        log.unlink(missing_ok=True)
     return out
 
 
 def decomposed_urdf(spec: ObjectSpec, folder: Path, resolution: int, client: int) -> Path:
-    """A copy of ``spec.urdf`` whose links collide with the V-HACD pieces of their visual mesh (at the
-    visual's origin and scale) instead of the packaged collision shapes; mesh paths made absolute.
-    An object without a visual mesh (a URDF primitive) is returned as it is."""
-    if spec.visual_mesh is None:
-        return spec.urdf
+    """A copy of ``spec.urdf`` whose links collide with the V-HACD pieces of their visual meshes (one
+    collision per mesh visual, at that visual's origin and scale) instead of the packaged collision
+    shapes; mesh paths made absolute. A URDF without a mesh visual (a primitive) is returned as is."""
     tree = ET.parse(spec.urdf)
     base = spec.urdf.parent
     for mesh in tree.getroot().iter("mesh"):  # the copy lives elsewhere: every path absolute
         fn = mesh.get("filename", "")
         if fn and not Path(fn).is_absolute():
             mesh.set("filename", str((base / fn).resolve()))
+    changed = False
     for link in tree.getroot().findall("link"):
-        vis = link.find("visual/geometry/mesh")
-        if vis is None:
+        visuals = [(v.find("geometry/mesh"), v.find("origin")) for v in link.findall("visual")]
+        visuals = [(m, o) for m, o in visuals if m is not None]
+        if not visuals:
             continue
         for col in link.findall("collision"):
             link.remove(col)
-        pieces = decompose_mesh(Path(vis.get("filename", "")), folder, resolution, client)
-        col = ET.SubElement(link, "collision")
-        origin = link.find("visual/origin")
-        if origin is not None:
-            ET.SubElement(col, "origin", dict(origin.attrib))
-        geom = ET.SubElement(col, "geometry")
-        ET.SubElement(geom, "mesh", {"filename": str(pieces), "scale": vis.get("scale", "1 1 1")})
+        for mesh, origin in visuals:  # each visual's own origin with its own mesh
+            pieces = decompose_mesh(Path(mesh.get("filename", "")), folder, resolution, client)
+            col = ET.SubElement(link, "collision")
+            if origin is not None:
+                ET.SubElement(col, "origin", dict(origin.attrib))
+            geom = ET.SubElement(col, "geometry")
+            ET.SubElement(geom, "mesh", {"filename": str(pieces), "scale": mesh.get("scale", "1 1 1")})
+        changed = True
+    if not changed:
+        return spec.urdf
     data = ET.tostring(tree.getroot(), encoding="utf-8")
     out = folder / f"{spec.urdf.stem}_{hashlib.sha1(data).hexdigest()[:12]}_vhacd.urdf"  # named by its content
     if not out.is_file():

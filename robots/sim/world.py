@@ -10,6 +10,8 @@ region on it, and a drop-off bin sits on the table within reach.
 
 from __future__ import annotations
 
+import atexit
+import logging
 import math
 import os
 import shutil
@@ -43,6 +45,29 @@ class SimObject:
     mass: float = 0.0  # kg the simulator gives it (the URDF's or the spec's, raised to sim.min_object_mass)
 
 
+log = logging.getLogger(__name__)
+_PROCESS_COLLISION: tuple[int, Path] | None = None  # (pid, folder): V-HACD pieces without a cache
+
+
+def _collision_folder(config: CellSettings) -> Path:
+    """Where the V-HACD pieces go: ``sim.collision_cache``, else one temporary folder per process
+    (every world of a run shares it: a round builds a new world), removed when that process exits."""
+    global _PROCESS_COLLISION
+    if config.sim.collision_cache:
+        return Path(config.sim.collision_cache).expanduser()
+    pid = os.getpid()
+    if _PROCESS_COLLISION is None or _PROCESS_COLLISION[0] != pid:  # a forked worker makes its own
+        folder = Path(tempfile.mkdtemp(prefix="cell-vhacd-"))
+        _PROCESS_COLLISION = (pid, folder)
+        atexit.register(_remove_folder, pid, folder)
+    return _PROCESS_COLLISION[1]
+
+
+def _remove_folder(pid: int, folder: Path) -> None:
+    if os.getpid() == pid:  # a forked child inherits the handler, not the folder
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 class SimWorld:
     """One PyBullet simulation of the cell. DIRECT by default, GUI with ``config.sim.gui``."""
 
@@ -61,7 +86,6 @@ class SimWorld:
         self._snapshots: dict[int, tuple[int, list[object]]] = {}
         self._state_hooks: list[tuple[Callable[[], object], Callable[[object], None]]] = []
         self._step_hooks: list[Callable[[], None]] = []
-        self._tmp_collision: Path | None = None  # V-HACD pieces without a sim.collision_cache
         self._decomposed: dict[tuple[Path, int], Path] = {}  # (object URDF, resolution) -> its V-HACD copy
         self._egl_plugin: int | None = None
         self.objects: list[SimObject] = []
@@ -266,12 +290,7 @@ class SimWorld:
         urdf = spec.urdf
         mode = self.config.sim.object_collision
         if mode == "vhacd" or (mode == "auto" and spec.library == FOLDER_LIBRARY):
-            from robots.sim.decompose import decomposed_urdf
-
-            key = (spec.urdf, self.config.sim.vhacd_resolution)
-            if key not in self._decomposed:  # once per world: not the mesh read and hashed every round
-                self._decomposed[key] = decomposed_urdf(spec, self._collision_folder(), key[1], c)
-            urdf = self._decomposed[key]
+            urdf = self._decomposed_urdf(spec, explicit=mode == "vhacd")
         try:
             body = p.loadURDF(
                 str(urdf),
@@ -391,19 +410,25 @@ class SimWorld:
         """True when getCameraImage renders through OpenGL (EGL plugin, or the GUI's context)."""
         return self.gui or self._egl_plugin is not None
 
-    def _collision_folder(self) -> Path:
-        """Where the V-HACD pieces go: ``sim.collision_cache``, or a temporary folder of this world's."""
-        if self.config.sim.collision_cache:
-            return Path(self.config.sim.collision_cache).expanduser()
-        if self._tmp_collision is None:
-            self._tmp_collision = Path(tempfile.mkdtemp(prefix="cell-vhacd-"))
-        return self._tmp_collision
+    def _decomposed_urdf(self, spec: ObjectSpec, explicit: bool) -> Path:
+        """The object's URDF copy with V-HACD pieces (once per world: not the mesh read and hashed
+        every round). Under ``auto`` a model V-HACD cannot take (a visual mesh that is no .obj) keeps
+        its own shapes, with a warning; asked for explicitly, it is an error naming the file."""
+        from robots.sim.decompose import decomposed_urdf
+        from robots.sim.objects import ObjectLibraryError
+
+        key = (spec.urdf, self.config.sim.vhacd_resolution)
+        if key not in self._decomposed:
+            try:
+                self._decomposed[key] = decomposed_urdf(spec, _collision_folder(self.config), key[1], self.client)
+            except ObjectLibraryError as exc:
+                if explicit:
+                    raise
+                log.warning("%s keeps its URDF's collision shapes: %s", spec.name, exc)
+                self._decomposed[key] = spec.urdf
+        return self._decomposed[key]
 
     def close(self) -> None:
-        if self._tmp_collision is not None:
-            shutil.rmtree(self._tmp_collision, ignore_errors=True)
-            self._tmp_collision = None
-            self._decomposed.clear()
         if self.client >= 0 and p.isConnected(self.client):
             if self._egl_plugin is not None:
                 p.unloadPlugin(self._egl_plugin, physicsClientId=self.client)

@@ -126,6 +126,16 @@ def _run_sequence(
     return close, False
 
 
+def _collision_as_run(config_file: Path) -> list[str]:
+    """A run folder from before ``sim.object_collision`` existed ran with the URDFs' own shapes: say so,
+    or it would be re-simulated with today's default (V-HACD for YCB models)."""
+    import tomllib
+
+    with config_file.open("rb") as f:
+        sim = tomllib.load(f).get("sim", {})
+    return [] if "object_collision" in sim else ['sim.object_collision="urdf"']
+
+
 def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None = None) -> ResimResult:
     from cell.config import load_config
     from cell.execution.verify import verify_hold
@@ -146,7 +156,7 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
     if scene is None or exe is None:
         raise UserError(f"attempt {attempt} of round {round_index} has no recorded scene or execution to re-simulate")
     seq, trajs = _load_execution(run_dir / exe)
-    config = load_config(run_dir / CONFIG, ["sim.gui=false"])
+    config = load_config(run_dir / CONFIG, ["sim.gui=false", *_collision_as_run(run_dir / CONFIG)])
     cell = make_backend(config)
     try:
         world = cell.world

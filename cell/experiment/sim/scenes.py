@@ -212,7 +212,7 @@ class _Stance:
     bottom: float
 
 
-_STANCE_CACHE: dict[tuple[str, float], _Stance] = {}
+_STANCE_CACHE: dict[tuple[str, float, str], _Stance] = {}
 
 
 def _stance(world: SimWorld, obj: SimObject) -> _Stance:
@@ -225,7 +225,7 @@ def _stance(world: SimWorld, obj: SimObject) -> _Stance:
     Footprints come from the collision vertices, not PyBullet's AABB: that one bounds each convex
     part's rotated local box, and grows by up to ~40% for a turned compound shape.
     """
-    key = (str(obj.spec.urdf), float(obj.spec.scale))
+    key = (str(obj.spec.urdf), float(obj.spec.scale), world.config.sim.object_collision)  # shapes differ by mode
     if key in _STANCE_CACHE:
         return _STANCE_CACHE[key]
     c = world.client
