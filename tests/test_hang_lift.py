@@ -64,8 +64,8 @@ def test_connected_to_is_the_step_by_step_growth_and_the_scene_reuses_its_labels
     assert scene.observed_components(0.015) is first  # same points, same labels
     assert scene.observed_components(0.02) is not first
     with scene.without_observed(np.arange(len(scene.observed_points)) < 10):
-        assert len(scene.observed_components(0.015)[1]) == len(scene.observed_points)
-    assert scene.observed_components(0.015)[1].tolist() == first[1].tolist()
+        assert len(scene.observed_components(0.015)) == len(scene.observed_points)
+    assert scene.observed_components(0.015).tolist() == first.tolist()
 
 
 def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:
@@ -83,11 +83,11 @@ def test_compiled_components_are_the_graph_labellings_partition() -> None:
         pts = rng.uniform(0.0, 1.0, (n, 3)) * (0.4, 0.3, 0.1) - (0.1, 0.2, 0.0)
         pts[: n // 20] = pts[0]  # repeated points
         r = (1.5 * 0.012 / n / (4 / 3 * np.pi)) ** (1 / 3)
-        _, fast = components.point_components(pts, r)
-        _, ref = components.point_components(pts, r, compiled=False)
+        fast = components.point_components(pts, r)
+        ref = components.point_components(pts, r, compiled=False)
         assert _same_partition(fast, ref)
         assert n / 20 < len(set(ref.tolist())) < n / 1.5  # neither all one nor all apart
-    assert len(components.point_components(np.zeros((0, 3)), 0.01)[1]) == 0
+    assert len(components.point_components(np.zeros((0, 3)), 0.01)) == 0
     if components.njit is not None:
         assert components._join_cells_compiled is not None  # the compiled path is what ran
 

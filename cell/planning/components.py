@@ -77,23 +77,22 @@ def _labels_compiled(points: FloatArray, radius: float) -> np.ndarray:
     return labels
 
 
-def _labels_graph(points: FloatArray, radius: float, tree: cKDTree) -> np.ndarray:
+def _labels_graph(points: FloatArray, radius: float) -> np.ndarray:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    pairs = tree.query_pairs(radius, output_type="ndarray")
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
     n = len(points)
     graph = coo_matrix((np.ones(len(pairs), dtype=bool), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
-def point_components(points: FloatArray, radius: float, *, compiled: bool = True) -> tuple[cKDTree, np.ndarray]:
-    """(a k-d tree of ``points``, the label of each point's component). ``compiled=False``: the
-    scipy labelling even where numba is installed."""
+def point_components(points: FloatArray, radius: float, *, compiled: bool = True) -> np.ndarray:
+    """The label of each point's component. ``compiled=False``: the scipy labelling even where
+    numba is installed."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
-    tree = cKDTree(points)
     if len(points) == 0:
-        return tree, np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=np.int64)
     if compiled and _join_cells_compiled is not None:
-        return tree, _labels_compiled(points, radius)
-    return tree, _labels_graph(points, radius, tree)
+        return _labels_compiled(points, radius)
+    return _labels_graph(points, radius)

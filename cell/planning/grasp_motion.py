@@ -29,6 +29,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.planning.components import point_components
@@ -502,7 +503,7 @@ def object_reach(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray) ->
     if len(target) == 0 or len(pts) == 0:
         return None
     r = 1.5 * scene.resolution
-    part = pts[connected_to(pts, target, r, components=scene.observed_components(r))]
+    part = pts[connected_to(pts, target, r, labels=scene.observed_components(r))]
     if len(part) == 0:
         return None
     return float(np.max(np.linalg.norm(part - np.asarray(T_tcp, float)[:3, 3], axis=1)))
@@ -513,18 +514,23 @@ def connected_to(
     seeds: FloatArray,
     radius: float,
     seed_radius: float | None = None,
-    components: tuple[object, NDArray[np.int64]] | None = None,
+    labels: NDArray[np.int64] | None = None,
 ) -> NDArray[np.bool_]:
     """Which ``points`` are connected to ``seeds`` through neighbours closer than ``radius`` (the
     first step from the seeds may be ``seed_radius`` long: across the gap an attached box leaves):
-    the whole ``radius`` components of the points within the first step. ``components`` =
-    ``point_components(points, radius)`` where the caller has it already (the scene caches its own)."""
+    the whole ``radius`` components of the points within the first step. ``labels`` =
+    ``point_components(points, radius)`` where the caller has them already (the scene caches its own)."""
     if len(points) == 0 or len(seeds) == 0:
         return np.zeros(len(points), dtype=bool)
-    tree, labels = point_components(points, radius) if components is None else components
-    first = tree.query_ball_point(seeds, radius if seed_radius is None else max(radius, seed_radius))  # type: ignore[attr-defined]
-    hit = np.unique(np.concatenate([np.asarray(i, dtype=np.int64) for i in first]))
-    return np.isin(labels, labels[hit]) if len(hit) else np.zeros(len(points), dtype=bool)
+    labels = point_components(points, radius) if labels is None else labels
+    step = radius if seed_radius is None else max(radius, seed_radius)
+    # each point's nearest seed, from a tree of the seeds: a ball query per seed over the points
+    # returned every neighbour of every seed (hundreds each in a dense cloud) as Python lists
+    near, _ = cKDTree(np.asarray(seeds, dtype=float).reshape(-1, 3)).query(
+        points, k=1, distance_upper_bound=step * (1.0 + 1e-9)
+    )
+    hit = near <= step
+    return np.isin(labels, np.unique(labels[hit])) if hit.any() else np.zeros(len(points), dtype=bool)
 
 
 def _rest_of_target(scene: PlanningScene, target: FloatArray) -> NDArray[np.bool_]:

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import cKDTree
 
 from cell.planning.broadphase import boxes_and_pairs
 from cell.planning.components import point_components
@@ -205,7 +204,7 @@ class PlanningScene:
         self._pair_i = np.array([i for i, _ in self._self_pairs], dtype=int)
         self._pair_j = np.array([j for _, j in self._self_pairs], dtype=int)
         self.n_checks = 0
-        self._components: tuple[FloatArray, float, tuple[cKDTree, np.ndarray]] | None = None
+        self._components: tuple[FloatArray, float, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ world
     def add_box(self, name: str, size: tuple[float, float, float], T_world: FloatArray) -> None:
@@ -229,8 +228,8 @@ class PlanningScene:
         self.observed_points = pts
         self._rebuild_observed()
 
-    def observed_components(self, radius: float) -> tuple[cKDTree, np.ndarray]:
-        """``point_components`` of the observed points, kept while they are the same array (every
+    def observed_components(self, radius: float) -> np.ndarray:
+        """``point_components`` (labels) of the observed points, kept while they are the same array (every
         candidate of a decision plans from the scene as perceived)."""
         c = self._components
         if c is None or c[0] is not self.observed_points or c[1] != radius:
