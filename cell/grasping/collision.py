@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cell.grasping import box_query
+from cell.grasping.box_query import PointGrid
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.types import PlaneModel
 from robots.types import FloatArray
@@ -80,6 +82,7 @@ class HandCollisionChecker:
         self.plane = plane
         self.plane_margin = plane_margin
         self._tree = cKDTree(self.points) if len(self.points) else None
+        self._grid: PointGrid | None = None  # built at the first batched query (box_query)
         self._corners: dict[float, FloatArray] = {}
 
     def corners(self, width: float | None = None) -> FloatArray:
@@ -132,6 +135,27 @@ class HandCollisionChecker:
         M = len(Ts)
         if self._tree is None or M == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        if box_query.compiled():
+            if self._grid is None:
+                self._grid = PointGrid(self.points)
+            pid, idx = self._grid.pairs(Ts, np.stack([b.lo for b in boxes]), np.stack([b.hi for b in boxes]))
+        else:
+            pid, idx = self._ball_pairs(Ts, boxes, splits)
+        if unique:
+            n = len(self.points)
+            key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
+            first = np.ones(len(key), dtype=bool)  # sized from key: an empty selection stays empty
+            first[1:] = key[1:] != key[:-1]
+            key = key[first]
+            pid, idx = key // n, key % n
+        return pid, idx
+
+    def _ball_pairs(
+        self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``_gather_indices``'s superset without numba: each box cut into ``splits`` cells, the
+        balls around the cells joined with the cloud's tree."""
+        assert self._tree is not None
         centres, radius = [], 0.0
         for b, n in zip(boxes, splits, strict=True):
             e = (b.hi - b.lo) / np.asarray(n)
@@ -144,15 +168,7 @@ class HandCollisionChecker:
         # Python lists from query_ball_point cost twice the time)
         balls = cKDTree(cw.reshape(-1, 3), balanced_tree=False, compact_nodes=False)
         pairs = self._tree.sparse_distance_matrix(balls, radius + 1e-9, output_type="ndarray")
-        idx, pid = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64) // len(C)
-        if unique:
-            n = len(self.points)
-            key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
-            first = np.ones(len(key), dtype=bool)  # sized from key: an empty selection stays empty
-            first[1:] = key[1:] != key[:-1]
-            key = key[first]
-            pid, idx = key // n, key % n
-        return pid, idx
+        return pairs["j"].astype(np.int64) // len(C), pairs["i"].astype(np.int64)
 
     def _gather(
         self, Ts: FloatArray, boxes: list[Box], splits: list[tuple[int, int, int]], unique: bool = False

@@ -43,6 +43,34 @@ def resample(points: FloatArray, n: int, rng: np.random.Generator) -> FloatArray
     return points[idx]
 
 
+def resample_many(crops: list[FloatArray], n: int, rng: np.random.Generator) -> FloatArray:
+    """``resample(c, n, rng)`` of each crop in turn (B x n x 3), from the same draws of ``rng``.
+    The repeats of a run of crops smaller than ``n`` come from one call: integers with a bound per
+    element consume the generator as one call per crop does (tests/test_crop.py)."""
+    out = np.empty((len(crops), n, 3))
+    ks = np.array([len(c) for c in crops], dtype=np.int64)
+    if np.any(ks == 0):
+        raise ValueError("cannot resample an empty crop")
+    i = 0
+    while i < len(crops):
+        if ks[i] >= n:
+            out[i] = resample(crops[i], n, rng)
+            i += 1
+            continue
+        j = i
+        while j < len(crops) and ks[j] < n:
+            j += 1
+        run = ks[i:j]
+        cols = np.broadcast_to(np.arange(n), (j - i, n))
+        repeat = cols >= run[:, None]
+        idx = np.where(repeat, 0, cols)
+        idx[repeat] = rng.integers(0, np.repeat(run, n - run))  # row by row: each crop's draws in order
+        start = np.concatenate([[0], np.cumsum(run)[:-1]])
+        out[i:j] = np.concatenate(crops[i:j])[idx + start[:, None]]
+        i = j
+    return out
+
+
 def grasp_crop(
     points_world: FloatArray,
     T_world_grasp: FloatArray,

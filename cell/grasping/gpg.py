@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from cell.config.perception import SamplingConfig
 from cell.executor.threads import capped, pool
 from cell.grasping.collision import HandCollisionChecker
-from cell.grasping.crop import closing_area_mask, resample, to_grasp_frame
+from cell.grasping.crop import closing_area_mask, resample_many, to_grasp_frame
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
 from cell.grasping.push_kernel import push_all, push_grid
@@ -567,6 +567,20 @@ def _grasp_depth(local: FloatArray, hand: HandGeometry, min_points: int) -> floa
     return float(hand.finger_length - x[m].min()) if m.any() else 0.0
 
 
+def _grasp_depths(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometry, min_points: int) -> FloatArray:
+    """``_grasp_depth`` of each of ``n`` grasps at once (``local`` holds grasp ``pid``'s points in
+    its frame), NaN where that gives None: the same comparisons and the same minimum."""
+    x = local[:, 0]
+    m = (np.abs(local[:, 1]) <= hand.max_width / 2) & (np.abs(local[:, 2]) <= hand.finger_width / 2)
+    tips = hand.finger_length + hand.closing_rise
+    past = np.bincount(pid[m & (x > tips) & (x <= tips + PAST_TIPS)], minlength=n)
+    m &= (x >= 0.0) & (x <= hand.finger_length)
+    low = np.full(n, np.inf)
+    np.minimum.at(low, pid[m], x[m])
+    depth = np.where(np.isfinite(low), hand.finger_length - low, 0.0)
+    return np.where(past < min_points, np.nan, depth)
+
+
 def _with_crops(
     kept: list[tuple[FloatArray, dict[str, Any]]],
     fine_pts: FloatArray,
@@ -600,18 +614,24 @@ def _with_crops(
         inside = closing_area_mask(local, hand)
         n_inside = np.bincount(pid[inside], minlength=len(kept))
         spans = _closing_spans(local, pid, len(kept), hand)
-        for i, (T, info) in enumerate(kept):
+        depths = _grasp_depths(local, pid, len(kept), hand, cfg.min_points_in_hand) if check_depth else None
+        taken: list[tuple[int, float | None]] = []
+        for i in range(len(kept)):
             if n_inside[i] < cfg.crop_min_points:
                 continue
             if spans[i] > hand.max_width - cfg.width_margin:
                 too_wide += 1  # the jaws would stop at the end of their stroke
                 continue
-            seg = slice(cuts[i], cuts[i + 1])
-            depth = _grasp_depth(local[seg], hand, cfg.min_points_in_hand) if check_depth else None
+            depth = None if depths is None or np.isnan(depths[i]) else float(depths[i])
             if depth is not None and depth < cfg.min_grasp_depth:
                 shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
                 continue
-            crop = resample(local[seg][inside[seg]], cfg.crop_points, rng).astype(np.float32)
+            taken.append((i, depth))
+        # each taken grasp's crop in order from one rng stream (resample's draws, batched)
+        segs = [local[cuts[i] : cuts[i + 1]][inside[cuts[i] : cuts[i + 1]]] for i, _ in taken]
+        crops = resample_many(segs, cfg.crop_points, rng).astype(np.float32) if taken else []
+        for (i, depth), crop in zip(taken, crops, strict=True):
+            T, info = kept[i]
             info = {**info, "span": round(float(spans[i]), 5)}
             if depth is not None:
                 info["depth"] = round(depth, 5)
