@@ -89,3 +89,88 @@ def test_a_lowest_drop_above_the_highest_is_refused_by_name() -> None:
 
     with pytest.raises(ConfigError, match="min_drop_height = 0.3 m must not exceed drop_height = 0.25 m"):
         load_config(None, ["planning.min_drop_height=0.3"])
+
+
+def _held_at_drop(plan: GraspPlan, cfg: CellConfig, held_world: np.ndarray) -> np.ndarray:
+    """The held points where the drop pose puts them (rigid in the grip), world frame."""
+    from cell.planning.grasp_motion import in_tcp_frame
+
+    kin = kinematics_from_config(cfg)
+    T = kin.fk(plan.stage("transit").trajectory.positions[-1])  # type: ignore[union-attr]
+    return in_tcp_frame(held_world, plan.T_world_tcp) @ T[:3, :3].T + T[:3, 3]
+
+
+def _overhang(pts: np.ndarray, cfg: CellConfig) -> float:
+    inner = np.asarray(cfg.world.bin_size[:2]) / 2 - cfg.world.bin_wall
+    d = np.abs(pts[:, :2] - np.asarray(cfg.world.bin_center[:2]))
+    return float(max(0.0, np.max(d - inner)))
+
+
+@pytest.mark.parametrize("turn", [0.0, 30.0, 60.0, 90.0, 135.0])
+def test_a_long_object_held_at_one_end_is_let_go_over_the_bin(turn: float) -> None:
+    """A 24 cm bar held 4 cm from one end: from a TCP at the bin's centre it reaches 20 cm past the
+    TCP, over a 22 cm bin's wall. Centred (the default), the TCP moves and the yaw turns the bar
+    along the bin's diagonal, inside the walls (at most 1 cm out: the drop yaws are 45 degrees
+    apart). The bar lies turned by ``turn`` degrees on the table."""
+    from cell.planning.grasp_motion import held_points
+
+    a = np.radians(turn)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    size = (0.04, 0.24, 0.04)
+    centre = np.array([0.5, 0.0, 0.0])
+    pts = (_box((0.0, 0.0, size[2] / 2), size) @ Rz.T) + centre
+    at = centre + Rz @ np.array([0.0, -0.08, 0.0])  # 4 cm from one end
+    g = top_down_grasp(at[0], at[1], size[2] - 0.01, yaw=a, width=H.max_width)  # jaws across the bar
+    over = {}
+    for mode in ("tcp", "object"):
+        cfg = CellConfig()
+        cfg.planning.drop_centre = mode  # type: ignore[assignment]
+        kin = kinematics_from_config(cfg)
+        scene = scene_from_config(kin, cfg, pts)
+        held = held_points(scene, target_points(scene, g, H, cfg.planning))
+        assert len(held) > 0.5 * len(pts[pts[:, 2] > 0.03])  # the whole bar's top is connected
+        plan = plan_grasp(g, np.asarray(cfg.robot.home), scene, cfg)
+        assert isinstance(plan, GraspPlan), str(plan)
+        over[mode] = _overhang(_held_at_drop(plan, cfg, held), cfg)
+    assert over["tcp"] > 0.05  # the far end 5+ cm past the inside of the wall
+    assert over["object"] < 0.01, over
+
+
+def test_centred_drops_move_the_tcp_at_most_the_offset() -> None:
+    from cell.planning.grasp_motion import centred_drops, drop_pose_candidates
+
+    cfg = CellConfig()
+    drops = drop_pose_candidates(cfg)
+    centre = np.asarray(cfg.world.bin_center[:2])
+    small = np.array([[0.0, -0.02, -0.02], [0.0, 0.02, 0.02]])  # 4 cm about the TCP: stays put, fits
+    for T, over in centred_drops(cfg, drops, small):
+        assert np.allclose(T[:2, 3], centre) and over == 0.0
+    far = np.array([[0.05, 0.0, 0.25], [0.05, 0.0, 0.35]])  # 30 cm off along the TCP's z: clamped
+    moved = centred_drops(cfg, drops, far)
+    d = cfg.planning.drop_max_offset
+    assert all(np.all(np.abs(T[:2, 3] - centre) <= d + 1e-12) for T, _ in moved)
+    assert max(np.max(np.abs(T[:2, 3] - centre)) for T, _ in moved) == pytest.approx(d)
+    assert all(over > 0.05 for _, over in moved)  # 25-35 cm away cannot be brought inside by 7 cm
+    for T0, (T, _) in zip(drops, moved, strict=True):
+        assert np.array_equal(T0[:3, :3], T[:3, :3]) and T0[2, 3] == T[2, 3]  # only x and y move
+
+
+def test_the_hardware_check_looks_at_the_centred_drops() -> None:
+    """The TCP may move drop_max_offset from the bin's centre: those poses must lie in the box too."""
+    from pathlib import Path
+
+    from cell.config import load_config
+    from cell.experiment.hardware.checks import geometry_problems
+    from cell.planning.grasp_motion import drop_pose_candidates
+    from robots.ur.arm import world_T_base
+
+    virtual = Path(__file__).resolve().parents[1] / "examples" / "virtual_cell.toml"
+    cfg = load_config(virtual)
+    drop = np.linalg.inv(world_T_base(cfg.robot)) @ drop_pose_candidates(cfg)[0][:, 3]  # robot base frame
+    hi = list(cfg.hardware.ur.workspace_max)
+    hi[0] = float(drop[0]) + 0.03  # the bin's centre inside, 7 cm aside of it outside
+    cfg = load_config(virtual, [f"hardware.ur.workspace_max={hi}"])
+    problems = geometry_problems(cfg, kinematics_from_config(cfg))
+    assert any("planning.drop_max_offset" in p for p in problems), problems
+    cfg = load_config(virtual, [f"hardware.ur.workspace_max={hi}", "planning.drop_centre=tcp"])
+    assert geometry_problems(cfg, kinematics_from_config(cfg)) == []

@@ -56,6 +56,14 @@ class PlanningConfig(Section):
         "plus drop_clearance allows (= drop_height: always at drop_height)",
     )
     drop_clearance: float = Field(0.05, ge=0.0, le=0.5, description="m between the held object and the bin's rim")
+    drop_centre: Literal["object", "tcp"] = Field(
+        "object",
+        description="over the bin's centre at the drop: the held object's observed footprint (the TCP moved and "
+        "the yaw chosen so that it lies inside the bin's walls where it can) or the TCP",
+    )
+    drop_max_offset: float = Field(
+        0.07, ge=0.0, le=0.5, description="m; how far from the bin's centre (x, y) the TCP may go to centre the object"
+    )
     tip_clearance: float = Field(
         0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"
     )

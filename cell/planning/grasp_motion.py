@@ -256,6 +256,28 @@ def drop_pose_candidates(cfg: object, n_yaw: int = 8, height: float | None = Non
     return out
 
 
+def centred_drops(cfg: object, drops: list[FloatArray], held_tcp: FloatArray) -> list[tuple[FloatArray, float]]:
+    """Each drop pose moved in x and y (at most ``drop_max_offset`` from the bin's centre) so that
+    the held object's footprint (``held_tcp``: its observed points in the TCP frame, as grasped) is
+    centred over the bin, with how far that footprint still reaches past the inside of the bin's
+    walls (m, 0 where it fits). A long object held at one end hung over the rim from a TCP at
+    the bin's centre: a hammer, a chain, a plate (the default bin is 22 cm, they are 26-33 cm)."""
+    p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
+    centre = np.asarray(w.bin_center, float)[:2]
+    inner = np.asarray(w.bin_size, float)[:2] / 2 - float(w.bin_wall)
+    out = []
+    for T in drops:
+        xy = (held_tcp @ T[:3, :3].T)[:, :2]  # the footprint's offsets from the TCP at this yaw
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        shift = np.clip(-(lo + hi) / 2, -p.drop_max_offset, p.drop_max_offset)
+        T = T.copy()
+        T[:2, 3] = centre + shift
+        reach_lo, reach_hi = shift + lo, shift + hi  # the footprint about the bin's centre
+        over = float(max(0.0, np.max(np.maximum(reach_hi - inner, -inner - reach_lo))))
+        out.append((T, over))
+    return out
+
+
 def _check_inputs(grasp: Grasp, q_current: FloatArray) -> None:
     """Refuse malformed input with a message naming the field (not a deep numpy traceback)."""
     T = np.asarray(grasp.T_world_grasp, dtype=float)
@@ -346,7 +368,8 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
     # how high the lift goes, from the scene as perceived (a failed candidate below leaves it
     # without the target's voxels); every candidate puts the TCP at the same place
     target = target_points(scene, grasp, hand, pcfg)
-    reach = object_reach(scene, target, cands[0][2])
+    held = held_points(scene, target)
+    reach = float(np.max(np.linalg.norm(held - cands[0][2][:3, 3], axis=1))) if len(held) else None
     high = _hang_lift(reach, cands[0][2], cfg)
     drop = drop_height(cfg, reach)
     last: _Fail | None = None
@@ -371,6 +394,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
                 timings,
                 high,
                 drop,
+                held,
             )
             plan.grasp, plan.grasp_shift = original, shift
             return plan
@@ -385,7 +409,7 @@ def _plan(grasp, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timing
 
 def _plan_from(
     grasp, q_grasp, T_goal, approach, region, q_current, home, scene, kin, pcfg, cfg, hand, lim, opts, timings, high,
-    drop,
+    drop, held,
 ) -> GraspPlan:  # type: ignore[no-untyped-def]
     opening = preshape_opening(scene, grasp, hand, pcfg.preshape_clearance)  # before attaching takes the target out
     t = time.perf_counter()
@@ -404,7 +428,7 @@ def _plan_from(
     lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts, drop)
+    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_goal))
     timings["transit_path"] = time.perf_counter() - t
     scene.detach_object()
     t = time.perf_counter()
@@ -461,16 +485,27 @@ def _attach_target(
 
 
 def _transit_path(
-    q_lift: FloatArray, scene: PlanningScene, kin: Kinematics, cfg: object, opts: PathOptions, height: float
+    q_lift: FloatArray,
+    scene: PlanningScene,
+    kin: Kinematics,
+    cfg: object,
+    opts: PathOptions,
+    height: float,
+    held_tcp: FloatArray | None = None,
 ) -> tuple[list[FloatArray], FloatArray]:
     """(path, drop configuration) to the drop pose ``height`` above the bin's rim: the nearest IK
-    over several yaws that is free with the object."""
+    over several yaws that is free with the object. With the held object's observed points in the
+    TCP frame (``held_tcp``, ``drop_centre = object``) the poses centre it over the bin, and the
+    yaws where it fits inside the walls come first (then the least overhang, in 1 cm steps)."""
+    poses = [(T, 0.0) for T in drop_pose_candidates(cfg, height=height)]
+    if held_tcp is not None and len(held_tcp) and cfg.planning.drop_centre == "object":  # type: ignore[attr-defined]
+        poses = centred_drops(cfg, [T for T, _ in poses], held_tcp)
     drops = []
-    for T_drop in drop_pose_candidates(cfg, height=height):
+    for T_drop, over in poses:
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
-            drops.append((float(np.linalg.norm(q - q_lift)), q))
-    drops.sort(key=lambda d: d[0])
-    q_drop = next((q for _, q in drops if scene.is_valid(q)), None)
+            drops.append((round(over / 0.01), float(np.linalg.norm(q - q_lift)), q))
+    drops.sort(key=lambda d: (d[0], d[1]))
+    q_drop = next((q for _, _, q in drops if scene.is_valid(q)), None)
     if q_drop is None:
         raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
     return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop
@@ -495,15 +530,25 @@ def _hang_lift(reach: float | None, T_tcp: FloatArray, cfg: object) -> float:
     return float(min(max(base, need), max(base, float(pcfg.max_lift_height))))
 
 
-def object_reach(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray) -> float | None:
-    """The farthest observed point of the grasped object from the TCP (m): the observed points
-    connected to the target's (voxel neighbours, grown from those between the jaws); None when
-    nothing is known of it."""
+def held_points(scene: PlanningScene, target: FloatArray) -> FloatArray:
+    """The observed points of the grasped object (world): those connected to the target's (voxel
+    neighbours, grown from the points between the jaws). Empty when nothing is known of it."""
     pts = scene.observed_points
     if len(target) == 0 or len(pts) == 0:
-        return None
+        return np.zeros((0, 3))
     r = 1.5 * scene.resolution
-    part = pts[connected_to(pts, target, r, labels=scene.observed_components(r))]
+    return pts[connected_to(pts, target, r, labels=scene.observed_components(r))]
+
+
+def in_tcp_frame(points: FloatArray, T_tcp: FloatArray) -> FloatArray:
+    T = np.asarray(T_tcp, float)
+    return (np.asarray(points, float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+
+
+def object_reach(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray) -> float | None:
+    """The farthest observed point of the grasped object from the TCP (m, ``held_points``); None
+    when nothing is known of it."""
+    part = held_points(scene, target)
     if len(part) == 0:
         return None
     return float(np.max(np.linalg.norm(part - np.asarray(T_tcp, float)[:3, 3], axis=1)))
@@ -613,7 +658,9 @@ def replan_from_contact(
     home = np.asarray(cfg.robot.home, float)  # type: ignore[attr-defined]
     q_now = np.asarray(q_now, float)
     T_now = kin.fk(q_now)
-    drop = drop_height(cfg, object_reach(scene, plan.target_points, T_now))  # before attaching takes them out
+    held = held_points(scene, plan.target_points)  # before attaching takes them out
+    reach = float(np.max(np.linalg.norm(held - T_now[:3, 3], axis=1))) if len(held) else None
+    drop = drop_height(cfg, reach)
     state = scene.snapshot()
     try:
         if plan.object_box is not None:
@@ -624,7 +671,7 @@ def replan_from_contact(
         with scene.attached_may_touch("table"), scene.without_observed(rest):  # as in plan_grasp's lift
             lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
                          max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
-        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts, drop)
+        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_now))
         scene.detach_object()
         home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
         later = {

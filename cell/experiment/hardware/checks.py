@@ -71,12 +71,20 @@ def geometry_problems(config: CellConfig, kin: Kinematics) -> list[str]:
     heights = {"drop_height": pl.drop_height}
     if pl.min_drop_height < pl.drop_height:
         heights["min_drop_height"] = pl.min_drop_height
+    # centring the held object moves the TCP up to drop_max_offset from the bin's centre in x and y
+    d = pl.drop_max_offset if pl.drop_centre == "object" else 0.0
+    offsets = [(0.0, 0.0)] + ([(sx * d, sy * d) for sx in (-1, 1) for sy in (-1, 1)] if d > 0 else [])
     for field, height in heights.items():
         drops = drop_pose_candidates(config, height=height)
-        p_drop = (base_T_world @ drops[0])[:3, 3]
-        if not _in_box(p_drop, lo, hi):
+        outside = None
+        for dx, dy in offsets:
+            p_drop = (base_T_world @ (drops[0][:, 3] + np.array([dx, dy, 0.0, 0.0])))[:3]
+            if not _in_box(p_drop, lo, hi):
+                outside = "" if dx == dy == 0.0 else f" moved ({dx:+.3f}, {dy:+.3f}) m (planning.drop_max_offset)"
+                break
+        if outside is not None:
             out.append(
-                f"world.bin_center: the drop pose {height} m above the bin (planning.{field}) "
+                f"world.bin_center: the drop pose {height} m above the bin (planning.{field}){outside} "
                 f"is at {tuple(np.round(p_drop, 3))} m, outside {box}"
             )
         elif not any(kin.ik_nearest(T, home) is not None for T in drops):
