@@ -175,3 +175,35 @@ def test_the_sampler_drops_candidates_with_a_hidden_finger(box_view) -> None:
     frac = seen_finger_fractions(Ts, per.views, HAND, cfg.seen_free_tolerance)
     assert (frac.min(axis=1) >= cfg.min_seen_finger_face).all()
     assert all(g.info["seen_finger_face"] >= cfg.min_seen_finger_face for g in with_views)
+
+
+def test_closing_gap_fractions_count_each_pads_way_in() -> None:
+    """A pad's way in runs from the open finger to the nearest observed point between the fingers:
+    in front of the wall it was seen free, behind it not; a way in under 2 mm counts as seen."""
+    from cell.grasping.visibility import closing_gap_fractions
+
+    v = flat_view(1.0)
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_axes(np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))  # closing along z
+    T[:3, 3] = [0.0, 0.0, 1.0]  # -y pad's way in at z < 1 (in front), +y pad's at z > 1 (behind)
+    half = HAND.max_width / 2
+    near = np.array([[-0.01, 0.01], [-0.01, half - 0.001]])  # the second: the +y pad 1 mm from the cloud
+    frac = closing_gap_fractions(np.stack([T, T]), near, [v], HAND, TOL)
+    assert frac.tolist() == [[1.0, 0.0], [1.0, 1.0]]
+    # the way in straddling the wall: the planes in front of it are seen, the ones behind are not
+    T2 = T.copy()
+    T2[2, 3] = 1.0 - 0.02
+    part = closing_gap_fractions(T2[None], np.array([[-0.01, 0.0]]), [v], HAND, TOL)[0, 1]
+    assert 0.0 < part < 1.0
+
+
+def test_the_sampler_drops_candidates_whose_way_in_was_not_seen(box_view) -> None:
+    per = box_view
+    def run(c: SamplingConfig, st: dict[str, int]) -> list:
+        return sample_grasps(per.cloud, per.plane, HAND, c, np.random.default_rng(0), stats=st, views=per.views)
+
+    st: dict[str, int] = {}
+    st0: dict[str, int] = {}
+    kept, base = run(SamplingConfig(min_seen_closing_gap=0.9), st), run(SamplingConfig(), st0)
+    assert st["unseen_gap_rejected"] > 0 and st0["unseen_gap_rejected"] == 0
+    assert 0 < len(kept) < len(base)

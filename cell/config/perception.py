@@ -98,6 +98,14 @@ class SamplingConfig(Section):
     seen_free_tolerance: float = Field(
         0.004, ge=0.0, description="a view sees a point free when its depth there lies this much beyond it (m)"
     )
+    min_seen_closing_gap: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="each pad's way in (from the open finger to the nearest observed point between the fingers) "
+        "must have been seen free over this fraction: what no view saw there may be more of the object, wider "
+        "than the cloud's span (0 = no check)",
+    )
     # scoring crop
     crop_points: int = Field(500, ge=1, le=8192, description="points per candidate crop (N)")
     crop_min_points: int = Field(50, ge=1, description="candidates with a smaller crop are dropped")

@@ -34,7 +34,7 @@ from cell.grasping.crop import closing_area_mask, resample_many, to_grasp_frame
 from cell.grasping.frames import rotation_from_axes
 from cell.grasping.hand import HandGeometry
 from cell.grasping.push_kernel import push_all, push_grid
-from cell.grasping.visibility import seen_finger_fractions
+from cell.grasping.visibility import closing_gap_fractions, seen_finger_fractions
 from cell.types import DepthView, Grasp, PlaneModel, PointCloud
 from robots.types import FloatArray
 
@@ -189,7 +189,7 @@ def sample_grasps(
     timings["collision"] = time.perf_counter() - t_col
 
     t_crop = time.perf_counter()
-    grasps = _with_crops(kept, fine_pts, crop_cloud, checker, hand, cfg, rng, stats)
+    grasps = _with_crops(kept, fine_pts, crop_cloud, checker, hand, cfg, rng, stats, views)
     timings["crop"] = time.perf_counter() - t_crop
     return grasps
 
@@ -541,13 +541,20 @@ def _closing_spans(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometr
     of them; ``local`` holds grasp ``pid``'s points in its frame): the extent along the closing
     axis of the points between the fingers, from the hand bottom to ``closing_rise`` past the
     fingertips (the pads move that far along the approach); 0 with none there."""
+    lo, hi = _closing_extents(local, pid, n, hand)
+    return np.where(hi >= lo, hi - lo, 0.0)
+
+
+def _closing_extents(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometry) -> tuple[FloatArray, FloatArray]:
+    """(lowest, highest) y of each grasp's points where the pads sweep (``_closing_spans``; inf and
+    -inf with none there)."""
     x, y, z = local[:, 0], local[:, 1], local[:, 2]
     m = (x >= 0.0) & (x <= hand.finger_length + hand.closing_rise)
     m &= (np.abs(y) <= hand.max_width / 2) & (np.abs(z) <= hand.finger_width / 2)
     hi, lo = np.full(n, -np.inf), np.full(n, np.inf)
     np.maximum.at(hi, pid[m], y[m])
     np.minimum.at(lo, pid[m], y[m])
-    return np.where(hi >= lo, hi - lo, 0.0)
+    return lo, hi
 
 
 PAST_TIPS = 0.01  # m past where the closed pads end that the depth check looks for more of the object
@@ -581,6 +588,17 @@ def _grasp_depths(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometry
     return np.where(past < min_points, np.nan, depth)
 
 
+def _unseen_gaps(
+    Ts: FloatArray, lo: FloatArray, hi: FloatArray, views: Sequence[DepthView], hand: HandGeometry, cfg: SamplingConfig
+) -> FloatArray | None:
+    """The less seen pad's way in per grasp (``closing_gap_fractions``), or None without the check.
+    With no observed points where the pads sweep, the way in ends at the middle."""
+    if not views or cfg.min_seen_closing_gap <= 0 or len(Ts) == 0:
+        return None
+    near = np.stack([np.where(np.isfinite(lo), lo, 0.0), np.where(np.isfinite(hi), hi, 0.0)], axis=1)
+    return closing_gap_fractions(Ts, near, views, hand, cfg.seen_free_tolerance).min(axis=1)
+
+
 def _with_crops(
     kept: list[tuple[FloatArray, dict[str, Any]]],
     fine_pts: FloatArray,
@@ -590,14 +608,16 @@ def _with_crops(
     cfg: SamplingConfig,
     rng: np.random.Generator,
     stats: dict[str, int],
+    views: Sequence[DepthView] = (),
 ) -> list[Grasp]:
     """The scoring crop of every kept pose (poses without enough points, spanning more than the
-    opening less ``width_margin`` or reaching less than ``min_grasp_depth`` in between the fingers,
-    dropped), then at most ``max_candidates`` of them at random."""
+    opening less ``width_margin``, reaching less than ``min_grasp_depth`` in between the fingers or
+    with a pad's way in seen free over less than ``min_seen_closing_gap``, dropped), then at most
+    ``max_candidates`` of them at random."""
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
     crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
-    too_wide = shallow = 0
+    too_wide = shallow = unseen_gap = 0
     if kept:
         # candidate points of all grasps in one batched query (per grasp in index order, so a crop
         # is exactly grasp_crop's on the whole cloud), as far past the fingertips as the pads travel
@@ -613,7 +633,9 @@ def _with_crops(
             local[cuts[i] : cuts[i + 1]] = to_grasp_frame(local[cuts[i] : cuts[i + 1]], T)
         inside = closing_area_mask(local, hand)
         n_inside = np.bincount(pid[inside], minlength=len(kept))
-        spans = _closing_spans(local, pid, len(kept), hand)
+        lo, hi = _closing_extents(local, pid, len(kept), hand)
+        spans = np.where(hi >= lo, hi - lo, 0.0)
+        gaps = _unseen_gaps(np.stack([T for T, _ in kept]), lo, hi, views, hand, cfg)
         depths = _grasp_depths(local, pid, len(kept), hand, cfg.min_points_in_hand) if check_depth else None
         taken: list[tuple[int, float | None]] = []
         for i in range(len(kept)):
@@ -625,6 +647,9 @@ def _with_crops(
             depth = None if depths is None or np.isnan(depths[i]) else float(depths[i])
             if depth is not None and depth < cfg.min_grasp_depth:
                 shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
+                continue
+            if gaps is not None and gaps[i] < cfg.min_seen_closing_gap:
+                unseen_gap += 1  # more of the object may wait where no view looked
                 continue
             taken.append((i, depth))
         # each taken grasp's crop in order from one rng stream (resample's draws, batched)
@@ -638,7 +663,8 @@ def _with_crops(
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
     stats["too_wide_rejected"] = too_wide
     stats["shallow_rejected"] = shallow
-    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide - shallow
+    stats["unseen_gap_rejected"] = unseen_gap
+    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide - shallow - unseen_gap
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]

@@ -56,6 +56,43 @@ def finger_face_points(hand: HandGeometry, rows: int = 4, cols: int = 3) -> Floa
     return out
 
 
+def closing_gap_fractions(
+    Ts: FloatArray,
+    near: FloatArray,
+    views: Sequence[DepthView],
+    hand: HandGeometry,
+    tolerance: float,
+    *,
+    rows: int = 4,
+    cols: int = 3,
+    steps: int = 3,
+) -> FloatArray:
+    """(M, 2): for each grasp pose, the fraction of each pad's way in that some view saw free. The
+    way in of the -y finger runs from the open finger (y = -max_width / 2) to ``near[m, 0]`` (the
+    observed points' lowest y between the fingers), of the +y finger from ``near[m, 1]`` (their
+    highest y) to +max_width / 2: ``steps`` planes between, each on the pad's grid (``rows`` along
+    the finger, ``cols`` across it). A way in under 2 mm counts as seen (nothing fits there)."""
+    Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+    near = np.asarray(near, dtype=float).reshape(-1, 2)
+    half = 0.5 * hand.max_width
+    xs = np.linspace(0.15, 0.9, rows) * hand.finger_length
+    zs = np.linspace(-0.4, 0.4, cols) * hand.finger_width
+    f = (np.arange(steps) + 0.5) / steps  # the planes, as fractions of the way in
+    open_lo, open_hi = np.full(len(near), -half), np.full(len(near), half)
+    ends = np.stack([np.stack([open_lo, near[:, 0]], 1), np.stack([near[:, 1], open_hi], 1)], 1)  # (M, 2, 2)
+    ys = ends[..., :1] + (ends[..., 1:] - ends[..., :1]) * f  # (M, 2, steps)
+    X, Z = np.meshgrid(xs, zs, indexing="ij")
+    M, K = len(Ts), steps * X.size
+    local = np.zeros((M, 2, steps, X.size, 3))
+    local[..., 0] = X.ravel()
+    local[..., 2] = Z.ravel()
+    local[..., 1] = ys[..., None]
+    world = np.einsum("mij,mfkj->mfki", Ts[:, :3, :3], local.reshape(M, 2, K, 3)) + Ts[:, None, None, :3, 3]
+    free = seen_free(world.reshape(-1, 3), views, tolerance).reshape(M, 2, K).mean(axis=2)
+    short = (ends[..., 1] - ends[..., 0]) < 0.002
+    return np.where(short, 1.0, free)
+
+
 def seen_finger_fractions(
     Ts: FloatArray, views: Sequence[DepthView], hand: HandGeometry, tolerance: float
 ) -> FloatArray:
