@@ -33,5 +33,7 @@ def run(ctx: Context) -> Outcome:
         ctx.record.grasp = grasp_summary(grasp, rank=rank, index=index, **opening)
         ctx.record.planning_outcome = "ok" if rank == 0 else f"ok after {rank} rejected"
         ctx.record.extra["plan_rejections"] = list(ctx.plan_rejections)
+        if result.drop is not None:
+            ctx.record.extra["drop"] = result.drop
     ctx.reason = f"candidate rank {rank} (score {grasp.score:.3f}) planned"
     return Outcome.OK

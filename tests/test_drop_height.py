@@ -132,6 +132,9 @@ def test_a_long_object_held_at_one_end_is_let_go_over_the_bin(turn: float) -> No
         plan = plan_grasp(g, np.asarray(cfg.robot.home), scene, cfg)
         assert isinstance(plan, GraspPlan), str(plan)
         over[mode] = _overhang(_held_at_drop(plan, cfg, held), cfg)
+        assert plan.drop is not None and plan.drop["overhang"] == pytest.approx(over[mode], abs=2e-3)  # in the row
+        moved = np.abs(np.asarray(plan.drop["offset"]))
+        assert (moved.max() == 0.0) if mode == "tcp" else (0.01 < moved.max() <= cfg.planning.drop_max_offset)
     assert over["tcp"] > 0.05  # the far end 5+ cm past the inside of the wall
     assert over["object"] < 0.01, over
 

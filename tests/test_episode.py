@@ -57,6 +57,10 @@ def test_pile_of_three_with_antipodal_runs_to_completion(tmp_path):
         failure = r["extra"].get("failure")
         assert (failure is None) == bool(delivered_here), r["extra"]
         assert failure is None or (failure["class"] in CLASSES and failure["target"])
+        if r["planning_outcome"].startswith("ok"):  # where the plan let go: the TCP inside the bin's square
+            drop = r["extra"]["drop"]
+            assert len(drop["offset"]) == 2 and max(abs(v) for v in drop["offset"]) <= 0.07 + 1e-9
+            assert drop["overhang"] is None or drop["overhang"] >= 0.0
     with open(out / "rounds.csv") as f:
         rounds = list(csv.DictReader(f))
     assert len(rounds) == 1 and rounds[0]["end_state"] in ("DONE", "FAULT") and rounds[0]["objects_placed"] == "3"

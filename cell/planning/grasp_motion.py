@@ -65,6 +65,7 @@ class GraspPlan:
     grasp_shift: float = 0.0  # m the grasp was backed off along its approach (table clearance)
     target_points: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # observed, world: the target
     opening: float | None = None  # m the jaws open to for the approach (None: fully open)
+    drop: dict[str, object] | None = None  # where the TCP lets go: offset from the bin's centre, overhang (m)
 
     def stage(self, name: str) -> Stage:
         for s in self.stages:
@@ -262,20 +263,25 @@ def centred_drops(cfg: object, drops: list[FloatArray], held_tcp: FloatArray) ->
     centred over the bin, with how far that footprint still reaches past the inside of the bin's
     walls (m, 0 where it fits). A long object held at one end hung over the rim from a TCP at
     the bin's centre: a hammer, a chain, a plate (the default bin is 22 cm, they are 26-33 cm)."""
-    p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
-    centre = np.asarray(w.bin_center, float)[:2]
-    inner = np.asarray(w.bin_size, float)[:2] / 2 - float(w.bin_wall)
+    p = cfg.planning  # type: ignore[attr-defined]
+    centre = np.asarray(cfg.world.bin_center, float)[:2]  # type: ignore[attr-defined]
     out = []
     for T in drops:
         xy = (held_tcp @ T[:3, :3].T)[:, :2]  # the footprint's offsets from the TCP at this yaw
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        shift = np.clip(-(lo + hi) / 2, -p.drop_max_offset, p.drop_max_offset)
+        shift = np.clip(-(xy.min(axis=0) + xy.max(axis=0)) / 2, -p.drop_max_offset, p.drop_max_offset)
         T = T.copy()
         T[:2, 3] = centre + shift
-        reach_lo, reach_hi = shift + lo, shift + hi  # the footprint about the bin's centre
-        over = float(max(0.0, np.max(np.maximum(reach_hi - inner, -inner - reach_lo))))
-        out.append((T, over))
+        out.append((T, footprint_overhang(cfg, T, held_tcp)))
     return out
+
+
+def footprint_overhang(cfg: object, T_drop: FloatArray, held_tcp: FloatArray) -> float:
+    """How far the held object's footprint (``held_tcp``, TCP frame) reaches past the inside of the
+    bin's walls with the TCP at ``T_drop`` (m, 0 where it fits)."""
+    w = cfg.world  # type: ignore[attr-defined]
+    inner = np.asarray(w.bin_size, float)[:2] / 2 - float(w.bin_wall)
+    xy = (held_tcp @ T_drop[:3, :3].T)[:, :2] + T_drop[:2, 3] - np.asarray(w.bin_center, float)[:2]
+    return float(max(0.0, np.max(np.maximum(xy.max(axis=0) - inner, -inner - xy.min(axis=0)))))
 
 
 def _check_inputs(grasp: Grasp, q_current: FloatArray) -> None:
@@ -428,7 +434,7 @@ def _plan_from(
     lift_path = lift_pieces[-1]
     timings["lift_path"] = time.perf_counter() - t
     t = time.perf_counter()
-    transit_path, q_drop = _transit_path(lift_path[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_goal))
+    transit_path, q_drop, where = _transit_path(lift_path[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_goal))
     timings["transit_path"] = time.perf_counter() - t
     scene.detach_object()
     t = time.perf_counter()
@@ -437,7 +443,9 @@ def _plan_from(
     t = time.perf_counter()
     stages = _timed_stages(pre_path, approach_path, lift_pieces, transit_path, home_path, lim, pcfg, opening)
     timings["timing"] = time.perf_counter() - t
-    return GraspPlan(grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target, opening=opening)
+    return GraspPlan(
+        grasp, stages, q_grasp, T_goal, obj_box, timings, target_points=target, opening=opening, drop=where
+    )
 
 
 def _approach_path(q_grasp, T_goal, approach, region, scene, kin, pcfg) -> list[FloatArray]:  # type: ignore[no-untyped-def]
@@ -492,23 +500,31 @@ def _transit_path(
     opts: PathOptions,
     height: float,
     held_tcp: FloatArray | None = None,
-) -> tuple[list[FloatArray], FloatArray]:
-    """(path, drop configuration) to the drop pose ``height`` above the bin's rim: the nearest IK
-    over several yaws that is free with the object. With the held object's observed points in the
-    TCP frame (``held_tcp``, ``drop_centre = object``) the poses centre it over the bin, and the
-    yaws where it fits inside the walls come first (then the least overhang, in 1 cm steps)."""
-    poses = [(T, 0.0) for T in drop_pose_candidates(cfg, height=height)]
-    if held_tcp is not None and len(held_tcp) and cfg.planning.drop_centre == "object":  # type: ignore[attr-defined]
-        poses = centred_drops(cfg, [T for T, _ in poses], held_tcp)
+) -> tuple[list[FloatArray], FloatArray, dict[str, object]]:
+    """(path, drop configuration, where it lets go) to the drop pose ``height`` above the bin's
+    rim: the nearest IK over several yaws that is free with the object. With the held object's
+    observed points in the TCP frame (``held_tcp``, ``drop_centre = object``) the poses centre it
+    over the bin, and the yaws where it fits inside the walls come first (then the least overhang,
+    in 1 cm steps). Where: the TCP's offset from the bin's centre and the footprint's overhang (m;
+    None without observed points of the object)."""
+    known = held_tcp is not None and len(held_tcp) > 0
+    plain = drop_pose_candidates(cfg, height=height)
+    if known and cfg.planning.drop_centre == "object":  # type: ignore[attr-defined]
+        poses = centred_drops(cfg, plain, held_tcp)  # type: ignore[arg-type]
+    else:
+        poses = [(T, footprint_overhang(cfg, T, held_tcp) if known else None) for T in plain]  # type: ignore[arg-type]
     drops = []
     for T_drop, over in poses:
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
-            drops.append((round(over / 0.01), float(np.linalg.norm(q - q_lift)), q))
+            drops.append((round((over or 0.0) / 0.01), float(np.linalg.norm(q - q_lift)), q, T_drop, over))
     drops.sort(key=lambda d: (d[0], d[1]))
-    q_drop = next((q for _, _, q in drops if scene.is_valid(q)), None)
-    if q_drop is None:
+    chosen = next((d for d in drops if scene.is_valid(d[2])), None)
+    if chosen is None:
         raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
-    return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop
+    _, _, q_drop, T_drop, over = chosen
+    offset = np.asarray(T_drop[:2, 3]) - np.asarray(cfg.world.bin_center, float)[:2]  # type: ignore[attr-defined]
+    where = {"offset": [round(float(v), 4) for v in offset], "overhang": None if over is None else round(over, 4)}
+    return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop, where
 
 
 def hang_lift_height(scene: PlanningScene, target: FloatArray, T_tcp: FloatArray, cfg: object) -> float:
@@ -671,7 +687,7 @@ def replan_from_contact(
         with scene.attached_may_touch("table"), scene.without_observed(rest):  # as in plan_grasp's lift
             lift = _path("lift", cartesian_line, kin, scene, q_now, T_lift, step=pcfg.cartesian_step,
                          max_joint_jump=pcfg.cartesian_max_joint_jump, check_from=1e-9)  # fmt: skip
-        transit, q_drop = _transit_path(lift[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_now))
+        transit, q_drop, where = _transit_path(lift[-1], scene, kin, cfg, opts, drop, in_tcp_frame(held, T_now))
         scene.detach_object()
         home_path = _path("home", plan_joint_path, scene, q_drop, home, opts)
         later = {
@@ -685,7 +701,7 @@ def replan_from_contact(
         scene.restore(state)
     stages = [later.get(st.name, st) for st in plan.stages]
     return GraspPlan(plan.grasp, stages, q_now, T_now, plan.object_box, dict(plan.timings), plan.grasp_shift,
-                     plan.target_points, plan.opening)  # fmt: skip
+                     plan.target_points, plan.opening, where)  # fmt: skip
 
 
 def plan_first_feasible(

@@ -18,6 +18,7 @@ class PlanResult:
     reason: str = ""
     trajectory: JointTrajectory | None = None  # the whole planned path, for the log
     opening: float | None = None  # m the jaws open to for the approach (None: fully open)
+    drop: dict[str, Any] | None = None  # where the plan lets go (GraspPlan.drop)
 
 
 @dataclass

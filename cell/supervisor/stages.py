@@ -100,7 +100,7 @@ class RealStages:
         if not isinstance(res, GraspPlan):
             return PlanResult(False, reason=str(res))
         pre = res.stage("pre_grasp").trajectory
-        return PlanResult(True, plan=res, trajectory=pre, opening=res.opening)
+        return PlanResult(True, plan=res, trajectory=pre, opening=res.opening, drop=res.drop)
 
     def approach_guard(self, ctx: Context) -> ApproachGuard | None:
         """The guarded approach of [planning] (None when ``approach_guard_force`` is 0): the arm
