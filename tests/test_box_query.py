@@ -117,3 +117,27 @@ def test_the_sampler_gives_the_same_grasps_with_the_grid(monkeypatch: pytest.Mon
     for a, b in zip(fast, slow, strict=True):
         assert np.array_equal(a.T_world_grasp, b.T_world_grasp) and np.array_equal(a.points_in_hand, b.points_in_hand)
         assert a.info == b.info
+
+
+def test_a_non_finite_pose_is_never_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A pose with a NaN or an inf collides and holds nothing, on the grid and on the ball query
+    (which raised on it), and the grid itself refuses one."""
+    cloud, table = _scene()
+    free = np.eye(4)
+    free[:3, :3] = rotation_from_axes(np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+    free[:3, 3] = (0.5, -0.3, 0.3)  # high above, beside the objects: free
+    broken = [free.copy(), free.copy()]
+    broken[0][0, 0] = np.nan
+    broken[1][2, 3] = np.inf
+    Ts = np.stack([broken[0], free, broken[1]])
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setattr(bq, "compiled", lambda: False)
+        ch = HandCollisionChecker(cloud.points, HAND, table)
+        hit, need = ch.collisions_and_shift(Ts)
+        assert hit.tolist() == [True, False, True] and np.isinf(need[[0, 2]]).all()
+        assert ch.closing_counts(Ts)[[0, 2]].tolist() == [0, 0]
+        pid, _ = ch.closing_candidate_pairs(Ts)
+        assert not np.isin(pid, [0, 2]).any()
+    with pytest.raises(ValueError, match="finite poses"):
+        bq.PointGrid(cloud.points).pairs(Ts, hand_boxes(HAND)[2].lo[None], hand_boxes(HAND)[2].hi[None])

@@ -177,3 +177,27 @@ def test_the_hardware_check_looks_at_the_centred_drops() -> None:
     assert any("planning.drop_max_offset" in p for p in problems), problems
     cfg = load_config(virtual, [f"hardware.ur.workspace_max={hi}", "planning.drop_centre=tcp"])
     assert geometry_problems(cfg, kinematics_from_config(cfg)) == []
+
+
+def test_the_bins_centre_is_the_fallback_when_no_moved_drop_is_reachable(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A footprint that would move the TCP somewhere unreachable (here: every moved pose 5 m away)
+    must not cost the grasp: the poses over the bin's centre follow the moved ones."""
+    import cell.planning.grasp_motion as gm
+
+    def far(cfg, drops, held_tcp):  # type: ignore[no-untyped-def]
+        out = []
+        for T in drops:
+            T = T.copy()
+            T[0, 3] += 5.0
+            out.append((T, 0.0))
+        return out
+
+    monkeypatch.setattr(gm, "centred_drops", far)
+    cfg = CellConfig()
+    kin = kinematics_from_config(cfg)
+    size = (0.04, 0.04, 0.05)
+    pts = _box((0.5, 0.0, size[2] / 2), size)
+    plan = plan_grasp(top_down_grasp(0.5, 0.0, size[2] - 0.01, width=H.max_width), np.asarray(cfg.robot.home),
+                      scene_from_config(kin, cfg, pts), cfg)  # fmt: skip
+    assert isinstance(plan, GraspPlan), str(plan)
+    assert plan.drop is not None and plan.drop["offset"] == [0.0, 0.0]

@@ -211,6 +211,7 @@ def test_the_supervisors_grasp_is_guarded_closes_early_and_delivers() -> None:
         # DROP went on with the re-planned rest: its transit starts where the re-planned lift ended
         (used,) = dropped_with
         assert used is not plan
+        assert res.attempts[0].extra["drop"] == {**used.drop, "replanned": True}  # the row: the drop that ran
         lift_end = used.stage("lift").trajectory.positions[-1]
         assert np.allclose(used.stage("transit").trajectory.positions[0], lift_end)
         assert res.attempts[0].verify_success is True

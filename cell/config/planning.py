@@ -62,7 +62,10 @@ class PlanningConfig(Section):
         "the yaw chosen so that it lies inside the bin's walls where it can) or the TCP",
     )
     drop_max_offset: float = Field(
-        0.07, ge=0.0, le=0.5, description="m; how far from the bin's centre (x, y) the TCP may go to centre the object"
+        0.07,
+        ge=0.0,
+        le=0.5,
+        description="m; how far from the bin's centre, in x and in y, the TCP may go to centre the object",
     )
     tip_clearance: float = Field(
         0.004, ge=0.0, description="m; closed fingertips (pads rise along the approach) stay this far above the table"

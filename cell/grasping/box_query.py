@@ -2,8 +2,9 @@
 the cloud, and per pose and box the grid cells under the box's world bounding box, each of their
 points tested in the box's frame (with a small margin) by a loop compiled with numba.
 
-It returns a superset of the points inside each box, as the k-d tree query of balls around the
-boxes' cells that it replaces (``HandCollisionChecker._gather_indices``) does; the callers apply
+It returns every point inside each box and those within about ``MARGIN`` of one (a superset, as
+the k-d tree query of balls around the boxes' cells that it replaces,
+``HandCollisionChecker._gather_indices``, returns); the callers apply
 the exact box tests to what comes back, so a different superset gives the same results
 (tests/test_box_query.py). The ball query gathered 2-4 times the points inside and ran in a
 sparse distance matrix between the cloud's tree and the balls' tree. Without numba the ball
@@ -79,13 +80,13 @@ def _pairs(
                         d1 = pts[k, 1] - pos[m, 1]
                         d2 = pts[k, 2] - pos[m, 2]
                         x = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2
-                        if x < lo[b, 0] - margin or x > hi[b, 0] + margin:
+                        if not (lo[b, 0] - margin <= x <= hi[b, 0] + margin):  # NaN: out
                             continue
                         y = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
-                        if y < lo[b, 1] - margin or y > hi[b, 1] + margin:
+                        if not (lo[b, 1] - margin <= y <= hi[b, 1] + margin):  # NaN: out
                             continue
                         z = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
-                        if z < lo[b, 2] - margin or z > hi[b, 2] + margin:
+                        if not (lo[b, 2] - margin <= z <= hi[b, 2] + margin):  # NaN: out
                             continue
                         if n == cap:
                             cap *= 2
@@ -133,6 +134,8 @@ class PointGrid:
         in two boxes twice)."""
         assert _pairs_compiled is not None
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
+        if not np.all(np.isfinite(Ts)):
+            raise ValueError("PointGrid.pairs needs finite poses (a NaN cell range is undefined)")
         if self.size == 0 or len(Ts) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         return _pairs_compiled(

@@ -135,12 +135,17 @@ class HandCollisionChecker:
         M = len(Ts)
         if self._tree is None or M == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        finite = np.flatnonzero(np.all(np.isfinite(Ts.reshape(M, -1)), axis=1))  # a non-finite pose holds nothing
+        Ts = Ts[finite]
+        if len(Ts) == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         if box_query.compiled():
             if self._grid is None:
                 self._grid = PointGrid(self.points)
             pid, idx = self._grid.pairs(Ts, np.stack([b.lo for b in boxes]), np.stack([b.hi for b in boxes]))
         else:
             pid, idx = self._ball_pairs(Ts, boxes, splits)
+        pid = finite[pid]
         if unique:
             n = len(self.points)
             key = np.sort(pid * n + idx)  # a sort beats np.unique's hashing here
@@ -199,6 +204,8 @@ class HandCollisionChecker:
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         hit = self.plane_clearances(Ts, w) < self.plane_margin
+        broken = ~np.all(np.isfinite(Ts.reshape(len(Ts), -1)), axis=1)  # no pose: never free
+        hit |= broken
         pid, pg = self._gather(Ts, hand_boxes(self.hand, w), [(1, 1, 1), (1, 1, 1), (3, 4, 2)])
         hits = _point_hits(pg, self.hand, w)
         hit |= np.bincount(pid[hits], minlength=len(Ts)) > 0
@@ -206,6 +213,7 @@ class HandCollisionChecker:
         if np.any(hits):
             x = pg[hits, 0]
             np.maximum.at(need, pid[hits], np.where(x >= 0.0, self.hand.finger_length - x, -x))
+        need[broken] = np.inf  # no pull-back frees it
         return hit, need
 
     def _closing_box(self, w: float, beyond: float = 0.0) -> Box:

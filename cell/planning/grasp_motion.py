@@ -258,7 +258,7 @@ def drop_pose_candidates(cfg: object, n_yaw: int = 8, height: float | None = Non
 
 
 def centred_drops(cfg: object, drops: list[FloatArray], held_tcp: FloatArray) -> list[tuple[FloatArray, float]]:
-    """Each drop pose moved in x and y (at most ``drop_max_offset`` from the bin's centre) so that
+    """Each drop pose moved in x and y (at most ``drop_max_offset`` from the bin's centre in x and in y) so that
     the held object's footprint (``held_tcp``: its observed points in the TCP frame, as grasped) is
     centred over the bin, with how far that footprint still reaches past the inside of the bin's
     walls (m, 0 where it fits). A long object held at one end hung over the rim from a TCP at
@@ -503,25 +503,31 @@ def _transit_path(
 ) -> tuple[list[FloatArray], FloatArray, dict[str, object]]:
     """(path, drop configuration, where it lets go) to the drop pose ``height`` above the bin's
     rim: the nearest IK over several yaws that is free with the object. With the held object's
-    observed points in the TCP frame (``held_tcp``, ``drop_centre = object``) the poses centre it
-    over the bin, and the yaws where it fits inside the walls come first (then the least overhang,
-    in 1 cm steps). Where: the TCP's offset from the bin's centre and the footprint's overhang (m;
-    None without observed points of the object)."""
+    observed points in the TCP frame (``held_tcp``) and ``drop_centre = object``, the poses centre
+    it over the bin and are tried first, the yaws whose footprint fits inside the walls (to within
+    5 mm: the overhang rounded to 1 cm steps) before the others, then the nearest IK; the poses over
+    the bin's centre follow, in case none of the moved ones is reachable and free. With ``tcp`` (or
+    nothing known of the object), the poses over the centre, nearest IK first. Where: the TCP's
+    offset from the bin's centre and the footprint's overhang there (m; None without observed
+    points of the object)."""
     known = held_tcp is not None and len(held_tcp) > 0
     plain = drop_pose_candidates(cfg, height=height)
+    over_plain = [footprint_overhang(cfg, T, held_tcp) if known else None for T in plain]  # type: ignore[arg-type]
+    poses: list[tuple[int, int, FloatArray, float | None]] = [
+        (1, 0, T, o) for T, o in zip(plain, over_plain, strict=True)
+    ]
     if known and cfg.planning.drop_centre == "object":  # type: ignore[attr-defined]
-        poses = centred_drops(cfg, plain, held_tcp)  # type: ignore[arg-type]
-    else:
-        poses = [(T, footprint_overhang(cfg, T, held_tcp) if known else None) for T in plain]  # type: ignore[arg-type]
+        centred = centred_drops(cfg, plain, held_tcp)  # type: ignore[arg-type]
+        poses = [(0, round(o / 0.01), T, o) for T, o in centred] + poses
     drops = []
-    for T_drop, over in poses:
+    for group, bucket, T_drop, over in poses:
         for q in kin.ik(T_drop, q_lift, max_solutions=2):
-            drops.append((round((over or 0.0) / 0.01), float(np.linalg.norm(q - q_lift)), q, T_drop, over))
-    drops.sort(key=lambda d: (d[0], d[1]))
-    chosen = next((d for d in drops if scene.is_valid(d[2])), None)
+            drops.append((group, bucket, float(np.linalg.norm(q - q_lift)), q, T_drop, over))
+    drops.sort(key=lambda d: (d[0], d[1], d[2]))
+    chosen = next((d for d in drops if scene.is_valid(d[3])), None)
     if chosen is None:
         raise _Fail("no_ik" if not drops else "in_collision", "transit", "no free IK for the drop pose above the bin")
-    _, _, q_drop, T_drop, over = chosen
+    _, _, _, q_drop, T_drop, over = chosen
     offset = np.asarray(T_drop[:2, 3]) - np.asarray(cfg.world.bin_center, float)[:2]  # type: ignore[attr-defined]
     where = {"offset": [round(float(v), 4) for v in offset], "overhang": None if over is None else round(over, 4)}
     return _path("transit", plan_joint_path, scene, q_lift, q_drop, opts), q_drop, where

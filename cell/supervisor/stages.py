@@ -113,7 +113,10 @@ class RealStages:
         scene, limits = self.planning_scene(ctx), arm_limits_from_specs(self.hw.arm.specs)
 
         def replan(plan: GraspPlan, q_now: np.ndarray) -> object:
-            return replan_from_contact(plan, q_now, scene, self.config, limits=limits)
+            new = replan_from_contact(plan, q_now, scene, self.config, limits=limits)
+            if isinstance(new, GraspPlan) and new.drop is not None and ctx.record is not None:
+                ctx.record.extra["drop"] = {**new.drop, "replanned": True}  # the drop that runs now
+            return new
 
         return ApproachGuard(
             p.approach_guard_force, p.early_close_min_points, p.back_off_speed_scale, replan, p.approach_guard_max_force
