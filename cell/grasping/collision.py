@@ -135,7 +135,7 @@ class HandCollisionChecker:
         M = len(Ts)
         if self._tree is None or M == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        finite = np.flatnonzero(np.all(np.isfinite(Ts.reshape(M, -1)), axis=1))  # a non-finite pose holds nothing
+        finite = np.flatnonzero(np.all(np.isfinite(Ts.reshape(M, 16)), axis=1))  # a non-finite pose holds nothing
         Ts = Ts[finite]
         if len(Ts) == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
@@ -204,7 +204,7 @@ class HandCollisionChecker:
         Ts = np.asarray(Ts, dtype=float).reshape(-1, 4, 4)
         w = self.hand.max_width if width is None else width
         hit = self.plane_clearances(Ts, w) < self.plane_margin
-        broken = ~np.all(np.isfinite(Ts.reshape(len(Ts), -1)), axis=1)  # no pose: never free
+        broken = ~np.all(np.isfinite(Ts.reshape(len(Ts), 16)), axis=1)  # no pose: never free
         hit |= broken
         pid, pg = self._gather(Ts, hand_boxes(self.hand, w), [(1, 1, 1), (1, 1, 1), (3, 4, 2)])
         hits = _point_hits(pg, self.hand, w)
