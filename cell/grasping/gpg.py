@@ -541,7 +541,10 @@ def _closing_spans(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometr
     of them; ``local`` holds grasp ``pid``'s points in its frame): the extent along the closing
     axis of the points between the fingers, from the hand bottom to ``closing_rise`` past the
     fingertips (the pads move that far along the approach); 0 with none there."""
-    lo, hi = _closing_extents(local, pid, n, hand)
+    return _span(*_closing_extents(local, pid, n, hand))
+
+
+def _span(lo: FloatArray, hi: FloatArray) -> FloatArray:
     return np.where(hi >= lo, hi - lo, 0.0)
 
 
@@ -634,7 +637,7 @@ def _with_crops(
         inside = closing_area_mask(local, hand)
         n_inside = np.bincount(pid[inside], minlength=len(kept))
         lo, hi = _closing_extents(local, pid, len(kept), hand)
-        spans = np.where(hi >= lo, hi - lo, 0.0)
+        spans = _span(lo, hi)
         gaps = _unseen_gaps(np.stack([T for T, _ in kept]), lo, hi, views, hand, cfg)
         depths = _grasp_depths(local, pid, len(kept), hand, cfg.min_points_in_hand) if check_depth else None
         taken: list[tuple[int, float | None]] = []
