@@ -237,6 +237,9 @@ class PointNetEngine:
         return out
 
     def logits(self, points: torch.Tensor | np.ndarray) -> torch.Tensor:
+        return self._run(points, softmax=False)
+
+    def _run(self, points: torch.Tensor | np.ndarray, softmax: bool) -> torch.Tensor:
         pts = np.ascontiguousarray(points, dtype=np.float32)
         if pts.ndim != 3 or pts.shape[2] != 3:
             raise ValueError(f"expected crops of shape (B, N, 3), got {tuple(pts.shape)}")
@@ -262,9 +265,11 @@ class PointNetEngine:
             results = pool(threads, "pointnet").map(group, jobs) if threads > 1 else map(group, jobs)
             for (idx, _), logit in zip(jobs, results, strict=True):
                 out[torch.from_numpy(idx)] = logit
+            if softmax:  # still on one thread: the first op after a change of torch's count pays ~4 ms
+                out = torch.softmax(out, dim=1)
         finally:
             torch.set_num_threads(before)  # torch's own count as it was, for whatever runs next
         return out
 
     def probabilities(self, points: torch.Tensor | np.ndarray) -> torch.Tensor:
-        return torch.softmax(self.logits(points), dim=1)
+        return self._run(points, softmax=True)
