@@ -141,3 +141,57 @@ def test_calibrate_measures_end_counts(server: FakeRobotiqServer) -> None:
         assert (cal.open_count, cal.closed_count) == (0, PHYSICAL_CLOSED)
     finally:
         g.disconnect()
+
+
+def test_a_register_value_outside_a_byte_is_refused() -> None:
+    """A position of -40 or 300 counts cannot come from the gripper: clamped, it read as fully
+    open (VERIFY 'holding at 85 mm' on every attempt) or closed."""
+    for line in ("POS -40", "POS 300", "OBJ 256"):
+        with pytest.raises(ProtocolError, match="outside 0-255"):
+            parse_get_reply(line.split()[0], line)
+    assert parse_get_reply("POS", "POS 255") == 255 and parse_get_reply("POS", "POS 0") == 0
+
+
+class _TrickleServer:
+    """Accepts one connection and answers every request one byte at a time, a byte per ``gap``
+    seconds, never ending the line (a wedged URCap, a flaky link)."""
+
+    def __init__(self, gap: float) -> None:
+        import socket
+        import threading
+
+        self.gap, self.stop = gap, threading.Event()
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.host, self.port = self.sock.getsockname()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        conn, _ = self.sock.accept()
+        with conn:
+            conn.recv(64)
+            while not self.stop.wait(self.gap):
+                try:
+                    conn.sendall(b"P")
+                except OSError:
+                    return
+
+    def close(self) -> None:
+        self.stop.set()
+        self.sock.close()
+
+
+def test_a_reply_that_never_ends_times_out_in_all() -> None:
+    """The reply timeout bounds the whole reply, not each byte: bytes every 50 ms under a 0.3 s
+    timeout (before: each recv waited 0.3 s afresh, so the call waited as long as bytes came)."""
+    from robots.robotiq.client import RobotiqSocket
+
+    srv = _TrickleServer(gap=0.05)
+    sock = RobotiqSocket(srv.host, srv.port, timeout=0.3)
+    try:
+        with pytest.raises(DeviceTimeoutError, match=r"did not reply to 'GET POS' within 0.3 s"):
+            sock.get("POS")
+        assert not sock.connected
+    finally:
+        srv.close()
+        sock.close()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import socket
 import threading
+import time
 
 from robots.errors import DeviceTimeoutError, HardwareError, NotConnectedError
 from robots.robotiq import protocol
@@ -88,8 +89,15 @@ class RobotiqSocket:
                 ) from None
 
     def _read_line(self, what: str) -> str:
+        """One reply line within ``timeout`` in all: a server trickling bytes without a line end
+        must not hold the caller for a timeout per byte."""
         assert self._sock is not None
+        deadline = time.monotonic() + self.timeout
         while b"\n" not in self._buf:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise TimeoutError
+            self._sock.settimeout(left)
             chunk = self._sock.recv(1024)
             if not chunk:
                 self.close()
@@ -101,5 +109,6 @@ class RobotiqSocket:
             if len(self._buf) > 4096:
                 self.close()
                 raise HardwareError(f"Robotiq gripper at {self.address}: reply to {what!r} has no line end")
+        self._sock.settimeout(self.timeout)
         raw, self._buf = self._buf.split(b"\n", 1)
         return raw.decode("ascii", errors="replace").strip()

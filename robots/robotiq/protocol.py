@@ -55,6 +55,9 @@ def parse_get_reply(name: str, line: str) -> int:
     if len(parts) != 2 or parts[0] != name:
         raise ProtocolError(f"expected '{name} <value>' in reply to GET {name}, got {line!r}")
     try:
-        return int(parts[1])
+        value = int(parts[1])
     except ValueError:
         raise ProtocolError(f"non-integer value in reply to GET {name}: {line!r}") from None
+    if not 0 <= value <= 255:  # every register is one byte: a clamped reading would be trusted
+        raise ProtocolError(f"value outside 0-255 in reply to GET {name}: {line!r}")
+    return value
