@@ -3,8 +3,11 @@ attempt (RECOVER goes home, PERCEIVE looks where it fell), not a fault."""
 
 from __future__ import annotations
 
+import math
+
 from cell.supervisor.context import Context
 from cell.supervisor.states import Outcome
+from robots.errors import SensorError
 
 
 def run(ctx: Context) -> Outcome:
@@ -12,6 +15,8 @@ def run(ctx: Context) -> Outcome:
     gripper = ctx.hw.gripper
     moved = ctx.stages.move_to_drop(ctx)
     width = float(gripper.width())
+    if not math.isfinite(width):  # neither held nor lost: the reading says nothing, so stop
+        raise SensorError(f"jaw width reading {width} on the way to the bin")
     if width <= gripper.specs.min_width + closed_margin:
         ctx.reason = f"jaws at {width * 1000:.1f} mm on the way to the bin: object lost"
         return Outcome.OBJECT_LOST

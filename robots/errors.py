@@ -37,6 +37,11 @@ class WatchdogStopError(SafetyStopError):
         super().__init__(message, kind="watchdog")
 
 
+class SensorError(HardwareError):
+    """A device reported a value it cannot have (not finite, out of its range, stale): the
+    reading is not evidence of anything, so it is a fault, never a contact, a grasp or a retry."""
+
+
 class InvalidTrajectoryError(HardwareError):
     """A trajectory was refused before motion: wrong joint count, limits exceeded, bad timing."""
 

@@ -189,6 +189,32 @@ def test_an_object_dropped_in_transit_is_a_failed_attempt_and_the_round_goes_on(
 
 
 @pytest.mark.slow
+def test_a_jaw_width_that_is_not_a_number_on_the_way_to_the_bin_is_a_fault() -> None:
+    """Before: DROP's 'object lost' test (width <= closed) let NaN through as 'still held', and the
+    jaws opened over the bin on a reading that says nothing. Now the round ends in FAULT there,
+    the arm stopped and the jaws not opened."""
+    cfg = CellConfig()
+    cell, _ = _world(cfg, raised=False)
+    try:
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        opened: list[object] = []
+
+        def broken_sensor(ctx: Context) -> O:
+            real_open = cell.gripper.open
+            cell.gripper.width = lambda: float("nan")  # type: ignore[method-assign]
+            cell.gripper.open = lambda *a, **k: (opened.append(a), real_open(*a, **k))[1]  # type: ignore[method-assign]
+            return drop.run(ctx)
+
+        res, _ = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: broken_sensor})
+        last = res.transitions[-1]
+        assert (last.source, last.outcome, last.target) == ("DROP", "fault", "FAULT"), res.transitions
+        assert "SensorError" in last.reason and "jaw width" in last.reason and "arm stopped" in last.reason
+        assert not opened  # nothing let go on a reading that says nothing
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
 def test_the_supervisors_grasp_is_guarded_closes_early_and_delivers() -> None:
     """The real GRASP through RealStages (not a guard built by the test): the cube stands higher
     than planned, the approach stops at the contact and closes there, DROP goes on with the lift and

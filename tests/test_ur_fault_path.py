@@ -72,14 +72,23 @@ def _round(robot: FakeController, plan: GraspPlan, stop_kind: str):  # type: ign
         hw = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
         try:
             n_pre = len(hw.arm.prepare(plan.stage("pre_grasp").trajectory))
+            guard = None
             if stop_kind == "protective":
                 robot.protective_stop_at = n_pre + 20  # 20 targets into the approach
-            else:
+            elif stop_kind == "emergency":
                 robot.emergency_stop_at = n_pre + 20
+            elif stop_kind == "power_off":
+                robot.robot_mode_at = (n_pre + 20, 3)  # POWER_OFF; servoJ still accepted
+            else:
+                assert stop_kind == "force_nan"
+                robot.force_nan_at = n_pre + 10  # the force sensor breaks 10 targets into the approach
+                guard = ApproachGuard(10.0, 10, 0.5)
 
             class Stages:
                 def execute(self, plan: GraspPlan, ctx: Context) -> GraspExecution:
-                    ex = execute_grasp_plan(plan, hw, cfg, stages=GRASP_STAGES, verify=False, raise_errors=True)
+                    ex = execute_grasp_plan(
+                        plan, hw, cfg, stages=GRASP_STAGES, verify=False, raise_errors=True, guard=guard
+                    )
                     return GraspExecution(ex.completed, ex.reason, ex.gripper, dict(ex.trajectories))
 
             seen = {"perceive": 0}
@@ -137,6 +146,29 @@ def test_an_emergency_stop_during_the_grasp_ends_the_round_in_fault() -> None:
     assert robot.named("stopJ") and not robot.named("unlockProtectiveStop")
     assert robot.servo_count == robot.emergency_stop_at + 1
     assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
+
+
+def test_a_nan_force_reading_in_the_guarded_approach_is_a_fault_not_a_contact() -> None:
+    """Before: NaN tripped the guard as a contact, the arm backed off, RECOVER went home and the next
+    attempt began (459 more servo targets): a broken force sensor never became a fault."""
+    robot = FakeController(q=HOME.copy())
+    result, gripper_cmds, _ = _round(robot, _plan(), "force_nan")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT"), result.transitions
+    assert "SensorError" in last.reason and "TCP force" in last.reason and "arm stopped" in last.reason
+    assert robot.servo_count == robot.force_nan_at + 1  # the stream ended at the first NaN read, no back-off
+    assert robot.named("servoStop") and not any(c.startswith("SET POS 255") for c in gripper_cmds)
+
+
+def test_the_robot_powered_off_during_a_motion_is_a_fault_at_once() -> None:
+    """Before: the robot mode was read before a trajectory only: 118 more servo targets went out
+    after the controller said POWER_OFF, and the fault came at the next stage."""
+    robot = FakeController(q=HOME.copy())
+    result, _, _ = _round(robot, _plan(), "power_off")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT"), result.transitions
+    assert "POWER_OFF during the trajectory" in last.reason, last.reason
+    assert robot.servo_count == robot.robot_mode_at[0] + 1  # type: ignore[index]
 
 
 def test_the_guarded_approach_stops_at_the_controllers_contact_detection() -> None:

@@ -14,7 +14,7 @@ from cell.execution.contact import ContactPolicy, NoContactPolicy
 from cell.execution.verify import VerifyResult, verify_hold
 from cell.planning.grasp_motion import GraspPlan, Stage
 from cell.planning.timing import Limits, time_path
-from robots.errors import HardwareError
+from robots.errors import HardwareError, SensorError
 from robots.hal import Arm, CellHardware
 from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, GripperResult, JointTrajectory
 
@@ -165,8 +165,10 @@ def _on_contact(arm: Arm, st: Stage, res: ExecutionResult, out: StageExecution, 
     event = res.contact
     assert event is not None and st.trajectory is not None
     out.contact = event
-    plan = out.plan
     T_tcp = np.asarray(arm.tcp_pose(), float)
+    if not (np.isfinite(event.force) and np.all(np.isfinite(T_tcp))):  # no evidence to close or back off on
+        raise SensorError(f"the approach stopped at a contact with force {event.force} N, TCP {T_tcp[:3, 3].tolist()}")
+    plan = out.plan
     n = points_between_jaws(plan.target_points, T_tcp, plan.grasp.width if plan.opening is None else plan.opening)
     short = float(np.linalg.norm(plan.T_world_tcp[:3, 3] - T_tcp[:3, 3]))
     where = f"contact ({event.force:.0f} N, {event.where}) {short * 1000:.0f} mm before the grasp"

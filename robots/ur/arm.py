@@ -24,6 +24,7 @@ from robots.errors import (
     InvalidTrajectoryError,
     NotConnectedError,
     SafetyStopError,
+    SensorError,
     TrackingError,
     WatchdogStopError,
 )
@@ -187,8 +188,12 @@ class URArm(Arm):
             return
         r = self.receive
         mode = int(self._call(r.getSafetyMode))
-        kind = stop_kind(mode, bool(self._call(r.isProtectiveStopped)), bool(self._call(r.isEmergencyStopped)))
-        raise SafetyStopError(f"UR arm at {self.cfg.host}: {safety_mode_name(mode)} {when}", kind=kind)
+        protective, emergency = bool(self._call(r.isProtectiveStopped)), bool(self._call(r.isEmergencyStopped))
+        kind = stop_kind(mode, protective, emergency)
+        flags = [name for name, on in (("protective stop flag", protective), ("emergency stop flag", emergency)) if on]
+        quiet = safety_state_of(mode, False, False) is SafetyState.NORMAL  # the flags came before the mode
+        said = safety_mode_name(mode) + (f" ({', '.join(flags)} set)" if flags and quiet else "")
+        raise SafetyStopError(f"UR arm at {self.cfg.host}: {said} {when}", kind=kind)
 
     # --- motion -----------------------------------------------------------------------------------
     def prepare(self, trajectory: JointTrajectory) -> ServoStream:
@@ -294,6 +299,8 @@ class URArm(Arm):
         above its force, any way above its ``max_force``), as a ContactEvent."""
         detected = bool(self._call(self.control.readContactDetection))
         f_base = np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]
+        if not np.all(np.isfinite(f_base)):  # a broken force reading is no contact: the stream stops
+            raise SensorError(f"UR arm at {self.cfg.host}: TCP force reading {f_base.tolist()} at target {k}")
         vec = self.T_world_base[:3, :3] @ f_base
         f = float(np.linalg.norm(f_base))
         if not (detected or guard.trips(f, vec)):
@@ -324,6 +331,13 @@ class URArm(Arm):
                 if wd.tripped:
                     break
                 raise HardwareError(f"UR arm at {cfg.host}: servoJ refused at target {k} ({s:.0f} of {last})")
+            mode = int(self._call(self.receive.getRobotMode))
+            if mode != ROBOT_MODE_RUNNING:  # powered off, idle, booting: the controller stopped the arm
+                raise SafetyStopError(
+                    f"UR arm at {cfg.host}: {robot_mode_name(mode)} during the trajectory "
+                    f"(target {k}, {s:.0f} of {last})",
+                    kind="safeguard",
+                )
             sent[k % (lag + 1)] = q
             actual = np.asarray(self._call(self.receive.getActualQ), dtype=float)
             err = float(np.min(np.max(np.abs(sent[: min(k + 1, lag + 1)] - actual), axis=1)))

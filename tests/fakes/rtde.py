@@ -41,6 +41,8 @@ class FakeController:
     contact_at: int | None = None  # servoJ index from which contact detection (when started) sees contact
     mode_at: tuple[int, int] | None = None  # (servoJ index, safety mode): the mode changes, servoJ still accepted
     refuse_at: int | None = None  # servoJ index from which servoJ returns False, the safety mode unchanged
+    robot_mode_at: tuple[int, int] | None = None  # (servoJ index, robot mode): e.g. 3 POWER_OFF, servoJ accepted
+    force_nan_at: int | None = None  # servoJ index from which getActualTCPForce reads NaN (a broken sensor)
     contact_force: float = 25.0  # N the TCP force reads once in contact
     contact_detection: list[float] | None = None  # the direction given to startContactDetection
     unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
@@ -119,6 +121,8 @@ class FakeRTDEControl:
             r.events.append((time.monotonic(), "emergency stop"))
         if r.mode_at is not None and idx == r.mode_at[0]:
             r.safety_mode = r.mode_at[1]  # only the mode: servoJ keeps being accepted
+        if r.robot_mode_at is not None and idx == r.robot_mode_at[0]:
+            r.robot_mode = r.robot_mode_at[1]
         if r.refuse_at is not None and idx >= r.refuse_at:
             return False  # only the return value: the mode stays NORMAL
         if not r.program_running:
@@ -271,7 +275,10 @@ class FakeRTDEReceive:
 
     def getActualTCPForce(self) -> list[float]:
         self._live()
-        f = self.robot.contact_force if self.robot.in_contact() else 0.0
+        r = self.robot
+        if r.force_nan_at is not None and r.servo_count > r.force_nan_at:
+            return [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0]
+        f = r.contact_force if r.in_contact() else 0.0
         return [0.0, 0.0, f, 0.0, 0.0, 0.0]
 
     def isConnected(self) -> bool:
