@@ -75,6 +75,16 @@ def test_a_bad_calibration_is_refused_with_the_numbers() -> None:
     sol = C.Solution(np.eye(4), np.eye(4), residual_px=[0.4, 2.5], residual_mm=[1.0, 2.0], residual_deg=[0.1, 0.2])
     with pytest.raises(UserError, match=r"largest residual 2.50 px / 2.0 mm exceeds .* 0.40 px/1.0 mm, 2.50 px/2.0 mm"):
         C.check(sol, 9, 12, cfg)
+    nan = float("nan")  # a NaN residual, first or not, fails the test (Python's max dropped a later one)
+    for px, mm in (([0.1, nan], [1.0, 1.0]), ([nan, 0.1], [1.0, 1.0]), ([0.1, 0.1], [1.0, nan])):
+        sol = C.Solution(np.eye(4), np.eye(4), residual_px=px, residual_mm=mm, residual_deg=[0.1, 0.1])
+        with pytest.raises(UserError, match="calibration refused: largest residual"):
+            C.check(sol, 9, 12, cfg)
+    T = np.eye(4)
+    T[0, 3] = nan
+    sol = C.Solution(T, np.eye(4), residual_px=[0.1, 0.1], residual_mm=[1.0, 1.0], residual_deg=[0.1, 0.1])
+    with pytest.raises(UserError, match="calibration refused"):
+        C.check(sol, 9, 12, cfg)
 
 
 @pytest.mark.slow

@@ -144,6 +144,11 @@ def test_camera_pose_from_fields_and_file(tmp_path: Path) -> None:
         camera_pose(RealSenseConfig(extrinsics_file=str(f)))
     with pytest.raises(HardwareError, match="camera pose is unknown"):
         camera_pose(RealSenseConfig())
+    for bad, says in ((float("nan"), "not every entry is finite"), (650.0, "millimetres written as metres")):
+        M[1, 3] = bad  # a translation the rotation checks never look at
+        f.write_text(json.dumps(M.tolist()))  # Python's json writes and reads NaN
+        with pytest.raises(HardwareError, match=says):
+            camera_pose(RealSenseConfig(extrinsics_file=str(f)))
 
 
 def test_missing_pyrealsense2_is_a_clear_error() -> None:

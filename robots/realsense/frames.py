@@ -37,6 +37,9 @@ def intrinsics_of(rs_intrinsics: Any) -> CameraIntrinsics:
     )
 
 
+MAX_CAMERA_DISTANCE = 5.0  # m from the world origin (the robot's base): farther is no arm's cell
+
+
 def camera_pose(cfg: RealSenseConfig) -> FloatArray:
     """T_world_camera (optical frame) from ``extrinsics_file`` (JSON: a 4x4 list, or an object with
     key ``T_world_camera``) or else from ``position`` + ``quat_xyzw``; errors name the source."""
@@ -64,6 +67,13 @@ def camera_pose(cfg: RealSenseConfig) -> FloatArray:
         raise HardwareError(
             "the camera pose is unknown: set hardware.realsense.extrinsics_file (hand-eye calibration) "
             "or hardware.realsense.position and quat_xyzw"
+        )
+    if not np.all(np.isfinite(T)):
+        raise HardwareError(f"{where}: not every entry is finite ({T.tolist()})")
+    if not np.linalg.norm(T[:3, 3]) <= MAX_CAMERA_DISTANCE:
+        raise HardwareError(
+            f"{where}: the camera is {np.linalg.norm(T[:3, 3]):.1f} m from the world origin "
+            f"(more than {MAX_CAMERA_DISTANCE} m: millimetres written as metres?)"
         )
     R = T[:3, :3]
     if not (np.allclose(R.T @ R, np.eye(3), atol=1e-4) and np.linalg.det(R) > 0) or not np.allclose(T[3], [0, 0, 0, 1]):

@@ -162,8 +162,10 @@ def check(sol: Solution | None, detected: int, shown: int, cfg: CalibrationConfi
             f"calibration refused: the board was detected at {detected} of {shown} poses "
             f"(calibration.min_poses = {cfg.min_poses}); nothing written"
         )
-    worst_px, worst_mm = max(sol.residual_px), max(sol.residual_mm)
-    if worst_px > cfg.max_reprojection_px or worst_mm > cfg.max_residual_mm:
+    # np.max keeps a NaN (Python's max drops one that is not first); a NaN residual fails the test
+    worst_px, worst_mm = float(np.max(sol.residual_px)), float(np.max(sol.residual_mm))
+    finite = bool(np.all(np.isfinite(sol.T_world_camera)) and np.all(np.isfinite(sol.T_tcp_board)))
+    if not (finite and worst_px <= cfg.max_reprojection_px and worst_mm <= cfg.max_residual_mm):
         per_pose = ", ".join(
             f"{px:.2f} px/{mm:.1f} mm" for px, mm in zip(sol.residual_px, sol.residual_mm, strict=True)
         )
