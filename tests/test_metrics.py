@@ -148,6 +148,21 @@ def test_summary_counts_by_hand() -> None:
     assert s["recovered"] == {"contact": 1, "protective_stop": 1, "object_lost": 0, "closed_early": 1}
 
 
+def test_more_removed_than_placed_is_reported_not_a_crash() -> None:
+    """An operator who typed 2 objects for a round that delivered 3: before, the DR interval raised a
+    math domain error and no summary was written. The rate is kept as counted and said to be wrong."""
+    assert wilson_interval(3, 2) is None and wilson_interval(-1, 2) is None
+    rounds = [{"round_index": 0, "objects_placed": 2, "objects_removed": 3, "end_state": "DONE"}]
+    attempts = [_attempt(0, None, True) for _ in range(3)]
+    s = compute_summary(attempts, rounds)
+    assert s["dr"] == 1.5 and s["dr_ci"] is None
+    assert s["warnings"] == [
+        "round 0: 3 objects removed of 2 placed (a wrong count of placed objects, or a release that "
+        "counted nothing): its DR is over 100%"
+    ]
+    assert "warnings" not in compute_summary(*_run())
+
+
 def test_summary_has_these_fields_and_no_others() -> None:
     assert set(compute_summary(*_run())) == {
         "rounds", "rounds_skipped", "attempts", "label_source", "successes", "gsr", "gsr_ci", "gsr_verify",

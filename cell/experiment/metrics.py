@@ -58,8 +58,9 @@ Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float] | None:
-    """The Wilson score interval of a binomial rate (95% by default); None without trials."""
-    if trials <= 0:
+    """The Wilson score interval of a binomial rate (95% by default); None without trials, or when
+    the counts are not a rate (more successes than trials: a miscount the summary reports)."""
+    if trials <= 0 or not 0 <= successes <= trials:
         return None
     p, n = successes / trials, trials
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
@@ -148,13 +149,21 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         k: _stats([float(a["timings"][k]) for a in attempts if k in a.get("timings", {})]) for k in stage_keys
     }
     dr_rounds = [r["dr"] for r in per_round if r["dr"] is not None]
+    # more removed than placed: the placed count is wrong (an operator's count on a real cell) or a
+    # release counted nothing; the rate is kept as counted and said to be wrong, never clipped
+    miscounted = [
+        f"round {r['round_index']}: {r['objects_removed']} objects removed of {r['objects_placed']} placed "
+        "(a wrong count of placed objects, or a release that counted nothing): its DR is over 100%"
+        for r in per_round
+        if r["objects_removed"] > r["objects_placed"]
+    ]
     recovered = Counter(
         t.get("outcome") for a in attempts for t in a.get("transitions", []) if t.get("outcome") in RECOVERED_EVENTS
     )
     recovered["closed_early"] = sum(
         bool((a.get("extra", {}).get("approach_contact") or {}).get("closed_early_m")) for a in attempts
     )
-    return {
+    out = {
         "rounds": len(rounds),
         # rounds whose scene could not be built (end_state SKIPPED): no objects, no attempts
         "rounds_skipped": sum(r.get("end_state") == "SKIPPED" for r in rounds),
@@ -176,11 +185,15 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         # events the supervisor recovered from (the round went on): by kind
         "recovered": {k: recovered.get(k, 0) for k in (*RECOVERED_EVENTS, "closed_early")},
     }
+    if miscounted:
+        out["warnings"] = miscounted
+    return out
 
 
 def summarize_run(path: str | Path) -> dict[str, Any]:
     attempts, rounds, warnings = load_run(path)
     summary = compute_summary(attempts, rounds)
+    warnings = [*warnings, *summary.get("warnings", [])]
     if warnings:
         summary["warnings"] = warnings
     return summary
