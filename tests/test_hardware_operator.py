@@ -154,3 +154,41 @@ def test_resume_a_hardware_run(tmp_path: Path) -> None:
     assert [r["round_index"] for r in read_recording(out / "run.rrd").rounds] == [0, 1]
     assert len(json.loads((out / "resumes.jsonl").read_text().splitlines()[0])["rounds_to_run"]) == 1
     assert virtual_faults.CLOSED[-1]["servo_count"] == virtual_faults.FAULT_AT + 1
+
+
+def test_a_device_fault_before_the_round_stops_the_arm_and_keeps_the_run(
+    virtual: tuple[CellHardware, CellConfig], tmp_path: Path
+) -> None:
+    """The move home and the gripper's open before each round run outside the machine. Before, a
+    fault there (a gripper that no longer answers) left an empty run folder and one line on stderr:
+    no stop, no round row, no summary. Now it is the round's FAULT row, the arm stopped, the log
+    flushed, the run stopped with a summary."""
+    from cell.experiment.episode import run_rounds, same_parts
+    from cell.experiment.runfolder import RunFolder
+    from robots.errors import DeviceTimeoutError
+
+    hw, cfg = virtual
+    scene, stages, stop = hardware_parts(hw, cfg, Operator())
+    stops: list[bool] = []
+    real_stop = hw.arm.stop
+
+    def silent(*args: object, **kw: object) -> object:
+        raise DeviceTimeoutError("Robotiq gripper at 127.0.0.1:63352 did not reply to 'GET POS' within 1.0 s")
+
+    def stop_seen() -> None:
+        stops.append(True)
+        real_stop()
+
+    hw.gripper.open = silent  # type: ignore[method-assign]
+    hw.arm.stop = stop_seen  # type: ignore[method-assign]
+    folder = RunFolder(tmp_path / "run", cfg)
+    try:
+        summary = run_rounds(cfg, same_parts(hw, stages, scene), folder=folder, rounds=2, stop_after=stop)
+    finally:
+        folder.close()
+    attempts, rounds, _ = load_run(tmp_path / "run")
+    assert [r["end_state"] for r in rounds] == ["FAULT"] and not attempts  # the run stopped after it
+    why = rounds[0]["end_reason"]
+    assert "before the round: DeviceTimeoutError" in why and "arm stopped" in why and "log flushed" in why
+    assert stops and "round 0 ended in FAULT" in summary["stopped"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["stopped"] == summary["stopped"]

@@ -16,9 +16,10 @@ from cell.experiment.metrics import summarize_run
 from cell.experiment.runfolder import RunFolder
 from cell.logging.base import EpisodeLog, NullLog
 from cell.supervisor.context import Context
-from cell.supervisor.runner import Behaviour, Runner, Transition
+from cell.supervisor.runner import Behaviour, Runner, Transition, safe_stop
 from cell.supervisor.states import State
 from cell.types import AttemptRecord, SceneMesh
+from robots.errors import HardwareError
 from robots.hal import CellHardware
 from robots.types import FloatArray
 
@@ -240,10 +241,6 @@ def _one_round(
 ) -> dict[str, Any]:
     """Set round r's scene and run the machine to DONE/FAULT; its rounds.csv row."""
     hw, scene = parts.hw, parts.scene
-    try:
-        placed = scene.reset(scene_seed)
-    except RoundSkipped as exc:
-        return _skipped_row(r, scene_seed, scorer, str(exc))
     ctx = Context(
         hw=hw,
         config=config,
@@ -253,6 +250,15 @@ def _one_round(
         scene_seed=scene_seed,
         log=log,
     )
+    try:
+        placed = scene.reset(scene_seed)
+    except RoundSkipped as exc:
+        return _skipped_row(r, scene_seed, scorer, str(exc))
+    except HardwareError as exc:  # the move home / gripper before the round: outside the machine, same stop
+        why = safe_stop(ctx, f"fault: before the round: {type(exc).__name__}: {exc}")
+        row = {**_skipped_row(r, scene_seed, scorer, why), "end_state": State.FAULT.value, "end_reason": why}
+        log.round_end(ctx, row)
+        return row
     if scene.oracle is not None:
         _log_scene(log, ctx, scene.oracle)
     t_clock, t_wall = hw.clock.now(), time.perf_counter()

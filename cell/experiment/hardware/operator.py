@@ -20,6 +20,7 @@ from cell.execution.contact import NoContactPolicy
 from cell.execution.retreat import AT_HOME, retreat_home
 from cell.planning.scene import scene_from_config
 from cell.supervisor.stages import RealStages
+from robots.errors import HardwareError
 from robots.hal import CellHardware
 
 
@@ -114,7 +115,7 @@ class OperatorScene:
         r = retreat_home(hw.arm, scene, home, self.config, contact=NoContactPolicy())
         if not r.result.completed:
             hw.arm.stop()
-            raise UserError(f"the arm could not go home before the round: {r.result.stop_reason}; arm stopped")
+            raise HardwareError(f"the arm could not go home before the round: {r.result.stop_reason}")
 
 
 def stop_after(config: CellConfig) -> Callable[[dict[str, object]], str | None]:
