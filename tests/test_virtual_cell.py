@@ -117,6 +117,34 @@ def test_frames_come_through_the_realsense_path(hw: CellHardware) -> None:
     assert np.max(np.abs(frame.depth[valid] - sim.depth[valid])) <= 0.0005 + 1e-6  # z16 at 1 mm
 
 
+def test_a_stale_or_blind_frame_is_a_sensor_fault(hw: CellHardware) -> None:
+    """A camera that hands back its last frame again (a stalled pipeline) showed a scene that is no
+    longer there: before, an old frame of the empty table read as 'area clear' with objects on it.
+    A frame with no valid depth pixel (a covered lens) ended rounds as perception failures."""
+    from robots.errors import SensorError
+
+    pipeline = hw.camera._pipeline  # type: ignore[attr-defined]
+    hw.camera.capture()
+    last = pipeline.wait_for_frames()
+    real_wait = pipeline.wait_for_frames
+    pipeline.wait_for_frames = lambda timeout_ms=0: last  # the device repeats that frame
+    try:
+        hw.camera.capture()  # its number is newer than the last capture's
+        with pytest.raises(SensorError, match=r"stale frame \(frame number \d+ after \d+\)"):
+            hw.camera.capture()
+    finally:
+        pipeline.wait_for_frames = real_wait
+    hw.camera.capture()  # fresh frames are taken again
+    blind = real_wait()
+    blind._depth._data = np.zeros_like(blind._depth._data)  # noqa: SLF001 - no return anywhere
+    pipeline.wait_for_frames = lambda timeout_ms=0: blind
+    try:
+        with pytest.raises(SensorError, match="no depth pixel within"):
+            hw.camera.capture()
+    finally:
+        pipeline.wait_for_frames = real_wait
+
+
 def test_a_size_the_virtual_camera_does_not_render_is_refused() -> None:
     with pytest.raises(NotConnectedError, match="Couldn't resolve requests"):
         make_backend(_config("hardware.realsense.width=320"))

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from robots.errors import DeviceTimeoutError, NotConnectedError
+from robots.errors import DeviceTimeoutError, NotConnectedError, SensorError
 from robots.hal import Clock, DepthCamera
 from robots.realsense.frames import camera_pose, depth_to_metres, intrinsics_of
 from robots.settings.hardware import RealSenseConfig
@@ -52,6 +52,7 @@ class RealSenseCamera(DepthCamera):
                 f"cannot start the RealSense ({which}, {cfg.width}x{cfg.height}@{cfg.fps}): {exc}"
             ) from None
         self.depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        self._last_frame: int | None = None  # the device's frame number of the last capture
         self._align = rs.align(rs.stream.color)
         colour = profile.get_stream(rs.stream.color).as_video_stream_profile()
         self.specs = CameraSpecs(
@@ -76,11 +77,23 @@ class RealSenseCamera(DepthCamera):
         depth, colour = frames.get_depth_frame(), frames.get_color_frame()
         if not depth or not colour:
             raise DeviceTimeoutError(f"RealSense {self.name}: incomplete frame set (depth or colour missing)")
+        number = int(depth.get_frame_number())
+        if self._last_frame is not None and number <= self._last_frame:  # the scene it shows is not now
+            raise SensorError(
+                f"RealSense {self.name}: stale frame (frame number {number} after {self._last_frame})"
+            )
+        self._last_frame = number
         raw = np.asanyarray(depth.get_data())
         rgb = np.ascontiguousarray(np.asanyarray(colour.get_data()), dtype=np.uint8)
+        metres = depth_to_metres(raw, self.depth_scale, self.cfg.min_depth, self.cfg.max_depth)
+        if not (metres > 0.0).any():  # a covered lens, a dead projector: no view of the table at all
+            raise SensorError(
+                f"RealSense {self.name}: no depth pixel within [{self.cfg.min_depth}, {self.cfg.max_depth}] m "
+                f"in frame {number}"
+            )
         return CameraFrame(
             rgb=rgb,
-            depth=depth_to_metres(raw, self.depth_scale, self.cfg.min_depth, self.cfg.max_depth),
+            depth=metres,
             intrinsics=self.specs.intrinsics,
             T_world_camera=self.T_world_camera.copy(),
             timestamp=self.clock.now(),

@@ -52,11 +52,17 @@ class _Config:
 
 
 class _Frame:
-    def __init__(self, data: NDArray[Any]) -> None:
-        self._data = data
+    def __init__(self, data: NDArray[Any], number: int = 0, timestamp_ms: float = 0.0) -> None:
+        self._data, self._number, self._timestamp_ms = data, number, timestamp_ms
 
     def get_data(self) -> NDArray[Any]:
         return self._data
+
+    def get_frame_number(self) -> int:
+        return self._number
+
+    def get_timestamp(self) -> float:  # ms, as librealsense gives it
+        return self._timestamp_ms
 
     def __bool__(self) -> bool:
         return True
@@ -100,6 +106,7 @@ class _Pipeline:
     def __init__(self, cell: SharedWorld) -> None:
         self.cell = cell
         self.running = False
+        self.frames = 0  # frame numbers count up from 1 over the pipeline's life, as the device's do
 
     def start(self, cfg: _Config) -> _Profile:
         K = self.cell.camera.intrinsics
@@ -121,7 +128,9 @@ class _Pipeline:
             frame = self.cell.camera.capture()
         depth = np.asarray(frame.depth, dtype=np.float64)
         z16 = np.clip(np.round(np.nan_to_num(depth, nan=0.0) / DEPTH_SCALE), 0, 65535).astype(np.uint16)
-        return _FrameSet(_Frame(z16), _Frame(np.asarray(frame.rgb, dtype=np.uint8)))
+        self.frames += 1
+        ms = 1000.0 * float(frame.timestamp)
+        return _FrameSet(_Frame(z16, self.frames, ms), _Frame(np.asarray(frame.rgb, dtype=np.uint8), self.frames, ms))
 
     def stop(self) -> None:
         if not self.running:
