@@ -160,6 +160,54 @@ def test_cli_train_rejects_bad_options(dataset: Path, tmp_path: Path) -> None:
     assert isinstance(r.exception, Exception) and "--classes must be 2 or 3" in str(r.exception)
     r = CliRunner().invoke(app, ["evaluate", "--dataset", str(dataset), "--weights", str(tmp_path / "x.pt")])
     assert "x.pt does not exist" in str(r.exception)
+    # without --out a table already next to the weights is kept (before: the shipped table1 was rewritten)
+    (tmp_path / "x.pt").write_bytes(b"")
+    (tmp_path / "table1.md").write_text("# Table I (shipped)\n")
+    r = CliRunner().invoke(app, ["evaluate", "--dataset", str(dataset), "--weights", str(tmp_path / "x.pt")])
+    assert "holds table1.md already: give --out" in str(r.exception)
+    assert (tmp_path / "table1.md").read_text() == "# Table I (shipped)\n"
+
+
+def test_bad_training_options_are_refused_before_anything_is_written(dataset: Path, tmp_path: Path) -> None:
+    """Before: --lr inf trained 1.6M NaN weights and saved them as best.pt with exit 0; --max-train 0
+    trained on nothing; --threads 0, --lr nan, --seed -1 were tracebacks from torch or numpy."""
+    from cell.errors import UserError
+
+    bad = [
+        ({"lr": float("inf")}, "--lr must be a finite number >= 0"),
+        ({"lr": float("nan")}, "--lr must be"),
+        ({"lr": -1.0}, "--lr must be"),
+        ({"lr_step": -3}, "--lr-step must be >= 0"),
+        ({"max_train": 0}, "--max-train must be at least 1"),
+        ({"max_test": -1}, "--max-test must be at least 1"),
+        ({"threads": 0}, "--threads must be at least 1"),
+        ({"seed": -1}, "--seed must be >= 0"),
+    ]
+    for kw, says in bad:
+        with pytest.raises(UserError, match=says):
+            train(_opts(dataset, tmp_path / "bad", **kw))
+    with pytest.raises(UserError, match="does not exist|not a dataset|manifest"):
+        train(_opts(tmp_path / "nowhere", tmp_path / "bad2"))
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "bad2").exists()  # no half-made folder
+
+
+def test_a_huge_learning_rate_that_diverges_saves_no_nan_model(dataset: Path, tmp_path: Path) -> None:
+    from cell.errors import UserError
+
+    with pytest.raises(UserError, match="diverged in epoch 1"):
+        train(_opts(dataset, tmp_path / "d", lr=1e30, epochs=1))
+    assert not (tmp_path / "d" / "best.pt").exists()
+
+
+def test_a_resume_on_another_dataset_is_refused(dataset: Path, tmp_path: Path) -> None:
+    """Before: the checkpoint of one dataset continued on another, and the summary named the second."""
+    from cell.errors import UserError
+
+    other = write_synthetic_dataset(tmp_path / "ds2", grasps_per_object=40, objects=6, points=128, seed=5)
+    train(_opts(dataset, tmp_path / "r", epochs=1))
+    with pytest.raises(UserError, match="trained on another dataset"):
+        train(_opts(other, tmp_path / "r", epochs=2))
+    assert train(_opts(dataset, tmp_path / "r", epochs=2))["epochs_done"] == 2  # the same dataset goes on
 
 
 def test_init_starts_from_a_weights_file_and_names_a_mismatch(dataset: Path, tmp_path: Path) -> None:

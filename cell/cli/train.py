@@ -83,7 +83,8 @@ def register(app: typer.Typer) -> None:
         weights: Annotated[list[Path], typer.Option(help="weights file (repeat for several models)")],
         views: Annotated[str, typer.Option(help="single | full | both")] = "both",
         out: Annotated[
-            Path | None, typer.Option(help="folder for table1.json/.md (default: next to the first weights)")
+            Path | None,
+            typer.Option(help="folder for table1.json/.md (default: next to the first weights, where none is yet)"),
         ] = None,
     ) -> None:
         """Table I: accuracy and best-class precision on the test split, single-view and full."""
@@ -93,7 +94,12 @@ def register(app: typer.Typer) -> None:
         if views not in ("single", "full", "both"):
             raise UserError(f"--views must be single, full or both, got {views!r}")
         vs = ["single", "full"] if views == "both" else [views]
+        target = out or Path(weights[0]).parent
+        if out is None:  # next to the weights only where no table is yet (the shipped one stays)
+            there = [f for f in ("table1.json", "table1.md") if (target / f).exists()]
+            if there:
+                raise UserError(f"{target} holds {' and '.join(there)} already: give --out for this evaluation")
         res = evaluate(dataset, list(weights), vs)
         typer.echo(table_markdown(res))
-        j, md = write_results(res, out or Path(weights[0]).parent)
+        j, md = write_results(res, target)
         typer.echo(f"written {j} and {md}")

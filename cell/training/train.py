@@ -10,8 +10,10 @@ Randomness per epoch derives from (seed, epoch), so a resumed run equals an unin
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
+import math
 import os
 import tempfile
 import time
@@ -78,6 +80,17 @@ class TrainOptions:
             raise UserError(f"--views must be single, full or all, got {self.views!r}")
         if self.engine not in ("fast", "reference"):
             raise UserError(f"--engine must be fast or reference, got {self.engine!r}")
+        if not (math.isfinite(self.lr) and self.lr >= 0.0):  # 0 is allowed: an --init evaluated as it is
+            raise UserError(f"--lr must be a finite number >= 0, got {self.lr}")
+        if self.lr_step < 0:
+            raise UserError(f"--lr-step must be >= 0 (0 = 15% of the run), got {self.lr_step}")
+        for name, cap in (("--max-train", self.max_train), ("--max-test", self.max_test)):
+            if cap is not None and cap < 1:
+                raise UserError(f"{name} must be at least 1 (leave it out for every row), got {cap}")
+        if self.threads < 1:
+            raise UserError(f"--threads must be at least 1, got {self.threads}")
+        if self.seed < 0:
+            raise UserError(f"--seed must be >= 0, got {self.seed}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise UserError(f"--precision must be auto, fp32 or bf16, got {self.precision!r}")
         if self.precision == "bf16" and (self.engine == "reference" or not self.model.startswith("pointnet")):
@@ -167,11 +180,12 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     """Run (or continue) a training; returns a summary (best epoch, accuracies, paths)."""
     opts.check()
     out = Path(opts.out)
-    out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     precision = opts.resolved_precision()
     train_set, test_set = _load_sets(opts)
+    data_key = dataset_key(opts.dataset, len(train_set), len(test_set))
+    out.mkdir(parents=True, exist_ok=True)  # after the dataset is read: a bad one leaves no folder
     model = build_model(opts.model, opts.classes, opts.dropout)
     gaussian_init(model, opts.seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
@@ -181,7 +195,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     start = 0
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
-        history, best, start = _resume(ckpt_path, opts, model, optimizer, scheduler)
+        history, best, start = _resume(ckpt_path, opts, model, optimizer, scheduler, data_key)
     elif opts.init is not None:
         _start_from(model, opts)
     n_params = count_parameters(model)
@@ -203,6 +217,8 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         t0 = time.time()
         lr = optimizer.param_groups[0]["lr"]
         loss, acc = _train_epoch(model, optimizer, train_set, opts, epoch, precision)
+        if not math.isfinite(loss):  # diverged: nothing of this epoch is saved, the last checkpoint stays
+            raise UserError(f"training diverged in epoch {epoch} (loss {loss}); try a lower --lr than {opts.lr}")
         scheduler.step()
         m = _test_metrics(model, test_set, opts)
         row = {
@@ -218,7 +234,7 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         if not (row["test_acc"] <= best["test_acc"]):  # also true for NaN with no test split
             best = {"epoch": epoch, "test_acc": row["test_acc"], "test_best_precision": row["test_best_precision"]}
             save_weights(out / BEST, model, {**meta_base, "epoch": epoch, "test_acc": row["test_acc"]})
-        _checkpoint(ckpt_path, opts, model, optimizer, scheduler, history, best, epoch)
+        _checkpoint(ckpt_path, opts, model, optimizer, scheduler, history, best, epoch, data_key)
         write_history(out, history)
         write_plot(out, history, f"{opts.model} {opts.classes}-class, {opts.points} points")
         if opts.progress:
@@ -272,7 +288,22 @@ def _start_from(model: nn.Module, opts: TrainOptions) -> None:
     model.load_state_dict(net.state_dict())
 
 
-def _resume(ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: Any, scheduler: Any) -> tuple:
+def dataset_key(dataset: str | Path, train_rows: int, test_rows: int) -> str:
+    """What a resumed run must train on again: the manifest's objects and splits and the row
+    counts (not the path: a dataset regenerated on another machine is the same dataset)."""
+    from cell.dataset.store import read_manifest
+
+    objects = read_manifest(dataset).get("objects", [])
+    named = sorted(
+        (str(o.get("name")), str(o.get("split")), str(o.get("status"))) for o in objects if isinstance(o, dict)
+    )
+    digest = hashlib.sha256(json.dumps(named).encode()).hexdigest()[:12]
+    return f"{train_rows} train / {test_rows} test rows, objects {digest}"
+
+
+def _resume(
+    ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: Any, scheduler: Any, data_key: str
+) -> tuple:
     """Load a checkpoint into the model and optimizer; (history, best, last epoch)."""
     try:
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
@@ -284,6 +315,11 @@ def _resume(ckpt_path: Path, opts: TrainOptions, model: nn.Module, optimizer: An
         raise UserError(
             f"checkpoint {ckpt_path} was written with other options ({', '.join(diff)}); "
             "use another --out folder or the same options"
+        )
+    if "dataset" in ck and ck["dataset"] != data_key:  # checkpoints before the key have none
+        raise UserError(
+            f"checkpoint {ckpt_path} was trained on another dataset ({ck['dataset']}) than {opts.dataset} "
+            f"({data_key}); use another --out folder or that dataset"
         )
     model.load_state_dict(ck["model"])
     optimizer.load_state_dict(ck["optimizer"])
@@ -362,10 +398,12 @@ def _checkpoint(
     history: list[dict[str, float]],
     best: dict[str, Any],
     epoch: int,
+    data_key: str,
 ) -> None:
     _torch_save_atomic(
         {
             "options": {k: getattr(opts, k) for k in _RESUME_KEYS},
+            "dataset": data_key,
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
             "scheduler": scheduler.state_dict(),
