@@ -48,6 +48,9 @@ def register(app: typer.Typer) -> None:
 
         if scorer not in SCORERS:
             raise UserError(f"unknown scorer {scorer!r}; choose from {', '.join(SCORERS)}")
+        for option, path in (("--json", json_path), ("--rerun", rerun)):
+            if path is not None and path.is_dir():
+                raise UserError(f"{option} {path} is a folder: give the file to write")
         if cloud is not None or depth is not None:
             files = dict(
                 cloud=cloud, depth=depth, intrinsics=intrinsics, extrinsics=extrinsics, frame=frame, units=units

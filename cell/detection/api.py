@@ -13,6 +13,7 @@ opening (m) it closes from; ``score`` the scorer's (None with ``scorer="none"``)
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.detection.inputs import check_pose, to_world
+from cell.detection.inputs import as_points, check_pose, to_world
 from cell.errors import UserError
 
 SCORERS = ("none", "pointnetgpd", "gpd", "antipodal", "random")
@@ -82,7 +83,52 @@ class GraspDetection:
 def _config(config: Any) -> Any:
     from cell.config import CellConfig
 
-    return CellConfig() if config is None else config
+    if config is None:
+        return CellConfig()
+    if not isinstance(config, CellConfig):
+        raise UserError(
+            "config must be a cell.config.CellConfig (e.g. cell.config.load_config('my.toml')), "
+            f"got {type(config).__name__}"
+        )
+    return config
+
+
+def _checked_options(table_height: Any, crop: Any, seed: Any) -> tuple[Any, Any]:
+    """(table_height, crop) as numbers, or a UserError naming the argument."""
+    if table_height is not None:
+        try:
+            table_height = float(table_height)
+        except (TypeError, ValueError):
+            raise UserError(f"table_height must be a number (m), got {table_height!r}") from None
+        if not math.isfinite(table_height):
+            raise UserError(f"table_height must be finite (m), got {table_height}")
+    if crop is not None:
+        try:
+            lo, hi = (np.asarray(c, dtype=float) for c in crop)
+        except (TypeError, ValueError):
+            raise UserError(f"crop must be (lower, upper) corners of 3 numbers each, got {crop!r}") from None
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise UserError(f"crop must be (lower, upper) corners of 3 finite numbers each, got {crop!r}")
+        if not np.all(lo < hi):
+            raise UserError(f"crop: each lower corner must be below the upper one, got {lo.tolist()}, {hi.tolist()}")
+        crop = (lo, hi)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UserError(f"seed must be an integer >= 0, got {seed!r}")
+    return table_height, crop
+
+
+def _colors(colors: Any, n: int) -> np.ndarray | None:
+    if colors is None:
+        return None
+    try:
+        cols = np.asarray(colors, dtype=float)
+    except (TypeError, ValueError):
+        raise UserError(f"colors must be N x 3 numbers in 0-1, got {type(colors).__name__}") from None
+    if cols.ndim != 2 or cols.shape[1] != 3:
+        raise UserError(f"colors must be N x 3 (0-1), got shape {cols.shape}")
+    if len(cols) != n:
+        raise UserError(f"colors: {len(cols)} rows for {n} points")
+    return cols
 
 
 def _viewpoint(points: np.ndarray, viewpoint: Sequence[float] | None, T_world_camera: Any) -> np.ndarray:
@@ -198,12 +244,12 @@ def detect_grasps(
     if scorer not in SCORERS:
         raise UserError(f"unknown scorer {scorer!r}; choose from {', '.join(SCORERS)}")
     cfg = _config(config)
-    world = to_world(points, frame, units, T_world_camera)
-    cols = None if colors is None else np.asarray(colors, dtype=float)
-    if cols is not None and len(cols) != len(np.asarray(points)):
-        raise UserError(f"colors: {len(cols)} rows for {len(np.asarray(points))} points")
+    table_height, crop = _checked_options(table_height, crop, seed)
+    raw = as_points(points)
+    world = to_world(raw, frame, units, T_world_camera)
+    cols = _colors(colors, len(raw))
     if cols is not None:
-        cols = cols[np.all(np.isfinite(np.asarray(points, dtype=float)), axis=1)]
+        cols = cols[np.all(np.isfinite(raw), axis=1)]
     view = _viewpoint(world, viewpoint, T_world_camera)
     t0 = time.perf_counter()
     res = perceive_points(world, cols, view, cfg.perception, table_height, crop)

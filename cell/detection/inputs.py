@@ -22,6 +22,8 @@ under 3 m, a depth camera sees under 10 m).
 from __future__ import annotations
 
 import json
+import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,11 +69,23 @@ def check_extent(points: np.ndarray, units: str, source: str = "the cloud") -> N
         )
 
 
+def as_points(points: Any, source: str = "the cloud") -> np.ndarray:
+    """N x 3 float points from what a user passes; real numbers only (complex, text, objects and
+    booleans are refused, not cast)."""
+    arr = np.asarray(points)
+    if arr.dtype.kind not in "iuf":
+        raise UserError(f"{source}: points must be real numbers, got dtype {arr.dtype}")
+    pts = arr.astype(float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise UserError(f"{source}: points must be N x 3, got shape {pts.shape}")
+    return pts
+
+
 def to_world(
     points: np.ndarray, frame: str, units: str, T_world_camera: np.ndarray | None, source: str = "the cloud"
 ) -> np.ndarray:
     """N x 3 points in the world frame, metres."""
-    pts = np.asarray(points, dtype=float)
+    pts = as_points(points, source)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise UserError(f"{source}: points must be N x 3, got shape {pts.shape}")
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -90,9 +104,17 @@ def to_world(
 
 
 def check_pose(T: Any, name: str) -> np.ndarray:
-    M = np.asarray(T, dtype=float)
+    try:
+        M = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} must be a finite 4 x 4 matrix of numbers, got {T!r:.80}") from None
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
-        raise UserError(f"{name} must be a finite 4 x 4 matrix, got {np.asarray(T).shape}")
+        raise UserError(f"{name} must be a finite 4 x 4 matrix, got shape {M.shape}")
+    if np.linalg.norm(M[:3, 3]) > MAX_EXTENT_M:
+        raise UserError(
+            f"{name}: translation {np.linalg.norm(M[:3, 3]):.0f} m from the origin (more than {MAX_EXTENT_M:.0f} m): "
+            "it looks like millimetres; a pose's translation is in metres"
+        )
     R = M[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or abs(np.linalg.det(R) - 1.0) > 1e-4:
         raise UserError(f"{name}: its 3 x 3 part is not a rotation (R R^T != I or det != 1)")
@@ -125,11 +147,15 @@ def read_intrinsics(path: Path) -> Intrinsics:
     missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if k not in data]
     if missing:
         raise UserError(f"{path}: missing {', '.join(missing)}")
-    try:
-        k = Intrinsics(**{f: data[f] for f in ("fx", "fy", "cx", "cy", "width", "height")},
-                       depth_scale=float(data.get("depth_scale", DEFAULT_DEPTH_SCALE)))  # fmt: skip
-    except (TypeError, ValueError) as exc:
-        raise UserError(f"{path}: {exc}") from None
+    values: dict[str, Any] = {}
+    for f in ("fx", "fy", "cx", "cy", "width", "height", "depth_scale"):
+        v = data.get(f, DEFAULT_DEPTH_SCALE) if f == "depth_scale" else data[f]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise UserError(f"{path}: {f} must be a finite number, got {v!r}")
+        if f in ("width", "height") and v != int(v):
+            raise UserError(f"{path}: {f} must be a whole number of pixels, got {v!r}")
+        values[f] = int(v) if f in ("width", "height") else float(v)
+    k = Intrinsics(**values)
     if min(k.fx, k.fy, k.depth_scale) <= 0 or min(k.width, k.height) <= 0:
         raise UserError(f"{path}: fx, fy, width, height and depth_scale must be positive")
     return k
@@ -142,11 +168,16 @@ def read_cloud(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise UserError(f"cloud {p} does not exist")
     suffix = p.suffix.lower()
     if suffix == ".npz":
-        with np.load(p) as z:
-            if "points" not in z:
-                raise UserError(f"{p}: an .npz cloud needs a 'points' array (N x 3); it has {list(z.keys())}")
-            pts = np.asarray(z["points"], dtype=float)
-            colors = np.asarray(z["colors"], dtype=float) if "colors" in z else None
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if "points" not in z:
+                    raise UserError(f"{p}: an .npz cloud needs a 'points' array (N x 3); it has {list(z.keys())}")
+                pts = as_points(z["points"], str(p))
+                colors = np.asarray(z["colors"], dtype=float) if "colors" in z else None
+        except UserError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated, not a zip, pickled
+            raise UserError(f"{p}: not a readable .npz cloud ({type(exc).__name__}: {exc})") from None
         if colors is not None and colors.max(initial=0.0) > 1.0:
             colors = colors / 255.0
         return pts, colors
@@ -156,8 +187,45 @@ def read_cloud(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         pcd = o3d.io.read_point_cloud(str(p))
         if not pcd.has_points():
             raise UserError(f"{p}: open3d read no points (not a point cloud, or empty)")
+        short = _ply_shortfall(p) if suffix == ".ply" else None
+        if short is not None:
+            raise UserError(f"{p}: {short} (truncated?)")
         return np.asarray(pcd.points).copy(), (np.asarray(pcd.colors).copy() if pcd.has_colors() else None)
     raise UserError(f"cloud {p}: expected .ply, .pcd or .npz")
+
+
+PLY_SIZES = {b"char": 1, b"int8": 1, b"uchar": 1, b"uint8": 1, b"short": 2, b"int16": 2, b"ushort": 2,
+             b"uint16": 2, b"int": 4, b"int32": 4, b"uint": 4, b"uint32": 4, b"float": 4, b"float32": 4,
+             b"double": 8, b"float64": 8}  # fmt: skip
+
+
+def _ply_shortfall(p: Path) -> str | None:
+    """Why a PLY file holds less than its header declares (open3d reads a cut file, fills the rest
+    with zeros and only warns), or None. Rows with list properties are not sized (a line each in
+    ASCII)."""
+    data = p.read_bytes()
+    end = data.find(b"end_header")
+    if end < 0:
+        return None
+    body = data[data.index(b"\n", end) + 1 :] if b"\n" in data[end:] else b""
+    fmt, rows, row_bytes, sized = b"", 0, 0, True
+    for line in data[:end].splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] == b"format":
+            fmt = parts[1]
+        elif len(parts) == 3 and parts[0] == b"element" and parts[2].isdigit():
+            rows += int(parts[2])
+            count = int(parts[2])
+        elif len(parts) == 3 and parts[0] == b"property" and parts[1] in PLY_SIZES:
+            row_bytes += count * PLY_SIZES[parts[1]]
+        elif parts[:2] == [b"property", b"list"]:
+            sized = False
+    if fmt == b"ascii":
+        lines = sum(1 for ln in body.splitlines() if ln.strip())
+        return None if lines >= rows else f"its header declares {rows} rows, the file has {lines}"
+    if sized and len(body) < row_bytes:
+        return f"its header declares {row_bytes} bytes of data, the file has {len(body)}"
+    return None
 
 
 def read_depth(path: Path, k: Intrinsics) -> np.ndarray:
@@ -165,14 +233,20 @@ def read_depth(path: Path, k: Intrinsics) -> np.ndarray:
     p = Path(path)
     if not p.is_file():
         raise UserError(f"depth image {p} does not exist")
-    if p.suffix.lower() == ".npy":
-        raw, scale = np.load(p).astype(float), 1.0  # float metres
-    else:
-        from PIL import Image
+    try:
+        if p.suffix.lower() == ".npy":
+            arr, scale = np.load(p, allow_pickle=False), 1.0  # float metres
+        else:
+            from PIL import Image
 
-        with Image.open(p) as im:
-            raw = np.asarray(im).astype(float)
-        scale = k.depth_scale
+            with Image.open(p) as im:
+                arr = np.asarray(im)
+            scale = k.depth_scale
+    except (OSError, ValueError, EOFError) as exc:  # truncated, not an image, pickled (PIL's errors are OSErrors)
+        raise UserError(f"depth image {p}: not readable ({type(exc).__name__}: {exc})") from None
+    if arr.dtype.kind not in "iuf":
+        raise UserError(f"depth image {p}: expected numbers, got dtype {arr.dtype}")
+    raw = arr.astype(float)
     if raw.ndim != 2:
         raise UserError(f"depth image {p}: expected one channel, got shape {raw.shape}")
     if raw.shape != (k.height, k.width):
