@@ -40,6 +40,18 @@ def test_an_out_path_that_is_a_file_is_named(monkeypatch, capsys, tmp_path: Path
         assert rc == 2 and "is a file, not a folder" in text and "Traceback" not in text
 
 
+def test_an_out_folder_that_holds_other_things_is_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Before: a run into a folder holding a summary.json of something else overwrote it, and a
+    single-scorer run into a comparison folder hid its sub-runs from `cell report`."""
+    out = tmp_path / "stuff"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    (out / "pointnetgpd").mkdir()
+    rc, text = _cli(monkeypatch, capsys, "run", "--scorer", "random", "--rounds", "1", "--no-rerun", "--out", str(out))
+    assert rc == 2 and "is not empty (pointnetgpd, summary.json) and holds no run" in text, text
+    assert (out / "summary.json").read_text() == "{}" and "Traceback" not in text
+
+
 def test_an_empty_scorer_list_is_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     rc, text = _cli(monkeypatch, capsys, "run", "--scorer", ",", "--out", str(tmp_path / "r"))
     assert rc == 2 and "--scorer" in text

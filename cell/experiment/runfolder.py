@@ -117,6 +117,11 @@ class RunFolder:
     def _open(self, config: CellConfig | None, resume: bool) -> None:
         if not resume and (self.path / ATTEMPTS).exists():
             raise RunFolderError(f"{self.path} already holds a run ({ATTEMPTS} exists); choose another --out")
+        if not resume:  # a new run writes an empty folder: it would overwrite or hide what another holds
+            others = sorted(e.name for e in self.path.iterdir() if e.name != LOCK)
+            if others:
+                shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+                raise RunFolderError(f"{self.path} is not empty ({shown}) and holds no run: choose another --out")
         for name in APPENDED:
             repair_tail(self.path / name)
         if config is not None:
