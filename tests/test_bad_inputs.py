@@ -122,3 +122,10 @@ def test_a_mesh_path_escaping_the_objects_folder_is_refused(tmp_path: Path) -> N
         list_objects("ycb", objs)
 
 
+
+
+def test_a_camera_depth_range_that_keeps_nothing_is_refused() -> None:
+    """Before: min_depth 5 m above max_depth 3 m ran, every pixel refused, DR 0% 'max_perception_failures'."""
+    with pytest.raises(ConfigError, match=r"min_depth \(5.0\) must be below max_depth \(3.0\)"):
+        load_config(overrides=["hardware.realsense.min_depth=5"])
+    load_config(overrides=["hardware.realsense.min_depth=0.2", "hardware.realsense.max_depth=1.5"])

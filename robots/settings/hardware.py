@@ -124,6 +124,12 @@ class RealSenseConfig(Section):
         None, description="optical frame orientation in the world (z forward, x right, y down)"
     )
 
+    @model_validator(mode="after")
+    def _depth_range(self) -> RealSenseConfig:
+        if self.min_depth >= self.max_depth:  # every pixel would be refused: each round 'no points'
+            raise ValueError(f"min_depth ({self.min_depth}) must be below max_depth ({self.max_depth})")
+        return self
+
 
 class HardwareConfig(Section):
     camera: Literal["realsense", "none"] = Field(
