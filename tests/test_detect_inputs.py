@@ -126,3 +126,18 @@ def test_the_cli_refuses_a_non_finite_table_height_and_a_folder_as_output(tmp_pa
     assert isinstance(r.exception, UserError) and "table_height must be finite" in str(r.exception)
     r = CliRunner().invoke(app, ["detect", "--cloud", str(tmp_path / "c.npz"), "--json", str(tmp_path)])
     assert isinstance(r.exception, UserError) and "is a folder: give the file to write" in str(r.exception)
+
+
+def test_points_left_out_and_a_table_not_found_are_said(tmp_path: Path) -> None:
+    """Before: NaN rows were dropped without a word, and 'table found' was printed after 'no table seen'."""
+    pts = _cloud()
+    pts[:7, 1] = np.nan
+    pts[7, 2] = np.inf
+    found = cell.detect_grasps(pts, scorer="none")
+    assert found.dropped_points == 8 and found.to_json()["dropped_points"] == 8
+    np.savez(tmp_path / "c.npz", points=pts)
+    r = CliRunner().invoke(app, ["detect", "--cloud", str(tmp_path / "c.npz")])
+    assert "8 points with a NaN or inf coordinate left out" in r.output, r.output
+    np.savez(tmp_path / "sky.npz", points=np.random.default_rng(1).uniform(-1, 1, (300, 3)))  # no plane in it
+    r = CliRunner().invoke(app, ["detect", "--cloud", str(tmp_path / "sky.npz")])
+    assert "table not found" in r.output and "table found" not in r.output, r.output

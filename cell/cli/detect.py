@@ -157,11 +157,14 @@ def _own_cloud(
 
         write_detection(rerun, found.detection, f"cell-detect-{inp.source.stem}")
     scored = [g.score for g in found.grasps if g.score is not None]
+    seen = found.detection.perception.plane is not None
+    table = "given" if not found.table_found else "found" if seen else "not found"
     typer.echo(
         ("ok" if found.ok else f"not ok: {found.detection.perception.reason}")
         + f"; {len(found.grasps)} candidates from {len(found.detection.perception.cloud)} object points"
         + (f", best score {max(scored):.3f}" if scored else "")
-        + f"; table {'found' if found.table_found else 'given'}"
+        + f"; table {table}"
+        + (f"; {found.dropped_points} points with a NaN or inf coordinate left out" if found.dropped_points else "")
     )
     if not found.ok:
         raise typer.Exit(1)

@@ -37,6 +37,7 @@ class GraspDetection:
     table_found: bool  # True: the table plane came from RANSAC; False: given as table_height
     viewpoint: np.ndarray
     scorer: str
+    dropped_points: int = 0  # input rows with a NaN or an infinite coordinate, left out
 
     @property
     def ok(self) -> bool:
@@ -75,6 +76,7 @@ class GraspDetection:
             "viewpoint": self.viewpoint.tolist(),
             "scorer": self.scorer,
             "cloud_points": len(det.perception.cloud),
+            "dropped_points": self.dropped_points,
             "timings_s": {k: round(v, 5) for k, v in det.timings.items()},
             "grasps": rows,
         }
@@ -270,4 +272,5 @@ def detect_grasps(
             g.score = float(s)
         timings["scoring"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
-    return GraspDetection(Detection(res, grasps, timings, stats), table_height is None, view, scorer)
+    dropped = int(np.count_nonzero(~np.all(np.isfinite(raw), axis=1)))
+    return GraspDetection(Detection(res, grasps, timings, stats), table_height is None, view, scorer, dropped)
