@@ -129,3 +129,17 @@ def test_a_camera_depth_range_that_keeps_nothing_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"min_depth \(5.0\) must be below max_depth \(3.0\)"):
         load_config(overrides=["hardware.realsense.min_depth=5"])
     load_config(overrides=["hardware.realsense.min_depth=0.2", "hardware.realsense.max_depth=1.5"])
+
+
+def test_a_work_area_off_the_table_and_an_empty_name_list_are_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """Before: a work area off the table built scenes with objects 23 m under it (`cell scene`), and
+    `--object-names ,` drew random objects."""
+    with pytest.raises(ConfigError, match=r"work_area_center \(5.0, 5.0\) .* reaches off the table_extent"):
+        load_config(overrides=["world.work_area_center=[5,5]"])
+    rc, text = _cli(monkeypatch, capsys, "run", "--object-names", ",", "--no-rerun", "--out", str(tmp_path / "r"))
+    assert rc == 2 and "--object-names ',' names no object" in text and not (tmp_path / "r").exists()
+    from cell.detection.inputs import read_cloud
+    from cell.errors import UserError
+
+    with pytest.raises(UserError, match="is a folder, not a file"):
+        read_cloud(tmp_path)

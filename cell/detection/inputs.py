@@ -165,7 +165,7 @@ def read_cloud(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """(points, colours in 0-1 or None) as stored in the file, in its own frame and units."""
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"cloud {p} does not exist")
+        raise UserError(f"cloud {p} is a folder, not a file" if p.is_dir() else f"cloud {p} does not exist")
     suffix = p.suffix.lower()
     if suffix == ".npz":
         try:
@@ -232,7 +232,7 @@ def read_depth(path: Path, k: Intrinsics) -> np.ndarray:
     """Depth in metres (H x W, 0 for no return) from a PNG of depth units or an .npy."""
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"depth image {p} does not exist")
+        raise UserError(f"depth image {p} is a folder, not a file" if p.is_dir() else f"depth image {p} does not exist")
     try:
         if p.suffix.lower() == ".npy":
             arr, scale = np.load(p, allow_pickle=False), 1.0  # float metres

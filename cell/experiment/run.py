@@ -72,10 +72,12 @@ def resolve_config(
 
         fields["scene.object_set" if object_set in LIBRARIES else "scene.named_set"] = object_set
     extra = list(overrides or [])
-    if object_names:
+    if object_names is not None:
         import json
 
         names = [n.strip() for n in object_names.split(",") if n.strip()]
+        if not names:  # an empty list means "draw at random": not what was asked for
+            raise UserError(f"--object-names {object_names!r} names no object")
         extra.append(f"scene.object_names={json.dumps(names)}")
     cfg = build_config(config, extra, **fields)
     from cell.scoring.scorers import resolve_precision

@@ -120,6 +120,18 @@ class WorldConfig(Section):
             raise ValueError(f"bin_size {v} must be positive")
         return v
 
+    @model_validator(mode="after")
+    def _work_area_on_the_table(self) -> WorldConfig:
+        """Objects are presented in the work area: off the table they fall to the floor."""
+        (cx, cy), h = self.work_area_center, self.work_area_size / 2
+        x0, x1, y0, y1 = self.table_extent
+        if not (x0 <= cx - h and cx + h <= x1 and y0 <= cy - h and cy + h <= y1):
+            raise ValueError(
+                f"work_area_center {self.work_area_center} with work_area_size {self.work_area_size} reaches "
+                f"off the table_extent {self.table_extent}"
+            )
+        return self
+
 
 class SimConfig(Section):
     gui: bool = False
