@@ -180,6 +180,14 @@ def test_a_changed_counted_row_is_refused(tmp_path: Path, name: str, old: bytes,
         summarize_run(run)
 
 
+def test_a_counted_file_that_is_gone_is_named(tmp_path: Path) -> None:
+    """Before: a deleted rounds.csv read as 'its first N bytes are not those summary.json counted'."""
+    run = _folder(tmp_path / "run", cut=False)
+    (run / "rounds.csv").unlink()
+    with pytest.raises(RunFolderError, match=r"rounds.csv is missing: summary.json counted \d+ bytes"):
+        summarize_run(run)
+
+
 def test_a_folder_without_attempts_is_reported_with_a_warning(tmp_path: Path) -> None:
     run = tmp_path / "empty"
     with RunFolder(run, CellConfig()):

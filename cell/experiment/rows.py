@@ -203,8 +203,10 @@ def verify_digests(folder: Path) -> None:
         p = folder / name
         if name not in DIGESTED or not isinstance(d, dict):
             continue
-        data = p.read_bytes() if p.is_file() else b""
         n = int(d.get("bytes", 0))
+        if n > 0 and not p.is_file():
+            raise RunFolderError(f"{p} is missing: summary.json counted {n} bytes of it")
+        data = p.read_bytes() if p.is_file() else b""
         if len(data) < n or hashlib.sha256(data[:n]).hexdigest() != d.get("sha256"):
             raise RunFolderError(
                 f"{p}: its first {n} bytes are not those summary.json counted (changed, truncated or corrupted "
