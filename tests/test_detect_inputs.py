@@ -141,3 +141,17 @@ def test_points_left_out_and_a_table_not_found_are_said(tmp_path: Path) -> None:
     np.savez(tmp_path / "sky.npz", points=np.random.default_rng(1).uniform(-1, 1, (300, 3)))  # no plane in it
     r = CliRunner().invoke(app, ["detect", "--cloud", str(tmp_path / "sky.npz")])
     assert "table not found" in r.output and "table found" not in r.output, r.output
+
+
+def test_a_depth_scale_that_is_off_points_at_k_json_not_at_units(tmp_path: Path) -> None:
+    """Before: the advice was '--units mm', which --depth refuses."""
+    from PIL import Image
+
+    from cell.detection.inputs import load_input
+
+    Image.fromarray(np.full((48, 64), 700, dtype=np.uint16)).save(tmp_path / "d.png")  # 700 mm
+    k = _json(tmp_path / "K.json", {**K, "depth_scale": 1.0})  # said to be metres per unit
+    with pytest.raises(UserError, match=r"depth_scale 1.0 .*K.json.*likely wrong"):
+        load_input(None, tmp_path / "d.png", k, None, None, "m")
+    ok = load_input(None, tmp_path / "d.png", _json(tmp_path / "K2.json", {**K, "depth_scale": 0.001}), None, None, "m")
+    assert np.allclose(ok.points[:, 2], 0.7)

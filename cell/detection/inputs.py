@@ -294,6 +294,13 @@ def load_input(
         if frame not in (None, "camera") or units != "m":
             raise UserError("--depth is in the camera frame, in K.json's depth_scale: drop --frame/--units")
         k = read_intrinsics(intrinsics)
-        return CloudInput(depth_points(read_depth(depth, k), k), None, "camera", "m", T, depth)
+        pts = depth_points(read_depth(depth, k), k)
+        if len(pts) and float(np.percentile(pts[:, 2], 99)) > MAX_EXTENT_M:  # --units does not apply here
+            raise UserError(
+                f"depth image {depth}: depths up to {np.percentile(pts[:, 2], 99):.0f} m with depth_scale "
+                f"{k.depth_scale} ({intrinsics}): the scale is likely wrong (metres per depth unit, "
+                "0.001 for a PNG in millimetres)"
+            )
+        return CloudInput(pts, None, "camera", "m", T, depth)
     pts, colors = read_cloud(cloud)  # type: ignore[arg-type]
     return CloudInput(pts, colors, frame or ("camera" if T is not None else "world"), units, T, cloud)  # type: ignore[arg-type]
