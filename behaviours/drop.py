@@ -16,7 +16,7 @@ def run(ctx: Context) -> Outcome:
     moved = ctx.stages.move_to_drop(ctx)
     width = float(gripper.width())
     if not math.isfinite(width):  # neither held nor lost: the reading says nothing, so stop
-        raise SensorError(f"jaw width reading {width} on the way to the bin")
+        raise SensorError(f"the gripper's jaw width reads {width} on the way to the bin")
     if width <= gripper.specs.min_width + closed_margin:
         ctx.reason = f"jaws at {width * 1000:.1f} mm on the way to the bin: object lost"
         return Outcome.OBJECT_LOST

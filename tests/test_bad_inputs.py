@@ -50,6 +50,14 @@ def test_an_out_folder_that_holds_other_things_is_refused(monkeypatch, capsys, t
     rc, text = _cli(monkeypatch, capsys, "run", "--scorer", "random", "--rounds", "1", "--no-rerun", "--out", str(out))
     assert rc == 2 and "is not empty (pointnetgpd, summary.json) and holds no run" in text, text
     assert (out / "summary.json").read_text() == "{}" and "Traceback" not in text
+    from cell.config import CellConfig
+    from cell.experiment.runfolder import RunFolder
+
+    began = tmp_path / "began"  # what a resumed comparison leaves for a scorer that never began
+    began.mkdir()
+    (began / "config.toml").write_text("")
+    (began / "resumes.jsonl").write_text('{"rounds_to_run": [0]}\n')
+    RunFolder(began, CellConfig()).close()
 
 
 def test_an_empty_scorer_list_is_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

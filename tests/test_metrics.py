@@ -161,6 +161,9 @@ def test_more_removed_than_placed_is_reported_not_a_crash() -> None:
         "counted nothing): its DR is over 100%"
     ]
     assert "warnings" not in compute_summary(*_run())
+    rounds.append({"round_index": 1, "objects_placed": 0, "objects_removed": 1, "end_state": "DONE"})
+    s = compute_summary([*attempts, _attempt(1, None, True)], rounds)
+    assert s["warnings"][1].endswith("it has no DR") and s["dr_ci"] is None
 
 
 def test_summary_has_these_fields_and_no_others() -> None:

@@ -195,3 +195,20 @@ def test_a_reply_that_never_ends_times_out_in_all() -> None:
     finally:
         srv.close()
         sock.close()
+
+
+def test_an_object_status_outside_0_to_3_is_a_sensor_error(server: FakeRobotiqServer) -> None:
+    """A byte, so the protocol takes it, but no OBJ status: before, a plain ValueError (outside the
+    HardwareError types: a traceback from the move home before a round)."""
+    from robots.errors import SensorError
+
+    g = RobotiqGripper(_cfg(server))
+    try:
+        real_get = g.socket.get
+        g.socket.get = lambda name: 7 if name == "OBJ" else real_get(name)  # type: ignore[method-assign]
+        with pytest.raises(SensorError, match="OBJ 7 is not a status"):
+            g.object_status()
+        with pytest.raises(SensorError, match="OBJ 7 is not a status"):
+            g.close()
+    finally:
+        g.disconnect()

@@ -200,14 +200,18 @@ def test_a_huge_learning_rate_that_diverges_saves_no_nan_model(dataset: Path, tm
 
 
 def test_a_resume_on_another_dataset_is_refused(dataset: Path, tmp_path: Path) -> None:
-    """Before: the checkpoint of one dataset continued on another, and the summary named the second."""
+    """Before: the checkpoint of one dataset continued on another, and the summary named the second.
+    The other one here has the same objects, splits and row counts: only its content differs."""
     from cell.errors import UserError
 
-    other = write_synthetic_dataset(tmp_path / "ds2", grasps_per_object=40, objects=6, points=128, seed=5)
+    other = write_synthetic_dataset(tmp_path / "ds2", grasps_per_object=50, objects=6, points=128, seed=5)
     train(_opts(dataset, tmp_path / "r", epochs=1))
     with pytest.raises(UserError, match="trained on another dataset"):
         train(_opts(other, tmp_path / "r", epochs=2))
-    assert train(_opts(dataset, tmp_path / "r", epochs=2))["epochs_done"] == 2  # the same dataset goes on
+    import shutil
+
+    moved = shutil.copytree(dataset, tmp_path / "moved")  # the same files elsewhere are the same dataset
+    assert train(_opts(moved, tmp_path / "r", epochs=2))["epochs_done"] == 2
 
 
 def test_init_starts_from_a_weights_file_and_names_a_mismatch(dataset: Path, tmp_path: Path) -> None:

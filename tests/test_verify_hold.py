@@ -80,12 +80,15 @@ def test_margins_count_from_the_grippers_own_specs() -> None:
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_a_non_finite_width_never_holds(bad: float) -> None:
+    """Never 'holding'; and not a miss either (retried with a gripper that cannot be read, it never
+    ended in a fault): a SensorError, read right after the lift or after the hold."""
+    from robots.errors import SensorError
+
     assert "not finite" in str(classify_width(bad, SPECS.min_width, SPECS.max_width, CFG))
-    first = _verify(bad)
-    assert first.holding is False and "not finite" in first.reason
-    after_hold = _verify(0.040, bad)
-    assert after_hold.holding is False and after_hold.reason.startswith("after a 0.5 s hold:")
-    assert "not finite" in after_hold.reason
+    with pytest.raises(SensorError, match=f"jaw width reads {bad} after the lift"):
+        _verify(bad)
+    with pytest.raises(SensorError, match=f"jaw width reads {bad} after a 0.5 s hold"):
+        _verify(0.040, bad)
 
 
 def _not_held(result: VerifyResult, width: float, after: float | None, detected: bool | None = True) -> None:
@@ -174,5 +177,8 @@ def test_an_object_as_wide_as_the_stroke_that_the_gripper_detected_holds() -> No
     # the flag does not excuse the closed end, a slip during the hold, or a width that is no number
     assert "nothing between the fingers" in _verify(0.003, detected=True).reason
     assert "slipping" in _verify(0.0827, 0.078, detected=True).reason
-    assert not _verify(math.nan, detected=True).holding
+    from robots.errors import SensorError
+
+    with pytest.raises(SensorError):  # never holding, flag or not
+        _verify(math.nan, detected=True)
     assert classify_width(0.0849, SPECS.min_width, SPECS.max_width, CFG, detected=True) is None

@@ -130,11 +130,14 @@ def test_a_stale_or_blind_frame_is_a_sensor_fault(hw: CellHardware) -> None:
     pipeline.wait_for_frames = lambda timeout_ms=0: last  # the device repeats that frame
     try:
         hw.camera.capture()  # its number is newer than the last capture's
-        with pytest.raises(SensorError, match=r"stale frame \(frame number \d+ after \d+\)"):
+        with pytest.raises(SensorError, match=r"stale frame \(frame number \d+ again\)"):
             hw.camera.capture()
     finally:
         pipeline.wait_for_frames = real_wait
     hw.camera.capture()  # fresh frames are taken again
+    pipeline.frames = 0  # the device's counter restarts (D400 firmware does now and then): not stale
+    hw.camera.capture()
+    hw.camera.capture()
     blind = real_wait()
     blind._depth._data = np.zeros_like(blind._depth._data)  # noqa: SLF001 - no return anywhere
     pipeline.wait_for_frames = lambda timeout_ms=0: blind

@@ -108,8 +108,11 @@ def check_pose(T: Any, name: str) -> np.ndarray:
         M = np.asarray(T, dtype=float)
     except (TypeError, ValueError):
         raise UserError(f"{name} must be a finite 4 x 4 matrix of numbers, got {T!r:.80}") from None
-    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+    if M.shape != (4, 4):
         raise UserError(f"{name} must be a finite 4 x 4 matrix, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        (r, c), *_ = np.argwhere(~np.isfinite(M))
+        raise UserError(f"{name} must be a finite 4 x 4 matrix: entry [{r}][{c}] is {M[r, c]}")
     if np.linalg.norm(M[:3, 3]) > MAX_EXTENT_M:
         raise UserError(
             f"{name}: translation {np.linalg.norm(M[:3, 3]):.0f} m from the origin (more than {MAX_EXTENT_M:.0f} m): "

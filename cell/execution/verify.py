@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from robots.errors import SensorError
 from robots.types import GripperResult
 
 
@@ -46,13 +47,22 @@ def classify_width(
     return None
 
 
+def _width(gripper: object, when: str) -> float:
+    """The jaw width; a reading that is not a number says neither held nor lost: a SensorError
+    (the round stops), not a miss retried with a gripper that cannot be read."""
+    w = float(gripper.width())  # type: ignore[attr-defined]
+    if not math.isfinite(w):
+        raise SensorError(f"the gripper's jaw width reads {w} {when}")
+    return w
+
+
 def verify_hold(gripper: object, clock: object, close_result: GripperResult | None, cfg: object) -> VerifyResult:
     """Check the grasp now, hold ``verify_hold_time`` on ``clock`` and check the width again.
 
     ``gripper`` is a ``robots.hal.Gripper`` (its specs give the closed and open widths), ``clock``
     a ``robots.hal.Clock``, ``cfg`` a ``PlanningConfig``."""
     specs = gripper.specs  # type: ignore[attr-defined]
-    w0 = float(gripper.width())  # type: ignore[attr-defined]
+    w0 = _width(gripper, "after the lift")
     detected = None if close_result is None else bool(close_result.object_detected)
     why = classify_width(w0, specs.min_width, specs.max_width, cfg, detected)
     if why is not None:
@@ -62,7 +72,7 @@ def verify_hold(gripper: object, clock: object, close_result: GripperResult | No
     hold = float(cfg.verify_hold_time)  # type: ignore[attr-defined]
     if hold > 0:
         clock.sleep(hold)  # type: ignore[attr-defined]
-    w1 = float(gripper.width())  # type: ignore[attr-defined]
+    w1 = _width(gripper, f"after a {hold:.1f} s hold")
     why = classify_width(w1, specs.min_width, specs.max_width, cfg, detected)
     if why is not None:
         return VerifyResult(False, f"after a {hold:.1f} s hold: {why}", w0, w1, detected)

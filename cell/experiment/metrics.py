@@ -153,7 +153,8 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
     # release counted nothing; the rate is kept as counted and said to be wrong, never clipped
     miscounted = [
         f"round {r['round_index']}: {r['objects_removed']} objects removed of {r['objects_placed']} placed "
-        "(a wrong count of placed objects, or a release that counted nothing): its DR is over 100%"
+        "(a wrong count of placed objects, or a release that counted nothing): "
+        + ("its DR is over 100%" if r["objects_placed"] else "it has no DR")
         for r in per_round
         if r["objects_removed"] > r["objects_placed"]
     ]
@@ -177,7 +178,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         "objects_placed": placed_total,
         "objects_removed": removed_total,
         "dr": _rate(removed_total, placed_total),
-        "dr_ci": wilson_interval(removed_total, placed_total),
+        "dr_ci": None if miscounted else wilson_interval(removed_total, placed_total),  # no rate of miscounts
         "dr_mean_over_rounds": statistics.fmean(dr_rounds) if dr_rounds else None,
         "per_round": per_round,
         "per_object": dict(sorted(per_object.items())),

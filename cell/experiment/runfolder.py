@@ -118,8 +118,10 @@ class RunFolder:
         if not resume and (self.path / ATTEMPTS).exists():
             raise RunFolderError(f"{self.path} already holds a run ({ATTEMPTS} exists); choose another --out")
         if not resume:  # a new run writes an empty folder: it would overwrite or hide what another holds
-            # a run's own config.toml may be there alone: a comparison cut before this scorer began
-            others = sorted(e.name for e in self.path.iterdir() if e.name not in (LOCK, CONFIG))
+            # what a run writes before its first row may be there: its config, its resume record
+            # (a comparison cut before this scorer began)
+            own = (LOCK, CONFIG, "resumes.jsonl", "retries.jsonl")
+            others = sorted(e.name for e in self.path.iterdir() if e.name not in own)
             if others:
                 shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
                 raise RunFolderError(f"{self.path} is not empty ({shown}) and holds no run: choose another --out")

@@ -289,16 +289,20 @@ def _start_from(model: nn.Module, opts: TrainOptions) -> None:
 
 
 def dataset_key(dataset: str | Path, train_rows: int, test_rows: int) -> str:
-    """What a resumed run must train on again: the manifest's objects and splits and the row
-    counts (not the path: a dataset regenerated on another machine is the same dataset)."""
+    """What a resumed run must train on again: the content of the dataset's shards (their sha256
+    in the manifest; the objects and splits where a manifest has none) and the row counts. Not
+    the path: the same files moved or copied are the same dataset, a regenerated one with other
+    bits is not."""
     from cell.dataset.store import read_manifest
 
-    objects = read_manifest(dataset).get("objects", [])
-    named = sorted(
-        (str(o.get("name")), str(o.get("split")), str(o.get("status"))) for o in objects if isinstance(o, dict)
-    )
-    digest = hashlib.sha256(json.dumps(named).encode()).hexdigest()[:12]
-    return f"{train_rows} train / {test_rows} test rows, objects {digest}"
+    man = read_manifest(dataset)
+    shards = man.get("shards") if isinstance(man.get("shards"), list) else []
+    content = sorted((str(s.get("split")), str(s.get("sha256"))) for s in shards if isinstance(s, dict))
+    if not content:
+        objects = man.get("objects") if isinstance(man.get("objects"), list) else []
+        content = sorted((str(o.get("name")), str(o.get("split"))) for o in objects if isinstance(o, dict))
+    digest = hashlib.sha256(json.dumps(content).encode()).hexdigest()[:12]
+    return f"{train_rows} train / {test_rows} test rows, content {digest}"
 
 
 def _resume(

@@ -78,10 +78,10 @@ class RealSenseCamera(DepthCamera):
         if not depth or not colour:
             raise DeviceTimeoutError(f"RealSense {self.name}: incomplete frame set (depth or colour missing)")
         number = int(depth.get_frame_number())
-        if self._last_frame is not None and number <= self._last_frame:  # the scene it shows is not now
-            raise SensorError(
-                f"RealSense {self.name}: stale frame (frame number {number} after {self._last_frame})"
-            )
+        # the same number again is the same frame: the scene it shows is not now. A lower one is a
+        # restarted counter (the D400 firmware resets it now and then): a new baseline, not stale
+        if number == self._last_frame:
+            raise SensorError(f"RealSense {self.name}: stale frame (frame number {number} again)")
         self._last_frame = number
         raw = np.asanyarray(depth.get_data())
         rgb = np.ascontiguousarray(np.asanyarray(colour.get_data()), dtype=np.uint8)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from robots.errors import DeviceTimeoutError, HardwareError
+from robots.errors import DeviceTimeoutError, HardwareError, SensorError
 from robots.hal import Gripper
 from robots.robotiq.calibration import RobotiqCalibration
 from robots.robotiq.client import RobotiqSocket
@@ -88,7 +88,14 @@ class RobotiqGripper(Gripper):
         return registers_for_close(self.calibration, speed or self.default_speed, force or self.default_force)
 
     def object_status(self) -> ObjectStatus:
-        return ObjectStatus(self.socket.get("OBJ"))
+        return self._obj()
+
+    def _obj(self) -> ObjectStatus:
+        value = self.socket.get("OBJ")
+        try:
+            return ObjectStatus(value)
+        except ValueError:  # a byte, but no object status: the reply cannot be trusted
+            raise SensorError(f"Robotiq gripper at {self.socket.address}: OBJ {value} is not a status (0-3)") from None
 
     # --- motion ---------------------------------------------------------------------------------
     def move_counts(self, position: int, speed: int, force: int) -> tuple[int, ObjectStatus]:
@@ -100,7 +107,7 @@ class RobotiqGripper(Gripper):
         status_box: list[ObjectStatus] = []
 
         def _done() -> bool:
-            s = ObjectStatus(self.socket.get("OBJ"))
+            s = self._obj()
             status_box[:] = [s]
             return s != ObjectStatus.MOVING
 
