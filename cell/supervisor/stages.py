@@ -59,7 +59,7 @@ class RealStages:
         self.contact = contact or NoContactPolicy()
         self.unplanned_home = unplanned_home
         self._scene: PlanningScene | None = None
-        self._scene_for: int | None = None
+        self._scene_for: PerceptionResult | None = None
 
     # --- perception, sampling, scoring ---------------------------------------------------------
     def perceive(self, frame: CameraFrame) -> PerceptionResult:
@@ -76,8 +76,10 @@ class RealStages:
     # --- motion --------------------------------------------------------------------------------
     def planning_scene(self, ctx: Context) -> PlanningScene:
         """The planning scene of the current perception (built once per PERCEIVE)."""
-        key = id(ctx.perception)
-        if self._scene is None or self._scene_for != key:
+        # the perception itself, not its id(): a freed result's address is reused by the next one,
+        # which then got the last attempt's scene
+        key = ctx.perception
+        if self._scene is None or self._scene_for is not key:
             cloud = None
             if ctx.perception is not None:
                 cloud = ctx.perception.scene_cloud
