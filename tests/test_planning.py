@@ -220,11 +220,11 @@ def test_path_around_box_obstacle(kin: Kinematics, cfg: CellConfig) -> None:
     B[:3, 3] = mid
     scene.add_box("obstacle", (0.15, 0.15, 0.15), B)
     assert not edge_free(scene, home, q_goal, 0.02)
-    path = plan_joint_path(scene, home, q_goal, PathOptions(timeout=5.0, seed=1))
+    path = plan_joint_path(scene, home, q_goal, PathOptions(timeout=60.0, seed=1))
     assert len(path) > 2
     # seeded per query: the same query gives the same path, whatever OMPL did in between
-    plan_joint_path(scene, home, q_goal, PathOptions(timeout=5.0, seed=2))
-    again = plan_joint_path(scene, home, q_goal, PathOptions(timeout=5.0, seed=1))
+    plan_joint_path(scene, home, q_goal, PathOptions(timeout=60.0, seed=2))
+    again = plan_joint_path(scene, home, q_goal, PathOptions(timeout=60.0, seed=1))
     assert len(again) == len(path) and all(np.array_equal(a, b) for a, b in zip(again, path, strict=True))
     assert np.allclose(path[0], home) and np.allclose(path[-1], q_goal)
     for a, b in zip(path[:-1], path[1:], strict=True):

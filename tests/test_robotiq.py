@@ -14,7 +14,8 @@ from robots.settings.hardware import RobotiqConfig
 
 
 def _cfg(server: FakeRobotiqServer, **kw: object) -> RobotiqConfig:
-    base = dict(host=server.host, port=server.port, reply_timeout_s=0.3, move_timeout_s=2.0, activation_timeout_s=2.0)
+    # 2 s per reply: a full suite's garbage collections pause 0.35-1.5 s under load (the timeout tests set their own)
+    base = dict(host=server.host, port=server.port, reply_timeout_s=2.0, move_timeout_s=2.0, activation_timeout_s=2.0)
     base.update(kw)
     return RobotiqConfig(**base)  # type: ignore[arg-type]
 
@@ -90,7 +91,7 @@ def test_object_detected_while_closing() -> None:
 
 
 def test_slow_reply_is_a_timeout_then_recovers(server: FakeRobotiqServer) -> None:
-    g = RobotiqGripper(_cfg(server))
+    g = RobotiqGripper(_cfg(server, reply_timeout_s=0.3))
     try:
         server.slow["GET POS"] = 1.0
         with pytest.raises(DeviceTimeoutError, match=r"did not reply to 'GET POS' within 0.3 s"):

@@ -34,7 +34,7 @@ def _config(server: FakeRobotiqServer) -> CellConfig:
             f'hardware.robotiq.host="{server.host}"',
             f"hardware.robotiq.port={server.port}",
             f"hardware.robotiq.closed_count={PHYSICAL_CLOSED}",
-            "hardware.robotiq.reply_timeout_s=0.5",
+            "hardware.robotiq.reply_timeout_s=2.0",  # a full suite's GC pauses reach 1.5 s under load
             'hardware.ur.host="ur-fake"',
         ],
     )
