@@ -86,8 +86,6 @@ def to_world(
 ) -> np.ndarray:
     """N x 3 points in the world frame, metres."""
     pts = as_points(points, source)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise UserError(f"{source}: points must be N x 3, got shape {pts.shape}")
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     check_extent(pts, units, source)
     pts = pts * unit_scale(units)
