@@ -79,6 +79,9 @@ def _round(robot: FakeController, plan: GraspPlan, stop_kind: str):  # type: ign
                 robot.emergency_stop_at = n_pre + 20
             elif stop_kind == "power_off":
                 robot.robot_mode_at = (n_pre + 20, 3)  # POWER_OFF; servoJ still accepted
+            elif stop_kind == "frozen":
+                robot.data_frozen_at = n_pre + 10  # the RTDE receive side stalls 10 targets into the approach
+                guard = ApproachGuard(10.0, 10, 0.5)
             else:
                 assert stop_kind == "force_nan"
                 robot.force_nan_at = n_pre + 10  # the force sensor breaks 10 targets into the approach
@@ -158,6 +161,18 @@ def test_a_nan_force_reading_in_the_guarded_approach_is_a_fault_not_a_contact() 
     assert "SensorError" in last.reason and "TCP force" in last.reason and "arm stopped" in last.reason
     assert robot.servo_count == robot.force_nan_at + 1  # the stream ended at the first NaN read, no back-off
     assert robot.named("servoStop") and not any(c.startswith("SET POS 255") for c in gripper_cmds)
+
+
+def test_stale_rtde_data_in_the_guarded_approach_is_a_fault() -> None:
+    """Frozen receive data reads as no force and perfect tracking: the approach went on blind to
+    the end of its plan and the gripper closed. Now the stream stops 26 periods after the stall."""
+    robot = FakeController(q=HOME.copy())
+    result, gripper_cmds, _ = _round(robot, _plan(), "frozen")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT"), result.transitions
+    assert "SensorError" in last.reason and "no new RTDE data" in last.reason and "arm stopped" in last.reason
+    assert robot.data_frozen_at is not None and robot.servo_count == robot.data_frozen_at + 1 + 26
+    assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
 
 
 def test_the_robot_powered_off_during_a_motion_is_a_fault_at_once() -> None:

@@ -53,6 +53,13 @@ class URConfig(Section):
         0.12, ge=0.0, le=1.0, description="tracking error = distance to the commands of this last window"
     )
     max_tracking_error: float = Field(0.05, gt=0.0, le=0.5, description="rad")
+    data_stale_s: float = Field(
+        0.05,
+        gt=0.0,
+        le=1.0,
+        description="s of servo periods (3 at least) the controller's RTDE timestamp may stay unchanged"
+        " during a trajectory before its joints and force count as stale (a fault)",
+    )
     start_tolerance: float = Field(0.02, gt=0.0, le=0.2, description="rad: trajectory start vs current position")
     unlock_wait_s: float = Field(
         5.0, ge=0.0, le=60.0, description="s after a protective stop before the unlock (a UR refuses sooner: 5 s)"

@@ -4,7 +4,8 @@ Before anything is sent, a trajectory is checked (``robots.trajectory_check.chec
 against the specs and the current position), resampled at the control rate, and the resampled
 targets are checked again: joint limits, the velocity between consecutive targets, and the TCP and
 flange against the workspace box. Only then does the loop stream one servoJ target per period
-(``initPeriod`` / ``waitPeriod``), reading the safety state every period.
+(``initPeriod`` / ``waitPeriod``), reading the safety state every period and checking that the
+data is new (the controller's RTDE timestamp moves on: ``robots.ur.freshness``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
 from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, JointTrajectory, SafetyState
 from robots.ur.checks import prepare_stream, ur_specs
+from robots.ur.freshness import RTDEFreshness
 from robots.ur.kinematics import tcp_poses
 from robots.ur.rtde_loader import DashboardFactory, RTDEFactory, dashboard_client, rtde_interfaces
 from robots.ur.safety import (
@@ -320,12 +322,15 @@ class URArm(Arm):
         targets, last = stream.positions, len(stream) - 1
         sent = np.empty((lag + 1, targets.shape[1]))  # ring buffer of the last targets sent
         max_err, s, k, paused = 0.0, 0.0, 0, 0.0
+        fresh = RTDEFreshness.for_rate(cfg.host, cfg.data_stale_s, dt)
         while not (wd.tripped or self._stop_requested.is_set()):
             t_cycle = c.initPeriod()
             i = min(int(s), last)
             q = targets[i] + (s - i) * (targets[min(i + 1, last)] - targets[i])
             ok = self._call(c.servoJ, q.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain)
             self._call(c.kickWatchdog)
+            # first: every other reading of this period comes from the package this stamp dates
+            fresh.observe(float(self._call(self.receive.getTimestamp)), f"at target {k} ({s:.0f} of {last})")
             if not ok or self.safety_state() is not SafetyState.NORMAL:
                 self._raise_if_stopped(f"during the trajectory (servo target {k}, {s:.0f} of {last})")
                 if wd.tripped:

@@ -294,6 +294,11 @@ class VirtualRTDEReceive:
         with self.controller.cell.lock:
             return self.controller.cell.world.arm_state()[0].tolist()
 
+    def getTimestamp(self) -> float:
+        """The controller's clock: the virtual cell's simulated time (one servo period per servoJ)."""
+        self._live()
+        return float(self.controller.cell.now())
+
     def getActualQd(self) -> list[float]:
         self._live()
         with self.controller.cell.lock:

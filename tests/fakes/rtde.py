@@ -43,6 +43,8 @@ class FakeController:
     refuse_at: int | None = None  # servoJ index from which servoJ returns False, the safety mode unchanged
     robot_mode_at: tuple[int, int] | None = None  # (servoJ index, robot mode): e.g. 3 POWER_OFF, servoJ accepted
     force_nan_at: int | None = None  # servoJ index from which getActualTCPForce reads NaN (a broken sensor)
+    data_frozen_at: int | None = None  # servoJ index from which the receive data stops updating (stale)
+    clock_back_at: int | None = None  # servoJ index at which the controller's timestamp restarts from 0
     contact_force: float = 25.0  # N the TCP force reads once in contact
     contact_detection: list[float] | None = None  # the direction given to startContactDetection
     unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
@@ -58,6 +60,8 @@ class FakeController:
     kicks: int = 0
     servoing: bool = False
     _pending: list[np.ndarray] = field(default_factory=list)
+    started: float = field(default_factory=time.monotonic)  # the controller's clock starts here
+    _frozen: tuple[float, list[float]] | None = None  # (timestamp, joints) the receive side stays at
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def record(self, name: str, *args: Any) -> None:
@@ -87,6 +91,10 @@ class FakeController:
         self.safety_mode, self.program_running, self.servoing = 3, False, False
         self.stopped_at = time.monotonic()
         self.events.append((time.monotonic(), "protective stop"))
+
+    def timestamp(self) -> float:
+        """The controller's clock (s since it started), as RTDE stamps its packages."""
+        return time.monotonic() - self.started
 
     def in_contact(self) -> bool:
         return self.contact_at is not None and self.servo_count > self.contact_at
@@ -123,6 +131,10 @@ class FakeRTDEControl:
             r.safety_mode = r.mode_at[1]  # only the mode: servoJ keeps being accepted
         if r.robot_mode_at is not None and idx == r.robot_mode_at[0]:
             r.robot_mode = r.robot_mode_at[1]
+        if idx == r.data_frozen_at:
+            r._frozen = (r.timestamp(), r.q.tolist())
+        if idx == r.clock_back_at:
+            r.started = time.monotonic()
         if r.refuse_at is not None and idx >= r.refuse_at:
             return False  # only the return value: the mode stays NORMAL
         if not r.program_running:
@@ -243,7 +255,11 @@ class FakeRTDEReceive:
 
     def getActualQ(self) -> list[float]:
         self._live()
-        return self.robot.q.tolist()
+        return self.robot._frozen[1] if self.robot._frozen else self.robot.q.tolist()
+
+    def getTimestamp(self) -> float:
+        self._live()
+        return self.robot._frozen[0] if self.robot._frozen else self.robot.timestamp()
 
     def getActualQd(self) -> list[float]:
         self._live()
