@@ -8,6 +8,7 @@ simulator's frames; depth converted to metres with the device's depth scale.
 from __future__ import annotations
 
 import contextlib
+import time
 from types import ModuleType
 from typing import Any
 
@@ -72,8 +73,38 @@ class RealSenseCamera(DepthCamera):
                 f"RealSense {self.name}: no frame within {self.cfg.frame_timeout_s} s ({exc})"
             ) from None
 
+    def _host_stamped(self, frame: Any) -> bool:
+        """Whether the frame's timestamp is on the host's clock (ms since the epoch): librealsense's
+        global time (the device clock mapped to the host's) and system time (when it arrived)."""
+        d = self._rs.timestamp_domain
+        return frame.get_frame_timestamp_domain() in (d.global_time, d.system_time)
+
+    def _after_request(self) -> tuple[Any, float | None]:
+        """A frame set exposed after this call, and its age in s where its stamp says (None on the
+        device's own clock). The pipeline keeps the latest undelivered set, which a capture after
+        a motion would get at once, showing the arm or the scene as it was; it is dropped first.
+        On the host's clock a set stamped before the request is dropped too."""
+        requested, deadline = time.time(), time.monotonic() + self.cfg.frame_timeout_s
+        with contextlib.suppress(RuntimeError):  # nothing undelivered: nothing to drop
+            self._pipeline.poll_for_frames()
+        while True:
+            frames = self._wait()
+            depth = frames.get_depth_frame()
+            if not depth or not self._host_stamped(depth):
+                return frames, None
+            exposed = float(depth.get_timestamp()) / 1000.0
+            if exposed >= requested:
+                return frames, max(0.0, time.time() - exposed)
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(
+                    f"RealSense {self.name}: no frame exposed after the request within {self.cfg.frame_timeout_s} s "
+                    f"(the last was stamped {requested - exposed:.3f} s before it: the camera's clock behind"
+                    " the host's?)"
+                )
+
     def capture(self) -> CameraFrame:
-        frames = self._align.process(self._wait())
+        raw_frames, age = self._after_request()
+        frames = self._align.process(raw_frames)
         depth, colour = frames.get_depth_frame(), frames.get_color_frame()
         if not depth or not colour:
             raise DeviceTimeoutError(f"RealSense {self.name}: incomplete frame set (depth or colour missing)")
@@ -96,7 +127,7 @@ class RealSenseCamera(DepthCamera):
             depth=metres,
             intrinsics=self.specs.intrinsics,
             T_world_camera=self.T_world_camera.copy(),
-            timestamp=self.clock.now(),
+            timestamp=self.clock.now() - (age or 0.0),  # when it was exposed, where the stamp says
             camera_name=self.name,
         )
 

@@ -24,6 +24,10 @@ class stream:  # noqa: N801 - the names of pyrealsense2's enums
     color = "color"
 
 
+class timestamp_domain:  # noqa: N801
+    hardware_clock, system_time, global_time = 0, 1, 2
+
+
 class format:  # noqa: N801,A001
     z16 = "z16"
     rgb8 = "rgb8"
@@ -63,6 +67,9 @@ class _Frame:
 
     def get_timestamp(self) -> float:  # ms, as librealsense gives it
         return self._timestamp_ms
+
+    def get_frame_timestamp_domain(self) -> int:
+        return timestamp_domain.hardware_clock  # simulated time: not the host's clock
 
     def __bool__(self) -> bool:
         return True
@@ -132,6 +139,12 @@ class _Pipeline:
         ms = 1000.0 * float(frame.timestamp)
         return _FrameSet(_Frame(z16, self.frames, ms), _Frame(np.asarray(frame.rgb, dtype=np.uint8), self.frames, ms))
 
+    def poll_for_frames(self) -> _FrameSet | None:
+        """Nothing is ever undelivered: the virtual camera renders when asked."""
+        if not self.running:
+            raise RuntimeError("poll_for_frames cannot be called before start()")
+        return None
+
     def stop(self) -> None:
         if not self.running:
             raise RuntimeError("stop() cannot be called before start()")
@@ -151,6 +164,7 @@ class VirtualRealSense:
 
     stream = stream
     format = format
+    timestamp_domain = timestamp_domain
 
     def __init__(self, cell: SharedWorld) -> None:
         self.cell = cell
