@@ -93,3 +93,14 @@ def test_the_count_restarts_at_each_new_package() -> None:
 @pytest.mark.parametrize(("stale_s", "dt", "periods"), [(0.05, 0.002, 25), (0.05, 0.008, 7), (0.001, 0.002, 3)])
 def test_the_limit_in_periods(stale_s: float, dt: float, periods: int) -> None:
     assert RTDEFreshness.for_rate("ur", stale_s, dt).max_periods == periods
+
+
+def test_data_that_went_stale_while_the_arm_was_idle_stops_the_motion_before_it_starts(
+    arm: URArm, robot: FakeController
+) -> None:
+    """The trajectory's start is checked against the joints read: stale ones say the arm is where
+    it was, and the first targets would go out towards a start the arm may have left."""
+    robot.freeze()
+    with pytest.raises(SensorError, match=r"no new RTDE data within 0.05 s before motion"):
+        arm.execute(_line(HOME, HOME + 0.02, 0.4))
+    assert robot.servo_count == 0 and not robot.motion_commands()

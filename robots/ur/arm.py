@@ -233,8 +233,26 @@ class URArm(Arm):
             raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
         return self._execute(trajectory, guard)
 
+    def _ensure_fresh(self) -> None:
+        """A new RTDE package within ``data_stale_s`` before motion: the joints the trajectory is
+        checked against (its start) are the arm's now, not a stalled receive thread's last."""
+        fresh = RTDEFreshness(self.cfg.host, 1 << 30)  # only the stamp's checks: the limit is the time
+        fresh.observe(float(self._call(self.receive.getTimestamp)), "before motion")
+        first, deadline = fresh.last, time.monotonic() + self.cfg.data_stale_s
+        while True:
+            fresh.observe(float(self._call(self.receive.getTimestamp)), "before motion")
+            if fresh.last != first:
+                return
+            if time.monotonic() > deadline:
+                raise SensorError(
+                    f"UR arm at {self.cfg.host}: no new RTDE data within {self.cfg.data_stale_s} s before motion "
+                    f"(the controller's timestamp stays at {first:.4f} s): the joints read are stale"
+                )
+            time.sleep(0.0005)  # the controller publishes every 2-8 ms
+
     def _execute(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:
         self._ensure_connected()
+        self._ensure_fresh()
         stream = self.prepare(trajectory)  # raises InvalidTrajectoryError before anything is sent
         self._ensure_ready()
         self.last_stream = stream

@@ -79,6 +79,7 @@ class VirtualController:
         self._lower = np.asarray(D.ARM_LOWER_LIMITS, dtype=float)
         self._upper = np.asarray(D.ARM_UPPER_LIMITS, dtype=float)
         self._lock = threading.Lock()
+        self.started = time.monotonic()
 
     def factory(self, host: str, frequency: float) -> tuple[VirtualRTDEControl, VirtualRTDEReceive]:
         """A ``robots.ur.rtde_loader.RTDEFactory``: both interfaces onto this controller."""
@@ -295,9 +296,10 @@ class VirtualRTDEReceive:
             return self.controller.cell.world.arm_state()[0].tolist()
 
     def getTimestamp(self) -> float:
-        """The controller's clock: the virtual cell's simulated time (one servo period per servoJ)."""
+        """The controller's clock (s since it started), on wall time like its watchdog: a real
+        controller publishes while the arm is idle too."""
         self._live()
-        return float(self.controller.cell.now())
+        return time.monotonic() - self.controller.started
 
     def getActualQd(self) -> list[float]:
         self._live()

@@ -92,6 +92,10 @@ class FakeController:
         self.stopped_at = time.monotonic()
         self.events.append((time.monotonic(), "protective stop"))
 
+    def freeze(self) -> None:
+        """The receive side stops updating now: it keeps the last package's stamp and joints."""
+        self._frozen = (self.timestamp(), self.q.tolist())
+
     def timestamp(self) -> float:
         """The controller's clock (s since it started), as RTDE stamps its packages."""
         return time.monotonic() - self.started
@@ -132,7 +136,7 @@ class FakeRTDEControl:
         if r.robot_mode_at is not None and idx == r.robot_mode_at[0]:
             r.robot_mode = r.robot_mode_at[1]
         if idx == r.data_frozen_at:
-            r._frozen = (r.timestamp(), r.q.tolist())
+            r.freeze()
         if idx == r.clock_back_at:
             r.started = time.monotonic()
         if r.refuse_at is not None and idx >= r.refuse_at:
