@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -34,7 +35,7 @@ def test_a_camera_looking_nowhere_is_a_named_error(
     assert "camera" in capsys.readouterr().err
 
 
-def _interrupt(args: list[str], tmp_path: Path) -> tuple[int, str]:
+def _interrupt(args: list[str], tmp_path: Path, sig: int = signal.SIGINT) -> tuple[int, str]:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [*CELL, "run", *args, "--out", str(out)],
@@ -50,7 +51,7 @@ def _interrupt(args: list[str], tmp_path: Path) -> tuple[int, str]:
             break
         time.sleep(0.2)
     time.sleep(1.0)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground group
+    os.killpg(proc.pid, sig)  # Ctrl-C reaches the whole foreground group (a service manager's stop too)
     text, _ = proc.communicate(timeout=120)
     return proc.returncode, text
 
@@ -62,10 +63,46 @@ BASE = ["--protocol", "pile", "--objects", "3", "--rounds", "4", "--seed", "1", 
 def test_ctrl_c_in_process_exits_130(tmp_path: Path) -> None:
     rc, text = _interrupt(BASE, tmp_path)
     assert rc == 130, text[-2000:]
-    assert "Traceback" not in text
+    assert "interrupted" in text and "Traceback" not in text
 
 
 @pytest.mark.slow
 def test_ctrl_c_with_workers_exits_130(tmp_path: Path) -> None:
     rc, text = _interrupt([*BASE, "--workers", "2"], tmp_path)
     assert rc == 130, text[-2000:]
+
+
+@pytest.mark.slow
+def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path: Path) -> None:
+    """Before: SIGTERM (systemd, docker, tmux's kill) ended the process where it stood: no
+    servoStop from the client, a recording without its end, the run folder's lock left behind."""
+    rc, text = _interrupt(BASE, tmp_path, signal.SIGTERM)
+    assert rc == 128 + signal.SIGTERM, text[-2000:]
+    assert "terminated (SIGTERM)" in text and "Traceback" not in text
+    rows = (tmp_path / "run" / "attempts.jsonl").read_text().splitlines()
+    assert all(json.loads(r)["attempt_index"] >= 1 for r in rows)  # every row written is whole
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_an_ending_signal_raises_where_the_program_is(
+    sig: int, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import typer
+
+    monkeypatch.setattr(sys, "argv", ["cell"])
+    app = typer.Typer()
+    reached: list[str] = []
+
+    @app.command()
+    def work() -> None:
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(5.0)  # the handler raises inside this call
+            reached.append("slept on")
+        finally:
+            reached.append("cleaned up")
+
+    previous = signal.getsignal(sig)
+    assert run_cli(app) == 128 + sig
+    assert reached == ["cleaned up"] and f"terminated ({signal.Signals(sig).name})" in capsys.readouterr().err
+    assert signal.getsignal(sig) is previous  # the handler is the program's only while it runs

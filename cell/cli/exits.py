@@ -3,9 +3,64 @@ exit code."""
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from types import FrameType
 
 import typer
+
+# a service manager, docker, tmux or a closed terminal end a run with these, not with Ctrl-C
+ENDING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is, so that it ends as on Ctrl-C: the arm's
+    stream stopped (servoStop), the devices closed, the run's files flushed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_received: list[int] = []  # the signals that ended this run (typer turns the interrupt into exit 130)
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    _received.append(signum)
+    if signum == signal.SIGINT:
+        signal.default_int_handler(signum, frame)
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """Ctrl-C, SIGTERM and SIGHUP raise where the program is, each noted. A signal set to
+    something else before (``nohup``'s ignored SIGHUP) keeps it."""
+    if threading.current_thread() is not threading.main_thread():  # handlers live in the main thread
+        yield
+        return
+    previous = {}
+    for s in (signal.SIGINT, *ENDING_SIGNALS):
+        current = signal.getsignal(s)
+        if current in (signal.SIG_DFL, signal.default_int_handler):
+            previous[s] = signal.signal(s, _on_signal)
+    _received.clear()
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _interrupted(signum: int) -> int:
+    if signum == signal.SIGINT:
+        print("interrupted", file=sys.stderr)
+        return 130
+    print(f"terminated ({signal.Signals(signum).name})", file=sys.stderr)
+    return 128 + signum  # what the shell reports for a process the signal ended
 
 
 def run_cli(app: typer.Typer) -> int:
@@ -14,16 +69,18 @@ def run_cli(app: typer.Typer) -> int:
     from robots.errors import HardwareError, SetupError
 
     try:
-        # without standalone mode, click returns the code of a ``typer.Exit(code)`` instead of exiting
-        code = app(standalone_mode=False)
+        with _signals_interrupt():
+            # without standalone mode, click returns the code of a ``typer.Exit(code)`` instead of exiting
+            code = app(standalone_mode=False)
+        if _received:  # typer turned the interrupt into a plain exit 130
+            return _interrupted(_received[0])
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except (UserError, ConfigError, HardwareError, SetupError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
     except Exception as exc:
         # Usage errors of the command-line parser (typer vendors its own click, so match by
         # behaviour rather than by class): print click's message, keep its exit code.
@@ -31,8 +88,10 @@ def run_cli(app: typer.Typer) -> int:
             exc.show()
             return int(exc.exit_code)
         if type(exc).__name__ == "Abort":  # click turns Ctrl-C into Abort: 130, as the shell would
-            interrupted = isinstance(exc.__context__, KeyboardInterrupt)
-            print("interrupted" if interrupted else "aborted", file=sys.stderr)
-            return 130 if interrupted else 1
+            ctx = exc.__context__
+            if isinstance(ctx, KeyboardInterrupt):
+                return _interrupted(ctx.signum if isinstance(ctx, Terminated) else signal.SIGINT)
+            print("aborted", file=sys.stderr)
+            return 1
         raise
     return code if isinstance(code, int) else 0
