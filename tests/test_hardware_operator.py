@@ -156,6 +156,24 @@ def test_resume_a_hardware_run(tmp_path: Path) -> None:
     assert virtual_faults.CLOSED[-1]["servo_count"] == virtual_faults.FAULT_AT + 1
 
 
+@pytest.mark.slow
+def test_resume_a_hardware_run_interrupted_in_its_first_round(tmp_path: Path) -> None:
+    """Before: with no round finished the resume opened the folder as a new run and was refused
+    ("already holds a run"), after it had dropped the interrupted round's rows."""
+    out = tmp_path / "run"
+    argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:interrupted_once"', "--out", str(out)]
+    virtual_faults.INTERRUPTS.clear()
+    first = CliRunner().invoke(app, argv)
+    assert virtual_faults.INTERRUPTS == [virtual_faults.FAULT_AT] and first.exit_code != 0
+    assert not load_run(out)[1]  # no round finished
+    again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    assert again.exit_code == 0, again.output + repr(again.exception)
+    assert "0 of 1 rounds done" in again.output
+    _, rounds, _ = load_run(out)
+    assert [r["round_index"] for r in rounds] == [0]
+
+
 def test_a_device_fault_before_the_round_stops_the_arm_and_keeps_the_run(
     virtual: tuple[CellHardware, CellConfig], tmp_path: Path
 ) -> None:

@@ -98,12 +98,14 @@ def run_one(
     recording: str | None = None,
     first_round: int = 0,
     viewer: str | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """All rounds of one config into run folder ``out``; returns the summary. ``hw``: a cell built
     already; ``done``: rounds already in the folder (a resumed hardware run); ``yes``: the operator
     is not asked (scripted hardware runs); ``recording``: the Rerun file's name in the folder (else
     run.rrd); ``first_round``: the run's index of the first round (a unit's one round);
-    ``viewer``: a viewer's address that the recording streams to as well (``cell run --viewer``)."""
+    ``viewer``: a viewer's address that the recording streams to as well (``cell run --viewer``);
+    ``resume``: append to the folder's run (``--resume``, also when no round of it finished)."""
     from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
     from cell.scoring.scorers import engine_description
@@ -113,7 +115,7 @@ def run_one(
     # start that fails leaves no half-made folder behind
     parts_for, close, stop_after = _rounds(config, hw or make_cell(config), yes=yes, allow_hardware=allow_hardware)
     try:
-        folder = RunFolder(out, config, resume=bool(done))
+        folder = RunFolder(out, config, resume=resume or bool(done))
     except BaseException:
         close()
         raise

@@ -266,7 +266,14 @@ def resume_command(
             # run.rrd holds the rounds before the cut: the resumed ones get their own recording
             rec = f"{RECORDINGS}/from-{round_key(plan.todo[0])}.rrd" if plan.todo else None
             summaries[name] = run_one(
-                plan.config, plan.folder, rerun=rerun and recorded, hw=hw, done=plan.done, yes=yes, recording=rec
+                plan.config,
+                plan.folder,
+                rerun=rerun and recorded,
+                hw=hw,
+                done=plan.done,
+                yes=yes,
+                recording=rec,
+                resume=True,
             )
             if rerun and recorded:  # one file per run: the resumed part merged into run.rrd
                 from cell.experiment.recording_merge import merge_round_recordings

@@ -64,3 +64,25 @@ def lost_connection(settings: CellSettings) -> HardwareDrivers:
 def stalled_loop(settings: CellSettings) -> HardwareDrivers:
     # the call blocks longer than hardware.ur.watchdog_timeout_s (the tests set 0.2 s)
     return _recorded(settings, VirtualFaults(stall_at=(FAULT_AT, 0.6)))
+
+
+
+INTERRUPTS: list[int] = []  # servoJ indices at which ``interrupted_once`` raised (once per test process)
+
+
+def interrupted_once(settings: CellSettings) -> HardwareDrivers:
+    """Ctrl-C inside servoJ FAULT_AT of the first cell made (round 0 of a run); the cells after it
+    (a resumed run's) run on."""
+    cell = VirtualCell(settings)
+    servo = cell.controller.servo
+
+    def interrupting(q: list[float], period: float) -> bool:
+        if not INTERRUPTS and cell.controller.state.servo_count == FAULT_AT:
+            INTERRUPTS.append(FAULT_AT)
+            raise KeyboardInterrupt
+        return servo(q, period)
+
+    cell.controller.servo = interrupting  # type: ignore[method-assign]
+    d = drivers_for(cell)
+    d.closer = cell.close
+    return d
