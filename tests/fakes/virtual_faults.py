@@ -66,7 +66,6 @@ def stalled_loop(settings: CellSettings) -> HardwareDrivers:
     return _recorded(settings, VirtualFaults(stall_at=(FAULT_AT, 0.6)))
 
 
-
 INTERRUPTS: list[int] = []  # servoJ indices at which ``interrupted_once`` raised (once per test process)
 
 
