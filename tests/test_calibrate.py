@@ -120,3 +120,79 @@ def test_too_few_views_are_refused_and_nothing_is_written(tmp_path: Path) -> Non
     with pytest.raises(UserError, match=r"calibration refused: the board was detected at \d of 4 poses"):
         calibrate_command(load_config(VIRTUAL, ["calibration.poses=4"]), out)
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def _turned_about(axis: np.ndarray, angles: np.ndarray) -> list[np.ndarray]:
+    from scipy.spatial.transform import Rotation
+
+    out = []
+    for a in angles:
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(axis * a).as_matrix() @ Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+        T[:3, 3] = [0.5 + 0.02 * a, 0.0, 0.4]
+        out.append(T)
+    return out
+
+
+def test_poses_turning_about_one_axis_are_refused() -> None:
+    """A review's case: twelve poses moving one joint gave residuals of 0.3 px / 1.2 mm and a camera
+    2.6 m off, written. Turns about one axis leave the camera's position along it free."""
+    cfg = CalibrationConfig()
+    one = _turned_about(np.array([0.0, 0.0, 1.0]), np.linspace(-0.6, 0.6, 12))
+    assert C.rotation_spread_deg(one) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(UserError, match=r"turned about one axis only .* at most 0.0 deg apart"):
+        C.check_poses(one, cfg)
+    with pytest.raises(UserError, match="turned about one axis only"):
+        C.check_poses(one[:1] * 8, cfg)  # no turn at all
+    tilted = one[:6] + _turned_about(np.array([1.0, 0.0, 0.0]), np.array([0.4]))
+    assert C.rotation_spread_deg(tilted) > 60.0
+    C.check_poses(tilted, cfg)
+
+
+def test_the_generated_poses_turn_about_many_axes() -> None:
+    from cell.experiment.hardware.calibrate import board_poses
+
+    cfg = load_config(VIRTUAL)
+    for seed in range(4):
+        poses = board_poses(cfg, np.array(cfg.hardware.realsense.position), np.random.default_rng(seed))
+        assert C.rotation_spread_deg(poses[: cfg.calibration.min_poses]) > 60.0
+
+
+def test_a_solution_far_from_the_rough_pose_is_refused() -> None:
+    cfg = CalibrationConfig()
+    rough = np.eye(4)
+    sol = C.Solution(np.eye(4), np.eye(4), residual_px=[0.1], residual_mm=[0.5], residual_deg=[0.1])
+    sol.T_world_camera[:3, 3] = [0.1, 0.1, 0.0]
+    C.check_prior(sol, rough, cfg)  # 14 cm: a rough pose by eye is that far off
+    sol.T_world_camera[:3, 3] = [0.0, 0.0, -2.6]
+    with pytest.raises(UserError, match=r"camera 260.0 cm and 0.0 deg from the pose configured"):
+        C.check_prior(sol, rough, cfg)
+    sol.T_world_camera = np.diag([1.0, -1.0, -1.0, 1.0])  # turned 180 degrees (a board seen from behind)
+    with pytest.raises(UserError, match=r"0.0 cm and 180.0 deg"):
+        C.check_prior(sol, rough, cfg)
+
+
+def test_the_solvers_own_failure_is_a_refusal() -> None:
+    K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+    obj = np.array([[x, y, 0.0] for x in (0.0, 0.1) for y in (0.0, 0.1)])
+    T = np.eye(4)
+    T[2, 3] = 0.5
+    det = C.Detection(T, 4, 0.0, obj, np.zeros((4, 2)), K)
+    with pytest.raises(UserError, match="OpenCV's hand-eye solver failed"):
+        C.solve([np.eye(4)] * 3, [det] * 3)  # the same pose three times: nothing to solve
+
+
+def test_calibrate_runs_the_hardware_start_checks_before_moving(tmp_path: Path) -> None:
+    """Before: with robot.home and the workspace box unset (their defaults describe the simulator)
+    `cell run` refused to start, but `cell calibrate` moved through its poses and wrote a file."""
+    from cell.experiment.calibrate import calibrate_command
+
+    text = "\n".join(
+        line for line in VIRTUAL.read_text().splitlines() if not line.startswith(("home =", "workspace_m"))
+    )
+    cfg_file = tmp_path / "unset.toml"
+    cfg_file.write_text(text)
+    out = tmp_path / "camera.json"
+    with pytest.raises(UserError, match=r"robot.home is not set.*\n.*workspace_min is not set"):
+        calibrate_command(load_config(cfg_file), out)
+    assert not out.exists()

@@ -39,6 +39,20 @@ class CalibrationConfig(Section):
         5.0, gt=0.0, le=100.0, description="largest per-pose board position residual (solution vs that view) accepted"
     )
 
+    min_rotation_spread_deg: float = Field(
+        15.0,
+        ge=0.0,
+        le=90.0,
+        description="the axes of the board's turns between poses must be at least this far apart somewhere:"
+        " turns about one axis leave the camera's position along it free",
+    )
+    max_prior_offset_m: float = Field(
+        0.25, gt=0.0, le=5.0, description="m; a solution farther from the configured rough camera pose is refused"
+    )
+    max_prior_angle_deg: float = Field(
+        30.0, gt=0.0, le=180.0, description="a solution turned more than this from the rough pose is refused"
+    )
+
     @model_validator(mode="after")
     def _marker_in_square(self) -> CalibrationConfig:
         if self.marker_length >= self.square_length:

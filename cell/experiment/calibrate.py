@@ -14,8 +14,10 @@ from cell.experiment.hardware import calibration as C
 
 def calibrate_command(config: CellConfig, out: Path, *, yes: bool = False) -> C.Solution:
     from cell.experiment.hardware.calibrate import calibrate, calibration_config
+    from cell.experiment.hardware.checks import check_cell, check_config
     from cell.experiment.hardware.operator import TerminalOperator
     from cell.experiment.sim.virtual import VirtualOperator, virtual_cell_of
+    from cell.planning.kinematics import kinematics_from_config
     from robots.registry import make_cell
     from robots.sim.backend import SimCell
 
@@ -27,6 +29,10 @@ def calibrate_command(config: CellConfig, out: Path, *, yes: bool = False) -> C.
                 f"backend {config.backend!r} is a simulated cell: its camera's pose is camera.eye/target, nothing "
                 "to calibrate (the virtual cell, hardware.drivers = 'robots.virtual:drivers', shows the procedure)"
             )
+        # the start checks of a hardware run: the cell's measured geometry set, the arm not
+        # stopped, a speed the timeouts cover (calibration is the first thing a new cell runs)
+        check_config(config, kinematics_from_config(config))
+        check_cell(hw, config)
         virtual = virtual_cell_of(hw)
         operator = VirtualOperator(virtual, config) if virtual is not None else TerminalOperator(yes=yes)
 

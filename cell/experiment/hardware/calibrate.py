@@ -126,6 +126,7 @@ def calibrate(
     operator.mount_board(C.board_image(cfg), C.board_size(cfg), nominal_T_tcp_board(cfg))
     scene = scene_from_config(kin, config, None)
     home = np.asarray(config.robot.home, float)
+    T_prior = hw.camera.capture().T_world_camera  # the configured pose: roughly right, checked against
     results: list[PoseResult] = []
     for i, (q_goal, why) in enumerate(_targets(config, kin, hw)):
         why = why or _visit(hw, config, scene, q_goal)  # type: ignore[arg-type]
@@ -137,13 +138,17 @@ def calibrate(
             r.why = "" if r.detection is not None else "board not detected"
         results.append(r)
         say(f"pose {i}: " + (f"{r.detection.corners} corners" if r.detection else r.why))
-    retreat_home(hw.arm, scene, home, config, contact=NoContactPolicy())
+    back = retreat_home(hw.arm, scene, home, config, contact=NoContactPolicy()).result
+    if not back.completed:
+        raise UserError(f"calibration stopped: the arm did not get home ({back.stop_reason}); nothing written")
     seen = [r for r in results if r.detection is not None]
     sol = None
     if len(seen) >= max(3, cfg.min_poses):
+        C.check_poses([r.T_world_tcp for r in seen], cfg)  # type: ignore[misc]
         sol = C.solve([r.T_world_tcp for r in seen], [r.detection for r in seen])  # type: ignore[misc]
     C.check(sol, len(seen), len(results), cfg)
     assert sol is not None
+    C.check_prior(sol, T_prior, cfg)
     poses = []
     for r in results:
         row: dict[str, Any] = {"pose": r.index, "used": r.detection is not None, "why": r.why or None}

@@ -131,9 +131,13 @@ def solve(T_world_tcp: list[FloatArray], detections: list[Detection]) -> Solutio
     cv2 = _cv2()
     B = [np.asarray(T, float) for T in T_world_tcp]
     C = [d.T_camera_board for d in detections]
-    R_y, t_y, R_x, t_x = cv2.calibrateRobotWorldHandEye(
-        [c[:3, :3] for c in C], [c[:3, 3:] for c in C], [b[:3, :3] for b in B], [b[:3, 3:] for b in B]
-    )
+    try:
+        R_y, t_y, R_x, t_x = cv2.calibrateRobotWorldHandEye(
+            [c[:3, :3] for c in C], [c[:3, 3:] for c in C], [b[:3, :3] for b in B], [b[:3, 3:] for b in B]
+        )
+    except cv2.error as exc:  # e.g. no rotation between the poses at all
+        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise UserError(f"calibration refused: OpenCV's hand-eye solver failed ({msg}); nothing written") from None
     X0, Y_inv = np.eye(4), np.eye(4)
     X0[:3, :3], X0[:3, 3] = R_x, np.asarray(t_x).reshape(3)  # T_camera_world
     Y_inv[:3, :3], Y_inv[:3, 3] = R_y, np.asarray(t_y).reshape(3)  # OpenCV's base2world: T_board_tcp
@@ -153,6 +157,57 @@ def solve(T_world_tcp: list[FloatArray], detections: list[Detection]) -> Solutio
         sol.residual_mm.append(float(np.linalg.norm(E[:3, 3]) * 1000.0))
         sol.residual_deg.append(angle_deg(E[:3, :3]))
     return sol
+
+
+def rotation_spread_deg(T_world_tcp: list[FloatArray], min_turn_deg: float = 5.0) -> float:
+    """The largest angle (0-90 deg) between the axes of the board's turns from pose to pose (in the
+    world). Eye-to-hand calibration fixes the camera only when the board turns about at least two
+    different axes: turned about one (one joint moved) the residuals stay small while the camera's
+    position along that axis is free (a review found a camera 2.6 m off, accepted). Pairs turned
+    by less than ``min_turn_deg`` say nothing of an axis and are left out; 0 when fewer than two
+    such pairs remain."""
+    from scipy.spatial.transform import Rotation
+
+    Rs = [np.asarray(T, float)[:3, :3] for T in T_world_tcp]
+    axes = []
+    for i, Ri in enumerate(Rs):
+        for Rj in Rs[i + 1 :]:
+            rv = Rotation.from_matrix(Rj @ Ri.T).as_rotvec()
+            turn = float(np.linalg.norm(rv))
+            if np.degrees(turn) >= min_turn_deg:
+                axes.append(rv / turn)
+    if len(axes) < 2:
+        return 0.0
+    A = np.asarray(axes)
+    return float(np.degrees(np.arccos(np.clip(np.abs(A @ A.T), 0.0, 1.0).min())))
+
+
+def check_poses(T_world_tcp: list[FloatArray], cfg: CalibrationConfig) -> None:
+    """Refuse poses that cannot fix the camera, before solving."""
+    spread = rotation_spread_deg(T_world_tcp)
+    if not spread >= cfg.min_rotation_spread_deg:
+        raise UserError(
+            f"calibration refused: the board turned about one axis only (the axes of its turns between "
+            f"poses are at most {spread:.1f} deg apart, calibration.min_rotation_spread_deg = "
+            f"{cfg.min_rotation_spread_deg}): the camera's position along it is not fixed. Use poses that "
+            "tilt the board both ways (the generated poses do); nothing written"
+        )
+
+
+def check_prior(sol: Solution, T_prior: FloatArray, cfg: CalibrationConfig) -> None:
+    """Refuse a solution far from the camera pose the config gave roughly (by eye, or an earlier
+    calibration): a wrong board size, a board seen mirrored or a bad hand pose put it there, and
+    a camera placed metres off would pass every later check."""
+    d = float(np.linalg.norm(sol.T_world_camera[:3, 3] - T_prior[:3, 3]))
+    a = angle_deg(T_prior[:3, :3].T @ sol.T_world_camera[:3, :3])
+    if not (d <= cfg.max_prior_offset_m and a <= cfg.max_prior_angle_deg):
+        raise UserError(
+            f"calibration refused: the solution puts the camera {100 * d:.1f} cm and {a:.1f} deg from the pose "
+            f"configured (hardware.realsense position/quat_xyzw or the earlier extrinsics file; limits "
+            f"calibration.max_prior_offset_m = {cfg.max_prior_offset_m}, max_prior_angle_deg = "
+            f"{cfg.max_prior_angle_deg}): check the board's square size and mounting, or correct the rough "
+            "pose; nothing written"
+        )
 
 
 def check(sol: Solution | None, detected: int, shown: int, cfg: CalibrationConfig) -> None:
