@@ -1,9 +1,18 @@
-"""RECOVER: open the gripper, retreat and go home, ready to perceive again."""
+"""RECOVER: let go of what the jaws hold where it is meant to be, open the gripper, retreat and go
+home, ready to perceive again.
+
+The jaw width says whether something is held (robot-side, as VERIFY reads it). Held, it is carried
+to the bin or put back where it was taken before the jaws open (``cell.execution.held``); with
+neither possible nothing is released: GIVE_UP stops the arm holding it, for a person."""
 
 from __future__ import annotations
 
+import math
+
+from cell.execution.verify import classify_width
 from cell.supervisor.context import Context
 from cell.supervisor.states import Outcome
+from robots.errors import SensorError
 
 
 def run(ctx: Context) -> Outcome:
@@ -11,10 +20,20 @@ def run(ctx: Context) -> Outcome:
     if ctx.recover_count >= limit:  # counts earlier RECOVERs of this round
         ctx.reason = f"already recovered {ctx.recover_count} times this round (max {limit})"
         return Outcome.GIVE_UP
-    ctx.hw.gripper.open()
+    gripper, said = ctx.hw.gripper, ""
+    width = float(gripper.width())
+    if not math.isfinite(width):  # neither held nor empty: opening could drop something anywhere
+        raise SensorError(f"the gripper's jaw width reads {width} before the recovery opens it")
+    if classify_width(width, gripper.specs.min_width, gripper.specs.max_width, ctx.config.planning) is None:
+        away = ctx.stages.put_away_held(ctx)
+        if not away.result.completed:
+            ctx.reason = f"jaws at {width * 1000:.1f} mm: something held, and nowhere checked to let it go ({away.how})"
+            return Outcome.GIVE_UP
+        said = f"held at {width * 1000:.1f} mm: {away.how}; "
+    gripper.open()
     result = ctx.stages.retreat_home(ctx)
     if not result.completed:
-        ctx.reason = f"could not go home: {result.stop_reason}"
+        ctx.reason = f"{said}could not go home: {result.stop_reason}"
         return Outcome.GIVE_UP
-    ctx.reason = "gripper open, arm home"
+    ctx.reason = f"{said}gripper open, arm home"
     return Outcome.OK

@@ -210,3 +210,22 @@ def test_a_device_fault_before_the_round_stops_the_arm_and_keeps_the_run(
     assert "before the round: DeviceTimeoutError" in why and "arm stopped" in why and "log flushed" in why
     assert stops and "round 0 ended in FAULT" in summary["stopped"]
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["stopped"] == summary["stopped"]
+
+
+@pytest.mark.slow
+def test_an_object_held_when_the_recovery_begins_is_carried_to_the_bin(tmp_path: Path) -> None:
+    """A review's case: a protective stop in the transit to the bin (the object 15 cm up), unlocked;
+    RECOVER opened the jaws where the arm stood and the object fell. Now it is carried to the bin
+    (or put back where it was taken) before the jaws open."""
+    out = tmp_path / "run"
+    argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:protective_stop_while_carrying"', "--out", str(out)]
+    virtual_faults.CLOSED.clear()
+    run = CliRunner().invoke(app, argv)
+    assert run.exit_code == 0, run.output + repr(run.exception)
+    trans = [json.loads(t) for t in (out / "transitions.jsonl").read_text().splitlines()]
+    path = [(t["source"], t["outcome"], t["target"]) for t in trans]
+    assert ("DROP", "protective_stop", "UNLOCK") in path and ("UNLOCK", "ok", "RECOVER") in path, path
+    recover = next(t for t in trans if t["source"] == "RECOVER")
+    assert recover["outcome"] == "ok" and "carried to the bin" in recover["reason"], recover["reason"]
+    assert virtual_faults.CLOSED[-1]["in_bin"], virtual_faults.CLOSED[-1]  # delivered, not dropped

@@ -259,3 +259,59 @@ def test_the_supervisors_grasp_backs_off_a_contact_beside_the_target() -> None:
         assert cell.arm.safety_state() is SafetyState.NORMAL
     finally:
         cell.close()
+
+
+def _held_then_failed_drop(ctx: Context) -> O:
+    ctx.reason = "scripted: the move to the bin did not start"  # the arm at the lift's end, holding
+    return O.EXECUTION_FAILED
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("carry", [True, False])
+def test_an_object_held_at_recover_is_carried_to_the_bin_or_put_back(
+    carry: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Before: RECOVER opened the jaws wherever the arm stood and the lifted cube fell. Now it is
+    carried to the bin (a transit planned from there) or, with no carry, put back where it was
+    taken (the lift retraced) before the jaws open."""
+    from cell.execution import held
+
+    if not carry:
+        monkeypatch.setattr(held, "plan_carry", lambda *a, **k: "in_collision (scripted)")
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=False)
+    try:
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        res, ctx = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: _held_then_failed_drop})
+        rec = next(t for t in res.transitions if t.source == "RECOVER")
+        assert rec.outcome == "ok" and res.end_state is S.DONE, res.transitions
+        where = cell.world.aabb(cube.body_id)
+        centre = (np.asarray(where[0]) + np.asarray(where[1])) / 2
+        if carry:
+            assert "carried to the bin" in rec.reason
+            assert np.linalg.norm(centre[:2] - np.asarray(cfg.world.bin_center[:2])) < 0.1, centre
+        else:
+            assert "put back where it was taken" in rec.reason and "in_collision (scripted)" in rec.reason
+            assert np.linalg.norm(centre[:2] - (0.5, 0.0)) < 0.01 and where[0][2] < 0.005, where  # on the table
+        assert res.attempts[0].extra["recover_held"] in rec.reason
+    finally:
+        cell.close()
+
+
+@pytest.mark.slow
+def test_an_object_held_with_nowhere_to_let_it_go_stops_the_arm_holding_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from cell.execution import held
+
+    monkeypatch.setattr(held, "plan_carry", lambda *a, **k: "no_ik (scripted)")
+    monkeypatch.setattr(held, "retrace", lambda *a, **k: None)
+    cfg = CellConfig()
+    cell, cube = _world(cfg, raised=False)
+    try:
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        res, _ = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: _held_then_failed_drop})
+        last = res.transitions[-1]
+        assert (last.source, last.outcome, last.target) == ("RECOVER", "give_up", "FAULT"), res.transitions
+        assert "nowhere checked to let it go" in last.reason and "arm stopped" in last.reason
+        assert cell.world.aabb(cube.body_id)[0][2] > 0.05  # still in the hand, up in the air
+    finally:
+        cell.close()

@@ -18,6 +18,7 @@ from robots.types import CameraFrame, ExecutionResult
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
+    from cell.execution.held import PutAway
     from cell.perception.pipeline import PerceptionResult
     from cell.supervisor.records import GraspExecution, PlanResult
     from cell.supervisor.states import State
@@ -45,6 +46,8 @@ class Stages(Protocol):
     def move_to_drop(self, ctx: Context) -> ExecutionResult: ...
 
     def release_and_home(self, ctx: Context) -> ExecutionResult: ...
+
+    def put_away_held(self, ctx: Context) -> PutAway: ...
 
     def retreat_home(self, ctx: Context) -> ExecutionResult: ...
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cell.execution.contact import ContactPolicy, NoContactPolicy
+from cell.execution.held import PutAway, put_away_held
 from cell.execution.retreat import UnplannedMove, retreat_home
 from cell.execution.run_plan import GRASP_STAGES, ApproachGuard, execute_grasp_plan
 from cell.execution.verify import verify_hold
@@ -166,6 +167,20 @@ class RealStages:
         result = self._run_stages(ctx, ("release", "home"))
         self.contact.target_contact(False)
         return result
+
+    def put_away_held(self, ctx: Context) -> PutAway:
+        """RECOVER with an object in the jaws: carried to the bin, else put back where it was taken
+        (``cell.execution.held``); the jaws open only there."""
+        self.contact.target_contact(True)  # it is carried as in the transit
+        try:
+            out = put_away_held(self.hw.arm, self.hw.gripper, self.planning_scene(ctx), ctx.plan, self.config)
+        finally:
+            self.contact.target_contact(False)
+        if out.trajectory is not None:
+            ctx.log.executed(ctx, out.trajectory, name="recover_held")
+        if ctx.record is not None:
+            ctx.record.extra["recover_held"] = out.how
+        return out
 
     def retreat_home(self, ctx: Context) -> ExecutionResult:
         """After a failed grasp: a collision-free joint motion home (planned against the last

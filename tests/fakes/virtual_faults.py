@@ -17,6 +17,10 @@ CLOSED: list[dict[str, Any]] = []  # one entry per virtual cell closed: objects 
 
 
 def _recorded(settings: CellSettings, faults: VirtualFaults | None = None) -> HardwareDrivers:
+    return _recorded_cell(settings, faults)[0]
+
+
+def _recorded_cell(settings: CellSettings, faults: VirtualFaults | None = None) -> tuple[HardwareDrivers, VirtualCell]:
     cell = VirtualCell(settings, faults)
     d = drivers_for(cell)
 
@@ -25,7 +29,7 @@ def _recorded(settings: CellSettings, faults: VirtualFaults | None = None) -> Ha
         cell.close()
 
     d.closer = close
-    return d
+    return d, cell
 
 
 def _where_things_are(cell: VirtualCell) -> dict[str, Any]:
@@ -84,4 +88,26 @@ def interrupted_once(settings: CellSettings) -> HardwareDrivers:
     cell.controller.servo = interrupting  # type: ignore[method-assign]
     d = drivers_for(cell)
     d.closer = cell.close
+    return d
+
+
+def protective_stop_while_carrying(settings: CellSettings) -> HardwareDrivers:
+    """A protective stop at the first servoJ with an object's bottom 15 cm above where it lay at
+    the start of the run (carried in the transit to the bin), once per cell."""
+    d, cell = _recorded_cell(settings)
+    ctl, w = cell.controller, cell.world
+    start: dict[str, float] = {}
+    servo = ctl.servo
+
+    def stopping(q: list[float], period: float) -> bool:
+        low = {o.name: float(w.aabb(o.body_id)[0][2]) for o in w.objects}
+        for name, z in low.items():
+            start.setdefault(name, z)
+        if "carried" not in start and any(z - start[n] > 0.15 for n, z in low.items()):
+            start["carried"] = 1.0
+            ctl.protective("the held object pressed on something (injected)")
+            return False
+        return servo(q, period)
+
+    ctl.servo = stopping  # type: ignore[method-assign]
     return d

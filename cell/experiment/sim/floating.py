@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from cell.config import CellConfig
+from cell.execution.held import PutAway
 from cell.supervisor.records import GraspExecution, PlanResult
 from cell.supervisor.stages import RealStages
 from cell.types import Grasp
@@ -61,6 +62,12 @@ class FloatingStages(RealStages):
         self.hw.gripper.open()
         self.hand_body.step(round(0.5 / self.hand_body.time_step))
         return self._park()
+
+    def put_away_held(self, ctx: Any) -> PutAway:
+        """The floating hand carries what it holds to the bin and lets go there."""
+        self.move_to_drop(ctx)
+        self.hw.gripper.open()
+        return PutAway(ExecutionResult(True, 0.0, np.zeros(6), 0.0), "carried to the bin")
 
     def retreat_home(self, ctx: Any) -> ExecutionResult:
         self.hw.gripper.open()
