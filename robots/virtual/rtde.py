@@ -368,7 +368,8 @@ class VirtualDashboard:
         s = self.controller.state
         if s.safety_mode != SAFETY_PROTECTIVE:
             return
-        if s.stopped_at is not None and self.controller.cell.now() - s.stopped_at < UNLOCK_AFTER_S - 1e-9:  # 5 s on the clock is 5 s
+        # 5 s on the clock is 5 s (a sleep of exactly 5 s summed in floats may read 4.999999)
+        if s.stopped_at is not None and self.controller.cell.now() - s.stopped_at < UNLOCK_AFTER_S - 1e-9:
             raise RuntimeError("Cannot unlock protective stop until 5s after occurrence")
         s.safety_mode = SAFETY_NORMAL
         s.events.append("protective stop unlocked")
