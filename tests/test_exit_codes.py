@@ -79,6 +79,7 @@ def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path: Path) -> None:
     rc, text = _interrupt(BASE, tmp_path, signal.SIGTERM)
     assert rc == 128 + signal.SIGTERM, text[-2000:]
     assert "terminated (SIGTERM)" in text and "Traceback" not in text
+    assert f"finish the run with: cell run --resume {tmp_path / 'run'}" in text
     rows = (tmp_path / "run" / "attempts.jsonl").read_text().splitlines()
     assert all(json.loads(r)["attempt_index"] >= 1 for r in rows)  # every row written is whole
 

@@ -177,16 +177,26 @@ def run_command(
 
         typer.echo(note, err=True)
     summaries: dict[str, dict[str, Any]] = {}
-    for n, cfg in configs.items():
-        folder = out / n if len(names) > 1 else out
-        if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.experiment.parallel)
-            from cell.experiment.parallel import run_parallel
+    try:
+        for n, cfg in configs.items():
+            folder = out / n if len(names) > 1 else out
+            if workers > 1 or executor is not None:  # rounds as cell.executor units (cell.experiment.parallel)
+                from cell.experiment.parallel import run_parallel
 
-            summaries[n] = run_parallel(cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun)
-        else:
-            from cell.experiment.inprocess import run_one
+                summaries[n] = run_parallel(
+                    cfg, folder, workers=workers, executor=executor, address=address, rerun=rerun
+                )
+            else:
+                from cell.experiment.inprocess import run_one
 
-            summaries[n] = run_one(cfg, folder, rerun=rerun, yes=yes, viewer=live)
+                summaries[n] = run_one(cfg, folder, rerun=rerun, yes=yes, viewer=live)
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM: say what is kept and how to finish it
+        if (out / "config.toml").is_file() or any(out.glob("*/config.toml")):
+            import typer
+
+            kept = f"the rows written so far are kept in {out}; finish the run with: cell run --resume {out}"
+            typer.echo("\n" + kept, err=True)
+        raise
     _print_results(summaries)
     _raise_if_stopped_by_fault(summaries)
 
