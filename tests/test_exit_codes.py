@@ -84,26 +84,36 @@ def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path: Path) -> None:
     assert all(json.loads(r)["attempt_index"] >= 1 for r in rows)  # every row written is whole
 
 
+ENDING = """
+import os, signal, sys, time
+import typer
+from cell.cli.exits import run_cli
+
+sig = int(sys.argv[1])
+app = typer.Typer()
+reached = []
+
+@app.command()
+def work() -> None:
+    try:
+        os.kill(os.getpid(), sig)
+        time.sleep(5.0)  # the handler raises inside this call
+        reached.append("slept on")
+    finally:
+        reached.append("cleaned up")
+
+previous = signal.getsignal(sig)
+sys.argv = ["cell"]
+code = run_cli(app)
+print("reached", reached, "restored", signal.getsignal(sig) is previous)
+sys.exit(code)
+"""
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
-def test_an_ending_signal_raises_where_the_program_is(
-    sig: int, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import typer
-
-    monkeypatch.setattr(sys, "argv", ["cell"])
-    app = typer.Typer()
-    reached: list[str] = []
-
-    @app.command()
-    def work() -> None:
-        try:
-            os.kill(os.getpid(), sig)
-            time.sleep(5.0)  # the handler raises inside this call
-            reached.append("slept on")
-        finally:
-            reached.append("cleaned up")
-
-    previous = signal.getsignal(sig)
-    assert run_cli(app) == 128 + sig
-    assert reached == ["cleaned up"] and f"terminated ({signal.Signals(sig).name})" in capsys.readouterr().err
-    assert signal.getsignal(sig) is previous  # the handler is the program's only while it runs
+def test_an_ending_signal_raises_where_the_program_is(sig: int) -> None:
+    # in a process of its own: in the suite's, another library's handler may be installed (Ray's)
+    done = subprocess.run([sys.executable, "-c", ENDING, str(int(sig))], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 128 + sig, done.stdout + done.stderr
+    assert "reached ['cleaned up'] restored True" in done.stdout
+    assert f"terminated ({signal.Signals(sig).name})" in done.stderr
