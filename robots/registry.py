@@ -58,4 +58,8 @@ def load_backend(name: str) -> BackendFactory:
 
 
 def make_cell(config: CellSettings) -> CellHardware:
-    return load_backend(config.backend)(config)
+    """The backend's cell, checked (``robots.cell_check``): the HAL's types and specs that can
+    bound a motion, or a SetupError naming the backend."""
+    from robots.cell_check import make_checked
+
+    return make_checked(load_backend(config.backend), config, config.backend)

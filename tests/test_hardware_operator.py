@@ -229,3 +229,58 @@ def test_an_object_held_when_the_recovery_begins_is_carried_to_the_bin(tmp_path:
     recover = next(t for t in trans if t["source"] == "RECOVER")
     assert recover["outcome"] == "ok" and "carried to the bin" in recover["reason"], recover["reason"]
     assert virtual_faults.CLOSED[-1]["in_bin"], virtual_faults.CLOSED[-1]  # delivered, not dropped
+
+
+@pytest.mark.parametrize(
+    ("change", "said"),
+    [
+        ({"model": "ur5e"}, r"the planner puts the TCP \d+\.\d mm"),  # a review: 44-78 mm on a UR5e
+        ({"tcp_offset": 0.1503}, r"the planner puts the TCP 20\.0 mm"),
+    ],
+)
+def test_a_planner_model_that_is_not_the_arms_is_refused_before_motion(change: dict, said: str) -> None:
+    """Before: the planner always planned a UR5 with a 0.1303 m TCP, whatever the arm was (the
+    virtual cell refuses another model itself: the driver's settings are changed under it here)."""
+    from cell.experiment.hardware.checks import check_cell
+
+    cfg = load_config(VIRTUAL)
+    hw = make_backend(cfg)
+    try:
+        check_cell(hw, cfg)  # the virtual cell's own model: the planner's
+        hw.arm.cfg = hw.arm.cfg.model_copy(update=change)  # type: ignore[attr-defined]
+        with pytest.raises(
+            UserError, match=f"the planner's model is not this cell's:\\n  at the joints read now {said}"
+        ):
+            check_cell(hw, cfg)
+    finally:
+        hw.close()
+
+
+def test_a_gripper_the_hand_model_does_not_fit_is_refused_before_motion() -> None:
+    """Before: a 40 mm gripper was planned as the 86 mm 2F-85, its openings clipped silently."""
+    import dataclasses
+
+    from cell.experiment.hardware.checks import check_cell
+
+    cfg = load_config(VIRTUAL)
+    hw = make_backend(cfg)
+    try:
+        hw.gripper.specs = dataclasses.replace(hw.gripper.specs, max_width=0.04)
+        with pytest.raises(UserError, match=r"the gripper opens 40.0 mm; the planner's hand .* opens 86.0 mm"):
+            check_cell(hw, cfg)
+    finally:
+        hw.close()
+
+
+def test_a_config_missing_the_cells_geometry_is_refused_before_anything_connects(tmp_path: Path) -> None:
+    """Before: the devices connected and the Robotiq activated (its fingers travel the stroke), then
+    the config check refused the run."""
+    text = "\n".join(line for line in VIRTUAL.read_text().splitlines() if not line.startswith("home ="))
+    cfg_file = tmp_path / "unset.toml"
+    cfg_file.write_text(text)
+    made = len(virtual_faults.CLOSED)
+    argv = ["run", "--config", str(cfg_file), "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:recorded"', "--out", str(tmp_path / "run")]
+    run = CliRunner().invoke(app, argv)
+    assert run.exit_code != 0 and "robot.home is not set" in str(run.exception), run.output
+    assert len(virtual_faults.CLOSED) == made  # no cell was made (one made is closed, and recorded)

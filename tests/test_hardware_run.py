@@ -97,7 +97,9 @@ def test_a_fault_stops_the_run_and_keeps_what_was_written(tmp_path: Path, fault:
 
 
 def test_start_checks_name_the_fields(tmp_path: Path) -> None:
-    """The simulated cell's defaults are not a real cell's: refused before anything moves."""
+    """The simulated cell's defaults are not a real cell's: refused before anything moves (before
+    anything connects: no cell was made)."""
+    made = len(virtual_faults.CLOSED)
     code, text = _run(
         tmp_path / "run",
         "fakes.virtual_faults:recorded",
@@ -109,7 +111,7 @@ def test_start_checks_name_the_fields(tmp_path: Path) -> None:
     assert "robot.home: the TCP at" in text and "leaves the workspace box hardware.ur.workspace_min/max" in text
     assert "supervisor.timeouts.grasp = 40 s is too short at 10% speed" in text
     assert not (tmp_path / "run" / "attempts.jsonl").exists()  # no run folder for a refused start
-    assert virtual_faults.CLOSED[-1]["servo_count"] == 0  # nothing moved
+    assert len(virtual_faults.CLOSED) == made  # nothing connected, nothing moved
 
 
 def test_required_fields_and_drivers_are_checked() -> None:

@@ -14,7 +14,7 @@ from cell.experiment.hardware import calibration as C
 
 def calibrate_command(config: CellConfig, out: Path, *, yes: bool = False) -> C.Solution:
     from cell.experiment.hardware.calibrate import calibrate, calibration_config
-    from cell.experiment.hardware.checks import check_cell, check_config
+    from cell.experiment.hardware.checks import check_cell, check_config, drives_hardware
     from cell.experiment.hardware.operator import TerminalOperator
     from cell.experiment.sim.virtual import VirtualOperator, virtual_cell_of
     from cell.planning.kinematics import kinematics_from_config
@@ -22,6 +22,8 @@ def calibrate_command(config: CellConfig, out: Path, *, yes: bool = False) -> C.
     from robots.sim.backend import SimCell
 
     config = calibration_config(config)
+    if drives_hardware(config):  # before anything connects
+        check_config(config, kinematics_from_config(config))
     hw = make_cell(config)
     try:
         if isinstance(hw, SimCell):
@@ -31,7 +33,6 @@ def calibrate_command(config: CellConfig, out: Path, *, yes: bool = False) -> C.
             )
         # the start checks of a hardware run: the cell's measured geometry set, the arm not
         # stopped, a speed the timeouts cover (calibration is the first thing a new cell runs)
-        check_config(config, kinematics_from_config(config))
         check_cell(hw, config)
         virtual = virtual_cell_of(hw)
         operator = VirtualOperator(virtual, config) if virtual is not None else TerminalOperator(yes=yes)

@@ -113,6 +113,10 @@ def run_one(
 
     # the first round's cell and stages (scorer weights, start checks) before the run folder: a
     # start that fails leaves no half-made folder behind
+    if hw is None:
+        from cell.experiment.hardware.checks import check_config_before_connecting
+
+        check_config_before_connecting(config)
     parts_for, close, stop_after = _rounds(config, hw or make_cell(config), yes=yes, allow_hardware=allow_hardware)
     try:
         folder = RunFolder(out, config, resume=resume or bool(done))

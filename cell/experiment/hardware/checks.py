@@ -16,8 +16,9 @@ import numpy as np
 from cell.config import CellConfig
 from cell.config.supervisor import StateTimeouts
 from cell.errors import UserError
+from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.planning.grasp_motion import drop_pose_candidates
-from cell.planning.kinematics import Kinematics
+from cell.planning.kinematics import Kinematics, kinematics_from_config
 from robots.hal import CellHardware
 from robots.types import SafetyState
 from robots.ur.arm import world_T_base
@@ -120,6 +121,25 @@ def timeout_problems(config: CellConfig, speed: float) -> list[str]:
     return out
 
 
+SIMULATED = ("robots.sim.", "robots.shadow_backend:")  # the project's own simulated backends
+
+
+def drives_hardware(config: CellConfig) -> bool:
+    """Whether the config's backend may move a real arm: every backend but the project's simulated
+    ones (a lab's own, unknown to this project, is treated as hardware)."""
+    from robots.registry import installed_backends
+
+    target = next((b.target for b in installed_backends() if b.name == config.backend), "")
+    return not target.startswith(SIMULATED)
+
+
+def check_config_before_connecting(config: CellConfig) -> None:
+    """``check_config`` for a backend that drives hardware, before it connects (a refused config
+    must not have activated the gripper, whose fingers then travel their stroke)."""
+    if drives_hardware(config):
+        check_config(config, kinematics_from_config(config))
+
+
 def check_config(config: CellConfig, kin: Kinematics) -> None:
     """Before anything connects or moves; raises UserError listing every problem."""
     problems = missing_fields(config)
@@ -143,4 +163,44 @@ def check_cell(hw: CellHardware, config: CellConfig) -> float:
     problems = timeout_problems(config, config.hardware.ur.speed_scaling * slider)
     if problems:
         raise UserError(f"with the speed slider at {100 * slider:.0f}%:\n  " + "\n  ".join(problems))
+    problems = model_problems(hw, kinematics_from_config(config))
+    if problems:
+        raise UserError("the planner's model is not this cell's:\n  " + "\n  ".join(problems))
     return slider
+
+
+MODEL_POSITION_TOLERANCE = 0.003  # m: the planner's TCP against the arm's own at the same joints
+MODEL_ANGLE_TOLERANCE_DEG = 1.0
+
+
+def model_problems(hw: CellHardware, kin: Kinematics, hand: HandGeometry = ROBOTIQ_2F85) -> list[str]:
+    """The planner's arm and hand against the devices': its TCP where the arm says its TCP is, at
+    the joints the arm reads now (another arm model, TCP offset or base pose plans every grasp cm
+    off: a UR5e planned as a UR5 is 4-8 cm off), and the jaws' stroke the hand model opens to."""
+    q = np.asarray(hw.arm.joint_positions(), float)
+    out = []
+    if q.shape != (kin.model.nq,):
+        return [f"the arm reports {q.size} joints; the planner's model (a UR5) has {kin.model.nq}"]
+    T_plan, T_arm = kin.fk(q), np.asarray(hw.arm.tcp_pose(), float)
+    d = float(np.linalg.norm(T_plan[:3, 3] - T_arm[:3, 3]))
+    c = (np.trace(T_plan[:3, :3].T @ T_arm[:3, :3]) - 1.0) / 2.0
+    a = float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    if not (d <= MODEL_POSITION_TOLERANCE and a <= MODEL_ANGLE_TOLERANCE_DEG):
+        out.append(
+            f"at the joints read now the planner puts the TCP {1000 * d:.1f} mm and {a:.1f} deg from where "
+            f"the arm puts it (backend {hw.backend_name!r}, arm model {kin_model_name(hw)!r} with its TCP offset; the "
+            "planner models a UR5 with a 2F-85, placed by robot.base_position / base_yaw): its grasps would "
+            "land that far off"
+        )
+    stroke = float(hw.gripper.specs.max_width)
+    if not (0.9 * hand.max_width <= stroke <= 1.1 * hand.max_width):
+        out.append(
+            f"the gripper opens {1000 * stroke:.1f} mm; the planner's hand (a Robotiq 2F-85) opens "
+            f"{1000 * hand.max_width:.1f} mm: its grasps would not fit this gripper"
+        )
+    return out
+
+
+def kin_model_name(hw: CellHardware) -> str:
+    cfg = getattr(hw.arm, "cfg", None)
+    return str(getattr(cfg, "model", "?"))
