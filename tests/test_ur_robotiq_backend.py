@@ -175,5 +175,5 @@ def test_real_pyrealsense2_without_a_device_is_a_clear_error() -> None:
 def test_example_hardware_config_loads() -> None:
     path = Path(__file__).resolve().parents[1] / "examples" / "ur_robotiq.toml"
     cfg = load_config(path)
-    assert cfg.backend == "ur_robotiq" and cfg.hardware.ur.model == "ur5e"
+    assert cfg.backend == "ur_robotiq" and cfg.hardware.ur.model == "ur5"
     assert cfg.hardware.robotiq.port == 63352 and cfg.robot.velocity_scale == 0.25
