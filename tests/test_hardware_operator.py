@@ -284,3 +284,25 @@ def test_a_config_missing_the_cells_geometry_is_refused_before_anything_connects
     run = CliRunner().invoke(app, argv)
     assert run.exit_code != 0 and "robot.home is not set" in str(run.exception), run.output
     assert len(virtual_faults.CLOSED) == made  # no cell was made (one made is closed, and recorded)
+
+
+def test_arm_specs_faster_than_the_config_allows_are_refused_before_motion() -> None:
+    """Before: robot.velocity_scale and hardware.ur.speed_scaling reached the UR driver only; a
+    lab's own arm moved at full speed with both at 10%."""
+    import dataclasses
+
+    from cell.experiment.hardware.checks import check_cell
+
+    timeouts = ["supervisor.timeouts.grasp=400", "supervisor.timeouts.drop=300", "supervisor.timeouts.recover=300"]
+    cfg = load_config(VIRTUAL, ["hardware.ur.speed_scaling=0.1", *timeouts])
+    hw = make_backend(cfg)
+    try:
+        check_cell(hw, cfg)  # the UR driver scales its own specs
+        specs = hw.arm.specs
+        hw.arm.specs = dataclasses.replace(specs, velocity_limits=np.asarray(specs.velocity_limits) * 10)
+        with pytest.raises(
+            UserError, match=r"allow a joint velocity of .* on joint 0, above the .*speed_scaling = 0.1"
+        ):
+            check_cell(hw, cfg)
+    finally:
+        hw.close()

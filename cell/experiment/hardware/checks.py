@@ -163,7 +163,8 @@ def check_cell(hw: CellHardware, config: CellConfig) -> float:
     problems = timeout_problems(config, config.hardware.ur.speed_scaling * slider)
     if problems:
         raise UserError(f"with the speed slider at {100 * slider:.0f}%:\n  " + "\n  ".join(problems))
-    problems = model_problems(hw, kinematics_from_config(config))
+    kin = kinematics_from_config(config)
+    problems = model_problems(hw, kin) + speed_problems(hw, kin, config)
     if problems:
         raise UserError("the planner's model is not this cell's:\n  " + "\n  ".join(problems))
     return slider
@@ -198,6 +199,29 @@ def model_problems(hw: CellHardware, kin: Kinematics, hand: HandGeometry = ROBOT
             f"the gripper opens {1000 * stroke:.1f} mm; the planner's hand (a Robotiq 2F-85) opens "
             f"{1000 * hand.max_width:.1f} mm: its grasps would not fit this gripper"
         )
+    return out
+
+
+def speed_problems(hw: CellHardware, kin: Kinematics, config: CellConfig) -> list[str]:
+    """The arm's specs (what the planner times every motion against) within what the config allows:
+    the model's velocity limits x ``robot.velocity_scale`` x ``hardware.ur.speed_scaling``, and
+    ``robot.acceleration_limits`` x its square. The UR driver scales its specs so; a lab's own
+    backend must too (a review's plug-in moved at full speed with both scalings at 10%)."""
+    s = float(config.hardware.ur.speed_scaling)
+    v_max = kin.velocity_limits * float(config.robot.velocity_scale) * s
+    a_max = np.asarray(config.robot.acceleration_limits, float) * s * s
+    out = []
+    for what, have, allowed in (
+        ("velocity", np.asarray(hw.arm.specs.velocity_limits, float), v_max),
+        ("acceleration", np.asarray(hw.arm.specs.acceleration_limits, float), a_max),
+    ):
+        over = np.flatnonzero(~(have <= allowed * 1.001))  # NaN counts as over
+        if over.size:
+            j = int(over[0])
+            out.append(
+                f"the arm's specs allow a joint {what} of {have[j]:.3f} on joint {j}, above the {allowed[j]:.3f} the "
+                f"config allows (robot.velocity_scale, hardware.ur.speed_scaling = {s}): a backend must scale its specs"
+            )
     return out
 
 
