@@ -249,7 +249,7 @@ def test_a_planner_model_that_is_not_the_arms_is_refused_before_motion(change: d
         check_cell(hw, cfg)  # the virtual cell's own model: the planner's
         hw.arm.cfg = hw.arm.cfg.model_copy(update=change)  # type: ignore[attr-defined]
         with pytest.raises(
-            UserError, match=f"the planner's model is not this cell's:\\n  at the joints read now {said}"
+            UserError, match=f"the planner's model and limits are not this cell's:\\n  at the joints read now {said}"
         ):
             check_cell(hw, cfg)
     finally:

@@ -166,7 +166,7 @@ def check_cell(hw: CellHardware, config: CellConfig) -> float:
     kin = kinematics_from_config(config)
     problems = model_problems(hw, kin) + speed_problems(hw, kin, config)
     if problems:
-        raise UserError("the planner's model is not this cell's:\n  " + "\n  ".join(problems))
+        raise UserError("the planner's model and limits are not this cell's:\n  " + "\n  ".join(problems))
     return slider
 
 
