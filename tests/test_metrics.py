@@ -211,3 +211,24 @@ def test_summary_of_nothing() -> None:
 def test_an_attempt_without_an_object_name_counts_as_unknown() -> None:
     s = compute_summary([{"round_index": 0, "ground_truth_success": True}], [{"round_index": 0}])
     assert s["per_object"]["unknown"]["attempts"] == 1 and s["objects_placed"] == 0 and s["dr"] is None
+
+
+def test_attempts_of_an_unfinished_round_are_left_out_and_said() -> None:
+    """A review's folder of an interrupted run: round 1's 3 attempts (no rounds.csv row) counted
+    towards GSR (100%) but their objects towards no DR; --resume later drops them."""
+    rounds = [{"round_index": 0, "objects_placed": 2, "objects_removed": 1, "end_state": "DONE"}]
+    attempts = [_attempt(0, True, True), _attempt(0, False, False), *[_attempt(1, True, True) for _ in range(3)]]
+    s = compute_summary(attempts, rounds)
+    assert (s["attempts"], s["successes"], s["gsr"], s["dr"]) == (2, 1, 0.5, 0.5)
+    assert s["warnings"] == [
+        "3 attempt rows of round(s) 1 that did not finish (no row in rounds.csv: an interrupted run) are left "
+        "out of the rates; cell run --resume re-runs those rounds"
+    ]
+
+
+def test_rows_without_any_label_are_left_out_not_counted_as_failures() -> None:
+    rounds = [{"round_index": 0, "objects_placed": 2, "objects_removed": 2, "end_state": "DONE"}]
+    bare = [{"round_index": 0, "extra": {"object": "box"}} for _ in range(2)]
+    s = compute_summary([*bare, _attempt(0, True, True)], rounds)
+    assert (s["attempts"], s["gsr"]) == (1, 1.0)  # was 3 attempts, GSR 33%
+    assert "2 attempt rows carry no label" in s["warnings"][0]

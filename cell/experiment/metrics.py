@@ -101,7 +101,38 @@ def end_kind(state: str | None, reason: str | None) -> str:
     return head.strip() or (str(state).lower() if state else "unknown")
 
 
+def has_label(row: dict[str, Any]) -> bool:
+    return (
+        row.get("ground_truth_success") is not None or "verify_success" in row or "success" in (row.get("extra") or {})
+    )
+
+
+def _countable(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[str]]:
+    """The attempts the rates count, and why any are left out: those of a round that did not finish
+    (no row in rounds.csv: an interrupted run; their objects are in no DR) and rows with no label
+    at all (another version's): counted, they were failures (GSR 0% beside DR 100%)."""
+    finished = {int(r["round_index"]) for r in rounds}
+    open_rounds = sorted({int(a["round_index"]) for a in attempts} - finished)
+    warnings = []
+    if open_rounds:
+        n = sum(int(a["round_index"]) in open_rounds for a in attempts)
+        warnings.append(
+            f"{n} attempt rows of round(s) {', '.join(map(str, open_rounds))} that did not finish (no row in "
+            "rounds.csv: an interrupted run) are left out of the rates; cell run --resume re-runs those rounds"
+        )
+    kept = [a for a in attempts if int(a["round_index"]) in finished]
+    unlabelled = sum(not has_label(a) for a in kept)
+    if unlabelled:
+        warnings.append(
+            f"{unlabelled} attempt rows carry no label (no ground_truth_success, verify_success or extra.success: "
+            "another version's rows?) and are left out of the rates"
+        )
+        kept = [a for a in kept if has_label(a)]
+    return kept, warnings
+
+
 def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
+    attempts, left_out = _countable(attempts, rounds)
     by_round = round_rows_from_attempts(attempts)
     per_round = []
     placed_total = removed_total = 0
@@ -186,8 +217,8 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
         # events the supervisor recovered from (the round went on): by kind
         "recovered": {k: recovered.get(k, 0) for k in (*RECOVERED_EVENTS, "closed_early")},
     }
-    if miscounted:
-        out["warnings"] = miscounted
+    if miscounted or left_out:
+        out["warnings"] = [*left_out, *miscounted]
     return out
 
 
