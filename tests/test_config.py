@@ -62,3 +62,13 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path: Path) -> None:
         write_text_atomic(p, Boom())  # type: ignore[arg-type]
     assert p.read_text() == "first"
     assert [f.name for f in tmp_path.iterdir()] == ["out.txt"]
+
+
+@pytest.mark.parametrize("value", ["true", '"0.3"'])
+def test_a_number_field_refuses_a_bool_or_a_string(value: str) -> None:
+    """A review's case: ``velocity_scale = true`` loaded as 1.0 (full speed), ``"0.3"`` as 0.3."""
+    from cell.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"robot.velocity_scale = .*: a number is wanted here"):
+        load_config(None, [f"robot.velocity_scale={value}"])
+    assert load_config(None, ["robot.velocity_scale=1"]).robot.velocity_scale == 1.0  # an int is a number
