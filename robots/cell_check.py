@@ -34,7 +34,7 @@ def gripper_spec_problems(specs: Any) -> list[str]:
     return out
 
 
-def check_cell(hw: Any, name: str) -> CellHardware:
+def check_made_cell(hw: Any, name: str) -> CellHardware:
     """``hw`` as a backend named ``name`` returned it; raises SetupError listing what is wrong."""
     if not isinstance(hw, CellHardware):
         raise SetupError(f"backend {name!r} returned a {type(hw).__name__}, not robots.hal.CellHardware")
@@ -67,4 +67,4 @@ def make_checked(factory: Any, config: Any, name: str) -> CellHardware:
         raise
     except Exception as exc:  # a lab's plug-in failing its own way: name it, keep the cause
         raise BackendNotFoundError(f"backend {name!r} failed to start: {type(exc).__name__}: {exc}") from exc
-    return check_cell(hw, name)
+    return check_made_cell(hw, name)

@@ -9,7 +9,7 @@ import dataclasses
 import pytest
 
 from cell.config import CellConfig
-from robots.cell_check import check_cell, make_checked
+from robots.cell_check import check_made_cell, make_checked
 from robots.errors import BackendNotFoundError, SetupError
 from robots.sim.backend import make_backend
 
@@ -22,7 +22,7 @@ def sim():  # type: ignore[no-untyped-def]
 
 
 def test_the_simulated_cell_passes(sim) -> None:  # type: ignore[no-untyped-def]
-    assert check_cell(sim, "sim") is sim
+    assert check_made_cell(sim, "sim") is sim
 
 
 @pytest.mark.parametrize(
@@ -37,7 +37,7 @@ def test_the_simulated_cell_passes(sim) -> None:  # type: ignore[no-untyped-def]
 def test_gripper_specs_that_cannot_bound_a_command_are_refused(sim, change: dict, said: str) -> None:  # type: ignore[no-untyped-def]
     sim.gripper.specs = dataclasses.replace(sim.gripper.specs, **change)
     with pytest.raises(SetupError, match=f"backend 'lab' cannot run: .*{said}"):
-        check_cell(sim, "lab")
+        check_made_cell(sim, "lab")
 
 
 def test_arm_specs_with_nan_limits_are_refused_at_start(sim) -> None:  # type: ignore[no-untyped-def]
@@ -47,7 +47,7 @@ def test_arm_specs_with_nan_limits_are_refused_at_start(sim) -> None:  # type: i
     v[2] = np.nan
     sim.arm.specs = dataclasses.replace(sim.arm.specs, velocity_limits=v)
     with pytest.raises(SetupError, match="velocity_limits .* is not finite"):
-        check_cell(sim, "lab")
+        check_made_cell(sim, "lab")
 
 
 def test_devices_outside_the_hal_are_named(sim) -> None:  # type: ignore[no-untyped-def]
@@ -56,9 +56,9 @@ def test_devices_outside_the_hal_are_named(sim) -> None:  # type: ignore[no-unty
 
     sim.arm = NotAnArm()
     with pytest.raises(SetupError, match="arm is a NotAnArm, not a robots.hal.Arm"):
-        check_cell(sim, "lab")
+        check_made_cell(sim, "lab")
     with pytest.raises(SetupError, match="backend 'lab' returned a NoneType, not robots.hal.CellHardware"):
-        check_cell(None, "lab")
+        check_made_cell(None, "lab")
 
 
 def test_a_factory_failing_its_own_way_is_named() -> None:
