@@ -111,11 +111,12 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     from cell.grasping.gpg import sample_grasps
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
+    from cell.perception.fixtures import cell_fixtures
     from cell.planning.grasp_motion import GraspPlan, plan_grasp
     from cell.planning.scene import add_table_and_bin
 
     t0 = time.perf_counter()
-    per = process_frame(frame, cfg.perception)
+    per = process_frame(frame, cfg.perception, cell_fixtures(cfg))
     t1 = time.perf_counter()
     tm: dict[str, float] = {}
     gpg.push_grid = path.kernel  # same results either way (tests/test_gpg_kernel.py)

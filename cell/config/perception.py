@@ -31,6 +31,10 @@ class PerceptionConfig(Section):
         0.006, ge=0.0, description="points closer than this above the plane (or below it) are table"
     )
     min_points: int = Field(30, ge=1, description="fewer object points than this -> not ok (empty scene)")
+    remove_fixtures: bool = Field(
+        True, description="take the bin's box (world.bin_*) out of the cloud: its points are the bin or what it holds"
+    )
+    fixture_margin: float = Field(0.01, ge=0.0, le=0.2, description="m the bin's box is grown by for that")
     seed: int = Field(0, description="seed of open3d's RANSAC")
 
     @model_validator(mode="after")

@@ -14,6 +14,7 @@ import numpy as np
 
 from cell.config.perception import PerceptionConfig
 from cell.perception.backproject import frame_to_world_points
+from cell.perception.fixtures import Box, outside
 from cell.perception.plane import find_support_plane
 from cell.types import DepthView, PlaneModel, PointCloud
 from robots.types import CameraFrame
@@ -54,8 +55,9 @@ def _fail(
     )
 
 
-def view_cloud(frame: CameraFrame, cfg: PerceptionConfig) -> tuple[PointCloud, int]:
-    """One view: back-projected, cropped to the work area, voxel-downsampled (no normals yet).
+def view_cloud(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> tuple[PointCloud, int]:
+    """One view: back-projected, cropped to the work area less the ``fixtures`` (the bin:
+    ``cell.perception.fixtures``), voxel-downsampled (no normals yet).
 
     Returns (cloud with ``viewpoints`` = the camera origin, number of valid depth pixels)."""
     import open3d as o3d
@@ -63,6 +65,10 @@ def view_cloud(frame: CameraFrame, cfg: PerceptionConfig) -> tuple[PointCloud, i
     d = np.asarray(frame.depth)
     n_valid = int(np.count_nonzero(np.isfinite(d) & (d > 0) & (d <= cfg.max_depth)))
     pts, idx = frame_to_world_points(frame, cfg.max_depth, box=(np.asarray(cfg.crop_min), np.asarray(cfg.crop_max)))
+    if fixtures and len(pts):
+        keep = outside(pts, fixtures)
+        if not keep.all():
+            pts, idx = pts[keep], idx[keep]
     eye = np.asarray(frame.T_world_camera, dtype=float)[:3, 3]
     if len(pts) == 0:
         return PointCloud(points=pts, viewpoints=eye[None]), n_valid
@@ -129,8 +135,9 @@ def _merge(clouds: Sequence[PointCloud], voxel: float) -> PointCloud:
     )
 
 
-def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResult:
-    """Several views -> one ("full") cloud; then the same plane removal as a single view."""
+def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> PerceptionResult:
+    """Several views -> one ("full") cloud; then the same plane removal as a single view.
+    ``fixtures``: world boxes whose points are not objects (the bin), taken out of every view."""
     timings: dict[str, float] = {}
     counts: dict[str, int] = {}
     if len(frames) == 0:
@@ -140,7 +147,7 @@ def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResu
     n_valid = 0
     for f in frames:
         try:
-            c, nv = view_cloud(f, cfg)
+            c, nv = view_cloud(f, cfg, fixtures)
         except ValueError as exc:  # a malformed frame (shape mismatch) is a reason, not a crash
             return _fail(f"bad frame from camera {f.camera_name!r}: {exc}", None, timings, counts)
         except RuntimeError as exc:
@@ -199,6 +206,6 @@ def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig) -> PerceptionResu
     )
 
 
-def process_frame(frame: CameraFrame, cfg: PerceptionConfig) -> PerceptionResult:
+def process_frame(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> PerceptionResult:
     """One view -> object cloud + support plane (see ``fuse`` for several)."""
-    return fuse([frame], cfg)
+    return fuse([frame], cfg, fixtures)

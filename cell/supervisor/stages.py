@@ -23,6 +23,7 @@ from cell.execution.verify import verify_hold
 from cell.grasping.gpg import sample_grasps
 from cell.grasping.hand import ROBOTIQ_2F85
 from cell.perception import process_frame
+from cell.perception.fixtures import cell_fixtures
 from cell.perception.pipeline import PerceptionResult
 from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp, replan_from_contact
 from cell.planning.kinematics import kinematics_from_config
@@ -64,7 +65,7 @@ class RealStages:
 
     # --- perception, sampling, scoring ---------------------------------------------------------
     def perceive(self, frame: CameraFrame) -> PerceptionResult:
-        return process_frame(frame, self.config.perception)
+        return process_frame(frame, self.config.perception, cell_fixtures(self.config))
 
     def sample(self, perception: PerceptionResult, rng: np.random.Generator) -> list[Grasp]:
         return sample_grasps(

@@ -1,0 +1,85 @@
+"""The bin is furniture, not an object: a lab's bin standing inside the camera's work-area crop
+put its walls into the object cloud (a single object at seed 305 with a 30 cm bin: every candidate
+refused, "attached_object vs bin_floor" in the lift; the round ended with the object on the table).
+Perception takes the bin's box (grown by ``perception.fixture_margin``) out of the cloud."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from cell.config import CellConfig, load_config
+from cell.config.perception import PerceptionConfig
+from cell.experiment.sim.scenes import capture_scene
+from cell.perception import process_frame
+from cell.perception.fixtures import bin_box, cell_fixtures, outside
+from cell.perception.synthetic import intrinsics, look_at, render, table_scene
+from cell.supervisor.stages import RealStages
+
+EYE, TARGET = (0.95, 0.0, 0.75), (0.5, 0.0, 0.0)
+
+
+def _bin_meshes(cx: float, cy: float, s: float, h: float, w: float = 0.01) -> list[trimesh.Trimesh]:
+    parts = [((s, s, w), (cx, cy, w / 2))]
+    for dx, dy, ex in ((1, 0, (w, s, h)), (-1, 0, (w, s, h)), (0, 1, (s, w, h)), (0, -1, (s, w, h))):
+        parts.append((ex, (cx + dx * (s - w) / 2, cy + dy * (s - w) / 2, h / 2)))
+    out = []
+    for extents, pos in parts:
+        m = trimesh.creation.box(extents=extents)
+        m.apply_translation(pos)
+        out.append(m)
+    return out
+
+
+def _world(cx: float, cy: float, s: float, h: float) -> object:
+    return CellConfig().world.model_copy(update={"bin_center": (cx, cy, 0.0), "bin_size": (s, s, h)})
+
+
+def test_a_bin_inside_the_crop_is_taken_out_of_the_cloud() -> None:
+    k = intrinsics(320, 240)
+    cx, cy, s, h = 0.62, -0.16, 0.16, 0.08  # a bin beside the objects, inside the default crop
+    frame = render(table_scene() + _bin_meshes(cx, cy, s, h), k, look_at(EYE, TARGET))
+    box = bin_box(_world(cx, cy, s, h), 0.01)
+    cfg = PerceptionConfig()
+    plain = process_frame(frame, cfg)
+    assert plain.ok
+    assert np.count_nonzero(~outside(plain.cloud.points, [box])) > 200  # its walls were "objects"
+    cleaned = process_frame(frame, cfg, [box])
+    assert cleaned.ok
+    assert outside(cleaned.cloud.points, [box]).all()
+    assert outside(cleaned.scene_cloud.points, [box]).all()
+    # the objects stay: the box (0.45, -0.07) and the cylinder (0.55, 0.08)
+    for x, y in ((0.45, -0.07), (0.55, 0.08)):
+        near = np.linalg.norm(cleaned.cloud.points[:, :2] - (x, y), axis=1) < 0.035
+        assert np.count_nonzero(near) > 50
+
+
+def test_the_margin_and_none() -> None:
+    world = _world(0.3, -0.4, 0.2, 0.1)
+    lo, hi = bin_box(world, 0.01)
+    assert np.allclose(lo, (0.19, -0.51, -0.01)) and np.allclose(hi, (0.41, -0.29, 0.11))
+    cfg = load_config(overrides=["perception.fixture_margin=0.02"])
+    (got,) = cell_fixtures(cfg)
+    assert np.allclose(got[0], bin_box(cfg.world, 0.02)[0])
+    assert cell_fixtures(load_config(overrides=["perception.remove_fixtures=false"])) == ()
+    pts = np.array([[0.3, -0.4, 0.05], [0.3, -0.4, 0.12], [0.5, 0.0, 0.05]])
+    assert outside(pts, [(lo, hi)]).tolist() == [False, True, True]
+
+
+def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:
+    """In the simulator: a 30 cm bin reaches y = -0.25, the crop's edge; its walls are seen."""
+    cfg = load_config(
+        overrides=[
+            "world.bin_size=[0.34,0.34,0.1]",
+            "scene.protocol=single",
+            "scene.objects=1",
+            "scene.seed=5",
+        ]
+    )
+    frame, _ = capture_scene(cfg)
+    box = bin_box(cfg.world, 0.0)
+    assert np.count_nonzero(~outside(process_frame(frame, cfg.perception).cloud.points, [box])) > 50
+    stages = RealStages(cfg, hw=None, scorer=object())  # type: ignore[arg-type]
+    got = stages.perceive(frame)
+    assert got.ok and len(got.cloud) > 100
+    assert outside(got.cloud.points, [bin_box(cfg.world, cfg.perception.fixture_margin)]).all()
