@@ -10,10 +10,11 @@ import trimesh
 
 from cell.config import CellConfig, load_config
 from cell.config.perception import PerceptionConfig
-from cell.experiment.sim.scenes import capture_scene
+from cell.experiment.sim.scenes import build_scene, capture_scene, scene_rng
 from cell.perception import process_frame
 from cell.perception.fixtures import bin_box, cell_fixtures, outside
 from cell.perception.synthetic import intrinsics, look_at, render, table_scene
+from cell.planning.self_filter import RobotBody
 from cell.supervisor.stages import RealStages
 
 EYE, TARGET = (0.95, 0.0, 0.75), (0.5, 0.0, 0.0)
@@ -56,14 +57,15 @@ def test_a_bin_inside_the_crop_is_taken_out_of_the_cloud() -> None:
 
 def test_the_margin_and_none() -> None:
     world = _world(0.3, -0.4, 0.2, 0.1)
-    lo, hi = bin_box(world, 0.01)
+    box = bin_box(world, 0.01)
+    lo, hi = box.lo, box.hi
     assert np.allclose(lo, (0.19, -0.51, -0.01)) and np.allclose(hi, (0.41, -0.29, 0.11))
     cfg = load_config(overrides=["perception.fixture_margin=0.02"])
     (got,) = cell_fixtures(cfg)
-    assert np.allclose(got[0], bin_box(cfg.world, 0.02)[0])
+    assert np.allclose(got.lo, bin_box(cfg.world, 0.02).lo)
     assert cell_fixtures(load_config(overrides=["perception.remove_fixtures=false"])) == ()
     pts = np.array([[0.3, -0.4, 0.05], [0.3, -0.4, 0.12], [0.5, 0.0, 0.05]])
-    assert outside(pts, [(lo, hi)]).tolist() == [False, True, True]
+    assert outside(pts, [box]).tolist() == [False, True, True]
 
 
 def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:
@@ -83,3 +85,42 @@ def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:
     got = stages.perceive(frame)
     assert got.ok and len(got.cloud) > 100
     assert outside(got.cloud.points, [bin_box(cfg.world, cfg.perception.fixture_margin)]).all()
+
+
+def test_the_robot_in_view_is_taken_out_of_the_cloud() -> None:
+    """A pose over the work area (a lab's home there): the gripper and wrist were object points."""
+    from robots.sim.backend import make_backend
+
+    cfg = load_config(overrides=["scene.protocol=single", "scene.objects=1", "scene.seed=5"])
+    cell = make_backend(cfg)
+    try:
+        build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
+        stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
+        T = stages.kin.fk(np.asarray(cfg.robot.home, float))
+        T[:3, 3] = (0.45, 0.12, 0.22)  # the hand above the work area, in the camera's view
+        q = stages.kin.ik_nearest(T, np.asarray(cfg.robot.home, float))
+        assert q is not None
+        cell.controls.move_to(q)
+        frame = cell.camera.capture()
+        body = RobotBody(stages.kin, cell.arm.joint_positions(), 0.0)
+        plain = process_frame(frame, cfg.perception)
+        assert np.count_nonzero(body.contains(plain.cloud.points)) > 100  # the hand was "an object"
+        got = stages.perceive(frame)
+        assert got.ok and len(got.cloud) > 100  # the object stays
+        assert not body.contains(got.cloud.points).any()
+        assert not body.contains(got.scene_cloud.points).any()
+        off = load_config(overrides=["scene.protocol=single", "perception.remove_robot=false"])
+        kept = RealStages(off, hw=cell, scorer=object()).perceive(frame)  # type: ignore[arg-type]
+        assert np.count_nonzero(body.contains(kept.cloud.points)) > 100
+    finally:
+        cell.close()
+
+
+def test_a_joint_reading_that_is_not_finite_filters_nothing_of_the_robot() -> None:
+    stages = RealStages(CellConfig(), hw=None, scorer=object())  # type: ignore[arg-type]
+    try:
+        RobotBody(stages.kin, np.array([0.0, np.nan, 0, 0, 0, 0]), 0.02)
+    except ValueError as exc:
+        assert "finite" in str(exc)
+    else:
+        raise AssertionError("a NaN joint made a robot body")

@@ -114,9 +114,12 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     from cell.perception.fixtures import cell_fixtures
     from cell.planning.grasp_motion import GraspPlan, plan_grasp
     from cell.planning.scene import add_table_and_bin
+    from cell.planning.self_filter import RobotBody
 
     t0 = time.perf_counter()
-    per = process_frame(frame, cfg.perception, cell_fixtures(cfg))
+    p = cfg.perception  # as the supervisor perceives: the bin and the robot (at home) left out
+    robot = RobotBody(kin, np.asarray(cfg.robot.home, float), p.robot_margin, within=(p.crop_min, p.crop_max))
+    per = process_frame(frame, p, cell_fixtures(cfg) + (robot,))
     t1 = time.perf_counter()
     tm: dict[str, float] = {}
     gpg.push_grid = path.kernel  # same results either way (tests/test_gpg_kernel.py)

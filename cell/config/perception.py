@@ -35,6 +35,10 @@ class PerceptionConfig(Section):
         True, description="take the bin's box (world.bin_*) out of the cloud: its points are the bin or what it holds"
     )
     fixture_margin: float = Field(0.01, ge=0.0, le=0.2, description="m the bin's box is grown by for that")
+    remove_robot: bool = Field(
+        True, description="take the robot's own body (its collision boxes at the joints it stands at) out of the cloud"
+    )
+    robot_margin: float = Field(0.02, ge=0.0, le=0.2, description="m those boxes are grown by for that")
     seed: int = Field(0, description="seed of open3d's RANSAC")
 
     @model_validator(mode="after")

@@ -1,39 +1,55 @@
-"""The cell's fixed furniture the camera may see inside its work-area crop: the bin (and what it
-holds). Its points are not objects to grasp: the planning scene has the bin as boxes already, and a
-bin wall in the object cloud became a "target" (or joined the real one, so its lift was planned
-into the bin's floor) wherever a lab's bin stood within the crop."""
+"""What the camera may see inside its work-area crop that is not an object to grasp: the bin (and
+what it holds) and the robot itself. The planning scene has both already (boxes, the robot model),
+and their points in the object cloud became "targets" or joined the real one: a bin wall made every
+lift collide with the bin's floor wherever a lab's bin stood within the crop."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from robots.types import FloatArray
 
-Box = tuple[FloatArray, FloatArray]  # (lower corner, upper corner), world frame
+
+class Region(Protocol):
+    def contains(self, points: FloatArray) -> np.ndarray: ...
 
 
-def bin_box(world: object, margin: float) -> Box:
+@dataclass(frozen=True)
+class AxisBox:
+    """A world-axis-aligned box, (lower corner, upper corner)."""
+
+    lo: FloatArray
+    hi: FloatArray
+
+    def contains(self, points: FloatArray) -> np.ndarray:
+        return np.all((points >= self.lo) & (points <= self.hi), axis=1)
+
+
+def bin_box(world: object, margin: float) -> AxisBox:
     """The bin's outer box (floor to rim top), grown by ``margin`` on every side."""
     cx, cy, cz = (float(v) for v in world.bin_center)  # type: ignore[attr-defined]
     sx, sy, sz = (float(v) for v in world.bin_size)  # type: ignore[attr-defined]
     lo = np.array([cx - sx / 2, cy - sy / 2, cz]) - margin
     hi = np.array([cx + sx / 2, cy + sy / 2, cz + sz]) + margin
-    return lo, hi
+    return AxisBox(lo, hi)
 
 
-def cell_fixtures(config: object) -> tuple[Box, ...]:
-    """The boxes whose points perception takes out (``perception.remove_fixtures``, ``fixture_margin``)."""
+def cell_fixtures(config: object) -> tuple[Region, ...]:
+    """The bin's box, whose points perception takes out (``perception.remove_fixtures``,
+    ``fixture_margin``)."""
     p = config.perception  # type: ignore[attr-defined]
     if not p.remove_fixtures:
         return ()
     return (bin_box(config.world, float(p.fixture_margin)),)  # type: ignore[attr-defined]
 
 
-def outside(points: FloatArray, boxes: Sequence[Box]) -> np.ndarray:
-    """Mask of the points inside none of the boxes."""
+def outside(points: FloatArray, regions: Sequence[Region]) -> np.ndarray:
+    """Mask of the points inside none of the regions."""
     keep = np.ones(len(points), dtype=bool)
-    for lo, hi in boxes:
-        keep &= ~np.all((points >= lo) & (points <= hi), axis=1)
+    for r in regions:
+        keep &= ~r.contains(points)
     return keep

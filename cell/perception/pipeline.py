@@ -14,7 +14,7 @@ import numpy as np
 
 from cell.config.perception import PerceptionConfig
 from cell.perception.backproject import frame_to_world_points
-from cell.perception.fixtures import Box, outside
+from cell.perception.fixtures import Region, outside
 from cell.perception.plane import find_support_plane
 from cell.types import DepthView, PlaneModel, PointCloud
 from robots.types import CameraFrame
@@ -55,7 +55,7 @@ def _fail(
     )
 
 
-def view_cloud(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> tuple[PointCloud, int]:
+def view_cloud(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Region] = ()) -> tuple[PointCloud, int]:
     """One view: back-projected, cropped to the work area less the ``fixtures`` (the bin:
     ``cell.perception.fixtures``), voxel-downsampled (no normals yet).
 
@@ -135,7 +135,7 @@ def _merge(clouds: Sequence[PointCloud], voxel: float) -> PointCloud:
     )
 
 
-def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> PerceptionResult:
+def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig, fixtures: Sequence[Region] = ()) -> PerceptionResult:
     """Several views -> one ("full") cloud; then the same plane removal as a single view.
     ``fixtures``: world boxes whose points are not objects (the bin), taken out of every view."""
     timings: dict[str, float] = {}
@@ -206,6 +206,6 @@ def fuse(frames: Sequence[CameraFrame], cfg: PerceptionConfig, fixtures: Sequenc
     )
 
 
-def process_frame(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Box] = ()) -> PerceptionResult:
+def process_frame(frame: CameraFrame, cfg: PerceptionConfig, fixtures: Sequence[Region] = ()) -> PerceptionResult:
     """One view -> object cloud + support plane (see ``fuse`` for several)."""
     return fuse([frame], cfg, fixtures)
