@@ -132,7 +132,7 @@ def test_required_fields_and_drivers_are_checked() -> None:
 
     with pytest.raises(SetupError, match=r"hardware.drivers = 'nope.nothing:drivers': cannot load it"):
         make_backend(load_config(VIRTUAL, ['hardware.drivers="nope.nothing:drivers"']))
-    with pytest.raises(SetupError, match=r"hardware.ur.model = 'ur5e': the virtual cell simulates a UR5"):
+    with pytest.raises(SetupError, match=r"hardware.ur.model = 'ur5e': the virtual cell simulates robot.model = 'ur5'"):
         make_backend(load_config(VIRTUAL, ['hardware.ur.model="ur5e"']))
 
 

@@ -23,7 +23,7 @@ def make_run_logger(config: CellConfig, path: Path, viewer: str | None = None) -
     try:
         from robots import description as D
 
-        urdf, joints, gripper_joint = D.ur5_2f85_urdf(), D.ARM_JOINTS, D.GRIPPER_DRIVE_JOINT
+        urdf, joints, gripper_joint = D.arm_2f85_urdf(config.robot.model), D.ARM_JOINTS, D.GRIPPER_DRIVE_JOINT
     except Exception:  # no robot model installed: the recording goes without the robot
         pass
     try:

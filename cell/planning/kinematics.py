@@ -42,9 +42,9 @@ def _erd_share_dir() -> Path:
     raise KinematicsError("example-robot-data is not installed (no cmeel.prefix/share/example-robot-data)")
 
 
-def default_model_source() -> tuple[Path, list[str], str, bool]:
-    """(urdf, package_dirs, tcp_frame, composed): the composed UR5 + 2F-85 of ``robots.description``."""
-    urdf = Path(description.ur5_2f85_urdf())
+def default_model_source(model: str = "ur5") -> tuple[Path, list[str], str, bool]:
+    """(urdf, package_dirs, tcp_frame, composed): the composed arm + 2F-85 of ``robots.description``."""
+    urdf = Path(description.arm_2f85_urdf(model))
     return urdf, [str(d) for d in description.ur5_package_dirs()], description.TCP_LINK, True
 
 
@@ -86,8 +86,10 @@ class Kinematics:
         T_world_base: FloatArray | None = None,
         T_frame_tcp: FloatArray | None = None,
         options: IKOptions | None = None,
+        model: str = "ur5",
     ) -> None:
-        src_urdf, src_dirs, src_tcp, composed = default_model_source()
+        self.arm_model = model  # the analytic IK's arm (ur-analytic-ik), and the composed URDF's
+        src_urdf, src_dirs, src_tcp, composed = default_model_source(model)
         self.urdf = Path(urdf) if urdf is not None else src_urdf
         self.package_dirs = package_dirs if package_dirs is not None else src_dirs
         self.composed = composed if urdf is None else tcp_frame not in (None, "tool0")
@@ -157,6 +159,9 @@ class Kinematics:
             return
         if not self.model.existFrame("tool0"):
             return
+        robot = getattr(uik, self.arm_model, None)
+        if robot is None:
+            return
         tool0 = self.model.getFrameId("tool0")
         rng = np.random.default_rng(12345)
         A = B = None
@@ -165,14 +170,14 @@ class Kinematics:
             pin.forwardKinematics(self.model, self.data, q)
             T_root_tool0 = pin.updateFramePlacement(self.model, self.data, tool0).homogeneous
             T_root_tcp = pin.updateFramePlacement(self.model, self.data, self.tcp_id).homogeneous
-            T_dh = np.asarray(uik.ur5.forward_kinematics(*q))
+            T_dh = np.asarray(robot.forward_kinematics(*q))
             A_k = T_root_tool0 @ np.linalg.inv(T_dh)
             B_k = np.linalg.inv(T_root_tool0) @ T_root_tcp
             if A is None:
                 A, B = A_k, B_k
             elif not (np.allclose(A, A_k, atol=1e-6) and np.allclose(B, B_k, atol=1e-6)):
-                return  # the URDF is not the DH UR5: use the numeric IK only
-        self._analytic = (uik.ur5, np.linalg.inv(A), np.linalg.inv(B))
+                return  # the URDF is not this DH arm: use the numeric IK only
+        self._analytic = (robot, np.linalg.inv(A), np.linalg.inv(B))
 
     # ------------------------------------------------------------------ inverse kinematics
     def _wrap_near(self, q: FloatArray, seed: FloatArray) -> FloatArray | None:
@@ -288,4 +293,5 @@ def kinematics_from_config(cfg: object) -> Kinematics:
         dls_seeds=pcfg.ik_dls_seeds,
         dls_iterations=pcfg.ik_dls_iterations,
     )
-    return Kinematics(T_world_base=base_pose_from_config(cfg.robot), options=opts)  # type: ignore[attr-defined]
+    robot = cfg.robot  # type: ignore[attr-defined]
+    return Kinematics(T_world_base=base_pose_from_config(robot), options=opts, model=robot.model)

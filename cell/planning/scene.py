@@ -157,6 +157,10 @@ def _robot_geoms(kin: Kinematics) -> list[_Geom]:
             half = np.asarray(geom.halfSide, float)
             fgeom = fcl.Box(*(2 * half))
             corners = _box_corners(half)
+        elif type(geom).__name__ == "Cylinder":  # along its z (the UR5e's longer segments)
+            r, hl = float(geom.radius), float(geom.halfLength)
+            fgeom = fcl.Cylinder(r, 2 * hl)
+            corners = _box_corners(np.array([r, r, hl]))
         else:
             mesh = trimesh.load(go.meshPath, force="mesh")
             verts = np.asarray(mesh.vertices, float) * np.asarray(go.meshScale, float)

@@ -16,6 +16,9 @@ JointAngle = Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi)]
 
 
 class RobotConfig(Section):
+    model: Literal["ur5", "ur5e"] = Field(
+        "ur5", description="the arm the planner and the simulator model (robots.description: a UR5 CB3 or a UR5e)"
+    )
     base_position: Vec3 = (0.0, 0.0, 0.0)
     base_yaw: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi, description="rad about world z")
     pedestal_height: float = Field(0.0, ge=0.0, le=3.0, description="extra height of the robot pedestal (m)")

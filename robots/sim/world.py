@@ -187,7 +187,7 @@ class SimWorld:
         self.T_world_base[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
         self.T_world_base[:3, 3] = (bx, by, bz + cfg.robot.pedestal_height)
         self.robot = p.loadURDF(
-            str(D.ur5_2f85_urdf()),
+            str(D.arm_2f85_urdf(cfg.robot.model)),
             basePosition=self.T_world_base[:3, 3].tolist(),
             baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
             useFixedBase=True,

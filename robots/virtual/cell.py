@@ -38,8 +38,10 @@ from robots.virtual.urcap import URCapServer
 def check_settings(settings: CellSettings) -> None:
     """The real drivers must describe the simulated robot, or they would check the wrong one."""
     hw, problems = settings.hardware, []
-    if hw.ur.model != "ur5":
-        problems.append(f"hardware.ur.model = {hw.ur.model!r}: the virtual cell simulates a UR5, set 'ur5'")
+    if hw.ur.model != settings.robot.model:
+        problems.append(
+            f"hardware.ur.model = {hw.ur.model!r}: the virtual cell simulates robot.model = {settings.robot.model!r}"
+        )
     if abs(hw.ur.tcp_offset - D.TCP_OFFSET_FROM_TOOL0) > 1e-4:
         problems.append(
             f"hardware.ur.tcp_offset = {hw.ur.tcp_offset}: the simulated 2F-85's TCP is "

@@ -140,11 +140,27 @@ def check_config_before_connecting(config: CellConfig) -> None:
         check_config(config, kinematics_from_config(config))
 
 
+UR_BACKENDS = ("ur_robotiq", "ur_robotiq_shadow")  # the backends that drive the arm as hardware.ur says
+
+
+def arm_model_problems(config: CellConfig) -> list[str]:
+    """The UR driver's arm (``hardware.ur.model``: its DH model, the workspace checks') must be the
+    one the planner plans (``robot.model``)."""
+    ur, planned = config.hardware.ur.model, config.robot.model
+    if config.backend in UR_BACKENDS and ur != planned:
+        return [
+            f"hardware.ur.model = {ur!r} but robot.model = {planned!r}: the planner would plan a {planned.upper()} "
+            "for this arm (set both to the arm you have)"
+        ]
+    return []
+
+
 def check_config(config: CellConfig, kin: Kinematics) -> None:
     """Before anything connects or moves; raises UserError listing every problem."""
     problems = missing_fields(config)
     if config.hardware.camera == "none":
         problems.append("hardware.camera = 'none': a hardware run perceives the scene; set 'realsense'")
+    problems += arm_model_problems(config)
     problems += geometry_problems(config, kin)
     problems += timeout_problems(config, config.hardware.ur.speed_scaling)
     if problems:
@@ -181,7 +197,7 @@ def model_problems(hw: CellHardware, kin: Kinematics, hand: HandGeometry = ROBOT
     q = np.asarray(hw.arm.joint_positions(), float)
     out = []
     if q.shape != (kin.model.nq,):
-        return [f"the arm reports {q.size} joints; the planner's model (a UR5) has {kin.model.nq}"]
+        return [f"the arm reports {q.size} joints; the planner's model ({kin.arm_model.upper()}) has {kin.model.nq}"]
     T_plan, T_arm = kin.fk(q), np.asarray(hw.arm.tcp_pose(), float)
     d = float(np.linalg.norm(T_plan[:3, 3] - T_arm[:3, 3]))
     c = (np.trace(T_plan[:3, :3].T @ T_arm[:3, :3]) - 1.0) / 2.0
@@ -190,7 +206,8 @@ def model_problems(hw: CellHardware, kin: Kinematics, hand: HandGeometry = ROBOT
         out.append(
             f"at the joints read now the planner puts the TCP {1000 * d:.1f} mm and {a:.1f} deg from where "
             f"the arm puts it (backend {hw.backend_name!r}, arm model {kin_model_name(hw)!r} with its TCP offset; the "
-            "planner models a UR5 with a 2F-85, placed by robot.base_position / base_yaw): its grasps would "
+            f"planner models a {kin.arm_model.upper()} (robot.model) with a 2F-85, placed by robot.base_position / "
+            "base_yaw): its grasps would "
             "land that far off"
         )
     stroke = float(hw.gripper.specs.max_width)
