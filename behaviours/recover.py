@@ -1,7 +1,9 @@
 """RECOVER: let go of what the jaws hold where it is meant to be, open the gripper, retreat and go
 home, ready to perceive again.
 
-The jaw width says whether something is held (robot-side, as VERIFY reads it). Held, it is carried
+The jaw width says whether something is held (robot-side, as VERIFY reads it: near the open end,
+the close's own object detection tells an object as wide as the stroke from jaws that never closed,
+until the jaws have opened since). Held, it is carried
 to the bin or put back where it was taken before the jaws open (``cell.execution.held``); with
 neither possible nothing is released: GIVE_UP stops the arm holding it, for a person."""
 
@@ -24,13 +26,17 @@ def run(ctx: Context) -> Outcome:
     width = float(gripper.width())
     if not math.isfinite(width):  # neither held nor empty: opening could drop something anywhere
         raise SensorError(f"the gripper's jaw width reads {width} before the recovery opens it")
-    if classify_width(width, gripper.specs.min_width, gripper.specs.max_width, ctx.config.planning) is None:
+    close = None if ctx.execution is None or ctx.jaws_opened else ctx.execution.gripper
+    detected = None if close is None else bool(close.object_detected)
+    specs = gripper.specs
+    if classify_width(width, specs.min_width, specs.max_width, ctx.config.planning, detected) is None:
         away = ctx.stages.put_away_held(ctx)
         if not away.result.completed:
             ctx.reason = f"jaws at {width * 1000:.1f} mm: something held, and nowhere checked to let it go ({away.how})"
             return Outcome.GIVE_UP
         said = f"held at {width * 1000:.1f} mm: {away.how}; "
     gripper.open()
+    ctx.jaws_opened = True
     result = ctx.stages.retreat_home(ctx)
     if not result.completed:
         ctx.reason = f"{said}could not go home: {result.stop_reason}"

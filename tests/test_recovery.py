@@ -315,3 +315,62 @@ def test_an_object_held_with_nowhere_to_let_it_go_stops_the_arm_holding_it(monke
         assert cell.world.aabb(cube.body_id)[0][2] > 0.05  # still in the hand, up in the air
     finally:
         cell.close()
+
+
+@pytest.mark.slow
+def test_an_object_as_wide_as_the_open_jaws_is_carried_not_let_go() -> None:
+    """Before: RECOVER judged 'held' from the jaw width alone, so an object whose width reads as
+    open (the foam brick at 82.7 mm of 85, which VERIFY holds by the close's object detection) was
+    let go where the arm stood. Here the open end is widened (``verify_open_margin``) so the 50 mm
+    cube reads as open: VERIFY holds it on the gripper's detection, and so does RECOVER now."""
+    cfg = load_config(overrides=["planning.verify_open_margin=0.04"])
+    cell, cube = _world(cfg, raised=False)
+    try:
+        scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        res, ctx = _scripted_round(cfg, cell, plan, _cube_cloud(), {S.DROP: _held_then_failed_drop})
+        ver = next(t for t in res.transitions if t.source == "VERIFY")
+        assert ver.outcome == "holding", res.transitions  # held by the detection, near the open end
+        rec = next(t for t in res.transitions if t.source == "RECOVER")
+        assert rec.outcome == "ok" and "carried to the bin" in rec.reason, rec.reason
+        where = cell.world.aabb(cube.body_id)
+        centre = (np.asarray(where[0]) + np.asarray(where[1])) / 2
+        assert np.linalg.norm(centre[:2] - np.asarray(cfg.world.bin_center[:2])) < 0.1, centre
+    finally:
+        cell.close()
+
+
+def test_after_the_release_an_open_width_is_not_an_object(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The close detected an object, then the release opened the jaws: a RECOVER after that (the
+    move home stopped) must not carry 'it' to the bin again."""
+    from types import SimpleNamespace
+
+    from cell.supervisor.records import GraspExecution
+    from robots.types import GripperResult
+
+    calls: list[str] = []
+    specs = SimpleNamespace(min_width=0.0, max_width=0.085)
+    gripper = SimpleNamespace(specs=specs, width=lambda: 0.084, open=lambda: calls.append("open"))
+    stages = SimpleNamespace(
+        put_away_held=lambda ctx: (
+            calls.append("put_away") or SimpleNamespace(result=SimpleNamespace(completed=True), how="x")
+        ),
+        retreat_home=lambda ctx: SimpleNamespace(completed=True),
+    )
+    for opened, want in ((False, ["put_away", "open"]), (True, ["open"])):
+        calls.clear()
+        ctx = SimpleNamespace(
+            config=CellConfig(), hw=SimpleNamespace(gripper=gripper), stages=stages, recover_count=0, reason="",
+            execution=GraspExecution(True, gripper=GripperResult(0.084, True)), jaws_opened=opened,
+        )  # fmt: skip
+        assert recover.run(ctx) is O.OK  # type: ignore[arg-type]
+        assert calls == want, (opened, calls)
+
+
+def test_the_release_marks_the_jaws_opened(monkeypatch: pytest.MonkeyPatch) -> None:
+    stages = RealStages(CellConfig(), hw=None, scorer=object())  # type: ignore[arg-type]
+    monkeypatch.setattr(stages, "_run_stages", lambda ctx, names: names)
+    from types import SimpleNamespace
+
+    ctx = SimpleNamespace(jaws_opened=False)
+    assert stages.release_and_home(ctx) == ("release", "home")  # type: ignore[arg-type]
+    assert ctx.jaws_opened

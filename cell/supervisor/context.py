@@ -90,6 +90,7 @@ class Context:
     plan: Any = None
     plan_rejections: list[str] = field(default_factory=list)
     execution: GraspExecution | None = None
+    jaws_opened: bool = False  # the jaws opened since this cycle's close (the release, a recovery)
     verify: dict[str, Any] = field(default_factory=dict)
     _stage_clock: dict[str, float] = field(default_factory=dict)
     _stage_wall: dict[str, float] = field(default_factory=dict)
@@ -110,6 +111,7 @@ class Context:
         self.grasp_started = False
         self.frame = self.perception = self.scores = self.chosen = self.chosen_index = None
         self.plan = self.execution = None
+        self.jaws_opened = False
         self.candidates, self.order, self.plan_rejections = [], [], []
         self.cursor = 0
         self.verify = {}

@@ -178,6 +178,7 @@ class RealStages:
         return self._run_stages(ctx, ("transit",))
 
     def release_and_home(self, ctx: Context) -> ExecutionResult:
+        ctx.jaws_opened = True  # from here on an open width is the release's, not an object's
         result = self._run_stages(ctx, ("release", "home"))
         self.contact.target_contact(False)
         return result
