@@ -117,3 +117,49 @@ def test_broken_plugin_is_named(tmp_path: Path) -> None:
     probe = "from robots.registry import load_backend\nload_backend('broken')"
     out = _run(tmp_path, "-c", probe)
     assert out.returncode != 0 and "backend 'broken' (no_such_module_xyz:make_backend) failed to load" in out.stderr
+
+
+OWN_SETTINGS = """
+import json, sys
+from cell.config import load_config
+from robots.registry import make_cell
+try:
+    cell = make_cell(load_config(None, ["backend=dummy_cell"] + sys.argv[1:]))
+except Exception as exc:
+    print(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
+else:
+    g = cell.gripper.close()
+    print(json.dumps({"width": g.width, "held": g.object_detected}))
+"""
+
+
+def test_a_plugin_reads_its_own_settings_table(site_dir: Path) -> None:
+    """Before: the config's sections were fixed, so a lab's backend had to read its settings from
+    a file of its own. Now ``[backend_settings.NAME]`` is its table (free-form: it checks it)."""
+
+    def probe(*sets: str) -> dict:
+        out = _run(site_dir, "-c", OWN_SETTINGS, *sets)
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    assert probe() == {"width": 0.0, "held": False}  # empty jaws without the setting
+    assert probe("backend_settings.dummy_cell.object_width=0.04") == {"width": 0.04, "held": True}
+    bad = probe("backend_settings.dummy_cell.object_widht=0.04")["error"]
+    assert "dummy_cell" in bad and "object_widht" in bad, bad  # the backend names its own typo
+    bad = probe("backend_settings.dummy_cell.object_width=true")["error"]
+    assert "object_width = True" in bad, bad
+
+
+def test_the_settings_tables_round_trip_and_stay_out_of_the_projects_sections() -> None:
+    import tomllib
+
+    from cell.config import CellConfig, ConfigError, config_to_toml, load_config
+
+    cfg = load_config(overrides=['backend_settings.mylab.host="10.0.0.2"', "backend_settings.mylab.port=5000"])
+    assert cfg.settings_of("mylab") == {"host": "10.0.0.2", "port": 5000} and cfg.settings_of("other") == {}
+    again = CellConfig.model_validate(tomllib.loads(config_to_toml(cfg)))  # a run folder's config.toml
+    assert again.backend_settings == cfg.backend_settings
+    with pytest.raises(ConfigError, match="backend_settingz"):
+        load_config(overrides=["backend_settingz.mylab.host=1"])
+    with pytest.raises(ConfigError, match="backend_settings.mylab = 3"):
+        load_config(overrides=["backend_settings.mylab=3"])

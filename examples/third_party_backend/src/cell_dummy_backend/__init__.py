@@ -135,10 +135,22 @@ class TableCamera(DepthCamera):
 
 
 def make_backend(config: CellSettings) -> CellHardware:
+    """Settings of its own come from ``[backend_settings.dummy_cell]`` (checked here: the backend
+    owns them): ``object_width`` (m) makes the gripper close on something that wide."""
+    from robots.errors import SetupError
+
+    own = config.settings_of("dummy_cell")
+    unknown = sorted(set(own) - {"object_width"})
+    if unknown:
+        raise SetupError(f"backend_settings.dummy_cell: unknown setting(s) {', '.join(unknown)} (known: object_width)")
+    width = own.get("object_width")
+    number = isinstance(width, (int, float)) and not isinstance(width, bool)
+    if width is not None and not (number and 0 < width < 0.085):
+        raise SetupError(f"backend_settings.dummy_cell.object_width = {width!r}: a width in m, between 0 and 0.085")
     clock = StepClock()
     return CellHardware(
         arm=DummyArm(np.asarray(config.robot.home, dtype=float), clock),
-        gripper=DummyGripper(object_width=None),  # empty jaws; set a width to pretend to hold something
+        gripper=DummyGripper(object_width=None if width is None else float(width)),
         camera=TableCamera(clock),
         clock=clock,
         backend_name="dummy_cell",
