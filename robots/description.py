@@ -76,9 +76,9 @@ UR5E_JOINT_XYZ: dict[str, tuple[float, float, float]] = {
 }
 # No UR5e meshes are packaged here: its collision model is the UR5's meshes at the UR5e's joints,
 # with cylinders (link, radius, length, xyz, rpy) over the segments the UR5e has longer (its base
-# column 7.3 cm, the wrist 1 -> 2 and wrist 3 -> flange offsets 3.3 and 1.7 cm).
+# column, 7.3 cm taller, the wrist 1 -> 2 and wrist 3 -> flange offsets 3.3 and 1.7 cm).
 UR5E_EXTRA_CYLINDERS: tuple[tuple[str, float, float, str, str], ...] = (
-    ("base_link", 0.075, 0.1625, "0 0 0.08125", "0 0 0"),
+    ("base_link", 0.075, 0.10, "0 0 0.05", "0 0 0"),  # up to the shoulder mesh, clear of the upper arm
     ("wrist_1_link", 0.045, 0.1263, "0 0.06315 0", f"{-np.pi / 2:.12f} 0 0"),
     ("wrist_3_link", 0.045, 0.0996, "0 0.0498 0", f"{-np.pi / 2:.12f} 0 0"),
 )

@@ -39,12 +39,15 @@ def _world(cx: float, cy: float, s: float, h: float) -> object:
 def test_a_bin_inside_the_crop_is_taken_out_of_the_cloud() -> None:
     k = intrinsics(320, 240)
     cx, cy, s, h = 0.62, -0.16, 0.16, 0.08  # a bin beside the objects, inside the default crop
-    frame = render(table_scene() + _bin_meshes(cx, cy, s, h), k, look_at(EYE, TARGET))
+    tall = trimesh.creation.box(extents=[0.04, 0.04, 0.15])  # standing in the bin, above its rim
+    tall.apply_translation([cx, cy, 0.085])
+    frame = render(table_scene() + _bin_meshes(cx, cy, s, h) + [tall], k, look_at(EYE, TARGET))
     box = bin_box(_world(cx, cy, s, h), 0.01)
     cfg = PerceptionConfig()
     plain = process_frame(frame, cfg)
     assert plain.ok
     assert np.count_nonzero(~outside(plain.cloud.points, [box])) > 200  # its walls were "objects"
+    assert np.count_nonzero(plain.cloud.points[:, 2] > h + 0.02) > 50  # and what stands in it
     cleaned = process_frame(frame, cfg, [box])
     assert cleaned.ok
     assert outside(cleaned.cloud.points, [box]).all()
@@ -59,13 +62,15 @@ def test_the_margin_and_none() -> None:
     world = _world(0.3, -0.4, 0.2, 0.1)
     box = bin_box(world, 0.01)
     lo, hi = box.lo, box.hi
-    assert np.allclose(lo, (0.19, -0.51, -0.01)) and np.allclose(hi, (0.41, -0.29, 0.11))
+    assert np.allclose(lo, (0.19, -0.51, -0.01)) and np.allclose(hi[:2], (0.41, -0.29)) and hi[2] == np.inf
     cfg = load_config(overrides=["perception.fixture_margin=0.02"])
+    assert CellConfig().perception.fixture_margin == 0.005
     (got,) = cell_fixtures(cfg)
     assert np.allclose(got.lo, bin_box(cfg.world, 0.02).lo)
     assert cell_fixtures(load_config(overrides=["perception.remove_fixtures=false"])) == ()
-    pts = np.array([[0.3, -0.4, 0.05], [0.3, -0.4, 0.12], [0.5, 0.0, 0.05]])
-    assert outside(pts, [box]).tolist() == [False, True, True]
+    # in the bin, above its rim (a tall object standing in it), beside it
+    pts = np.array([[0.3, -0.4, 0.05], [0.3, -0.4, 0.3], [0.5, 0.0, 0.05], [0.3, -0.52, 0.05]])
+    assert outside(pts, [box]).tolist() == [False, False, True, True]
 
 
 def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:

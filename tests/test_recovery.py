@@ -368,9 +368,18 @@ def test_after_the_release_an_open_width_is_not_an_object(monkeypatch: pytest.Mo
 
 def test_the_release_marks_the_jaws_opened(monkeypatch: pytest.MonkeyPatch) -> None:
     stages = RealStages(CellConfig(), hw=None, scorer=object())  # type: ignore[arg-type]
-    monkeypatch.setattr(stages, "_run_stages", lambda ctx, names: names)
     from types import SimpleNamespace
 
-    ctx = SimpleNamespace(jaws_opened=False)
-    assert stages.release_and_home(ctx) == ("release", "home")  # type: ignore[arg-type]
-    assert ctx.jaws_opened
+    ran: list[tuple[str, ...]] = []
+    for release_ok in (True, False):
+        ran.clear()
+
+        def run(ctx, names, ok=release_ok):  # type: ignore[no-untyped-def]
+            ran.append(names)
+            return SimpleNamespace(completed=ok or names != ("release",))
+
+        monkeypatch.setattr(stages, "_run_stages", run)
+        ctx = SimpleNamespace(jaws_opened=False)
+        stages.release_and_home(ctx)  # type: ignore[arg-type]
+        # a release that did not run leaves the close's detection in force (the object may be held)
+        assert ctx.jaws_opened is release_ok and ran == ([("release",), ("home",)] if release_ok else [("release",)])

@@ -85,3 +85,20 @@ def test_the_virtual_ur5e_cell_clears_a_pile_through_the_real_backend(tmp_path: 
     assert res.exit_code == 0, f"{res.output}\n{res.exception!r}"
     where = virtual_faults.CLOSED[n]
     assert len(where["in_bin"]) == 3 and not where["elsewhere"], where
+
+
+def test_the_self_filter_gets_each_arms_own_geometry() -> None:
+    """Its geometry cache was keyed by id(kin): a UR5e built where a freed UR5's model had been got
+    the UR5's 19 boxes (a review's probe, on the 23rd model built). Models built in turn and freed,
+    each body must have its own arm's boxes."""
+    import gc
+
+    from cell.planning.scene import _robot_geoms
+    from cell.planning.self_filter import RobotBody
+
+    q = np.array([0.0, -1.2, 1.4, -1.7, -1.57, 0.2])
+    for i in range(30):
+        kin = Kinematics(model="ur5e" if i % 3 == 2 else "ur5")
+        assert len(RobotBody(kin, q, 0.0).centre) == len(_robot_geoms(kin)), i
+        del kin
+        gc.collect()

@@ -34,7 +34,13 @@ class PerceptionConfig(Section):
     remove_fixtures: bool = Field(
         True, description="take the bin's box (world.bin_*) out of the cloud: its points are the bin or what it holds"
     )
-    fixture_margin: float = Field(0.01, ge=0.0, le=0.2, description="m the bin's box is grown by for that")
+    fixture_margin: float = Field(
+        0.005,
+        ge=0.0,
+        le=0.2,
+        description="m the bin's footprint is grown by for that (depth noise on its walls; an object against "
+        "a wall loses this much of its side)",
+    )
     remove_robot: bool = Field(
         True, description="take the robot's own body (its collision boxes at the joints it stands at) out of the cloud"
     )

@@ -30,11 +30,12 @@ class AxisBox:
 
 
 def bin_box(world: object, margin: float) -> AxisBox:
-    """The bin's outer box (floor to rim top), grown by ``margin`` on every side."""
+    """The bin's footprint grown by ``margin``, from its floor up without end: what stands in the
+    bin above its rim (a tall object dropped in, a heap) is the bin's too, not a target."""
     cx, cy, cz = (float(v) for v in world.bin_center)  # type: ignore[attr-defined]
-    sx, sy, sz = (float(v) for v in world.bin_size)  # type: ignore[attr-defined]
-    lo = np.array([cx - sx / 2, cy - sy / 2, cz]) - margin
-    hi = np.array([cx + sx / 2, cy + sy / 2, cz + sz]) + margin
+    sx, sy, _ = (float(v) for v in world.bin_size)  # type: ignore[attr-defined]
+    lo = np.array([cx - sx / 2 - margin, cy - sy / 2 - margin, cz - margin])
+    hi = np.array([cx + sx / 2 + margin, cy + sy / 2 + margin, np.inf])
     return AxisBox(lo, hi)
 
 

@@ -11,12 +11,12 @@ from cell.planning.kinematics import Kinematics
 from cell.planning.scene import _robot_geoms
 from robots.types import FloatArray
 
-_LOCAL: dict[int, tuple[np.ndarray, FloatArray, FloatArray, FloatArray]] = {}
+_LOCAL: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, FloatArray, FloatArray, FloatArray]] = {}
 
 
 def _local_boxes(kin: Kinematics) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray]:
     """Per geometry: parent joint, placement (G x 4 x 4), box centre and half size in its frame."""
-    key = id(kin)
+    key = (str(kin.urdf), tuple(kin.locked_joint_ids))  # as the scene's geometry cache: an id() is reused
     if key not in _LOCAL:
         geoms = _robot_geoms(kin)
         lo = np.stack([g.corners.min(axis=0) for g in geoms])

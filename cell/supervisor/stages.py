@@ -178,9 +178,13 @@ class RealStages:
         return self._run_stages(ctx, ("transit",))
 
     def release_and_home(self, ctx: Context) -> ExecutionResult:
-        ctx.jaws_opened = True  # from here on an open width is the release's, not an object's
-        result = self._run_stages(ctx, ("release", "home"))
-        self.contact.target_contact(False)
+        try:
+            result = self._run_stages(ctx, ("release",))
+            if result.completed:
+                ctx.jaws_opened = True  # from here on an open width is the release's, not an object's
+                result = self._run_stages(ctx, ("home",))
+        finally:
+            self.contact.target_contact(False)
         return result
 
     def put_away_held(self, ctx: Context) -> PutAway:

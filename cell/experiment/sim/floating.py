@@ -60,6 +60,7 @@ class FloatingStages(RealStages):
 
     def release_and_home(self, ctx: Any) -> ExecutionResult:
         self.hw.gripper.open()
+        ctx.jaws_opened = True
         self.hand_body.step(round(0.5 / self.hand_body.time_step))
         return self._park()
 
