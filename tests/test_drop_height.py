@@ -124,6 +124,7 @@ def test_a_long_object_held_at_one_end_is_let_go_over_the_bin(turn: float) -> No
     over = {}
     for mode in ("tcp", "object"):
         cfg = CellConfig()
+        cfg.world.bin_size = (0.22, 0.22, 0.10)  # a bin shorter than the bar: the case centring is for
         cfg.planning.drop_centre = mode  # type: ignore[assignment]
         kin = kinematics_from_config(cfg)
         scene = scene_from_config(kin, cfg, pts)
@@ -143,6 +144,7 @@ def test_centred_drops_move_the_tcp_at_most_the_offset() -> None:
     from cell.planning.grasp_motion import centred_drops, drop_pose_candidates
 
     cfg = CellConfig()
+    cfg.world.bin_size = (0.22, 0.22, 0.10)  # the thresholds below are this bin's
     drops = drop_pose_candidates(cfg)
     centre = np.asarray(cfg.world.bin_center[:2])
     small = np.array([[0.0, -0.02, -0.02], [0.0, 0.02, 0.02]])  # 4 cm about the TCP: stays put, fits

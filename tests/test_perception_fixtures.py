@@ -78,6 +78,7 @@ def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:
     cfg = load_config(
         overrides=[
             "world.bin_size=[0.34,0.34,0.1]",
+            "world.bin_center=[0.32,-0.40,0.0]",
             "scene.protocol=single",
             "scene.objects=1",
             "scene.seed=5",

@@ -135,7 +135,7 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     q = path.scorer(grasps, per.cloud)
     t3 = time.perf_counter()
     scene = path.scene_cls(kin, octree_resolution=cfg.planning.octree_resolution)
-    add_table_and_bin(scene, cfg.world)
+    add_table_and_bin(scene, cfg.world, padding=cfg.planning.bin_padding)
     scene.set_observed_cloud(per.scene_cloud, min_z=cfg.world.table_top_z + cfg.planning.table_clearance)
     t4 = time.perf_counter()
     order = np.argsort(-q, kind="stable")[: cfg.supervisor.max_plan_candidates]

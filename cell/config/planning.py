@@ -56,6 +56,13 @@ class PlanningConfig(Section):
         "plus drop_clearance allows (= drop_height: always at drop_height)",
     )
     drop_clearance: float = Field(0.05, ge=0.0, le=0.5, description="m between the held object and the bin's rim")
+    bin_padding: float = Field(
+        0.02,
+        ge=0.0,
+        le=0.2,
+        description="m the bin's walls and floor are grown by in the planning scene: the arm and what it holds "
+        "keep this far from them (less than drop_clearance, or no drop pose is free)",
+    )
     drop_centre: Literal["object", "tcp"] = Field(
         "object",
         description="over the bin's centre at the drop: the held object's observed footprint (the TCP moved and "

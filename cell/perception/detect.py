@@ -1,7 +1,8 @@
 """Frame(s) -> grasp candidates: the perceive + sample stages, timed, and their JSON form.
 
 Used by ``cell detect`` and the benchmarks (the supervisor runs the same stages one by one, in
-PERCEIVE and SAMPLE)."""
+PERCEIVE and SAMPLE; a cell's PERCEIVE also leaves out its bin and the robot, which a cloud of one's
+own knows nothing of: crop them away with the work area)."""
 
 from __future__ import annotations
 

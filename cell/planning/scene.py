@@ -507,13 +507,17 @@ def scene_from_config(kin: Kinematics, cfg: object, cloud: PointCloud | FloatArr
     dropped) when given."""
     p, w = cfg.planning, cfg.world  # type: ignore[attr-defined]
     scene = PlanningScene(kin, octree_resolution=p.octree_resolution)
-    add_table_and_bin(scene, w)
+    add_table_and_bin(scene, w, padding=p.bin_padding)
     if cloud is not None:
         scene.set_observed_cloud(cloud, min_z=w.table_top_z + p.table_clearance)
     return scene
 
 
-def add_table_and_bin(scene: PlanningScene, p: object) -> None:
+def add_table_and_bin(scene: PlanningScene, p: object, padding: float = 0.0) -> None:
+    """The table, the floor, the pedestal and the bin of ``p`` (a world config); the bin's walls and
+    floor grown by ``padding`` on every side (``planning.bin_padding``: a drop pose that left the
+    upper arm 1.9 mm from a wall pressed on it at 670 N in the simulator, whose links are convex
+    hulls of the meshes planned with, as a real arm's calibration is a few mm off its model)."""
     """The table slab (top at ``table_top_z``), floor, robot pedestal and the bin's floor and walls."""
     x0, x1, y0, y1 = p.table_extent  # type: ignore[attr-defined]
     top = float(p.table_top_z)  # type: ignore[attr-defined]
@@ -542,7 +546,8 @@ def add_table_and_bin(scene: PlanningScene, p: object) -> None:
         "bin_wall_y0": ((sx, w, sz), (cx, cy - sy / 2 + w / 2, cz + sz / 2)),
         "bin_wall_y1": ((sx, w, sz), (cx, cy + sy / 2 - w / 2, cz + sz / 2)),
     }
+    pad = 2.0 * float(padding)
     for name, (size, pos) in parts.items():
         T = np.eye(4)
         T[:3, 3] = pos
-        scene.add_box(name, size, T)
+        scene.add_box(name, (size[0] + pad, size[1] + pad, size[2] + pad), T)
