@@ -183,7 +183,8 @@ def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:
     """The planner's table and bin are where the simulator builds them: one [world] section, with
     defaults and with an override (there is no second copy to drift)."""
     from robots.sim import world as W
-    cfg = CellConfig.model_validate({"world": override})
+
+    cfg = CellConfig.model_validate({"world": override, "planning": {"bin_padding": 0.0}})
     assert not hasattr(cfg.planning, "bin_center")  # the geometry lives only in [world]
     sim = W.SimWorld(cfg)
     try:
@@ -193,6 +194,12 @@ def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:
         for (a0, a1), (b0, b1) in zip(sim_boxes, plan_boxes, strict=True):
             np.testing.assert_allclose(a0, b0, atol=1e-6)
             np.testing.assert_allclose(a1, b1, atol=1e-6)
+        # with the padding (planning.bin_padding) every box is that much larger on every side
+        pad = CellConfig().planning.bin_padding
+        padded = _bin_boxes_planning(scene_from_config(kin, cfg.model_copy(update={"planning": CellConfig().planning})))
+        for (a0, a1), (b0, b1) in zip(sim_boxes, padded, strict=True):
+            np.testing.assert_allclose(np.asarray(a0) - pad, b0, atol=1e-6)
+            np.testing.assert_allclose(np.asarray(a1) + pad, b1, atol=1e-6)
         np.testing.assert_allclose(sim.bin_pose[:3, 3], cfg.world.bin_center)
         assert sim.table_height == cfg.world.table_top_z
         lo, hi = sim.aabb(sim.table_id)
