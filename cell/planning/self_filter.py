@@ -4,9 +4,12 @@ camera's view put the gripper into the object cloud, where it was sampled and sc
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pinocchio as pin
 
+from cell.perception.fixtures import Region, cell_fixtures
 from cell.planning.kinematics import Kinematics
 from cell.planning.scene import _robot_geoms
 from robots.types import FloatArray
@@ -74,3 +77,15 @@ class RobotBody:
                 ok &= np.abs(d[:, 0] * R[0, k] + d[:, 1] * R[1, k] + d[:, 2] * R[2, k]) <= h[k]
             inside[sub[near[ok]]] = True
         return inside
+
+
+def not_objects(config: object, kin: Kinematics, q: FloatArray | None) -> tuple[Region, ...]:
+    """What a cell's perception leaves out of the cloud: the bin (``cell_fixtures``) and, with
+    ``perception.remove_robot``, the robot at joints ``q`` (None, or not finite: the robot stays
+    in; the pre-motion checks refuse such a reading)."""
+    regions = cell_fixtures(config)
+    p = config.perception  # type: ignore[attr-defined]
+    if p.remove_robot and q is not None:
+        with contextlib.suppress(ValueError):
+            regions += (RobotBody(kin, q, p.robot_margin, within=(p.crop_min, p.crop_max)),)
+    return regions

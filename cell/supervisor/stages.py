@@ -11,7 +11,6 @@ fall back to a backend's ``unplanned_home`` move: both are given by the layer th
 
 from __future__ import annotations
 
-import contextlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,12 +23,12 @@ from cell.execution.verify import verify_hold
 from cell.grasping.gpg import sample_grasps
 from cell.grasping.hand import ROBOTIQ_2F85
 from cell.perception import process_frame
-from cell.perception.fixtures import Region, cell_fixtures
+from cell.perception.fixtures import Region
 from cell.perception.pipeline import PerceptionResult
 from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp, replan_from_contact
 from cell.planning.kinematics import kinematics_from_config
 from cell.planning.scene import PlanningScene, scene_from_config
-from cell.planning.self_filter import RobotBody
+from cell.planning.self_filter import not_objects
 from cell.supervisor.records import GraspExecution, PlanResult
 from cell.types import Grasp, PointCloud
 from robots.types import CameraFrame, ExecutionResult
@@ -70,15 +69,9 @@ class RealStages:
         return process_frame(frame, self.config.perception, self.not_objects())
 
     def not_objects(self) -> tuple[Region, ...]:
-        """What the cloud must leave out: the bin, and the robot where it stands now (read from the
-        arm; a reading that is not finite leaves the robot in: the pre-motion checks refuse it)."""
-        regions = cell_fixtures(self.config)
-        p = self.config.perception
-        if p.remove_robot and self.hw is not None:
-            with contextlib.suppress(ValueError):
-                q = self.hw.arm.joint_positions()
-                regions += (RobotBody(self.kin, q, p.robot_margin, within=(p.crop_min, p.crop_max)),)
-        return regions
+        """What the cloud must leave out: the bin, and the robot where it stands now (read from the arm)."""
+        q = None if self.hw is None else self.hw.arm.joint_positions()
+        return not_objects(self.config, self.kin, q)
 
     def sample(self, perception: PerceptionResult, rng: np.random.Generator) -> list[Grasp]:
         return sample_grasps(
