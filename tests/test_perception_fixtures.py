@@ -122,6 +122,35 @@ def test_the_robot_in_view_is_taken_out_of_the_cloud() -> None:
         cell.close()
 
 
+def test_closed_jaws_in_view_are_taken_out_too() -> None:
+    """The planner models the fingers open; closed, they lie between the open fingers' boxes (about
+    160 hand points stayed "an object"). The jaws' envelope covers them."""
+    from robots.sim.backend import make_backend
+
+    cfg = load_config(overrides=["scene.protocol=single", "scene.objects=1", "scene.seed=5"])
+    cell = make_backend(cfg)
+    try:
+        build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
+        stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
+        T = stages.kin.fk(np.asarray(cfg.robot.home, float))
+        T[:3, 3] = (0.45, 0.12, 0.22)
+        q = stages.kin.ik_nearest(T, np.asarray(cfg.robot.home, float))
+        assert q is not None
+        cell.controls.move_to(q)
+        cell.gripper.close()
+        assert cell.gripper.width() < 0.01
+        frame = cell.camera.capture()
+        tcp = stages.kin.fk(cell.arm.joint_positions())[:3, 3]
+        near = lambda pts: int(np.count_nonzero(np.linalg.norm(pts - tcp, axis=1) < 0.06))  # noqa: E731
+        assert near(process_frame(frame, cfg.perception).cloud.points) > 50  # the closed fingers
+        got = stages.perceive(frame)
+        assert got.ok and len(got.cloud) > 100  # the object stays
+        assert near(got.cloud.points) == 0
+        assert near(got.scene_cloud.points) == 0
+    finally:
+        cell.close()
+
+
 def test_a_joint_reading_that_is_not_finite_filters_nothing_of_the_robot() -> None:
     stages = RealStages(CellConfig(), hw=None, scorer=object())  # type: ignore[arg-type]
     try:

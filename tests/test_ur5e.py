@@ -99,6 +99,6 @@ def test_the_self_filter_gets_each_arms_own_geometry() -> None:
     q = np.array([0.0, -1.2, 1.4, -1.7, -1.57, 0.2])
     for i in range(30):
         kin = Kinematics(model="ur5e" if i % 3 == 2 else "ur5")
-        assert len(RobotBody(kin, q, 0.0).centre) == len(_robot_geoms(kin)), i
+        assert len(RobotBody(kin, q, 0.0).centre) == len(_robot_geoms(kin)) + 1, i  # + the jaws' envelope
         del kin
         gc.collect()

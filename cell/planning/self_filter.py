@@ -1,6 +1,8 @@
 """The robot's own body as a region of the camera's cloud to leave out (a self filter): at the
-joints it stands at, each collision geometry's box, grown by a margin. A home pose in the
-camera's view put the gripper into the object cloud, where it was sampled and scored as an object."""
+joints it stands at, each collision geometry's box, grown by a margin, and the box that holds
+both open fingers (the jaws' envelope: the planner models the fingers open, and closed fingers, or
+what they hold, lie between them). A home pose in the camera's view put the gripper into the object
+cloud, where it was sampled and scored as an object."""
 
 from __future__ import annotations
 
@@ -18,14 +20,23 @@ _LOCAL: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, FloatArray, FloatArr
 
 
 def _local_boxes(kin: Kinematics) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray]:
-    """Per geometry: parent joint, placement (G x 4 x 4), box centre and half size in its frame."""
+    """Per geometry, and for the jaws' envelope (the box around every finger part, in their joint's
+    frame): parent joint, placement (G x 4 x 4), box centre and half size in its frame."""
     key = (str(kin.urdf), tuple(kin.locked_joint_ids))  # as the scene's geometry cache: an id() is reused
     if key not in _LOCAL:
         geoms = _robot_geoms(kin)
         lo = np.stack([g.corners.min(axis=0) for g in geoms])
         hi = np.stack([g.corners.max(axis=0) for g in geoms])
-        joints = np.array([g.joint for g in geoms])
-        _LOCAL[key] = (joints, np.stack([g.placement for g in geoms]), (lo + hi) / 2, (hi - lo) / 2)
+        joints = [g.joint for g in geoms]
+        placements = [g.placement for g in geoms]
+        fingers = [g for g in geoms if g.finger]
+        if fingers and len({g.joint for g in fingers}) == 1:
+            corners = np.concatenate([g.corners @ g.placement[:3, :3].T + g.placement[:3, 3] for g in fingers])
+            lo = np.vstack([lo, corners.min(axis=0)])
+            hi = np.vstack([hi, corners.max(axis=0)])
+            joints.append(fingers[0].joint)
+            placements.append(np.eye(4))
+        _LOCAL[key] = (np.array(joints), np.stack(placements), (lo + hi) / 2, (hi - lo) / 2)
     return _LOCAL[key]
 
 
