@@ -129,6 +129,25 @@ def test_a_protective_stop_during_the_grasp_is_unlocked_and_the_round_goes_on() 
     assert len(result.attempts) == 1 and result.attempts[0].verify_success is False
 
 
+def test_an_unlock_the_safety_mode_reports_packages_later_goes_on() -> None:
+    """A UR replies "Protective stop releasing" before its RTDE packages read NORMAL; the safety
+    mode was read once, right after the reply: UNLOCK -> FAULT, the run stopped."""
+    robot = FakeController(q=HOME.copy(), unlock_after_s=0.2, unlock_lag_s=0.05)
+    result, _, safety = _round(robot, _plan(), "protective")
+    path = [(t.source, t.outcome, t.target) for t in result.transitions]
+    assert ("UNLOCK", "ok", "RECOVER") in path and result.end_state is S.DONE, path
+    assert safety is SafetyState.NORMAL
+
+
+def test_an_unlock_that_never_reads_normal_is_a_fault() -> None:
+    robot = FakeController(q=HOME.copy(), unlock_after_s=0.2, unlock_lag_s=3.0)  # past unlock_settle_s (2 s)
+    result, _, _ = _round(robot, _plan(), "protective")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("UNLOCK", "fault", "FAULT")
+    assert "still stopped 2 s after the unlock" in last.reason and "arm stopped" in last.reason
+    assert not robot.named("reuploadScript")  # no control script restarted on a stopped arm
+
+
 def test_an_unlock_sooner_than_the_controller_allows_is_refused() -> None:
     robot = FakeController(q=HOME.copy(), unlock_after_s=60.0)  # the wait configured is far too short
     result, _, safety = _round(robot, _plan(), "protective")

@@ -177,3 +177,29 @@ def test_example_hardware_config_loads() -> None:
     cfg = load_config(path)
     assert cfg.backend == "ur_robotiq" and cfg.hardware.ur.model == "ur5"
     assert cfg.hardware.robotiq.port == 63352 and cfg.robot.velocity_scale == 0.25
+
+
+def test_a_round_does_not_open_jaws_that_may_hold_something(server: FakeRobotiqServer, robot: FakeController) -> None:
+    """A run stopped in the carry to the bin (an e-stop, a lost link) leaves an object in the jaws
+    with the arm in the air; the resumed run's first round opened them there, before the move home."""
+    from cell.errors import UserError
+    from cell.experiment.hardware.operator import OperatorScene, TerminalOperator
+    from cell.supervisor.stages import RealStages
+
+    cfg = _config(server)
+    robot.q = HOME + np.array([-0.5, -0.15, 0.1, 0.0, 0.0, 0.0])  # stopped on the way to the bin
+    cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot))
+    try:
+        assert cell.gripper.close().object_detected
+        stages = RealStages(cfg, cell, scorer=lambda g, c: np.zeros(len(g)))
+        scene = OperatorScene(cell, cfg, stages, TerminalOperator(yes=True, say=lambda s: None))
+        sent = len(server.commands())
+        with pytest.raises(UserError, match=r"jaws are at 4\d\.\d mm.*something may be held"):
+            scene.reset(cfg.scene.seed)
+        assert not [c for c in server.commands()[sent:] if c.startswith("SET POS")]  # not opened
+        assert cell.gripper.width() < 0.05 and robot.servo_count == 0  # still held, not moved
+        cell.gripper.open()
+        scene.reset(cfg.scene.seed)  # empty jaws: the round goes home as before
+        assert robot.servo_count > 0
+    finally:
+        cell.close()

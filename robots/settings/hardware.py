@@ -64,6 +64,13 @@ class URConfig(Section):
     unlock_wait_s: float = Field(
         5.0, ge=0.0, le=60.0, description="s after a protective stop before the unlock (a UR refuses sooner: 5 s)"
     )
+    unlock_settle_s: float = Field(
+        2.0,
+        gt=0.0,
+        le=30.0,
+        description="s the safety mode may take to read NORMAL after the dashboard accepted the unlock"
+        " (the controller's reply comes before its RTDE packages say so)",
+    )
     speed_scaling: float = Field(
         1.0,
         gt=0.0,

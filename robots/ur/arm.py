@@ -413,8 +413,15 @@ class URArm(Arm):
         finally:
             with contextlib.suppress(Exception):
                 dash.disconnect()
-        if self.safety_state() is not SafetyState.NORMAL:
-            raise SafetyStopError(f"UR arm at {self.cfg.host}: still stopped after the unlock")
+        # the dashboard replies "Protective stop releasing"; the RTDE safety mode follows packages later
+        settle_until = time.monotonic() + self.cfg.unlock_settle_s
+        while (state := self.safety_state()) is not SafetyState.NORMAL and time.monotonic() < settle_until:
+            time.sleep(0.01)
+        if state is not SafetyState.NORMAL:
+            raise SafetyStopError(
+                f"UR arm at {self.cfg.host}: still stopped {self.cfg.unlock_settle_s:g} s after the unlock "
+                f"(hardware.ur.unlock_settle_s): {state.name}"
+            )
         with self._lock:
             if self._call(self.control.reuploadScript):
                 self._call(self.control.setWatchdog, self.cfg.robot_watchdog_min_hz)

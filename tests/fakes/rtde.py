@@ -48,6 +48,7 @@ class FakeController:
     contact_force: float = 25.0  # N the TCP force reads once in contact
     contact_detection: list[float] | None = None  # the direction given to startContactDetection
     unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
+    unlock_lag_s: float = 0.0  # s after an accepted unlock before the safety mode reads NORMAL (as a UR's)
     stopped_at: float | None = None
     lag_periods: int = 1
     target_speed_fraction: float = 1.0  # the pendant's speed slider
@@ -355,7 +356,10 @@ class FakeDashboard:
             return
         if r.stopped_at is not None and time.monotonic() - r.stopped_at < r.unlock_after_s:
             raise RuntimeError("Cannot unlock protective stop until 5s after occurrence")
-        r.safety_mode = 1
+        if r.unlock_lag_s > 0:  # the reply first, the safety mode with later packages
+            threading.Timer(r.unlock_lag_s, setattr, (r, "safety_mode", 1)).start()
+        else:
+            r.safety_mode = 1
 
     def closeSafetyPopup(self) -> None:
         self.robot.record("closeSafetyPopup")

@@ -8,6 +8,7 @@ the scene is set once and the later rounds go on with what is left.
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from typing import Protocol
@@ -18,6 +19,7 @@ from cell.config import CellConfig
 from cell.errors import UserError
 from cell.execution.contact import NoContactPolicy
 from cell.execution.retreat import AT_HOME, retreat_home
+from cell.execution.verify import classify_width
 from cell.planning.scene import scene_from_config
 from cell.supervisor.stages import RealStages
 from robots.errors import HardwareError
@@ -106,6 +108,7 @@ class OperatorScene:
 
     def go_home(self) -> None:
         hw = self.hw
+        self._refuse_if_held()
         hw.gripper.open()
         home = np.asarray(self.config.robot.home, dtype=float)
         if float(np.max(np.abs(hw.arm.joint_positions() - home))) < AT_HOME:
@@ -116,6 +119,21 @@ class OperatorScene:
         if not r.result.completed:
             hw.arm.stop()
             raise HardwareError(f"the arm could not go home before the round: {r.result.stop_reason}")
+
+    def _refuse_if_held(self) -> None:
+        """Jaws between closed and open may hold something (a run stopped in the carry to the bin,
+        a calibration board): opening them where the arm stands drops it there. The jaw width is
+        all a gripper says before a close, so an object as wide as the stroke reads as open."""
+        g = self.hw.gripper
+        width = float(g.width())
+        why = classify_width(width, g.specs.min_width, g.specs.max_width, self.config.planning)
+        if why is None or not math.isfinite(width):
+            shown = f"{width * 1000:.1f} mm" if math.isfinite(width) else f"{width} (not a reading)"
+            raise UserError(
+                f"the gripper's jaws are at {shown}, between closed and open: something may be held, "
+                "and the round would open them where the arm stands; take it out of the jaws (or open them "
+                "where it may fall, on the teach pendant), then start the run again"
+            )
 
 
 def stop_after(config: CellConfig) -> Callable[[dict[str, object]], str | None]:
