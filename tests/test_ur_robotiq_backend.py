@@ -151,6 +151,28 @@ def test_camera_pose_from_fields_and_file(tmp_path: Path) -> None:
             camera_pose(RealSenseConfig(extrinsics_file=str(f)))
 
 
+def test_a_malformed_extrinsics_file_is_refused_by_name(tmp_path: Path) -> None:
+    """A ragged matrix, a file in another encoding, a dict of rows, numbers written as strings: a
+    numpy or codec traceback ("backend failed to start: ValueError ...") without the file's name."""
+    f = tmp_path / "extrinsics.json"
+    rows = np.eye(4).tolist()
+    bad_json = (
+        json.dumps(rows[:3] + [[0.0, 0.0, 1.0]]),
+        json.dumps({"T_world_camera": {"r0": rows[0]}}),
+        json.dumps([[str(v) for v in r] for r in rows]),
+        json.dumps([[True, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+    )
+    for text in bad_json:
+        f.write_text(text)
+        with pytest.raises(
+            HardwareError, match=r"extrinsics_file .*extrinsics\.json: expected a 4x4 matrix of numbers"
+        ):
+            camera_pose(RealSenseConfig(extrinsics_file=str(f)))
+    f.write_bytes('{"T_world_camera": "caméra"}'.encode("latin-1"))
+    with pytest.raises(HardwareError, match=r"extrinsics\.json is not valid JSON"):
+        camera_pose(RealSenseConfig(extrinsics_file=str(f)))
+
+
 def test_missing_pyrealsense2_is_a_clear_error() -> None:
     try:
         import pyrealsense2  # noqa: F401

@@ -40,6 +40,20 @@ def intrinsics_of(rs_intrinsics: Any) -> CameraIntrinsics:
 MAX_CAMERA_DISTANCE = 5.0  # m from the world origin (the robot's base): farther is no arm's cell
 
 
+def _matrix(data: object, where: str) -> FloatArray:
+    """A 4x4 of JSON numbers (a number written as a string is not one: a hand-edited file)."""
+    ok = isinstance(data, list) and all(
+        isinstance(row, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+        for row in data
+    )
+    T = np.asarray(data, dtype=float) if ok and len({len(r) for r in data}) <= 1 else np.zeros(0)  # type: ignore[union-attr, arg-type]
+    if T.shape != (4, 4):
+        raise HardwareError(
+            f"{where}: expected a 4x4 matrix of numbers (or {{'T_world_camera': 4x4}}), got {str(data)[:120]}"
+        )
+    return T
+
+
 def camera_pose(cfg: RealSenseConfig) -> FloatArray:
     """T_world_camera (optical frame) from ``extrinsics_file`` (JSON: a 4x4 list, or an object with
     key ``T_world_camera``) or else from ``position`` + ``quat_xyzw``; errors name the source."""
@@ -50,13 +64,11 @@ def camera_pose(cfg: RealSenseConfig) -> FloatArray:
             raise HardwareError(f"{where} does not exist")
         try:
             data = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise HardwareError(f"{where} is not valid JSON: {exc}") from None
         if isinstance(data, dict):
             data = data.get("T_world_camera")
-        T = np.asarray(data, dtype=float) if data is not None else np.zeros(0)
-        if T.shape != (4, 4):
-            raise HardwareError(f"{where}: expected a 4x4 matrix (or {{'T_world_camera': 4x4}}), got shape {T.shape}")
+        T = _matrix(data, where)
     elif cfg.position is not None and cfg.quat_xyzw is not None:
         where = "hardware.realsense.position/quat_xyzw"
         q = np.asarray(cfg.quat_xyzw, dtype=float)
