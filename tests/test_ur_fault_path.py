@@ -82,6 +82,8 @@ def _round(robot: FakeController, plan: GraspPlan, stop_kind: str):  # type: ign
             elif stop_kind == "frozen":
                 robot.data_frozen_at = n_pre + 10  # the RTDE receive side stalls 10 targets into the approach
                 guard = ApproachGuard(10.0, 10, 0.5)
+            elif stop_kind == "guarded":  # nothing goes wrong: the approach is guarded
+                guard = ApproachGuard(10.0, 10, 0.5)
             else:
                 assert stop_kind == "force_nan"
                 robot.force_nan_at = n_pre + 10  # the force sensor breaks 10 targets into the approach
@@ -102,7 +104,7 @@ def _round(robot: FakeController, plan: GraspPlan, stop_kind: str):  # type: ign
                 if ctx.state is S.PERCEIVE:
                     seen["perceive"] += 1
                     return O.OK if seen["perceive"] == 1 else O.AREA_CLEAR
-                return O.OK
+                return O.MISSED if ctx.state is S.VERIFY else O.OK  # then RECOVER (a stub): the round ends
 
             behaviours = {s: stub for s in S if not s.terminal}
             behaviours[S.GRASP] = grasp_behaviour.run
@@ -180,6 +182,26 @@ def test_a_nan_force_reading_in_the_guarded_approach_is_a_fault_not_a_contact() 
     assert "SensorError" in last.reason and "TCP force" in last.reason and "arm stopped" in last.reason
     assert robot.servo_count == robot.force_nan_at + 1  # the stream ended at the first NaN read, no back-off
     assert robot.named("servoStop") and not any(c.startswith("SET POS 255") for c in gripper_cmds)
+
+
+def test_the_tcp_force_at_rest_is_not_taken_for_contact() -> None:
+    """A UR's TCP force reads an offset at rest (a payload set 1 kg off: about 10 N). The guard
+    compared the raw reading: 12 N at rest "felt contact" 6 periods into every approach, which
+    backed off, attempt after attempt. Below the guard's force the offset is taken off the reading;
+    above it the motion is refused before it starts (the payload setting is in doubt)."""
+    robot = FakeController(q=HOME.copy(), force_offset=6.0)
+    result, gripper_cmds, _ = _round(robot, _plan(), "guarded")
+    path = [(t.source, t.outcome, t.target) for t in result.transitions]
+    assert ("GRASP", "ok", "VERIFY") in path and result.end_state is S.DONE, path  # the approach ran to its end
+    assert any(c.startswith("SET POS 255") for c in gripper_cmds)
+    robot = FakeController(q=HOME.copy(), force_offset=12.0)
+    result, gripper_cmds, _ = _round(robot, _plan(), "guarded")
+    last = result.transitions[-1]
+    assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT"), result.transitions
+    assert "12.0 N at rest" in last.reason and "payload" in last.reason
+    n_pre = len(robot.named("servoJ"))
+    assert not robot.named("startContactDetection") and n_pre == robot.servo_count  # the approach never began
+    assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
 
 
 def test_stale_rtde_data_in_the_guarded_approach_is_a_fault() -> None:

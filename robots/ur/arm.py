@@ -97,6 +97,7 @@ class URArm(Arm):
         self._watchdog: ServoWatchdog | None = None
         self._stop_requested = threading.Event()
         self.last_stream: ServoStream | None = None
+        self._force_bias = np.zeros(3)  # the TCP force at rest before a guarded motion (base frame, N)
         if connect:
             self.connect()
 
@@ -260,6 +261,7 @@ class URArm(Arm):
         assert wd is not None
         self._stop_requested.clear()
         if guard is not None:
+            self._force_bias = self._resting_force(guard)
             d = np.zeros(6)
             if guard.direction is not None:
                 d[:3] = self.T_world_base[:3, :3].T @ np.asarray(guard.direction, float)
@@ -314,6 +316,22 @@ class URArm(Arm):
                 self._quiet_servo_stop()
         return max_err, contact
 
+    def _resting_force(self, guard: ContactGuard) -> FloatArray:
+        """The TCP force before a guarded motion, at rest: a UR's reads an offset there (a payload or
+        centre of gravity set off by 1 kg reads about 10 N, a sensor drifts), which the guard would
+        otherwise take for contact (or, the other way, hide part of one). One above the guard's
+        force is doubt (the payload setting, or the tool already pressing): refused before motion."""
+        f0 = np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]
+        if not np.all(np.isfinite(f0)):
+            raise SensorError(f"UR arm at {self.cfg.host}: TCP force reading {f0.tolist()} before the guarded motion")
+        if float(np.linalg.norm(f0)) > guard.force:
+            raise SensorError(
+                f"UR arm at {self.cfg.host}: the TCP force reads {np.linalg.norm(f0):.1f} N at rest, above the "
+                f"guard's {guard.force:g} N: check the payload and centre of gravity set on the pendant (or "
+                "what the tool touches) before a guarded motion"
+            )
+        return f0
+
     def _felt(self, guard: ContactGuard, k: int, s: float, last: int, dt: float) -> ContactEvent | None:
         """A contact the controller detected, or a TCP force the guard stops at (against the motion
         above its force, any way above its ``max_force``), as a ContactEvent."""
@@ -321,6 +339,7 @@ class URArm(Arm):
         f_base = np.asarray(self._call(self.receive.getActualTCPForce), float)[:3]
         if not np.all(np.isfinite(f_base)):  # a broken force reading is no contact: the stream stops
             raise SensorError(f"UR arm at {self.cfg.host}: TCP force reading {f_base.tolist()} at target {k}")
+        f_base = f_base - self._force_bias  # what the motion adds to the reading at rest
         vec = self.T_world_base[:3, :3] @ f_base
         f = float(np.linalg.norm(f_base))
         if not (detected or guard.trips(f, vec)):

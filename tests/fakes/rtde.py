@@ -46,6 +46,7 @@ class FakeController:
     data_frozen_at: int | None = None  # servoJ index from which the receive data stops updating (stale)
     clock_back_at: int | None = None  # servoJ index at which the controller's timestamp restarts from 0
     contact_force: float = 25.0  # N the TCP force reads once in contact
+    force_offset: float = 0.0  # N (base z) the TCP force reads with nothing touched (a payload set off)
     contact_detection: list[float] | None = None  # the direction given to startContactDetection
     unlock_after_s: float = 5.0  # the controller refuses an unlock until this long after the stop
     unlock_lag_s: float = 0.0  # s after an accepted unlock before the safety mode reads NORMAL (as a UR's)
@@ -299,7 +300,7 @@ class FakeRTDEReceive:
         r = self.robot
         if r.force_nan_at is not None and r.servo_count > r.force_nan_at:
             return [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0]
-        f = r.contact_force if r.in_contact() else 0.0
+        f = (r.contact_force if r.in_contact() else 0.0) + r.force_offset
         return [0.0, 0.0, f, 0.0, 0.0, 0.0]
 
     def isConnected(self) -> bool:
