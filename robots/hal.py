@@ -87,6 +87,13 @@ class Arm(abc.ABC):
         """Refuse a trajectory that does not fit this arm (shared by every backend)."""
         check_trajectory(trajectory, self.specs, current=self.joint_positions(), tolerance=tolerance)
 
+    def check_motion(self, trajectory: JointTrajectory) -> None:
+        """Refuse (InvalidTrajectoryError) a planned trajectory this arm would refuse when sent from
+        its own start: its limits, and whatever more its driver checks (a UR's workspace box). No
+        command, no reading: the planner asks before a plan is taken, so that a motion the arm would
+        refuse mid-attempt is a candidate passed over, not a fault."""
+        check_trajectory(trajectory, self.specs)
+
 
 class Gripper(abc.ABC):
     specs: GripperSpecs

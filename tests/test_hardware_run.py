@@ -96,6 +96,25 @@ def test_a_fault_stops_the_run_and_keeps_what_was_written(tmp_path: Path, fault:
     assert len(read_recording(out / "run.rrd").attempts) == 1  # the recording was closed cleanly
 
 
+@pytest.mark.slow
+def test_a_motion_outside_the_workspace_box_is_a_candidate_passed_over(tmp_path: Path) -> None:
+    """The planning scene does not model a UR's workspace box: a grasp whose TCP went below the
+    box's floor was refused by the driver mid-attempt (FAULT, the run stopped on its second
+    attempt with z_min = 0.05 m). PLAN asks the arm first and takes the next candidate."""
+    out = tmp_path / "run"
+    code, text = _run(
+        out,
+        "fakes.virtual_faults:recorded",
+        *("--objects", "3", "--rounds", "1", "--seed", "0", "--max-attempts", "4"),
+        *("--set", "hardware.ur.workspace_min=[-0.85, -0.85, 0.05]"),
+    )
+    assert code == 0, text
+    attempts, rounds, _ = load_run(out)
+    assert rounds[0]["end_state"] != "FAULT", rounds[0]
+    refused = [r for a in attempts for r in a["extra"].get("plan_rejections", []) if "arm_refuses" in str(r)]
+    assert refused and all("leaves the workspace box" in str(r) for r in refused), refused
+
+
 def test_start_checks_name_the_fields(tmp_path: Path) -> None:
     """The simulated cell's defaults are not a real cell's: refused before anything moves (before
     anything connects: no cell was made)."""

@@ -31,6 +31,7 @@ from cell.planning.scene import PlanningScene, scene_from_config
 from cell.planning.self_filter import not_objects
 from cell.supervisor.records import GraspExecution, PlanResult
 from cell.types import Grasp, PointCloud
+from robots.errors import InvalidTrajectoryError
 from robots.types import CameraFrame, ExecutionResult
 
 if TYPE_CHECKING:
@@ -109,8 +110,23 @@ class RealStages:
             )
         if not isinstance(res, GraspPlan):
             return PlanResult(False, reason=str(res))
+        refused = self._arm_refuses(res)
+        if refused:
+            return PlanResult(False, reason=refused)
         pre = res.stage("pre_grasp").trajectory
         return PlanResult(True, plan=res, trajectory=pre, opening=res.opening, drop=res.drop)
+
+    def _arm_refuses(self, plan: GraspPlan) -> str:
+        """Why the arm would refuse one of the plan's motions (a UR's workspace box, which the
+        planning scene does not model), or "": it refused mid-attempt, a fault that stopped the run."""
+        for stage in plan.stages:
+            if stage.trajectory is None:
+                continue
+            try:
+                self.hw.arm.check_motion(stage.trajectory)
+            except InvalidTrajectoryError as exc:
+                return f"arm_refuses ({stage.name}): {exc}"
+        return ""
 
     def approach_guard(self, ctx: Context) -> ApproachGuard | None:
         """The guarded approach of [planning] (None when ``approach_guard_force`` is 0): the arm

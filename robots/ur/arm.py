@@ -203,6 +203,11 @@ class URArm(Arm):
         """Every check, no command: the servo targets that ``execute`` would send."""
         return prepare_stream(trajectory, self.joint_positions(), self.cfg, self.specs)
 
+    def check_motion(self, trajectory: JointTrajectory) -> None:
+        """The stream's checks (limits, speed between targets, TCP and flange in the workspace box)
+        on the targets ``execute`` would send from the trajectory's start; nothing is read or sent."""
+        prepare_stream(trajectory, np.asarray(trajectory.positions[0], float), self.cfg, self.specs)
+
     def _ensure_connected(self) -> None:
         self._require()
         if not (self.receive.isConnected() and self.control.isConnected()):
