@@ -125,6 +125,31 @@ def test_ground_truth_label_needs_the_object_lifted_into_the_hand():
         cell.close()
 
 
+def test_an_object_in_a_bin_on_a_stand_is_delivered() -> None:
+    """The ground truth counted an object in the bin only below the table + 0.3 m: in a bin standing
+    30 cm up, every delivery was "missed_the_bin" and missing from DR."""
+    from cell.config import load_config
+    from cell.experiment.sim.oracle import SimGroundTruth
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import find_object, list_objects
+
+    for bz in (0.0, 0.3):
+        cfg = load_config(None, [f"world.bin_center=[0.32,-0.4,{bz}]"])
+        cell = make_backend(cfg)
+        try:
+            w = cell.world
+            w.add_object(find_object(list_objects("primitives"), "cube_50"), (0.32, -0.40, bz + 0.05))
+            w.step(480)
+            tidied = SimGroundTruth(cell, cfg, probe=False).after_attempt()
+            assert len(tidied.in_bin) == 1 and w.objects == [], (bz, tidied)
+            # on the table under the raised bin's footprint is not in it
+            if bz > 0:
+                w.add_object(find_object(list_objects("primitives"), "cube_50"), (0.32, -0.40, 0.03))
+                assert SimGroundTruth(cell, cfg, probe=False).after_attempt().in_bin == ()
+        finally:
+            cell.close()
+
+
 @pytest.mark.slow
 def test_floating_hand_round(tmp_path):
     out = tmp_path / "float"

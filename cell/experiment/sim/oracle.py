@@ -174,13 +174,16 @@ class SimGroundTruth:
         in_bin, off = [], []
         table = float(self.world.table_height)
         geo = self.world.config.world
-        bx, by, _ = geo.bin_center
+        bx, by, bz = geo.bin_center  # bz: the bin's bottom, which may stand above the table
         x0, x1, y0, y1 = geo.table_extent
         for o in list(self.world.objects):
             lo, hi = self.world.aabb(o.body_id)
             c = (lo + hi) / 2.0
             in_bin_now = (
-                abs(c[0] - bx) < geo.bin_size[0] / 2 and abs(c[1] - by) < geo.bin_size[1] / 2 and hi[2] < table + 0.3
+                abs(c[0] - bx) < geo.bin_size[0] / 2
+                and abs(c[1] - by) < geo.bin_size[1] / 2
+                and bz - 0.02 <= lo[2]
+                and hi[2] < bz + 0.3  # resting in it, not held above it
             )
             off_table = c[2] < table - 0.02 or not (x0 <= c[0] <= x1) or not (y0 <= c[1] <= y1)
             if in_bin_now or off_table:
