@@ -6,6 +6,7 @@ Perception takes the bin's box (grown by ``perception.fixture_margin``) out of t
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 
 from cell.config import CellConfig, load_config
@@ -159,3 +160,36 @@ def test_a_joint_reading_that_is_not_finite_filters_nothing_of_the_robot() -> No
         assert "finite" in str(exc)
     else:
         raise AssertionError("a NaN joint made a robot body")
+
+
+def test_the_cells_crop_follows_the_work_area_and_the_table() -> None:
+    """The crop was a fixed box, the default cell's work area: with the work area moved 30 cm the
+    cloud held none of the objects and rounds ended "area clear" with them on the table. Unset,
+    it follows [world]; set by hand, a hardware run refuses one that misses the work area."""
+    from cell.experiment.hardware.checks import crop_problems
+    from cell.perception.work_area import perception_config_for
+    from robots.sim.backend import make_backend
+
+    default = CellConfig()
+    assert perception_config_for(default).crop_min == default.perception.crop_min  # the default cell's box
+    assert perception_config_for(default).crop_max == default.perception.crop_max
+    cfg = load_config(overrides=["scene.protocol=single", "scene.seed=5", "world.work_area_center=[0.5,0.3]"])
+    cell = make_backend(cfg)
+    try:
+        build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
+        stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
+        got = stages.perceive(cell.camera.capture())
+        assert got.ok and len(got.cloud) > 100, got.reason
+        assert np.all(np.abs(got.cloud.points[:, 1] - 0.3) < 0.25)
+    finally:
+        cell.close()
+    raised = perception_config_for(load_config(overrides=["world.table_top_z=0.5"]))
+    assert raised.crop_min[2] == pytest.approx(0.45) and raised.crop_max[2] == pytest.approx(0.9)
+    assert crop_problems(cfg) == []
+    beside = load_config(overrides=["world.work_area_center=[0.5,0.3]", "perception.crop_min=[0.25,-0.25,-0.05]"])
+    assert any(
+        "work area (0.350..0.650, 0.150..0.450) m is not inside perception.crop_min/max" in m
+        for m in crop_problems(beside)
+    )
+    low = load_config(overrides=["perception.crop_max=[0.75,0.25,0.05]"])
+    assert any("at least 10 cm above it" in m for m in crop_problems(low))

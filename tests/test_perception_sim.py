@@ -11,7 +11,8 @@ from cell.config import load_config
 from cell.grasping.collision import HandCollisionChecker, closing_mask
 from cell.grasping.hand import ROBOTIQ_2F85 as HAND
 from cell.perception import frame_to_world_points
-from cell.perception.detect import detect, perception_config_for
+from cell.perception.detect import detect
+from cell.perception.work_area import perception_config_for
 
 pytestmark = pytest.mark.slow
 

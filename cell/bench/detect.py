@@ -43,7 +43,8 @@ def _frames() -> list[tuple[str, Any, float]]:
 
 def run(repeats: int = 7) -> str:
     from cell.config import CellConfig
-    from cell.perception.detect import detect, perception_config_for
+    from cell.perception.detect import detect
+    from cell.perception.work_area import perception_config_for
 
     lines = [
         f"cell bench detect: medians of {repeats} runs, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"

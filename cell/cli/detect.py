@@ -62,7 +62,8 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"unknown protocol {protocol!r}; choose from pile, packed, single")
         cfg = build_config(config, set_, **{"scene.protocol": protocol, "scene.objects": objects, "scene.seed": seed})
         from cell.experiment.sim.scenes import build_scene, scene_rng
-        from cell.perception.detect import detect, grasp_record, perception_config_for
+        from cell.perception.detect import detect, grasp_record
+        from cell.perception.work_area import perception_config_for
         from robots.fileio import write_text_atomic
         from robots.sim.backend import make_backend
 

@@ -34,24 +34,6 @@ class Detection:
         return self.perception.ok
 
 
-def perception_config_for(cfg: CellConfig, table_height: float | None = None) -> PerceptionConfig:
-    """The perception section, with the work-area box taken from the scene when the config does
-    not set one (work area + 10 cm around, table - 5 cm to table + 40 cm)."""
-    p = cfg.perception
-    if {"crop_min", "crop_max"} & p.model_fields_set:
-        return p
-    cx, cy = cfg.world.work_area_center
-    half = cfg.world.work_area_size / 2 + 0.10
-    z0 = 0.0 if table_height is None else float(table_height)
-    update: dict[str, Any] = {
-        "crop_min": (cx - half, cy - half, z0 - 0.05),
-        "crop_max": (cx + half, cy + half, z0 + 0.40),
-    }
-    if table_height is not None and p.expected_plane_height is None:
-        update["expected_plane_height"] = z0
-    return p.model_copy(update=update)
-
-
 def detect(
     frames: Sequence[CameraFrame],
     pcfg: PerceptionConfig,
