@@ -182,7 +182,7 @@ class SimGroundTruth:
             in_bin_now = (
                 abs(c[0] - bx) < geo.bin_size[0] / 2
                 and abs(c[1] - by) < geo.bin_size[1] / 2
-                and bz - 0.02 <= lo[2]
+                and bz <= c[2]  # the centre: a tilted body's AABB reaches below the floor it rests on
                 and hi[2] < bz + 0.3  # resting in it, not held above it
             )
             off_table = c[2] < table - 0.02 or not (x0 <= c[0] <= x1) or not (y0 <= c[1] <= y1)
