@@ -120,8 +120,10 @@ def _camera(config: CellSettings, clock: Clock, factory: CameraFactory | None) -
         return factory(config, clock)
     if config.hardware.camera == "realsense":
         from robots.realsense import RealSenseCamera
+        from robots.ur.arm import world_T_base
 
-        return RealSenseCamera(config.hardware.realsense, clock, name=config.camera.name)
+        base = world_T_base(config.robot)[:3, 3]
+        return RealSenseCamera(config.hardware.realsense, clock, name=config.camera.name, base=base)
     return NoCamera()
 
 

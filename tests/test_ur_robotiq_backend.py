@@ -151,6 +151,17 @@ def test_camera_pose_from_fields_and_file(tmp_path: Path) -> None:
             camera_pose(RealSenseConfig(extrinsics_file=str(f)))
 
 
+def test_the_camera_is_checked_against_the_robots_base_not_the_world_origin() -> None:
+    """A lab's world origin may be a room corner: a camera 0.95 m from a base at (4.2, 2, 0) was
+    refused as "5.6 m from the world origin"."""
+    cam = RealSenseConfig(position=(5.15, 2.0, 0.75), quat_xyzw=(1.0, 0.0, 0.0, 0.0))
+    np.testing.assert_allclose(camera_pose(cam, np.array([4.2, 2.0, 0.0]))[:3, 3], (5.15, 2.0, 0.75))
+    with pytest.raises(HardwareError, match="from the world origin"):
+        camera_pose(cam)
+    with pytest.raises(HardwareError, match=r"6\.9 m from the robot.s base at \(12\.0, 2\.0, 0\.0\) m"):
+        camera_pose(cam, np.array([12.0, 2.0, 0.0]))
+
+
 def test_a_malformed_extrinsics_file_is_refused_by_name(tmp_path: Path) -> None:
     """A ragged matrix, a file in another encoding, a dict of rows, numbers written as strings: a
     numpy or codec traceback ("backend failed to start: ValueError ...") without the file's name."""

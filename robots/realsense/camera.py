@@ -33,10 +33,13 @@ def import_realsense() -> ModuleType:
 
 
 class RealSenseCamera(DepthCamera):
-    def __init__(self, cfg: RealSenseConfig, clock: Clock, *, name: str = "main", sdk: Any = None) -> None:
-        """``sdk``: what stands in for the pyrealsense2 module (the virtual cell's); None imports it."""
+    def __init__(
+        self, cfg: RealSenseConfig, clock: Clock, *, name: str = "main", sdk: Any = None, base: Any = None
+    ) -> None:
+        """``sdk``: what stands in for the pyrealsense2 module (the virtual cell's); None imports it.
+        ``base``: the robot base's world position (the camera pose's plausibility check)."""
         self.cfg, self.clock, self.name = cfg, clock, name
-        self.T_world_camera = camera_pose(cfg)  # fail on a bad pose before opening the device
+        self.T_world_camera = camera_pose(cfg, base)  # fail on a bad pose before opening the device
         self._rs = sdk if sdk is not None else import_realsense()
         rs = self._rs
         self._pipeline: Any = rs.pipeline()

@@ -37,7 +37,7 @@ def intrinsics_of(rs_intrinsics: Any) -> CameraIntrinsics:
     )
 
 
-MAX_CAMERA_DISTANCE = 5.0  # m from the world origin (the robot's base): farther is no arm's cell
+MAX_CAMERA_DISTANCE = 5.0  # m from the robot's base: farther is no arm's cell
 
 
 def _matrix(data: object, where: str) -> FloatArray:
@@ -54,9 +54,10 @@ def _matrix(data: object, where: str) -> FloatArray:
     return T
 
 
-def camera_pose(cfg: RealSenseConfig) -> FloatArray:
+def camera_pose(cfg: RealSenseConfig, base: FloatArray | None = None) -> FloatArray:
     """T_world_camera (optical frame) from ``extrinsics_file`` (JSON: a 4x4 list, or an object with
-    key ``T_world_camera``) or else from ``position`` + ``quat_xyzw``; errors name the source."""
+    key ``T_world_camera``) or else from ``position`` + ``quat_xyzw``; errors name the source. ``base``:
+    the robot base's world position, which a plausible camera stands within 5 m of (None: the origin)."""
     if cfg.extrinsics_file is not None:
         p = Path(cfg.extrinsics_file)
         where = f"hardware.realsense.extrinsics_file {p}"
@@ -82,9 +83,12 @@ def camera_pose(cfg: RealSenseConfig) -> FloatArray:
         )
     if not np.all(np.isfinite(T)):
         raise HardwareError(f"{where}: not every entry is finite ({T.tolist()})")
-    if not np.linalg.norm(T[:3, 3]) <= MAX_CAMERA_DISTANCE:
+    origin = np.zeros(3) if base is None else np.asarray(base, float)  # a lab's world origin may be a room corner
+    far = float(np.linalg.norm(T[:3, 3] - origin))
+    if not far <= MAX_CAMERA_DISTANCE:
+        what = "the world origin" if base is None else f"the robot's base at {tuple(np.round(origin, 3).tolist())} m"
         raise HardwareError(
-            f"{where}: the camera is {np.linalg.norm(T[:3, 3]):.1f} m from the world origin "
+            f"{where}: the camera is {far:.1f} m from {what} "
             f"(more than {MAX_CAMERA_DISTANCE} m: millimetres written as metres?)"
         )
     R = T[:3, :3]

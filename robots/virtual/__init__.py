@@ -24,10 +24,14 @@ def drivers(settings: CellSettings, faults: VirtualFaults | None = None) -> Hard
 
 def drivers_for(cell: VirtualCell) -> HardwareDrivers:
     from robots.realsense.camera import RealSenseCamera
+    from robots.ur.arm import world_T_base
     from robots.virtual.realsense import VirtualRealSense
 
     def camera(cfg: CellSettings, clock: Clock) -> RealSenseCamera:
-        return RealSenseCamera(cfg.hardware.realsense, clock, name=cfg.camera.name, sdk=VirtualRealSense(cell))
+        base = world_T_base(cfg.robot)[:3, 3]
+        return RealSenseCamera(
+            cfg.hardware.realsense, clock, name=cfg.camera.name, sdk=VirtualRealSense(cell), base=base
+        )
 
     return HardwareDrivers(
         rtde_factory=cell.controller.factory,
