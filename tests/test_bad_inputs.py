@@ -130,13 +130,20 @@ def test_a_mesh_path_escaping_the_objects_folder_is_refused(tmp_path: Path) -> N
         list_objects("ycb", objs)
 
 
-
-
 def test_a_camera_depth_range_that_keeps_nothing_is_refused() -> None:
     """Before: min_depth 5 m above max_depth 3 m ran, every pixel refused, DR 0% 'max_perception_failures'."""
     with pytest.raises(ConfigError, match=r"min_depth \(5.0\) must be below max_depth \(3.0\)"):
         load_config(overrides=["hardware.realsense.min_depth=5"])
     load_config(overrides=["hardware.realsense.min_depth=0.2", "hardware.realsense.max_depth=1.5"])
+
+
+def test_a_table_top_moved_alone_is_refused_where_the_bin_would_sink_into_it() -> None:
+    """Before: `world.table_top_z = 0.3` alone left the bin's floor 30 cm inside the table; its drop
+    pose was 5 cm above the table top and what was let go there landed on the table."""
+    with pytest.raises(ConfigError, match=r"bin_center \(0.32, -0.4, 0.0\) .* floor 0.300 m below table_top_z = 0.3"):
+        load_config(overrides=["world.table_top_z=0.3"])
+    load_config(overrides=["world.table_top_z=0.3", "world.bin_center=[0.32,-0.4,0.3]"])  # on the table
+    load_config(overrides=["world.table_top_z=0.3", "world.bin_center=[0.32,-0.9,0.0]"])  # on the floor beside it
 
 
 def test_a_work_area_off_the_table_and_an_empty_name_list_are_refused(monkeypatch, capsys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

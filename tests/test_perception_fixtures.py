@@ -183,7 +183,7 @@ def test_the_cells_crop_follows_the_work_area_and_the_table() -> None:
         assert np.all(np.abs(got.cloud.points[:, 1] - 0.3) < 0.25)
     finally:
         cell.close()
-    raised = perception_config_for(load_config(overrides=["world.table_top_z=0.5"]))
+    raised = perception_config_for(load_config(overrides=["world.table_top_z=0.5", "world.bin_center=[0.32,-0.4,0.5]"]))
     assert raised.crop_min[2] == pytest.approx(0.45) and raised.crop_max[2] == pytest.approx(0.9)
     assert crop_problems(cfg) == []
     beside = load_config(overrides=["world.work_area_center=[0.5,0.3]", "perception.crop_min=[0.25,-0.25,-0.05]"])

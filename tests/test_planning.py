@@ -176,7 +176,7 @@ def _bin_boxes_planning(scene: object) -> list[tuple[np.ndarray, np.ndarray]]:
 
 @pytest.mark.parametrize(
     "override",
-    [{}, {"bin_center": (0.40, 0.35, 0.0), "bin_size": (0.30, 0.26, 0.12), "bin_wall": 0.015, "table_top_z": 0.02}],
+    [{}, {"bin_center": (0.40, 0.35, 0.02), "bin_size": (0.30, 0.26, 0.12), "bin_wall": 0.015, "table_top_z": 0.02}],
     ids=["defaults", "override"],
 )
 def test_scene_matches_sim_world(kin: Kinematics, override: dict) -> None:

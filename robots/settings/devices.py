@@ -124,6 +124,21 @@ class WorldConfig(Section):
         return v
 
     @model_validator(mode="after")
+    def _bin_not_inside_the_table(self) -> WorldConfig:
+        """A bin over the table stands on it or higher: a table top moved alone left it inside the
+        table, its drop pose 5 cm above the table, its releases on the table top."""
+        (bx, by, bz), (sx, sy, _) = self.bin_center, self.bin_size
+        x0, x1, y0, y1 = self.table_extent
+        over = bx + sx / 2 > x0 and bx - sx / 2 < x1 and by + sy / 2 > y0 and by - sy / 2 < y1
+        if over and bz < self.table_top_z - 0.005:
+            raise ValueError(
+                f"bin_center {self.bin_center} stands over the table_extent {self.table_extent} with its floor "
+                f"{self.table_top_z - bz:.3f} m below table_top_z = {self.table_top_z}: set its z to the table top "
+                "(or the stand it is on)"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _work_area_on_the_table(self) -> WorldConfig:
         """Objects are presented in the work area: off the table they fall to the floor."""
         (cx, cy), h = self.work_area_center, self.work_area_size / 2
