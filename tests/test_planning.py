@@ -508,3 +508,40 @@ def test_timing_samples_toppras_const_accel_output() -> None:
         t = np.linspace(0.0, ours.duration, 97)
         for order, got in enumerate(ours.sample(t)):
             np.testing.assert_allclose(got, theirs(t, order), atol=1e-10)
+
+
+def test_a_cell_far_from_the_world_origin_keeps_its_floor_and_staging() -> None:
+    """A lab's world origin may be a room corner: the floors were centred on the origin (4 m in the
+    planner, 6 m in the simulator) and objects were staged at a fixed point, inside a cell built there."""
+    from cell.config import load_config
+    from cell.experiment.sim.scenes import build_scene, scene_rng
+    from cell.planning.kinematics import kinematics_from_config
+    from robots.sim import world as W
+
+    dx = 5.0
+    cfg = load_config(
+        overrides=[
+            f"robot.base_position=[{dx},0,0]",
+            f"world.table_extent=[{dx + 0.15},{dx + 1.05},-0.6,0.6]",
+            f"world.bin_center=[{dx + 0.32},-0.4,0]",
+            f"world.work_area_center=[{dx + 0.5},0]",
+            f"camera.eye=[{dx + 0.95},0,0.75]",
+            f"camera.target=[{dx + 0.5},0,0]",
+            "scene.objects=3",
+            "scene.seed=1",
+        ]
+    )
+    scene = scene_from_config(kinematics_from_config(cfg), cfg)
+    floor = next(o for o in scene.static if o.name == "floor")
+    assert floor.lo[0] < dx < floor.hi[0] and floor.lo[0] < dx + 1.05 < floor.hi[0]
+    sim = W.SimWorld(cfg)
+    try:
+        lo, hi = sim.aabb(sim.floor_id)
+        assert lo[0] < dx and dx + 1.05 < hi[0]
+        objs = build_scene(sim, cfg.scene, scene_rng(cfg.scene.seed))
+        assert len(objs) == 3
+        for o in objs:
+            c = np.mean(sim.aabb(o.body_id), axis=0)
+            assert abs(c[0] - (dx + 0.5)) < 0.2 and abs(c[1]) < 0.2 and c[2] > 0, c  # in the work area
+    finally:
+        sim.close()

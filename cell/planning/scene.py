@@ -526,10 +526,10 @@ def add_table_and_bin(scene: PlanningScene, p: object, padding: float = 0.0) -> 
     T[:3, 3] = [(x0 + x1) / 2, (y0 + y1) / 2, top - th / 2]
     scene.add_box("table", (x1 - x0, y1 - y0, th), T)
     floor_z = top - float(p.floor_depth)  # type: ignore[attr-defined]
-    T = np.eye(4)
-    T[:3, 3] = [0.0, 0.0, floor_z - 0.005]
-    scene.add_box("floor", (4.0, 4.0, 0.01), T)
     base = scene.kin.T_world_base[:3, 3]
+    T = np.eye(4)
+    T[:3, 3] = [base[0], base[1], floor_z - 0.005]  # under the arm, wherever the world's origin is
+    scene.add_box("floor", (4.0, 4.0, 0.01), T)
     ps = float(p.pedestal_size)  # type: ignore[attr-defined]
     if ps > 0 and base[2] - floor_z > 0.01:
         T = np.eye(4)

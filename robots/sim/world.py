@@ -125,7 +125,8 @@ class SimWorld:
         c, cfg = self.client, self.config
         geo, t0 = cfg.world, self.table_height
         floor_z = t0 - geo.floor_depth
-        self.floor_id = self._box((3.0, 3.0, 0.01), (0.0, 0.0, floor_z - 0.01), (0.55, 0.55, 0.55, 1))
+        bx, by, _ = cfg.robot.base_position  # the floor under the cell, wherever the world's origin is
+        self.floor_id = self._box((3.0, 3.0, 0.01), (bx, by, floor_z - 0.01), (0.55, 0.55, 0.55, 1))
         x0, x1, y0, y1 = geo.table_extent
         self.table_id = self._box(
             ((x1 - x0) / 2, (y1 - y0) / 2, geo.floor_depth / 2),

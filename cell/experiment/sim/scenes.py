@@ -31,7 +31,7 @@ STABLE_TILT_DEG = 12.0  # a procedural packed object rests on a face it needs th
 PACKED_DROP = 0.004  # m above the table a packed object starts (PyBullet's collision margin)
 PACKED_MAX_COVER = 0.7  # standing footprints above this share of the area cannot be laid out at random
 WALL_HEIGHT = 0.25
-STAGING = (0.0, 3.0, 2.0)  # where an object is loaded to measure it, far from everything
+STAGING = (0.0, 3.0, 2.0)  # where an object is loaded to measure it, far from everything: from the robot's base
 STILL_SPEED = 0.005  # m/s: a scene is settled when no object moves faster than this
 STILL_SPIN = 0.05  # rad/s, and none turns faster than this
 
@@ -86,10 +86,17 @@ def _walls(world: SimWorld, center: tuple[float, float], size: float) -> list[in
     ]
 
 
+def _staging(world: SimWorld) -> FloatArray:
+    """STAGING beside the cell wherever it stands (a cell built 3 m from the world origin held
+    its objects inside the cell's parts)."""
+    bx, by, _ = world.config.robot.base_position
+    return np.array([bx + STAGING[0], by + STAGING[1], float(world.table_height) + STAGING[2]])
+
+
 def _load_staged(world: SimWorld, specs: list[ObjectSpec]) -> list[SimObject]:
-    objs = []
+    objs, at = [], _staging(world)
     for k, s in enumerate(specs):
-        objs.append(world.add_object(s, (STAGING[0] + 0.5 * k, STAGING[1], STAGING[2])))
+        objs.append(world.add_object(s, (float(at[0]) + 0.5 * k, float(at[1]), float(at[2]))))
     return objs
 
 
@@ -101,8 +108,9 @@ def _freeze(world: SimWorld, obj: SimObject, pos: FloatArray, quat: FloatArray) 
 
 def _park(world: SimWorld, objs: list[SimObject]) -> None:
     """Hold not-yet-placed objects still at the staging area (gravity would drop them)."""
+    at = _staging(world)
     for k, o in enumerate(objs):
-        _freeze(world, o, np.array([STAGING[0] + 0.5 * k, STAGING[1], STAGING[2]]), np.array([0.0, 0, 0, 1]))
+        _freeze(world, o, at + np.array([0.5 * k, 0.0, 0.0]), np.array([0.0, 0, 0, 1]))
 
 
 @dataclass(frozen=True)
@@ -231,9 +239,9 @@ def _stance(world: SimWorld, obj: SimObject) -> _Stance:
     c = world.client
     n, verts = p.getMeshData(obj.body_id, -1, physicsClientId=c)  # all convex parts, link frame, scaled
     if n < 4:  # primitive shapes have no mesh: their AABB as loaded is exact
-        p.resetBasePositionAndOrientation(obj.body_id, list(STAGING), [0, 0, 0, 1], physicsClientId=c)
+        base = _staging(world)
+        p.resetBasePositionAndOrientation(obj.body_id, base.tolist(), [0, 0, 0, 1], physicsClientId=c)
         lo, hi = world.aabb(obj.body_id)
-        base = np.array(STAGING)
         stance = _Stance(
             np.array([0.0, 0, 0, 1]), (hi - lo)[:2] / 2, (lo + hi)[:2] / 2 - base[:2], float(lo[2] - base[2])
         )
@@ -387,7 +395,7 @@ def _packed(world: SimWorld, cfg: SceneConfig, area: WorkArea, rng: np.random.Ge
         # (VGN's packed scenes instead keep fewer objects). Deterministic: the same rng.
         big = order[0]
         world.remove_object(objs[big].body_id)
-        objs[big] = world.add_object(choose_specs(cfg, rng, n=1)[0], STAGING)
+        objs[big] = world.add_object(choose_specs(cfg, rng, n=1)[0], tuple(_staging(world).tolist()))
         stances[big] = _stance(world, objs[big])
         _park(world, objs)
     if not placed:
