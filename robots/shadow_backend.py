@@ -34,7 +34,7 @@ from robots.types import (
     JointTrajectory,
     SafetyState,
 )
-from robots.ur.checks import prepare_stream, ur_specs
+from robots.ur.checks import check_planned, prepare_stream, ur_specs
 from robots.ur.kinematics import tcp_poses
 
 BACKEND_NAME = "ur_robotiq_shadow"
@@ -91,6 +91,9 @@ class ShadowArm(Arm):
         self._shadow_checks(trajectory)
         self.log.add("ur", "startContactDetection", force_n=guard.force)
         return self.inner.execute_guarded(trajectory, guard)
+
+    def check_motion(self, trajectory: JointTrajectory) -> None:
+        check_planned(trajectory, self.cfg, self.specs)  # what the real arm would refuse at PLAN
 
     def unlock_protective_stop(self) -> None:
         self.log.add("dashboard", "unlockProtectiveStop")

@@ -150,6 +150,33 @@ def test_an_object_in_a_bin_on_a_stand_is_delivered() -> None:
             cell.close()
 
 
+def test_a_tilted_body_resting_in_the_bin_is_delivered() -> None:
+    """PyBullet's AABB of a turned mesh bounds its rotated local box: a body resting tilted in the
+    bin reaches 4 cm "below" the floor by it. A test on the AABB's lower corner left it out of the
+    bin (and changed the default cell's rows); the body's centre is what rests above the floor."""
+    import pybullet as p
+
+    from cell.config import CellConfig
+    from cell.experiment.sim.oracle import SimGroundTruth
+    from robots.sim.backend import make_backend
+    from robots.sim.objects import find_object, list_objects
+
+    cfg = CellConfig()
+    cell = make_backend(cfg)
+    try:
+        w = cell.world
+        bx, by, bz = cfg.world.bin_center
+        o = w.add_object(find_object(list_objects("procedural"), "008"), (bx, by, 0.3))
+        quat = p.getQuaternionFromEuler([0.9, 0.5, 0.3])
+        p.resetBasePositionAndOrientation(o.body_id, [bx, by, 0.3], quat, physicsClientId=w.client)
+        w.step(600)
+        lo, hi = w.aabb(o.body_id)
+        assert lo[2] < bz - 0.02 < bz < (lo[2] + hi[2]) / 2  # the case: a loose AABB, a centre above the floor
+        assert SimGroundTruth(cell, cfg, probe=False).after_attempt().in_bin == (o.name,)
+    finally:
+        cell.close()
+
+
 @pytest.mark.slow
 def test_floating_hand_round(tmp_path):
     out = tmp_path / "float"

@@ -5,11 +5,13 @@ Perception takes the bin's box (grown by ``perception.fixture_margin``) out of t
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 import trimesh
 
-from cell.config import CellConfig, load_config
+from cell.config import CellConfig, config_to_toml, load_config
 from cell.config.perception import PerceptionConfig
 from cell.experiment.sim.scenes import build_scene, capture_scene, scene_rng
 from cell.perception import process_frame
@@ -171,9 +173,26 @@ def test_the_cells_crop_follows_the_work_area_and_the_table() -> None:
     from robots.sim.backend import make_backend
 
     default = CellConfig()
-    assert perception_config_for(default).crop_min == default.perception.crop_min  # the default cell's box
-    assert perception_config_for(default).crop_max == default.perception.crop_max
+    assert default.perception.crop_min == PerceptionConfig().crop_min  # the default cell's box, as before
+    assert default.perception.crop_max == PerceptionConfig().crop_max
     cfg = load_config(overrides=["scene.protocol=single", "scene.seed=5", "world.work_area_center=[0.5,0.3]"])
+    assert cfg.perception.crop_min[:2] == pytest.approx((0.25, 0.05)) and cfg.perception.crop_source == "world"
+    # a run folder's config and a parallel worker's copy hold every field: the crop still follows [world]
+    # there, and one set by hand stays set (a field-set test saw every field set and took the default box)
+    moved = load_config(overrides=["world.work_area_center=[0.5,-0.2]"])
+    for again in (
+        load_config(overrides=["world.work_area_center=[0.5,-0.2]"]).model_validate_json(cfg.model_dump_json()),
+        CellConfig.model_validate(tomllib.loads(config_to_toml(cfg))),
+    ):
+        assert again.perception.crop_min == cfg.perception.crop_min and again.perception.crop_source == "world"
+        dragged = CellConfig.model_validate(
+            {**tomllib.loads(config_to_toml(again)), "world": moved.world.model_dump(mode="json")}
+        )
+        assert dragged.perception.crop_min == moved.perception.crop_min  # it follows a world changed on resume
+    own = load_config(overrides=["perception.crop_min=[0.2,-0.3,-0.05]"])
+    assert own.perception.crop_source == "set"
+    back = CellConfig.model_validate(tomllib.loads(config_to_toml(own)))
+    assert back.perception.crop_source == "set" and back.perception.crop_min == (0.2, -0.3, -0.05)
     cell = make_backend(cfg)
     try:
         build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))

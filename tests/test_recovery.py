@@ -383,3 +383,31 @@ def test_the_release_marks_the_jaws_opened(monkeypatch: pytest.MonkeyPatch) -> N
         stages.release_and_home(ctx)  # type: ignore[arg-type]
         # a release that did not run leaves the close's detection in force (the object may be held)
         assert ctx.jaws_opened is release_ok and ran == ([("release",), ("home",)] if release_ok else [("release",)])
+
+
+def test_a_replan_after_contact_the_arm_would_refuse_backs_off_instead(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The lift and transit re-planned from a contact were not asked of the arm (PLAN's
+    ``check_motion``): one leaving a UR's workspace box was refused mid-attempt, a FAULT."""
+    from robots.errors import InvalidTrajectoryError
+
+    cfg = CellConfig()
+    cell, _ = _world(cfg, raised=False)
+    try:
+        _, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        stages = RealStages(cfg, cell, scorer=object())  # type: ignore[arg-type]
+        ctx = Context(hw=cell, config=cfg, stages=stages, rng=np.random.default_rng(0))
+        cloud = PointCloud(_cube_cloud())
+        ctx.perception = PerceptionResult(True, None, cloud, None, cloud)
+        guard = stages.approach_guard(ctx)
+        assert guard is not None and guard.replan is not None
+        q_stop = plan.stage("approach").trajectory.positions[-3]  # stopped just short of the grasp
+        assert isinstance(guard.replan(plan, q_stop), GraspPlan)
+
+        def refuse(trajectory: object) -> None:
+            raise InvalidTrajectoryError("servo target 9: TCP leaves the workspace box")
+
+        monkeypatch.setattr(cell.arm, "check_motion", refuse)
+        why = guard.replan(plan, q_stop)
+        assert isinstance(why, str) and why.startswith("arm_refuses") and "workspace box" in why
+    finally:
+        cell.close()

@@ -199,8 +199,11 @@ def test_the_tcp_force_at_rest_is_not_taken_for_contact() -> None:
     last = result.transitions[-1]
     assert (last.source, last.outcome, last.target) == ("GRASP", "fault", "FAULT"), result.transitions
     assert "12.0 N at rest" in last.reason and "payload" in last.reason
-    n_pre = len(robot.named("servoJ"))
-    assert not robot.named("startContactDetection") and n_pre == robot.servo_count  # the approach never began
+    from robots.settings.hardware import URConfig
+    from robots.ur.streaming import resample
+
+    n_pre = len(resample(_plan().stage("pre_grasp").trajectory, URConfig().control_rate_hz))
+    assert not robot.named("startContactDetection") and robot.servo_count == n_pre  # the approach never began
     assert not any(c.startswith("SET POS 255") for c in gripper_cmds)
 
 

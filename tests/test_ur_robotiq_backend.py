@@ -172,6 +172,7 @@ def test_a_malformed_extrinsics_file_is_refused_by_name(tmp_path: Path) -> None:
         json.dumps({"T_world_camera": {"r0": rows[0]}}),
         json.dumps([[str(v) for v in r] for r in rows]),
         json.dumps([[True, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+        json.dumps([[10**400, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
     )
     for text in bad_json:
         f.write_text(text)

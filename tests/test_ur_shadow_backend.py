@@ -65,3 +65,25 @@ def test_shadow_checks_logs_and_runs_in_the_simulator(tmp_path: Path) -> None:
     assert recs[2] == {"device": "robotiq", "command": f"SET POS 255 SPE {spe} FOR {force} GTO 1"}
     assert len(recs) == 3
     assert [json.loads(line) for line in log_file.read_text().splitlines()] == recs
+
+
+def test_the_dry_run_refuses_at_plan_time_what_the_real_arm_would() -> None:
+    """The shadow arm checked the workspace box in execute only: PLAN (``check_motion``) passed a
+    grasp leaving it, and the dry run faulted mid-attempt where the real arm's plan is passed over.
+    An empty trajectory is refused by name, not an IndexError."""
+    from robots.hal import Arm
+    from robots.ur.arm import URArm
+
+    cfg = load_config(None, ["hardware.shadow_print=false", "hardware.ur.workspace_min=[-0.85, -0.85, 0.80]"])
+    cell = make_backend(cfg)
+    try:
+        traj = _move(cell.arm.joint_positions(), np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0]), 1.0)
+        with pytest.raises(InvalidTrajectoryError, match="leaves the workspace box"):
+            cell.arm.check_motion(traj)
+    finally:
+        cell.close()
+    empty = JointTrajectory(np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6)))
+    arm = URArm(cfg.hardware.ur, cfg.robot, connect=False)
+    for check in (arm.check_motion, lambda t: Arm.check_motion(arm, t)):
+        with pytest.raises(InvalidTrajectoryError, match="at least 2 samples"):
+            check(empty)

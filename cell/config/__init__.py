@@ -16,7 +16,7 @@ import tomli_w
 from pydantic import ValidationError, model_validator
 
 from cell.config.calibration import CalibrationConfig
-from cell.config.perception import PerceptionConfig, SamplingConfig
+from cell.config.perception import PerceptionConfig, SamplingConfig, work_area_crop
 from cell.config.planning import PlanningConfig
 from cell.config.scene import SceneConfig
 from cell.config.scoring import ScoringConfig
@@ -40,6 +40,16 @@ class CellConfig(CellSettings):
                 world = dict(data.get("world") or {})
                 data = {**data, "scene": scene, "world": {**moved, **world}}
         return data
+
+    @model_validator(mode="after")
+    def _crop_follows_the_world(self) -> CellConfig:
+        """``perception.crop_source = "world"``: the crop is the work area's, wherever [world] puts it
+        (a fixed default box left a moved work area's objects out of the cloud)."""
+        if self.perception.crop_source == "world":
+            lo, hi = work_area_crop(self.world, float(self.world.table_top_z))
+            if (lo, hi) != (self.perception.crop_min, self.perception.crop_max):
+                self.perception = self.perception.model_copy(update={"crop_min": lo, "crop_max": hi})
+        return self
 
     scene: SceneConfig = SceneConfig()
     supervisor: SupervisorConfig = SupervisorConfig()

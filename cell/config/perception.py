@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, Literal
+
 from pydantic import Field, model_validator
 
 from robots.settings.base import Section
@@ -9,9 +11,27 @@ from robots.settings.base import Section
 Vec3 = tuple[float, float, float]
 
 
+CROP_AROUND = 0.10  # m of crop around the work-area square
+CROP_BELOW, CROP_ABOVE = 0.05, 0.40  # m below and above the table top
+
+
+def work_area_crop(world: Any, table_z: float) -> tuple[Vec3, Vec3]:
+    """The crop of a work area (``[world]``) whose table top is at ``table_z``: its square plus
+    ``CROP_AROUND``, from ``CROP_BELOW`` under the table top to ``CROP_ABOVE`` over it."""
+    cx, cy = world.work_area_center
+    half = world.work_area_size / 2 + CROP_AROUND
+    return (cx - half, cy - half, table_z - CROP_BELOW), (cx + half, cy + half, table_z + CROP_ABOVE)
+
+
 class PerceptionConfig(Section):
     crop_min: Vec3 = Field((0.25, -0.25, -0.05), description="work-area box, world frame (m), lower corner")
     crop_max: Vec3 = Field((0.75, 0.25, 0.40), description="work-area box, world frame (m), upper corner")
+    crop_source: Literal["world", "set"] = Field(
+        "world",
+        description="'world': in a cell's config the box is [world]'s work area + 10 cm around, from 5 cm below"
+        " the table top to 40 cm above it (crop_min/max then say what it came to); 'set': crop_min/max as given"
+        " (setting either makes it 'set')",
+    )
     max_depth: float = Field(3.0, gt=0.0, description="depth readings beyond this (m) are dropped")
     voxel_size: float = Field(0.003, ge=0.0, description="voxel downsampling (m); 0 keeps every point")
     normal_radius: float = Field(0.012, gt=0.0, description="normal estimation radius (m)")
@@ -46,6 +66,14 @@ class PerceptionConfig(Section):
     )
     robot_margin: float = Field(0.02, ge=0.0, le=0.2, description="m those boxes are grown by for that")
     seed: int = Field(0, description="seed of open3d's RANSAC")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _a_crop_given_is_set(cls, data: Any) -> Any:
+        """A crop written in a config is the user's (a run folder's config also says its source)."""
+        if isinstance(data, dict) and ({"crop_min", "crop_max"} & data.keys()) and "crop_source" not in data:
+            data = {**data, "crop_source": "set"}
+        return data
 
     @model_validator(mode="after")
     def _box_ordered(self) -> PerceptionConfig:

@@ -141,6 +141,9 @@ class RealStages:
 
         def replan(plan: GraspPlan, q_now: np.ndarray) -> object:
             new = replan_from_contact(plan, q_now, scene, self.config, limits=limits)
+            refused = self._arm_refuses(new) if isinstance(new, GraspPlan) else ""
+            if refused:  # the arm would refuse it mid-way: back off instead
+                return refused
             if isinstance(new, GraspPlan) and new.drop is not None and ctx.record is not None:
                 ctx.record.extra["drop"] = {**new.drop, "replanned": True}  # the drop that runs now
             return new

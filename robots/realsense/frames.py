@@ -46,7 +46,10 @@ def _matrix(data: object, where: str) -> FloatArray:
         isinstance(row, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
         for row in data
     )
-    T = np.asarray(data, dtype=float) if ok and len({len(r) for r in data}) <= 1 else np.zeros(0)  # type: ignore[union-attr, arg-type]
+    try:
+        T = np.asarray(data, dtype=float) if ok and len({len(r) for r in data}) <= 1 else np.zeros(0)  # type: ignore[union-attr, arg-type]
+    except OverflowError:  # an integer of 400 digits is a JSON number, not a float
+        T = np.zeros(0)
     if T.shape != (4, 4):
         raise HardwareError(
             f"{where}: expected a 4x4 matrix of numbers (or {{'T_world_camera': 4x4}}), got {str(data)[:120]}"

@@ -33,7 +33,7 @@ from robots.hal import Arm
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
 from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, JointTrajectory, SafetyState
-from robots.ur.checks import prepare_stream, ur_specs
+from robots.ur.checks import check_planned, prepare_stream, ur_specs
 from robots.ur.freshness import RTDEFreshness
 from robots.ur.kinematics import tcp_poses
 from robots.ur.rtde_loader import DashboardFactory, RTDEFactory, dashboard_client, rtde_interfaces
@@ -206,7 +206,7 @@ class URArm(Arm):
     def check_motion(self, trajectory: JointTrajectory) -> None:
         """The stream's checks (limits, speed between targets, TCP and flange in the workspace box)
         on the targets ``execute`` would send from the trajectory's start; nothing is read or sent."""
-        prepare_stream(trajectory, np.asarray(trajectory.positions[0], float), self.cfg, self.specs)
+        check_planned(trajectory, self.cfg, self.specs)
 
     def _ensure_connected(self) -> None:
         self._require()

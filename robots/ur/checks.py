@@ -52,3 +52,12 @@ def prepare_stream(trajectory: JointTrajectory, current: FloatArray, cfg: URConf
         tcp_offset=cfg.tcp_offset,
     )
     return stream
+
+
+def check_planned(trajectory: JointTrajectory, cfg: URConfig, specs: ArmSpecs) -> None:
+    """``prepare_stream``'s checks on a planned trajectory from its own start (the arm's ``check_motion``:
+    nothing read, nothing sent). Raises InvalidTrajectoryError."""
+    q = np.asarray(trajectory.positions, dtype=float)
+    if q.ndim != 2 or len(q) == 0:
+        raise InvalidTrajectoryError(f"a trajectory needs at least 2 samples, got {len(q)}")
+    prepare_stream(trajectory, q[0], cfg, specs)

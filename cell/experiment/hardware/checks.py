@@ -110,11 +110,11 @@ def crop_problems(config: CellConfig) -> list[str]:
     """A crop set in [perception] must hold the work area from the table top up (an unset one
     follows [world]): a crop beside it left the cloud empty, and rounds ended "area clear"."""
     p = config.perception
-    if not {"crop_min", "crop_max"} & p.model_fields_set:
+    if p.crop_source != "set":
         return []
     lo, hi = np.asarray(p.crop_min, float), np.asarray(p.crop_max, float)
     (cx, cy), h, z = config.world.work_area_center, config.world.work_area_size / 2, config.world.table_top_z
-    box = f"perception.crop_min/max {tuple(lo)} .. {tuple(hi)} (world)"
+    box = f"perception.crop_min/max {tuple(lo.tolist())} .. {tuple(hi.tolist())} (world)"
     if not (lo[0] <= cx - h and cx + h <= hi[0] and lo[1] <= cy - h and cy + h <= hi[1]):
         area = f"({cx - h:.3f}..{cx + h:.3f}, {cy - h:.3f}..{cy + h:.3f}) m"
         return [f"world.work_area_center/size: the work area {area} is not inside {box}"]
