@@ -306,3 +306,21 @@ def test_arm_specs_faster_than_the_config_allows_are_refused_before_motion() -> 
             check_cell(hw, cfg)
     finally:
         hw.close()
+
+
+def test_a_camera_pose_that_puts_the_table_elsewhere_is_refused_before_the_first_round() -> None:
+    """A rigid but wrong camera pose (6 cm too high: a calibration of another mounting) passed every
+    check and put every grasp 6 cm off. One frame at the start: the table must be where [world] is."""
+    ok = load_config(VIRTUAL, ["scoring.scorer=antipodal"])
+    hw = make_backend(ok)
+    try:
+        hardware_parts(hw, ok, Operator())  # the virtual cell's own pose: the table where [world] has it
+    finally:
+        hw.close()
+    off = load_config(VIRTUAL, ["scoring.scorer=antipodal", "hardware.realsense.position=[0.95, 0.0, 0.81]"])
+    hw = make_backend(off)
+    try:
+        with pytest.raises(UserError, match=r"sees the table at z = 0\.0[5-7]\d m.*world\.table_top_z = 0\.0 m"):
+            hardware_parts(hw, off, Operator())
+    finally:
+        hw.close()

@@ -19,7 +19,9 @@ from cell.errors import UserError
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.planning.grasp_motion import drop_pose_candidates
 from cell.planning.kinematics import Kinematics, kinematics_from_config
+from cell.supervisor.stages import RealStages
 from robots.hal import CellHardware
+from robots.hardware_backend import NoCamera
 from robots.types import SafetyState
 from robots.ur.arm import world_T_base
 from robots.ur.kinematics import flange_poses, tcp_poses
@@ -262,3 +264,32 @@ def speed_problems(hw: CellHardware, kin: Kinematics, config: CellConfig) -> lis
 def kin_model_name(hw: CellHardware) -> str:
     cfg = getattr(hw.arm, "cfg", None)
     return str(getattr(cfg, "model", "?"))
+
+
+CAMERA_PLANE_TOLERANCE_DEG = 5.0  # the table seen against [world]'s: a calibration this far off misplaces grasps
+
+
+def camera_problems(stages: RealStages, config: CellConfig) -> list[str]:
+    """One frame before the first round: the table the camera sees must be where [world] says it is
+    (its height at the work area's centre within ``perception.plane_height_tolerance``, level within
+    5 degrees). A rigid but wrong camera pose (a calibration from another mounting, an inverted
+    matrix) passed every check before and put every grasp off by its error."""
+    hw = stages.hw
+    if isinstance(hw.camera, NoCamera):
+        return []
+    result = stages.perceive(hw.camera.capture())
+    (cx, cy), z_table = config.world.work_area_center, float(config.world.table_top_z)
+    where = "hardware.realsense.extrinsics_file (or position / quat_xyzw)"
+    if result.plane is None:
+        return [f"the camera sees no table in the work area ({result.reason}): check {where} and world.table_top_z"]
+    n, d = np.asarray(result.plane.normal, float), float(result.plane.d)
+    z = -(d + n[0] * cx + n[1] * cy) / n[2]
+    tilt = float(np.degrees(np.arccos(np.clip(abs(n[2]), 0.0, 1.0))))
+    tol = float(config.perception.plane_height_tolerance)
+    if not (abs(z - z_table) <= tol and tilt <= CAMERA_PLANE_TOLERANCE_DEG):
+        return [
+            f"the camera sees the table at z = {z:.3f} m, tilted {tilt:.1f} deg, at the work area's centre; "
+            f"world.table_top_z = {z_table} m (within {tol} m, {CAMERA_PLANE_TOLERANCE_DEG} deg): the camera pose "
+            f"({where}) or the table height is wrong, and every grasp would be off by as much"
+        ]
+    return []

@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from cell.config import CellConfig
-from cell.experiment.hardware.checks import check_cell, check_config
+from cell.errors import UserError
+from cell.experiment.hardware.checks import camera_problems, check_cell, check_config
 from cell.experiment.hardware.operator import Operator, OperatorScene, stop_after
 from cell.supervisor.stages import RealStages
 from robots.hal import CellHardware
@@ -22,6 +23,9 @@ def hardware_parts(
     stages = RealStages(config, hw, unplanned_home=None)
     check_config(config, stages.kin)
     speed = check_cell(hw, config)
+    problems = camera_problems(stages, config)  # not in check_cell: `cell calibrate` finds the pose
+    if problems:
+        raise UserError("the camera's view is not this cell's:\n  " + "\n  ".join(problems))
     operator.say(
         f"{hw.backend_name}: speed slider {100 * speed:.0f}% x hardware.ur.speed_scaling "
         f"{100 * config.hardware.ur.speed_scaling:.0f}%; labels: VERIFY (no ground truth on hardware)"
