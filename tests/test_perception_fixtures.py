@@ -6,6 +6,7 @@ Perception takes the bin's box (grown by ``perception.fixture_margin``) out of t
 from __future__ import annotations
 
 import tomllib
+from typing import Any
 
 import numpy as np
 import pytest
@@ -96,20 +97,27 @@ def test_the_supervisors_perception_leaves_out_a_bin_in_the_crop() -> None:
     assert outside(got.cloud.points, [bin_box(cfg.world, cfg.perception.fixture_margin)]).all()
 
 
-def test_the_robot_in_view_is_taken_out_of_the_cloud() -> None:
-    """A pose over the work area (a lab's home there): the gripper and wrist were object points."""
+def _hand_in_view(cfg: CellConfig) -> tuple[Any, RealStages]:
+    """A one-object scene and the hand moved above the work area, in the camera's view (a lab's
+    home there): (the simulated cell, its stages)."""
     from robots.sim.backend import make_backend
 
-    cfg = load_config(overrides=["scene.protocol=single", "scene.objects=1", "scene.seed=5"])
     cell = make_backend(cfg)
+    build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
+    stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
+    T = stages.kin.fk(np.asarray(cfg.robot.home, float))
+    T[:3, 3] = (0.45, 0.12, 0.22)
+    q = stages.kin.ik_nearest(T, np.asarray(cfg.robot.home, float))
+    assert q is not None
+    cell.controls.move_to(q)
+    return cell, stages
+
+
+def test_the_robot_in_view_is_taken_out_of_the_cloud() -> None:
+    """A pose over the work area (a lab's home there): the gripper and wrist were object points."""
+    cfg = load_config(overrides=["scene.protocol=single", "scene.objects=1", "scene.seed=5"])
+    cell, stages = _hand_in_view(cfg)
     try:
-        build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
-        stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
-        T = stages.kin.fk(np.asarray(cfg.robot.home, float))
-        T[:3, 3] = (0.45, 0.12, 0.22)  # the hand above the work area, in the camera's view
-        q = stages.kin.ik_nearest(T, np.asarray(cfg.robot.home, float))
-        assert q is not None
-        cell.controls.move_to(q)
         frame = cell.camera.capture()
         body = RobotBody(stages.kin, cell.arm.joint_positions(), 0.0)
         plain = process_frame(frame, cfg.perception)
@@ -128,18 +136,9 @@ def test_the_robot_in_view_is_taken_out_of_the_cloud() -> None:
 def test_closed_jaws_in_view_are_taken_out_too() -> None:
     """The planner models the fingers open; closed, they lie between the open fingers' boxes (about
     160 hand points stayed "an object"). The jaws' envelope covers them."""
-    from robots.sim.backend import make_backend
-
     cfg = load_config(overrides=["scene.protocol=single", "scene.objects=1", "scene.seed=5"])
-    cell = make_backend(cfg)
+    cell, stages = _hand_in_view(cfg)
     try:
-        build_scene(cell.world, cfg.scene, scene_rng(cfg.scene.seed))
-        stages = RealStages(cfg, hw=cell, scorer=object())  # type: ignore[arg-type]
-        T = stages.kin.fk(np.asarray(cfg.robot.home, float))
-        T[:3, 3] = (0.45, 0.12, 0.22)
-        q = stages.kin.ik_nearest(T, np.asarray(cfg.robot.home, float))
-        assert q is not None
-        cell.controls.move_to(q)
         cell.gripper.close()
         assert cell.gripper.width() < 0.01
         frame = cell.camera.capture()
