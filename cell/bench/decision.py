@@ -111,13 +111,12 @@ def _decide(path: _Path, frame: Any, cfg: Any, kin: Any) -> None:
     from cell.grasping.gpg import sample_grasps
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
-    from cell.perception.work_area import perception_config_for
     from cell.planning.grasp_motion import GraspPlan, plan_grasp
     from cell.planning.scene import add_table_and_bin
     from cell.planning.self_filter import not_objects
 
     t0 = time.perf_counter()
-    p = perception_config_for(cfg)  # as the supervisor perceives: the bin and the robot (at home) left out
+    p = cfg.perception  # as the supervisor perceives: the bin and the robot (at home) left out
     per = process_frame(frame, p, not_objects(cfg, kin, np.asarray(cfg.robot.home, float)))
     t1 = time.perf_counter()
     tm: dict[str, float] = {}

@@ -26,12 +26,11 @@ def _candidates(seed: int, objects: int) -> tuple[Any, Any, list[Any]]:
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
     from cell.perception.fixtures import cell_fixtures
-    from cell.perception.work_area import perception_config_for
     from cell.scoring import make_scorer
 
     cfg = load_config(overrides=[f"scene.objects={objects}", f"scene.seed={seed}"])
     frame, _ = capture_scene(cfg)
-    per = process_frame(frame, perception_config_for(cfg), cell_fixtures(cfg))
+    per = process_frame(frame, cfg.perception, cell_fixtures(cfg))
     grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(seed))
     if not grasps:
         return cfg, per, []

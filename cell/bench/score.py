@@ -54,11 +54,10 @@ def _real_crops(points: int) -> np.ndarray:
     from cell.grasping.hand import ROBOTIQ_2F85
     from cell.perception import process_frame
     from cell.perception.fixtures import cell_fixtures
-    from cell.perception.work_area import perception_config_for
 
     cfg = load_config(overrides=["scene.objects=5", "scene.seed=100"])
     frame, _ = capture_scene(cfg)
-    per = process_frame(frame, perception_config_for(cfg), cell_fixtures(cfg))
+    per = process_frame(frame, cfg.perception, cell_fixtures(cfg))
     grasps = sample_grasps(per.cloud, per.plane, ROBOTIQ_2F85, cfg.sampling, np.random.default_rng(0))
     rng = np.random.default_rng(0)
     crops = [resample(g.points_in_hand, points, rng) for g in grasps if g.points_in_hand is not None]

@@ -12,7 +12,6 @@ import numpy as np
 import pinocchio as pin
 
 from cell.perception.fixtures import Region, cell_fixtures
-from cell.perception.work_area import perception_config_for
 from cell.planning.kinematics import Kinematics
 from cell.planning.scene import _robot_geoms
 from robots.types import FloatArray
@@ -96,7 +95,7 @@ def not_objects(config: object, kin: Kinematics, q: FloatArray | None) -> tuple[
     ``perception.remove_robot``, the robot at joints ``q`` (None, or not finite: the robot stays
     in; the pre-motion checks refuse such a reading)."""
     regions = cell_fixtures(config)
-    p = perception_config_for(config)
+    p = config.perception  # type: ignore[attr-defined]
     if p.remove_robot and q is not None:
         with contextlib.suppress(ValueError):
             regions += (RobotBody(kin, q, p.robot_margin, within=(p.crop_min, p.crop_max)),)

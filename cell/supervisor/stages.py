@@ -25,7 +25,6 @@ from cell.grasping.hand import ROBOTIQ_2F85
 from cell.perception import process_frame
 from cell.perception.fixtures import Region
 from cell.perception.pipeline import PerceptionResult
-from cell.perception.work_area import perception_config_for
 from cell.planning.grasp_motion import GraspPlan, arm_limits_from_specs, plan_grasp, replan_from_contact
 from cell.planning.kinematics import kinematics_from_config
 from cell.planning.scene import PlanningScene, scene_from_config
@@ -68,7 +67,7 @@ class RealStages:
 
     # --- perception, sampling, scoring ---------------------------------------------------------
     def perceive(self, frame: CameraFrame) -> PerceptionResult:
-        return process_frame(frame, perception_config_for(self.config), self.not_objects())
+        return process_frame(frame, self.config.perception, self.not_objects())
 
     def not_objects(self) -> tuple[Region, ...]:
         """What the cloud must leave out: the bin, and the robot where it stands now (read from the arm)."""
