@@ -117,3 +117,26 @@ def test_a_simulated_run_records_the_scene_and_its_truth_and_resim_records_every
     )
     assert np.median(np.diff(np.unique(t))) == pytest.approx(1e9 / 240, rel=0.01)
     assert len(_texts(out, E.SIM_TRUTH_LOG)) == 1 and _rows(out, E.ROBOT_JOINTS, "Transform3D:child_frame") > 100
+
+
+def test_the_scene_view_opens_on_the_cells_own_work_area_and_a_rewritten_layout_keeps_it(tmp_path: Path) -> None:
+    from cell.config import load_config
+    from cell.experiment.inprocess import make_run_logger
+    from cell.logging.blueprint import EYE_POSITION, EYE_TARGET
+    from cell.logging.rrdfile import layout_for, write_chunks
+
+    cfg = load_config(overrides=["world.work_area_center=[0.0,0.55]", "world.table_extent=[-0.4,0.6,0.2,1.0]"])
+    log = make_run_logger(cfg, tmp_path / "r.rrd")
+    log.close()
+    position, target = read_blueprint(tmp_path / "r.rrd").view("Scene").eye
+    assert np.allclose(target[:2], (0.0, 0.55), atol=1e-6)
+    # seen from beyond the area along the base -> area direction (+y here), above the table
+    assert position[1] > target[1] + 0.5 and position[2] > target[2] + 0.5
+    # a merged or cut recording's layout is built again from its chunks: the view goes with them
+    chunks = read_chunks(tmp_path / "r.rrd")
+    write_chunks(tmp_path / "m.rrd", chunks, layout_for(chunks), application_id="cell", recording_id="m")
+    assert np.allclose(read_blueprint(tmp_path / "m.rrd").view("Scene").eye, (position, target), atol=1e-6)
+    # the default cell: the default view
+    log = make_run_logger(load_config(), tmp_path / "d.rrd")
+    log.close()
+    assert np.allclose(read_blueprint(tmp_path / "d.rrd").view("Scene").eye, (EYE_POSITION, EYE_TARGET), atol=1e-6)

@@ -16,6 +16,7 @@ from robots.hal import CellHardware
 def make_run_logger(config: CellConfig, path: Path, viewer: str | None = None) -> Any:
     """The run's Rerun log: the robot from its URDF placed by ``config.robot``, FK for the paths;
     ``viewer``: a viewer's address the recording streams to as well."""
+    from cell.logging.blueprint import scene_eye
     from cell.logging.rerun_log import RerunLog
     from cell.planning.kinematics import base_pose_from_config
 
@@ -32,6 +33,7 @@ def make_run_logger(config: CellConfig, path: Path, viewer: str | None = None) -
         fk = kinematics_from_config(config).fk
     except Exception:
         pass
+    w = config.world
     return RerunLog(
         path,
         config.supervisor.rerun,
@@ -42,6 +44,7 @@ def make_run_logger(config: CellConfig, path: Path, viewer: str | None = None) -
         viewer=viewer,
         recording_id=path.parent.name if viewer else None,  # scorers streamed to one viewer stay apart
         T_world_base=base_pose_from_config(config.robot),
+        eye=scene_eye(w.work_area_center, w.work_area_size, w.table_top_z, tuple(config.robot.base_position[:2])),
     )
 
 

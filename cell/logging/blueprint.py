@@ -23,18 +23,51 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from cell.logging import entities as E
 
-# the work area seen from the front, above and to the side of the robot (world frame, z up)
+# the default work area seen from the front, above and to the side of the robot (world frame, z up)
 EYE_POSITION = (1.35, -0.75, 0.85)
 EYE_TARGET = (0.5, 0.0, 0.05)
+DEFAULT_AREA = 0.30  # m, the side of the work area the eye above was chosen for
+
+Eye = tuple[tuple[float, float, float], tuple[float, float, float]]  # (position, look target)
+
+
+def scene_eye(
+    work_area_center: tuple[float, float],
+    work_area_size: float,
+    table_top_z: float,
+    base_xy: tuple[float, float] = (0.0, 0.0),
+) -> Eye:
+    """The 3D view's eye for a cell: the default eye's place relative to the work area, turned
+    with the robot's base -> work area direction and moved back with the area's size, so that a
+    cell whose work area lies elsewhere opens looking at its own objects."""
+    tx, ty = work_area_center
+    dx, dy = tx - base_xy[0], ty - base_xy[1]
+    n = float(np.hypot(dx, dy))
+    ux, uy = (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0)  # a base under the area: the default heading
+    px, py = -uy, ux  # to the robot's left, seen from the base
+    ex, ey, ez = (EYE_POSITION[i] - EYE_TARGET[i] for i in range(3))  # the default offset, in the default heading
+    s = max(1.0, work_area_size / DEFAULT_AREA)
+    target = (float(tx), float(ty), float(table_top_z + EYE_TARGET[2]))
+    position = (
+        float(tx + s * (ex * ux + ey * px)),
+        float(ty + s * (ex * uy + ey * py)),
+        float(target[2] + s * ez),
+    )
+    return position, target
+
 
 RATE_METRICS = ("verify_success", "chosen_score", "gsr_round_verify", "round_gsr", "round_dr")
 TIME_METRICS = ("decision_wall_s", "attempt_sim_s", "attempt_wall_s")
 
 
-def _scene_view(robot_root: str | None, name: str = "Scene") -> Any:
+def _scene_view(robot_root: str | None, name: str = "Scene", eye: Eye | None = None) -> Any:
     import rerun.blueprint as rrb
+
+    position, target = eye or (EYE_POSITION, EYE_TARGET)
 
     contents = [
         f"+ /{E.ROBOT}/**",
@@ -53,7 +86,7 @@ def _scene_view(robot_root: str | None, name: str = "Scene") -> Any:
         name=name,
         origin="/",
         contents=contents,
-        eye_controls=rrb.EyeControls3D(position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0.0, 0.0, 1.0)),
+        eye_controls=rrb.EyeControls3D(position=position, look_target=target, eye_up=(0.0, 0.0, 1.0)),
     )
 
 
@@ -63,10 +96,11 @@ def _series(name: str, metrics: tuple[str, ...], extra: tuple[str, ...] = ()) ->
     return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ /{E.METRICS}/{m}" for m in metrics] + list(extra))
 
 
-def run_blueprint(robot_root: str | None = None, follow: bool = False) -> Any:
+def run_blueprint(robot_root: str | None = None, follow: bool = False, eye: Eye | None = None) -> Any:
     """The layout of a run's recording. ``robot_root``: the entity path the URDF was logged at
     (its collision geometry is hidden). ``follow``: the time cursor follows the newest data (the
-    viewer then opens a file at its end) instead of starting paused at its beginning."""
+    viewer then opens a file at its end) instead of starting paused at its beginning. ``eye``: the
+    3D view's (position, target) (``scene_eye``; the default work area's without one)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -97,7 +131,7 @@ def run_blueprint(robot_root: str | None = None, follow: bool = False) -> Any:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                _scene_view(robot_root), rrb.Vertical(images, logs, row_shares=[2, 3]), column_shares=[3, 2]
+                _scene_view(robot_root, eye=eye), rrb.Vertical(images, logs, row_shares=[2, 3]), column_shares=[3, 2]
             ),
             rrb.Horizontal(timeline, series, column_shares=[3, 2]),
             row_shares=[3, 1],

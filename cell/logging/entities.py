@@ -36,6 +36,7 @@ TIMELINE_VERIFY = "timeline/verify"  # StateChange: VERIFY's verdict of the atte
 
 ATTEMPT_ENTITY = "attempts/row"  # each attempt as JSON (read back by ``cell replay``; not shown)
 ROUND_ENTITY = "rounds/row"  # each round as JSON (idem)
+VIEW_ENTITY = "view/eye"  # the 3D view's eye for this cell as JSON (static; read back by ``layout_for``)
 ATTEMPT_LOG = "attempts/log"  # each attempt as one readable line
 ATTEMPT_TABLE = "attempts/table"  # the round's attempts so far as a Markdown table
 ROUND_LOG = "rounds/log"  # each round as one readable line

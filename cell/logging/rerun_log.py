@@ -39,7 +39,7 @@ from cell.config.supervisor import RerunLogConfig
 from cell.grasping.hand import ROBOTIQ_2F85, HandGeometry
 from cell.logging import entities as E
 from cell.logging.base import EpisodeLog
-from cell.logging.blueprint import DETECTION_SUMMARY, detect_blueprint, run_blueprint
+from cell.logging.blueprint import DETECTION_SUMMARY, Eye, detect_blueprint, run_blueprint
 from cell.logging.entities import ATTEMPT_ENTITY, ROUND_ENTITY, STATE_ENTITY, TRANSITION_ENTITY
 from cell.logging.rows import attempt_line, attempts_markdown, round_line
 from cell.types import SceneMesh, jsonable
@@ -104,6 +104,7 @@ class RerunLog(EpisodeLog):
         app_id: str = "cell",
         viewer: str | None = None,
         T_world_base: np.ndarray | None = None,
+        eye: Eye | None = None,
     ) -> None:
         import rerun as rr
 
@@ -120,7 +121,7 @@ class RerunLog(EpisodeLog):
             )
         )
         self.robot_root = None if tree is None else f"{E.ROBOT}/{tree.name}"
-        self.blueprint = run_blueprint(self.robot_root)
+        self.blueprint = run_blueprint(self.robot_root, eye=eye)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id or self.path.stem)
         if viewer is None:
             self.rec.save(str(self.path), default_blueprint=self.blueprint)
@@ -140,16 +141,19 @@ class RerunLog(EpisodeLog):
         self._latest = 0.0
         self._round_of_rows: int | None = None
         self._rng = np.random.default_rng(0)  # cloud downsampling; fixed so that logs are reproducible
-        self._log_static()
+        self._log_static(eye)
         if tree is not None:
             self._log_robot(tree, arm_joints, np.eye(4) if T_world_base is None else np.asarray(T_world_base))
         self.static_bytes = self.size_bytes()  # the robot model: paid once per run, not per attempt
         self._last_size = self.static_bytes
 
     # --- set-up --------------------------------------------------------------------------------
-    def _log_static(self) -> None:
+    def _log_static(self, eye: Eye | None) -> None:
         rr = self.rr
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if eye is not None:  # so that a merged or cut recording's layout keeps this cell's view
+            view = json.dumps({"position": list(eye[0]), "target": list(eye[1])})
+            self.rec.log(E.VIEW_ENTITY, rr.TextDocument(view, media_type="text/plain"), static=True)
         for entity, colors in ((E.TIMELINE_FSM, STATE_COLORS), (E.TIMELINE_VERIFY, VERIFY_COLORS)):
             self.rec.log(entity, rr.StateConfiguration(values=list(colors), colors=list(colors.values())), static=True)
 

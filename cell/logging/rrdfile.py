@@ -9,6 +9,7 @@ per timeline (``sim_time`` as duration[ns], ``attempt`` and ``round`` as int64) 
 
 from __future__ import annotations
 
+import json
 import struct
 import tempfile
 import warnings
@@ -165,4 +166,27 @@ def layout_for(chunks: list[Any], follow: bool = False) -> Any:
         return detect_blueprint()
     marker = f"/{E.COLLISION_GEOMETRIES}/"
     roots = sorted(n.split(marker)[0] for n in names if marker in n)
-    return run_blueprint(roots[0] if roots else None, follow=follow)
+    return run_blueprint(roots[0] if roots else None, follow=follow, eye=view_eye(chunks))
+
+
+def view_eye(chunks: list[Any]) -> tuple[Any, Any] | None:
+    """The 3D view's (position, target) a recording carries (``entities.VIEW_ENTITY``), or None."""
+    from cell.logging import entities as E
+
+    for c in chunks:
+        if entity(c) != E.VIEW_ENTITY:
+            continue
+        batch = c.to_record_batch()
+        col = "TextDocument:text"
+        if col not in batch.schema.names:
+            continue
+        for t in batch.column(batch.schema.names.index(col)).to_pylist():
+            for item in t if isinstance(t, list) else [t]:
+                try:
+                    v = json.loads(item)
+                    position, target = tuple(map(float, v["position"])), tuple(map(float, v["target"]))
+                except (TypeError, ValueError, KeyError):
+                    continue  # a malformed view: the default one
+                if len(position) == 3 and len(target) == 3 and np.isfinite([*position, *target]).all():
+                    return position, target
+    return None

@@ -94,6 +94,7 @@ class ViewInfo:
     name: str
     origin: str
     contents: tuple[str, ...]  # the view's entity query ("+ /a/**", "- /b/**"; "$origin/**" by default)
+    eye: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # a 3D view's opening (position, target)
 
 
 @dataclass
@@ -144,12 +145,15 @@ def read_blueprint(path: str | Path) -> BlueprintContents | None:
     for ent, values in sorted(comps.items()):
         if ent.startswith("view/") and ent.count("/") == 1:
             query = comps.get(f"{ent}/ViewContents", {}).get("ViewContents:query") or []
+            controls = comps.get(f"{ent}/EyeControls3D", {})
+            position, target = _first(controls, "EyeControls3D:position"), _first(controls, "EyeControls3D:look_target")
             bp.views.append(
                 ViewInfo(
                     kind=str(_first(values, "ViewBlueprint:class_identifier")),
                     name=str(_first(values, "ViewBlueprint:display_name")),
                     origin=str(_first(values, "ViewBlueprint:space_origin")),
                     contents=tuple(query),
+                    eye=None if position is None or target is None else (tuple(position), tuple(target)),
                 )
             )
         elif ent.endswith("_panel"):
