@@ -3,7 +3,10 @@ home, ready to perceive again.
 
 The jaw width says whether something is held (robot-side, as VERIFY reads it: near the open end,
 the close's own object detection tells an object as wide as the stroke from jaws that never closed,
-until the jaws have opened since). Held, it is carried
+until the jaws have opened since). A cycle whose grasp stopped before its close holds nothing,
+whatever the width: a pre-shaped opening (``planning.preshape_clearance``) lies between closed and
+open, and taking it for an object carried empty jaws from a contact pose across the pile instead
+of retracing the approach. Held, it is carried
 to the bin or put back where it was taken before the jaws open (``cell.execution.held``); with
 neither possible nothing is released: GIVE_UP stops the arm holding it, for a person."""
 
@@ -29,7 +32,10 @@ def run(ctx: Context) -> Outcome:
     close = None if ctx.execution is None or ctx.jaws_opened else ctx.execution.gripper
     detected = None if close is None else bool(close.object_detected)
     specs = gripper.specs
-    if classify_width(width, specs.min_width, specs.max_width, ctx.config.planning, detected) is None:
+    never_closed = ctx.execution is not None and "close" not in ctx.execution.sequence
+    if never_closed:
+        pass  # the retreat retraces the approach, as with open jaws
+    elif classify_width(width, specs.min_width, specs.max_width, ctx.config.planning, detected) is None:
         away = ctx.stages.put_away_held(ctx)
         if not away.result.completed:
             ctx.reason = f"jaws at {width * 1000:.1f} mm: something held, and nowhere checked to let it go ({away.how})"

@@ -145,14 +145,20 @@ def _scripted_round(cfg: CellConfig, cell, plan: GraspPlan, scene_points: np.nda
 
 
 @pytest.mark.slow
-def test_a_protective_stop_in_the_pile_is_unlocked_and_the_arm_retreats_the_way_it_came() -> None:
+@pytest.mark.parametrize("preshape", [0.0, 0.01])
+def test_a_protective_stop_in_the_pile_is_unlocked_and_the_arm_retreats_the_way_it_came(preshape: float) -> None:
     """Unguarded (the guard switched off), the palm presses on the raised cube: the simulated arm
     stops protectively; UNLOCK releases it and RECOVER goes home by retracing the approach (the
-    start is in the observed cloud, where no path can be planned); the round ends normally."""
-    cfg = load_config(overrides=["planning.approach_guard_force=0"])
-    cell, _ = _world(cfg, raised=True)
+    start is in the observed cloud, where no path can be planned); the round ends normally. With a
+    pre-shape the jaws stand between closed and open, yet nothing was closed on: before, RECOVER
+    took that for an object and carried empty jaws from the contact pose to the bin, knocking the
+    cube off its box."""
+    cfg = load_config(overrides=["planning.approach_guard_force=0", f"planning.preshape_clearance={preshape}"])
+    cell, cube = _world(cfg, raised=True)
     try:
         scene, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        assert (plan.opening is not None) == (preshape > 0)
+        before = np.asarray(cell.world.aabb(cube.body_id)[0])
         res, ctx = _scripted_round(cfg, cell, plan, _cube_cloud())
         path = [(t.source, t.outcome, t.target) for t in res.transitions]
         assert ("GRASP", "protective_stop", "UNLOCK") in path, path
@@ -161,6 +167,8 @@ def test_a_protective_stop_in_the_pile_is_unlocked_and_the_arm_retreats_the_way_
         assert cell.arm.safety_state() is SafetyState.NORMAL
         assert np.abs(cell.arm.joint_positions() - np.asarray(cfg.robot.home)).max() < 1e-2
         assert res.attempts[0].verify_success is False and res.attempts[0].verify_outcome == "protective_stop"
+        assert "recover_held" not in res.attempts[0].extra  # nothing was taken for held
+        assert np.abs(np.asarray(cell.world.aabb(cube.body_id)[0]) - before).max() < 0.01  # left where it stood
     finally:
         cell.close()
 
