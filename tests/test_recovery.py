@@ -23,7 +23,7 @@ from cell.supervisor.states import Outcome as O
 from cell.supervisor.states import State as S
 from cell.types import Grasp, PointCloud
 from robots.sim import backend, objects
-from robots.types import SafetyState
+from robots.types import JointTrajectory, SafetyState
 
 
 def _cube_cloud(center_z: float = 0.025) -> np.ndarray:
@@ -368,7 +368,7 @@ def test_after_the_release_an_open_width_is_not_an_object(monkeypatch: pytest.Mo
         calls.clear()
         ctx = SimpleNamespace(
             config=CellConfig(), hw=SimpleNamespace(gripper=gripper), stages=stages, recover_count=0, reason="",
-            execution=GraspExecution(True, gripper=GripperResult(0.084, True)), jaws_opened=opened,
+            execution=GraspExecution(True, gripper=GripperResult(0.084, True), sequence=["close"]), jaws_opened=opened,
         )  # fmt: skip
         assert recover.run(ctx) is O.OK  # type: ignore[arg-type]
         assert calls == want, (opened, calls)
@@ -417,5 +417,31 @@ def test_a_replan_after_contact_the_arm_would_refuse_backs_off_instead(monkeypat
         monkeypatch.setattr(cell.arm, "check_motion", refuse)
         why = guard.replan(plan, q_stop)
         assert isinstance(why, str) and why.startswith("arm_refuses") and "workspace box" in why
+    finally:
+        cell.close()
+
+
+def test_the_way_back_up_the_lift_is_timed_from_wherever_along_it_the_arm_stopped() -> None:
+    """A held object's put-back retraces the lift. An arm stopped a hair past one of the lift's
+    samples gave waypoints TOPP-RA could not time from 14 of 21 points along it, and RECOVER gave
+    up holding the object ("the arm is not on the way it came", 0.00065 rad from it)."""
+    from types import SimpleNamespace
+
+    from cell.execution.retreat import retrace
+
+    cfg = CellConfig()
+    cell, _ = _world(cfg, raised=False)
+    try:
+        _, plan = _plan(cfg, cell, _cube_cloud(), _top_down())
+        came = [plan.stage("lift").trajectory, plan.stage("transit").trajectory]
+        lift = came[0].positions
+        for i in range(0, len(lift), max(1, len(lift) // 20)):
+            q = lift[i] + 1e-4
+            arm = SimpleNamespace(joint_positions=lambda q=q: q, specs=cell.arm.specs)
+            back = retrace(arm, came, cfg.planning.approach_speed_scale)
+            assert isinstance(back, JointTrajectory), (i, back)
+            assert np.abs(back.positions[0] - q).max() < 1e-9 and np.linalg.norm(back.positions[-1] - lift[0]) < 1e-3
+        far = SimpleNamespace(joint_positions=lambda: lift[0] + 0.2, specs=cell.arm.specs)
+        assert "not on the way it came" in str(retrace(far, came, cfg.planning.approach_speed_scale))
     finally:
         cell.close()

@@ -36,15 +36,15 @@ def points_between_jaws(
 MIN_SPACING = 1e-3  # rad between the back-off's waypoints: a spline through near-repeats has no timing
 
 
-def retrace_path(q_now: FloatArray, approach: FloatArray, sample: int) -> FloatArray:
+def retrace_path(q_now: FloatArray, approach: FloatArray, sample: int, points: int = 25) -> FloatArray:
     """Waypoints from ``q_now`` back along the approach's samples ``sample .. 0`` to its start, about
-    25 of them, none closer than ``MIN_SPACING`` to the one before (just ``q_now`` when that close to
+    ``points`` of them, none closer than ``MIN_SPACING`` to the one before (just ``q_now`` when that close to
     the start already). A stop a hair past a sample, or at the approach's very start, otherwise
     gives a spline TOPP-RA cannot time (a fault in sim, found on a procedural pile: a contact 4 mm
     into the approach)."""
     k = int(np.clip(sample, 0, len(approach) - 1))
     back = np.asarray(approach, float)[k::-1]
-    step = max(1, len(back) // 25)
+    step = max(1, len(back) // points)
     pts = [np.asarray(q_now, float)]
     for q in back[:-1:step]:
         if np.linalg.norm(q - pts[-1]) >= MIN_SPACING:

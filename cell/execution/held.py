@@ -41,14 +41,14 @@ def put_away_held(arm: Arm, gripper: Gripper, scene: PlanningScene, plan: GraspP
             why = f"no carry to the bin: {carry}"
     came = [] if not isinstance(plan, GraspPlan) else _since_close(plan)
     back = retrace(arm, came, float(cfg.planning.approach_speed_scale))  # type: ignore[attr-defined]
-    if back is not None:
+    if isinstance(back, JointTrajectory):
         res = arm.execute(back)
         if res.completed:
             gripper.open()
             return PutAway(res, f"put back where it was taken ({why})", back)
         why += f"; the way back stopped: {res.stop_reason}"
     else:
-        why += "; the arm is not on the way it came"
+        why += f"; {back}"
     return PutAway(ExecutionResult(False, 0.0, q, 0.0, stop_reason=why), why)
 
 
