@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from robots.errors import SetupError
 from robots.sim.objects import ObjectLibraryError, find_object, list_objects
+
+BOX = "<collision><geometry><box size='0.05 0.05 0.05'/></geometry></collision>"
 
 
 def test_procedural_and_primitives_list() -> None:
@@ -55,6 +58,32 @@ def test_missing_and_empty_dir(tmp_path: Path) -> None:
             "gone.obj does not exist",
         ),
         ("<robot><link name='a'/></robot>", "no <collision>"),
+        # a massless body is held static by PyBullet (it hung in mid-air, "wider than the opening")
+        *[
+            (
+                f"<robot><link name='a'><inertial><mass value='{v}'/></inertial>{BOX}</link></robot>",
+                why,
+            )
+            for v, why in (("0", "mass is 0.0 kg"), ("-1", "not a finite mass"), ("nan", "not a finite mass"))
+        ],
+        *[
+            (
+                f"<robot><link name='a'><contact><lateral_friction value='{v}'/></contact>{BOX}</link></robot>",
+                "not a finite",
+            )
+            for v in ("-1", "nan", "inf")
+        ],
+        (
+            f"<robot><link name='a'><inertial><mass value='0.1'/></inertial></link><link name='b'>{BOX}</link>"
+            "<joint name='j' type='fixed'><parent link='a'/><child link='b'/></joint></robot>",
+            "link 'b' has no <inertial>",
+        ),
+        (
+            "<robot><link name='a'><inertial><mass value='0.1'/></inertial></link><link name='b'>"
+            f"<inertial><mass value='0.1'/></inertial>{BOX}</link>"
+            "<joint name='lid' type='revolute'><parent link='a'/><child link='b'/></joint></robot>",
+            "joint 'lid' is 'revolute': an object must be one rigid body",
+        ),
     ],
 )
 def test_malformed_urdf(tmp_path: Path, text: str, match: str) -> None:
@@ -67,3 +96,46 @@ def test_malformed_urdf(tmp_path: Path, text: str, match: str) -> None:
 def test_find_object_unknown() -> None:
     with pytest.raises(ObjectLibraryError, match="no object named 'nope'"):
         find_object(list_objects("primitives"), "nope")
+
+
+def _two_link_cube(folder: Path, offset: float) -> Path:
+    """An empty root frame and the cube on a child link (a layout many exporters write)."""
+    (folder / "two_link.urdf").write_text(
+        "<robot name='two_link'><link name='base_link'><inertial><mass value='0.01'/>"
+        "<inertia ixx='1e-6' iyy='1e-6' izz='1e-6' ixy='0' ixz='0' iyz='0'/></inertial></link>"
+        f"<joint name='fix' type='fixed'><parent link='base_link'/><child link='body'/><origin xyz='0 0 {offset}'/>"
+        "</joint><link name='body'><inertial><mass value='0.1'/>"
+        "<inertia ixx='1e-4' iyy='1e-4' izz='1e-4' ixy='0' ixz='0' iyz='0'/></inertial>"
+        f"<visual><geometry><box size='0.05 0.05 0.05'/></geometry></visual>{BOX}</link></robot>"
+    )
+    return folder
+
+
+def test_an_object_of_links_joined_by_fixed_joints_is_one_body(tmp_path: Path) -> None:
+    """Before, only the root link was the object: the ground truth judged a 2 mm empty frame (a held
+    and delivered cube labelled a failure, a delivered one 'fell off the table')."""
+    from robots.settings import CellSettings
+    from robots.sim.world import SimWorld
+
+    spec = list_objects("ycb", _two_link_cube(tmp_path, 0.1))[0]
+    assert spec.merge_links
+    with SimWorld(CellSettings()) as world:
+        obj = world.add_object(spec, (0.5, 0.0, 0.2))
+        lo, hi = world.aabb(obj.body_id)
+        assert np.allclose(hi - lo, 0.05, atol=0.005), (lo, hi)  # the cube, not the empty frame
+        assert abs((lo + hi)[2] / 2 - 0.3) < 0.01  # the geometry 10 cm above the root frame
+        assert abs(obj.mass - 0.11) < 1e-6  # both links' masses
+
+
+def test_a_mesh_in_millimetres_is_refused_when_loaded_naming_the_file(tmp_path: Path) -> None:
+    from robots.settings import CellSettings
+    from robots.sim.world import SimWorld
+
+    (tmp_path / "big.urdf").write_text(
+        "<robot name='big'><link name='a'><inertial><mass value='0.1'/>"
+        "<inertia ixx='1e-4' iyy='1e-4' izz='1e-4' ixy='0' ixz='0' iyz='0'/></inertial>"
+        "<collision><geometry><box size='50 50 50'/></geometry></collision></link></robot>"
+    )
+    spec = list_objects("ycb", tmp_path)[0]
+    with SimWorld(CellSettings()) as world, pytest.raises(ObjectLibraryError, match="big.urdf.*millimetres"):
+        world.add_object(spec, (0.5, 0.0, 30.0))

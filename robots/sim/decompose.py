@@ -36,7 +36,7 @@ def _key(mesh: Path, resolution: int) -> str:
 
 
 @contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
+def quiet_stdout() -> Iterator[None]:
     sys.stdout.flush()
     saved = os.dup(1)
     try:
@@ -81,7 +81,7 @@ def decompose_mesh(mesh: Path, folder: Path, resolution: int, client: int) -> Pa
         return out
     tmp, log = _tmp_name(out, ".obj"), _tmp_name(out, ".log")
     try:
-        with _quiet_stdout():  # V-HACD prints its progress from C, a hundred lines per mesh
+        with quiet_stdout():  # V-HACD prints its progress from C, a hundred lines per mesh
             p.vhacd(str(mesh), str(tmp), str(log), resolution=int(resolution), physicsClientId=client)
         if not tmp.is_file() or not _has_pieces(tmp):
             raise ObjectLibraryError(f"V-HACD produced no pieces for {mesh}")

@@ -31,6 +31,7 @@ class ObjectSpec:
     scale: float = 1.0  # globalScaling applied when loading
     mass: float | None = None  # kg; None keeps the URDF's
     friction: float = DEFAULT_FRICTION  # lateral friction set after loading
+    merge_links: bool = False  # links joined by fixed joints, loaded as one body (URDF_MERGE_FIXED_LINKS)
 
 
 def check_mesh_file(p: Path) -> None:
@@ -86,19 +87,8 @@ def _parse_urdf(
     coll = _mesh("collision")
     if coll is None and root.find("link/collision/geometry") is None:
         raise ObjectLibraryError(f"malformed object URDF {path}: no <collision> geometry")
-    urdf_friction = None
-    lf = root.find("link/contact/lateral_friction")
-    if lf is not None:
-        try:
-            urdf_friction = float(lf.get("value", ""))
-        except ValueError:
-            raise ObjectLibraryError(f"malformed object URDF {path}: lateral_friction {lf.get('value')!r}") from None
-    m = root.find("link/inertial/mass")
-    if m is not None:
-        try:
-            float(m.get("value", ""))
-        except ValueError:
-            raise ObjectLibraryError(f"malformed object URDF {path}: mass {m.get('value')!r}") from None
+    urdf_friction = _check_dynamics(path, root, mass is not None)
+    links = root.findall("link")
     fr = friction if friction is not None else (urdf_friction if urdf_friction is not None else DEFAULT_FRICTION)
     return ObjectSpec(
         name=path.stem,
@@ -109,7 +99,63 @@ def _parse_urdf(
         scale=scale,
         mass=mass,
         friction=fr,
+        merge_links=len(links) > 1,
     )
+
+
+def _number(path: Path, what: str, value: str | None) -> float:
+    try:
+        return float(value or "")
+    except ValueError:
+        raise ObjectLibraryError(f"malformed object URDF {path}: {what} {value!r}") from None
+
+
+def _check_dynamics(path: Path, root: ET.Element, mass_given: bool) -> float | None:
+    """The URDF's lateral friction (None when it gives none), after checking that it is one rigid
+    body (its links joined by fixed joints), every mass finite and not negative with a total above
+    0 (PyBullet holds a massless body static in mid-air), and every friction finite and not
+    negative: such values were loaded as they were and made a cube "wider than the opening" or a
+    tracking fault in the lift."""
+    for j in root.findall("joint"):
+        if j.get("type") != "fixed":
+            raise ObjectLibraryError(
+                f"object URDF {path}: joint {j.get('name')!r} is {j.get('type')!r}: an object must be one rigid body"
+                " (its links joined by fixed joints)"
+            )
+    links = root.findall("link")
+    total = 0.0
+    for link in links:
+        m = link.find("inertial/mass")
+        if m is None:
+            if len(links) > 1:
+                raise ObjectLibraryError(
+                    f"object URDF {path}: link {link.get('name')!r} has no <inertial> mass (PyBullet would weigh it"
+                    " 1 kg): give it one, 0 for an empty frame"
+                )
+            continue
+        v = _number(path, "mass", m.get("value"))
+        if not (v >= 0.0 and v < float("inf")):
+            raise ObjectLibraryError(
+                f"object URDF {path}: mass {m.get('value')} of link {link.get('name')!r} is not a finite mass >= 0 kg"
+            )
+        total += v
+    if not mass_given and not (total > 0.0) and any(link.find("inertial/mass") is not None for link in links):
+        raise ObjectLibraryError(
+            f"object URDF {path}: its mass is {total} kg: an object needs a mass > 0 (PyBullet holds a massless body"
+            " static, where it cannot be lifted)"
+        )
+    lateral = None
+    for link in links:
+        for kind in ("lateral_friction", "rolling_friction", "spinning_friction"):
+            el = link.find(f"contact/{kind}")
+            if el is None:
+                continue
+            v = _number(path, kind, el.get("value"))
+            if not (v >= 0.0 and v < float("inf")):
+                raise ObjectLibraryError(f"object URDF {path}: {kind} {el.get('value')} is not a finite value >= 0")
+            if kind == "lateral_friction" and lateral is None:
+                lateral = v
+    return lateral
 
 
 # name, geometry tag, attributes, mass (kg), rgba. Sizes fit an 85 mm stroke in at least one axis.

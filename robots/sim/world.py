@@ -11,6 +11,7 @@ region on it, and a drop-off bin sits on the table within reach.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import logging
 import math
 import os
@@ -29,6 +30,8 @@ from robots.settings import CellSettings
 from robots.sim.gripper_joints import GripperJoints, link_pose
 from robots.sim.objects import FOLDER_LIBRARY, ObjectSpec
 from robots.types import FloatArray, pose_from_pos_quat
+
+MAX_OBJECT_SPAN = 2.0  # m; no object a 2F-85 cell handles is larger
 
 PAD_LATERAL_FRICTION_DEFAULT = 1.5
 
@@ -292,18 +295,32 @@ class SimWorld:
         mode = self.config.sim.object_collision
         if mode == "vhacd" or (mode == "auto" and spec.library == FOLDER_LIBRARY):
             urdf = self._decomposed_urdf(spec, explicit=mode == "vhacd")
+        from robots.sim.decompose import quiet_stdout
+
         try:
-            body = p.loadURDF(
-                str(urdf),
-                basePosition=[float(v) for v in position],
-                baseOrientation=[float(v) for v in quat_xyzw],
-                globalScaling=float(spec.scale),
-                physicsClientId=c,
-            )
+            with quiet_stdout() if spec.merge_links else contextlib.nullcontext():  # the merge prints each link
+                body = p.loadURDF(
+                    str(urdf),
+                    basePosition=[float(v) for v in position],
+                    baseOrientation=[float(v) for v in quat_xyzw],
+                    globalScaling=float(spec.scale),
+                    flags=p.URDF_MERGE_FIXED_LINKS if spec.merge_links else 0,
+                    physicsClientId=c,
+                )
         except p.error as exc:
             from robots.sim.objects import ObjectLibraryError
 
             raise ObjectLibraryError(f"PyBullet could not load object URDF {spec.urdf}: {exc}") from None
+        lo, hi = p.getAABB(body, -1, physicsClientId=c)
+        span = float(np.max(np.subtract(hi, lo)))
+        if not (span <= MAX_OBJECT_SPAN):  # a mesh in millimetres read as metres: every round skipped, unexplained
+            from robots.sim.objects import ObjectLibraryError
+
+            p.removeBody(body, physicsClientId=c)
+            raise ObjectLibraryError(
+                f"object URDF {spec.urdf}: the object spans {span:.3g} m (more than {MAX_OBJECT_SPAN} m): a mesh in"
+                ' millimetres? give its <mesh> scale="0.001 0.001 0.001"'
+            )
         kw: dict[str, float] = {"lateralFriction": float(spec.friction)}
         urdf_mass = float(p.getDynamicsInfo(body, -1, physicsClientId=c)[0])
         mass = urdf_mass if spec.mass is None else float(spec.mass)
