@@ -270,16 +270,21 @@ def test_crashing_stage_is_a_fault_with_traceback():
     assert "Traceback" in res.transitions[-1].error and "ZeroDivisionError" in res.transitions[-1].error
 
 
-def test_timeout_measured_on_the_clock():
-    # PLAN spends 45 s of clock time (limit 30 s): its OK becomes TIMEOUT -> RECOVER
-    script = Script(plan=[(O.OK, 45.0), O.OK], perceive=[O.OK, O.AREA_CLEAR], verify=[O.HOLDING])
+def test_a_state_over_its_budget_keeps_its_outcome_and_the_overrun_is_reported():
+    """PLAN spends 45 s of clock time (budget 30 s) and GRASP 50 s (40 s): both keep what they did
+    (before, the runner relabelled a finished state TIMEOUT: a delivery made with the speed slider
+    lowered was a failed one, a finished recovery a FAULT), and the overruns are in the reasons and
+    the attempt's row."""
+    script = Script(plan=[(O.OK, 45.0)], grasp=[(O.OK, 50.0)], perceive=[O.OK, O.AREA_CLEAR], verify=[O.HOLDING])
     ctx = make_ctx()
     res = Runner(script.behaviours()).run_round(ctx)
     tr = res.transitions[3]
-    assert (tr.source, tr.outcome, tr.target) == ("PLAN", "timeout", "RECOVER")
-    assert "45.00 s > 30.00 s" in tr.reason and tr.state_clock_s == pytest.approx(45.0)
-    assert ctx.hw.clock.now() == pytest.approx(45.0)
-    assert res.attempts == []  # no grasp was started in that cycle
+    assert (tr.source, tr.outcome, tr.target) == ("PLAN", "ok", "GRASP")
+    assert "over its budget: 45.00 s > 30.00 s" in tr.reason and tr.state_clock_s == pytest.approx(45.0)
+    assert ("GRASP", "ok", "VERIFY") in path(res) and res.end_state is S.DONE
+    assert [r.verify_success for r in res.attempts] == [True]
+    assert [o["state"] for o in res.attempts[0].extra["overruns"]] == ["PLAN", "GRASP"]
+    assert ctx.hw.clock.now() == pytest.approx(95.0)
 
 
 def test_device_timeout_in_grasp_counts_as_failed_attempt():
@@ -294,10 +299,16 @@ def test_device_timeout_in_grasp_counts_as_failed_attempt():
 
 
 def test_timeout_in_recover_is_a_fault():
-    script = Script(verify=[O.MISSED], recover=[(O.OK, 31.0)])
+    script = Script(verify=[O.MISSED], recover=[DeviceTimeoutError("the arm did not answer")])
     ctx = make_ctx()
     res = Runner(script.behaviours()).run_round(ctx)
     assert path(res)[-1] == ("RECOVER", "timeout", "FAULT") and ctx.hw.arm.stops == 1
+
+
+def test_a_slow_recovery_that_finished_is_not_a_fault():
+    script = Script(verify=[O.MISSED], recover=[(O.OK, 31.0)], perceive=[O.OK, O.AREA_CLEAR])
+    res = Runner(script.behaviours()).run_round(make_ctx())
+    assert ("RECOVER", "ok", "PERCEIVE") in path(res) and res.end_state is S.DONE
 
 
 def test_repeated_perception_failure_ends_the_round():

@@ -10,7 +10,10 @@ from robots.settings.base import Section
 
 
 class StateTimeouts(Section):
-    """Seconds on the backend's clock (sim time in simulation) each state may take."""
+    """Seconds on the backend's clock (sim time in simulation) each state is budgeted. A budget, not
+    a deadline: a state that takes longer keeps its outcome and the overrun is reported (its
+    transition's reason, the attempt row's ``overruns``, a warning); what hangs is stopped by the
+    devices' own timeouts (a DeviceTimeoutError is the state's TIMEOUT)."""
 
     perceive: float = Field(10.0, gt=0.0, le=3600.0)
     sample: float = Field(30.0, gt=0.0, le=3600.0)

@@ -10,6 +10,7 @@ transition with its reason.
 
 from __future__ import annotations
 
+import logging
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
@@ -32,6 +33,8 @@ from cell.supervisor.states import (
 )
 from cell.types import AttemptRecord
 from robots.errors import DeviceTimeoutError, HardwareError, SafetyStopError
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from cell.supervisor.context import Context
@@ -167,11 +170,17 @@ class Runner:
         ctx.deadline = None
         if not isinstance(outcome, Outcome):
             raise FsmError(f"behaviour for {state.value} returned {outcome!r}, not an Outcome")
-        if outcome is not O.FAULT and dt_clock > timeout:
-            reason = f"{state.value} took {dt_clock:.2f} s > {timeout:.2f} s on the clock" + (
-                f" (it said: {outcome.value}{': ' + reason if reason else ''})"
-            )
-            outcome = O.TIMEOUT
+        if dt_clock > timeout:
+            # A budget, not a deadline: nothing here can interrupt a state mid-motion (the devices'
+            # own timeouts stop what hangs), and relabelling what finished turned a delivery made
+            # at a lowered speed slider into a failed one and a finished recovery into a FAULT.
+            over = f"over its budget: {dt_clock:.2f} s > {timeout:.2f} s on the clock"
+            reason = f"{reason} ({over})" if reason else over
+            log.warning("%s %s", state.value, over)
+            if ctx.record is not None:
+                ctx.record.extra.setdefault("overruns", []).append(
+                    {"state": state.value, "took_s": round(dt_clock, 3), "budget_s": timeout}
+                )
         ctx.add_stage_time(state, dt_clock, dt_wall)
         return outcome, reason, dt_clock, dt_wall, error
 
