@@ -227,6 +227,32 @@ def test_success_resets_consecutive_failures():
     assert res.end_reason.startswith("max_consecutive_failures")
 
 
+@pytest.mark.parametrize("released", [False, True])
+def test_a_delivery_that_failed_after_the_release_is_not_a_failed_attempt(released: bool) -> None:
+    """DROP stopped (the move home blocked) after it had let go over the bin: the object was
+    delivered, so it is not a failure in a row; before, every DROP failure counted, and with the
+    miss that followed ended the round with objects left."""
+    script = Script(
+        verify=[O.HOLDING, O.MISSED, O.HOLDING],
+        drop=[O.EXECUTION_FAILED, O.OK],
+        perceive=[O.OK, O.OK, O.OK, O.AREA_CLEAR],
+    )
+    behaviours = script.behaviours()
+    drop = behaviours[S.DROP]
+
+    def drop_after_release(ctx: Context) -> O:
+        ctx.released_over_bin = released
+        return drop(ctx)
+
+    behaviours[S.DROP] = drop_after_release
+    res = Runner(behaviours).run_round(make_ctx(max_consecutive_failures=2))
+    assert res.attempts[0].extra["drop_outcome"] == "execution_failed"
+    if released:
+        assert len(res.attempts) == 3 and res.end_reason.startswith("area_clear"), res.end_reason
+    else:
+        assert len(res.attempts) == 2 and res.end_reason.startswith("max_consecutive_failures"), res.end_reason
+
+
 def test_max_attempts_ends_the_round():
     script = Script(verify=[O.HOLDING])
     res = Runner(script.behaviours()).run_round(make_ctx(max_attempts=3))

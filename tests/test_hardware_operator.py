@@ -229,6 +229,10 @@ def test_an_object_held_when_the_recovery_begins_is_carried_to_the_bin(tmp_path:
     recover = next(t for t in trans if t["source"] == "RECOVER")
     assert recover["outcome"] == "ok" and "carried to the bin" in recover["reason"], recover["reason"]
     assert virtual_faults.CLOSED[-1]["in_bin"], virtual_faults.CLOSED[-1]  # delivered, not dropped
+    # and counted as removed: the robot let go of it over the bin (before, only a DROP that ended
+    # ok was, and the run read DR 0% with the object in the bin)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["objects_removed"] == 1 and summary["dr"] == 1.0, summary
 
 
 @pytest.mark.parametrize(

@@ -24,6 +24,7 @@ class PutAway:
     result: ExecutionResult  # the last motion; completed: the object was let go where meant
     how: str  # "carried to the bin", "put back where it was taken", or why neither
     trajectory: JointTrajectory | None = None
+    in_bin: bool = False  # released over the bin (carried there)
 
 
 def put_away_held(arm: Arm, gripper: Gripper, scene: PlanningScene, plan: GraspPlan | None, cfg: object) -> PutAway:
@@ -35,7 +36,7 @@ def put_away_held(arm: Arm, gripper: Gripper, scene: PlanningScene, plan: GraspP
             res = arm.execute(carry)
             if res.completed:
                 gripper.open()
-                return PutAway(res, "carried to the bin", carry)
+                return PutAway(res, "carried to the bin", carry, in_bin=True)
             why = f"the carry to the bin stopped: {res.stop_reason}"
         else:
             why = f"no carry to the bin: {carry}"

@@ -74,7 +74,7 @@ class Tidied:
 
 
 SKIPPED = "SKIPPED"  # end_state of a round whose scene could not be built
-RELEASED = "released_over_bin"  # without a ground truth: DROP released a held object over the bin
+RELEASED = "released_over_bin"  # without a ground truth: the robot let go of a held object over the bin
 
 
 class RoundSkipped(Exception):
@@ -122,8 +122,6 @@ class EpisodeObserver:
         ctx.log.transition(ctx, transition)
         rec, oracle = ctx.record, self.oracle
         if oracle is None:
-            if rec is not None and (transition.source, transition.outcome) == (State.DROP.value, "ok"):
-                rec.extra[RELEASED] = True  # the robot's own account: it let go of a held object over the bin
             return
         ctx.log.sim_poses(ctx, oracle.object_poses())  # the simulated scene at every state change
         if transition.source == State.PERCEIVE.value:
@@ -140,6 +138,10 @@ class EpisodeObserver:
 
     def on_attempt(self, ctx: Context, record: AttemptRecord) -> None:
         oracle = self.oracle
+        if oracle is None and ctx.released_over_bin:
+            # the robot's own account: it let go of a held object over the bin, in DROP (whatever
+            # the move home did after) or in RECOVER's carry; DROP's outcome alone missed both
+            record.extra[RELEASED] = True
         if oracle is not None:
             if "object" not in record.extra and ctx.chosen is not None:
                 record.extra["object"] = oracle.attempt_target(ctx)

@@ -91,6 +91,7 @@ class Context:
     plan_rejections: list[str] = field(default_factory=list)
     execution: GraspExecution | None = None
     jaws_opened: bool = False  # the jaws opened since this cycle's close (the release, a recovery)
+    released_over_bin: bool = False  # the robot let go of what it held over the bin (DROP's release, RECOVER's carry)
     verify: dict[str, Any] = field(default_factory=dict)
     _stage_clock: dict[str, float] = field(default_factory=dict)
     _stage_wall: dict[str, float] = field(default_factory=dict)
@@ -111,7 +112,7 @@ class Context:
         self.grasp_started = False
         self.frame = self.perception = self.scores = self.chosen = self.chosen_index = None
         self.plan = self.execution = None
-        self.jaws_opened = False
+        self.jaws_opened = self.released_over_bin = False
         self.candidates, self.order, self.plan_rejections = [], [], []
         self.cursor = 0
         self.verify = {}

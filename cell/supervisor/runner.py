@@ -139,6 +139,8 @@ class Runner:
         ctx.record = None
         if not ctx.grasp_started:
             return  # a cycle that never reached GRASP is not an attempt (its transitions are logged)
+        if rec.verify_success and "drop_outcome" in rec.extra and not ctx.released_over_bin:
+            ctx.consecutive_failures += 1  # held at VERIFY, but nothing reached the bin
         rec.timings.update(ctx.cycle_timings())
         result.attempts.append(rec)
         for ob in self.observers:
@@ -273,8 +275,7 @@ class Runner:
             rec.verify_outcome = rec.verify_outcome or f"fault in {state.value}"
             rec.verify_success = False
         elif (state, outcome) in FAILED_DELIVERY_OUTCOMES:
-            ctx.consecutive_failures += 1  # held at VERIFY, but nothing reached the bin
-            rec.extra["drop_outcome"] = outcome.value
+            rec.extra["drop_outcome"] = outcome.value  # a failure unless it reached the bin (_close_cycle)
         elif state is S.DROP and outcome is not O.OK:
             rec.extra["drop_outcome"] = outcome.value
 

@@ -194,6 +194,7 @@ class RealStages:
             result = self._run_stages(ctx, ("release",))
             if result.completed:
                 ctx.jaws_opened = True  # from here on an open width is the release's, not an object's
+                ctx.released_over_bin = True  # delivered, whatever the move home does next
                 result = self._run_stages(ctx, ("home",))
         finally:
             self.contact.target_contact(False)
@@ -211,6 +212,7 @@ class RealStages:
             ctx.log.executed(ctx, out.trajectory, name="recover_held")
         if ctx.record is not None:
             ctx.record.extra["recover_held"] = out.how
+        ctx.released_over_bin = ctx.released_over_bin or out.in_bin
         return out
 
     def retreat_home(self, ctx: Context) -> ExecutionResult:

@@ -60,7 +60,7 @@ class FloatingStages(RealStages):
 
     def release_and_home(self, ctx: Any) -> ExecutionResult:
         self.hw.gripper.open()
-        ctx.jaws_opened = True
+        ctx.jaws_opened = ctx.released_over_bin = True
         self.hand_body.step(round(0.5 / self.hand_body.time_step))
         return self._park()
 
@@ -68,7 +68,7 @@ class FloatingStages(RealStages):
         """The floating hand carries what it holds to the bin and lets go there."""
         self.move_to_drop(ctx)
         self.hw.gripper.open()
-        return PutAway(ExecutionResult(True, 0.0, np.zeros(6), 0.0), "carried to the bin")
+        return PutAway(ExecutionResult(True, 0.0, np.zeros(6), 0.0), "carried to the bin", in_bin=True)
 
     def retreat_home(self, ctx: Any) -> ExecutionResult:
         self.hw.gripper.open()
