@@ -47,6 +47,13 @@ class SupervisorConfig(Section):
     )
     max_perceive_failures: int = Field(2, ge=1, description="perception failures in a row that end a round")
     area_clear_points: int = Field(50, ge=0, description="fewer object points than this: the area is clear")
+    area_clear_looks: int = Field(
+        2,
+        ge=1,
+        le=10,
+        description="frames in a row that must see the area clear before the round ends (one frame whose depth"
+        " missed the objects, e.g. dark or shiny ones, ended a round with every object on the table)",
+    )
     avoid_failed_grasps: bool = Field(
         True, description="rank candidates like a grasp that failed this round after all others"
     )
