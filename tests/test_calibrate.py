@@ -188,11 +188,13 @@ def test_calibrate_runs_the_hardware_start_checks_before_moving(tmp_path: Path) 
     from cell.experiment.calibrate import calibrate_command
 
     text = "\n".join(
-        line for line in VIRTUAL.read_text().splitlines() if not line.startswith(("home =", "workspace_m"))
+        line
+        for line in VIRTUAL.read_text().splitlines()
+        if not line.startswith(("home =", "workspace_m", "confirmed_defaults"))
     )
     cfg_file = tmp_path / "unset.toml"
     cfg_file.write_text(text)
     out = tmp_path / "camera.json"
-    with pytest.raises(UserError, match=r"robot.home is not set.*\n.*workspace_min is not set"):
+    with pytest.raises(UserError, match=r"(?s)robot.home = .* simulated cell's default.*workspace_min = "):
         calibrate_command(load_config(cfg_file), out)
     assert not out.exists()

@@ -279,14 +279,17 @@ def test_a_gripper_the_hand_model_does_not_fit_is_refused_before_motion() -> Non
 def test_a_config_missing_the_cells_geometry_is_refused_before_anything_connects(tmp_path: Path) -> None:
     """Before: the devices connected and the Robotiq activated (its fingers travel the stroke), then
     the config check refused the run."""
-    text = "\n".join(line for line in VIRTUAL.read_text().splitlines() if not line.startswith("home ="))
+    text = "\n".join(
+        line for line in VIRTUAL.read_text().splitlines() if not line.startswith(("home =", "confirmed_defaults"))
+    )
     cfg_file = tmp_path / "unset.toml"
     cfg_file.write_text(text)
     made = len(virtual_faults.CLOSED)
     argv = ["run", "--config", str(cfg_file), "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
     argv += ["--set", 'hardware.drivers="fakes.virtual_faults:recorded"', "--out", str(tmp_path / "run")]
     run = CliRunner().invoke(app, argv)
-    assert run.exit_code != 0 and "robot.home is not set" in str(run.exception), run.output
+    assert run.exit_code != 0 and "robot.home = (0.525" in str(run.exception), run.output
+    assert "is the simulated cell's default" in str(run.exception)
     assert len(virtual_faults.CLOSED) == made  # no cell was made (one made is closed, and recorded)
 
 

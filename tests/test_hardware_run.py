@@ -137,15 +137,25 @@ def test_required_fields_and_drivers_are_checked() -> None:
     from cell.config import load_config
     from cell.experiment.hardware.checks import missing_fields
 
-    missing = missing_fields(load_config(None, ["backend=ur_robotiq"]))
-    assert [m.split(" ")[0] for m in missing] == [
+    required = [
         "robot.home",
         "world.bin_center",
         "hardware.ur.workspace_min",
         "hardware.ur.workspace_max",
         "hardware.ur.speed_scaling",
     ]
+    missing = missing_fields(load_config(None, ["backend=ur_robotiq"]))
+    assert [m.split(" ")[0] for m in missing] == required
     assert missing_fields(load_config(VIRTUAL)) == []
+    # a full dump (`cell config > my_cell.toml`, a run folder's config.toml) sets every field: the
+    # simulated cell's values are still refused (they passed, full speed included, as "set")
+    dump = load_config(None, ["backend=ur_robotiq"])
+    full = dump.model_validate(dump.model_dump())
+    assert "home" in full.robot.model_fields_set
+    assert [m.split(" ")[0] for m in missing_fields(full)] == required
+    assert missing_fields(load_config(None, ["backend=ur_robotiq", 'hardware.confirmed_defaults=["robot.homes"]']))[
+        0
+    ].startswith("hardware.confirmed_defaults: 'robot.homes' is not one of")
     from robots.errors import SetupError
     from robots.hardware_backend import make_backend
 

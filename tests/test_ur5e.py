@@ -68,7 +68,8 @@ def test_a_ur_driver_for_another_arm_than_the_planners_is_refused_before_connect
     cfg = load_config(REPO / "examples" / "ur_robotiq.toml", ['hardware.ur.model="ur5e"'])
     with pytest.raises(UserError, match=r"hardware.ur.model = 'ur5e' but robot.model = 'ur5'"):
         check_config(cfg, kinematics_from_config(cfg))
-    ok = load_config(REPO / "examples" / "ur_robotiq.toml", UR5E)
+    confirmed = ['hardware.confirmed_defaults=["robot.home", "world.bin_center"]']  # the example's: to be measured
+    ok = load_config(REPO / "examples" / "ur_robotiq.toml", UR5E + confirmed)
     assert kinematics_from_config(ok).arm_model == "ur5e"
     check_config(ok, kinematics_from_config(ok))  # the example's geometry holds for a UR5e too
 

@@ -158,5 +158,10 @@ class HardwareConfig(Section):
         description="module:function giving what the drivers connect to instead of the real devices "
         "(robots.hardware_backend.HardwareDrivers); 'robots.virtual:drivers' is the virtual cell",
     )
+    confirmed_defaults: tuple[str, ...] = Field(
+        (),
+        description="fields a hardware run needs measured (robot.home, world.bin_center, hardware.ur.workspace_min/max,"
+        " hardware.ur.speed_scaling) whose simulated-cell value is also this cell's: listed, that value is accepted",
+    )
     shadow_print: bool = Field(True, description="shadow backend: print each command it would send (stderr)")
     shadow_log: str | None = Field(None, description="shadow backend: also append the commands to this JSONL file")

@@ -46,11 +46,20 @@ def _section(config: CellConfig, path: str) -> object:
 
 
 def missing_fields(config: CellConfig) -> list[str]:
-    return [
-        f"{path}.{name} is not set: its default describes the simulated cell; measure yours and set it"
-        for path, name in REQUIRED
-        if name not in _section(config, path).model_fields_set  # type: ignore[attr-defined]
-    ]
+    """The fields a hardware run needs measured that still hold the simulated cell's value. By value,
+    not by whether the file sets them: a config written by `cell config` or copied from a run
+    folder sets every field, and passed this check with the simulated home, bin, box and full speed."""
+    default, confirmed = CellConfig(), set(config.hardware.confirmed_defaults)
+    names = {f"{path}.{name}" for path, name in REQUIRED}
+    out = [f"hardware.confirmed_defaults: {c!r} is not one of {sorted(names)}" for c in sorted(confirmed - names)]
+    for path, name in REQUIRED:
+        value = getattr(_section(config, path), name)
+        if value == getattr(_section(default, path), name) and f"{path}.{name}" not in confirmed:
+            out.append(
+                f"{path}.{name} = {value} is the simulated cell's default: measure yours and set it (if it is"
+                f" also yours, list '{path}.{name}' in hardware.confirmed_defaults)"
+            )
+    return out
 
 
 def _in_box(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
