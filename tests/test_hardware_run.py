@@ -179,3 +179,20 @@ def test_a_protective_stop_is_unlocked_and_the_run_goes_on(tmp_path: Path) -> No
     assert rounds[0]["end_state"] == "DONE" and len(attempts) >= 2  # went on after the stop
     summary = json.loads((out / "summary.json").read_text())
     assert summary["recovered"]["protective_stop"] == 1
+
+
+def test_ur_joint_speeds_above_the_planners_model_are_refused_before_connecting_naming_the_field() -> None:
+    """A UR5 datasheet's 6.28 rad/s on the wrist: refused after connecting with "a backend must
+    scale its specs", naming neither the field nor the model's 3.2 rad/s."""
+    from cell.config import load_config
+    from cell.errors import UserError
+    from cell.experiment.hardware.checks import check_config
+    from cell.planning.kinematics import kinematics_from_config
+
+    cfg = load_config(VIRTUAL, ["hardware.ur.velocity_limits=[3.14,3.14,3.14,6.28,3.14,3.14]"])
+    with pytest.raises(
+        UserError, match=r"hardware.ur.velocity_limits\[3\] = 6.28 rad/s is above the planner model's 3.20"
+    ):
+        check_config(cfg, kinematics_from_config(cfg))
+    ok = load_config(VIRTUAL)
+    check_config(ok, kinematics_from_config(ok))

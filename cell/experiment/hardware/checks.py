@@ -183,12 +183,27 @@ def arm_model_problems(config: CellConfig) -> list[str]:
     return []
 
 
+def ur_limit_problems(config: CellConfig, kin: Kinematics) -> list[str]:
+    """A UR driver's joint speeds above the planner model's (a datasheet's 6.28 rad/s on the wrist
+    against the model's 3.2): known from the config, so refused before connecting, naming the field
+    (after connecting, the specs check blamed the backend's scaling)."""
+    if config.backend not in UR_BACKENDS:
+        return []
+    have, model = np.asarray(config.hardware.ur.velocity_limits, float), np.asarray(kin.velocity_limits, float)
+    return [
+        f"hardware.ur.velocity_limits[{j}] = {have[j]:g} rad/s is above the planner model's {model[j]:.2f} rad/s"
+        f" for a {kin.arm_model.upper()} (every motion is timed against the model's): set at most {model[j]:.2f}"
+        for j in np.flatnonzero(~(have <= model * 1.001))
+    ]
+
+
 def check_config(config: CellConfig, kin: Kinematics) -> None:
     """Before anything connects or moves; raises UserError listing every problem."""
     problems = missing_fields(config)
     if config.hardware.camera == "none":
         problems.append("hardware.camera = 'none': a hardware run perceives the scene; set 'realsense'")
     problems += arm_model_problems(config)
+    problems += ur_limit_problems(config, kin)
     problems += geometry_problems(config, kin)
     problems += timeout_problems(config, config.hardware.ur.speed_scaling)
     if problems:
