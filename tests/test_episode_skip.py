@@ -104,3 +104,34 @@ def test_single_protocol_takes_the_listed_objects_in_turn_on_fresh_scenes() -> N
         finally:
             cell.world.close()
     assert got == [["cube_40"], ["sphere_50"], ["cylinder_60x80"], ["sphere_50"]]
+
+
+def test_an_object_that_settles_outside_the_work_area_is_named_not_silently_set_aside(tmp_path, caplog) -> None:
+    """A mesh whose origin lies 25 cm from its geometry (a CAD export) lands outside the work area:
+    it was taken away without a word, and a round left empty said no object stayed on the table
+    while it lay on it."""
+    import logging
+
+    from cell.experiment.sim.scene import SimScene
+    from robots.sim.backend import make_backend
+
+    (tmp_path / "far_origin.urdf").write_text(
+        "<robot name='far_origin'><link name='a'><inertial><mass value='0.1'/>"
+        "<inertia ixx='1e-4' iyy='1e-4' izz='1e-4' ixy='0' ixz='0' iyz='0'/></inertial>"
+        "<visual><origin xyz='0.25 0.25 0'/><geometry><box size='0.05 0.05 0.05'/></geometry></visual>"
+        "<collision><origin xyz='0.25 0.25 0'/><geometry><box size='0.05 0.05 0.05'/></geometry></collision>"
+        "</link></robot>"
+    )
+    cfg = CellConfig.model_validate(
+        {"scene": {"protocol": "single", "object_set": "ycb", "objects_dir": str(tmp_path), "objects": 1}}
+    )
+    cell = make_backend(cfg)
+    try:
+        with (
+            caplog.at_level(logging.WARNING),
+            pytest.raises(RoundSkipped, match="far_origin came to rest on the table outside the work area"),
+        ):
+            SimScene(cell, cfg).reset(1)  # this seed's pose puts the box on the table beside the area
+        assert "far_origin" in caplog.text
+    finally:
+        cell.world.close()

@@ -4,6 +4,7 @@ round's seed; the simulator's truth about it is the ``SimGroundTruth`` oracle.""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,6 +15,8 @@ from cell.experiment.sim.oracle import SimGroundTruth
 from cell.experiment.sim.probe import ProbedGripper
 from cell.experiment.sim.scenes import SceneCapacityError, build_scene
 from robots.sim.objects import find_object, list_objects
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from cell.config import CellConfig
@@ -69,8 +72,20 @@ class SimScene:
             build_scene(world, scfg, rng)
         except SceneCapacityError as exc:  # this seed's objects do not fit: skip the round, not the run
             raise RoundSkipped(str(exc)) from exc
-        self.oracle.after_attempt()  # anything that fell off while settling does not count
-        self.oracle.drop_outside_area()  # nor what came to rest outside the area the cell is asked to clear
+        fell = self.oracle.after_attempt()  # anything that fell off while settling does not count
+        outside = self.oracle.drop_outside_area()  # nor what came to rest outside the area the cell is asked to clear
+        gone = _set_aside(fell.in_bin + fell.off_table, outside)
+        if gone:  # said, not silent: an object of the user's that never lands in the area is never tried
+            log.warning("scene seed %d: %s", seed, gone)
         if not world.objects:  # a round with nothing to clear is not a cleared round
-            raise RoundSkipped("no object of this scene stayed on the table while it settled")
+            raise RoundSkipped(f"no object of this scene stayed in the work area while it settled ({gone})")
         return len(world.objects)
+
+
+def _set_aside(fell: tuple[str, ...], outside: tuple[str, ...]) -> str:
+    parts = []
+    if fell:
+        parts.append(f"{', '.join(fell)} fell off the table")
+    if outside:
+        parts.append(f"{', '.join(outside)} came to rest on the table outside the work area")
+    return "; ".join(parts) + ("; set aside" if parts else "")
