@@ -133,11 +133,11 @@ def test_summary_counts_by_hand() -> None:
     assert s["dr_mean_over_rounds"] == pytest.approx(0.5)  # rounds 0 and 1; the skipped round has no DR
     assert s["per_round"] == [
         {"round_index": 0, "scene_seed": 7, "attempts": 3, "successes": 2, "gsr": 2 / 3, "objects_placed": 3,
-         "objects_removed": 3, "dr": 1.0, "end_state": "DONE", "end_reason": None},
+         "objects_removed": 3, "dr": 1.0, "end_state": "DONE", "end_reason": None, "objects_left": None},
         {"round_index": 1, "scene_seed": 8, "attempts": 1, "successes": 0, "gsr": 0.0, "objects_placed": 2,
-         "objects_removed": 0, "dr": 0.0, "end_state": "FAULT", "end_reason": "fault: X"},
+         "objects_removed": 0, "dr": 0.0, "end_state": "FAULT", "end_reason": "fault: X", "objects_left": None},
         {"round_index": 2, "scene_seed": 9, "attempts": 0, "successes": 0, "gsr": None, "objects_placed": 0,
-         "objects_removed": 0, "dr": None, "end_state": "SKIPPED", "end_reason": None},
+         "objects_removed": 0, "dr": None, "end_state": "SKIPPED", "end_reason": None, "objects_left": None},
     ]  # fmt: skip
     assert list(s["per_object"]) == ["box", "mug"]
     assert s["per_object"]["mug"] == {"attempts": 2, "successes": 1, "gsr": 0.5, "gsr_ci": wilson_interval(1, 2)}

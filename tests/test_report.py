@@ -118,3 +118,9 @@ def test_round_endings_are_counted_by_rule_and_fault_type():
     text = ends_table({"a": {"per_round": rounds}, "b": {"per_round": rounds[:1]}}, markdown=True)
     assert "| area_clear | 2 | 1 |" in text and "| fault: SafetyStopError | 1 | 0 |" in text
     assert text.index("area_clear") < text.index("fault:")  # termination rules first, then faults
+    # an 'area clear' the simulator's truth contradicts (a 12 mm cube under the points threshold)
+    # is counted apart; on hardware (no count) it stays area_clear
+    rounds = [{"end_state": "DONE", "end_reason": "area_clear: 33 object points", "objects_left": 1}]
+    rounds += [{"end_state": "DONE", "end_reason": "area_clear: 0", "objects_left": n} for n in (0, None)]
+    text = ends_table({"a": {"per_round": rounds}}, markdown=True)
+    assert "| area_clear, objects left (truth) | 1 |" in text and "| area_clear | 2 |" in text, text

@@ -156,6 +156,7 @@ def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]
                 "dr": _rate(removed, placed),
                 "end_state": r.get("end_state"),
                 "end_reason": r.get("end_reason"),
+                "objects_left": r.get("objects_left"),  # the simulator's count (None on hardware)
             }
         )
     n_att = len(attempts)

@@ -125,13 +125,21 @@ def per_object_table(summaries: dict[str, dict[str, Any]], markdown: bool = Fals
     return _table(head, [*rows, means], markdown)
 
 
+AREA_CLEAR_LEFT = "area_clear, objects left (truth)"
+
+
+def _end(row: dict[str, Any]) -> str:
+    """A round's ending; an 'area clear' the simulator's truth contradicts (an object too small for
+    ``supervisor.area_clear_points``, a frame that missed it) counted apart, not as a clear round."""
+    kind = end_kind(row.get("end_state"), row.get("end_reason"))
+    left = row.get("objects_left")
+    return AREA_CLEAR_LEFT if kind == "area_clear" and isinstance(left, int) and left > 0 else kind
+
+
 def ends_table(summaries: dict[str, dict[str, Any]], markdown: bool = False) -> str:
     """How the rounds ended: categories as rows, runs as columns (round counts); then the events
     the supervisor recovered from without ending the round (event counts)."""
-    counts = {
-        label: Counter(end_kind(r.get("end_state"), r.get("end_reason")) for r in s.get("per_round", []))
-        for label, s in summaries.items()
-    }
+    counts = {label: Counter(_end(r) for r in s.get("per_round", [])) for label, s in summaries.items()}
     kinds = sorted({k for c in counts.values() for k in c}, key=lambda k: (k.startswith(("fault", "object")), k))
     rows = [[k, *(str(c.get(k, 0)) for c in counts.values())] for k in kinds]
     events = sorted({k for s in summaries.values() for k in s.get("recovered", {})})
