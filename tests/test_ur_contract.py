@@ -3,7 +3,10 @@
 - ``ur_robotiq`` wired to the fakes (the loopback Robotiq server, the fake RTDE controller);
   ``test_camera_frame`` is skipped there (the RealSense needs a device; no fake speaks its USB
   protocol, and the cell is built with ``hardware.camera = "none"``);
-- ``ur_robotiq_shadow`` (the PyBullet cell behind the real drivers' checks), the whole suite.
+- ``ur_robotiq_shadow`` (the PyBullet cell behind the real drivers' checks), the whole suite;
+- ``virtual_first_run``: the virtual cell (examples/virtual_cell.toml) at examples/ur_robotiq.toml's
+  first-run speeds (what docs/hardware.md has a lab run the suite with), the whole suite: its moves
+  must be sized from the arm's limits, not the defaults'.
 
 The suite's own fixture builds cells by entry-point name from a config file, which cannot inject
 the in-process RTDE fakes, so its test
@@ -22,10 +25,11 @@ from fakes.rigs import FakeURRig, FaultRig, SimRig
 from fakes.robotiq_server import PHYSICAL_CLOSED, FakeRobotiqServer
 from fakes.rtde import FakeController, fake_dashboard_factory, fake_rtde_factory
 
-from cell.config import load_config
+from cell.config import CellConfig, load_config
 from robots.hal import CellHardware
 
 _SUITE = Path(__file__).resolve().parent / "contract" / "test_hal_contract.py"
+_EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 _LEFT_OUT: set[str] = set()
 _RIGS: dict[int, FaultRig] = {}  # id(cell) -> how to cause its faults
 
@@ -40,8 +44,41 @@ else:  # the suite is another helper's; without it there is nothing to run here
     CONTRACT_TESTS = []
 
 
-@pytest.fixture(scope="module", params=["ur_robotiq", "ur_robotiq_shadow"])
+def _first_run_speeds() -> CellConfig:
+    """The virtual cell with examples/ur_robotiq.toml's speeds (read from it, so they stay in step)."""
+    lab = load_config(_EXAMPLES / "ur_robotiq.toml")
+    return load_config(
+        _EXAMPLES / "virtual_cell.toml",
+        [
+            f"robot.velocity_scale={lab.robot.velocity_scale}",
+            f"robot.acceleration_limits={list(lab.robot.acceleration_limits)}",
+            f"hardware.ur.speed_scaling={lab.hardware.ur.speed_scaling}",
+        ],
+    )
+
+
+def _virtual_first_run() -> tuple[CellHardware, FaultRig]:
+    """The virtual cell at first-run speeds, and its faults caused in its simulated world."""
+    from robots.hardware_backend import make_backend
+    from robots.ur import URArm
+    from robots.virtual.rtde import VirtualRTDEControl
+
+    cell = make_backend(_first_run_speeds())
+    assert isinstance(cell.arm, URArm) and isinstance(cell.arm.control, VirtualRTDEControl)
+    return cell, SimRig(cell.arm.control.controller.cell.world)
+
+
+@pytest.fixture(scope="module", params=["ur_robotiq", "ur_robotiq_shadow", "virtual_first_run"])
 def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
+    if request.param == "virtual_first_run":
+        cell, rig = _virtual_first_run()
+        _RIGS[id(cell)] = rig
+        try:
+            yield cell
+        finally:
+            _RIGS.pop(id(cell))
+            cell.close()
+        return
     if request.param == "ur_robotiq_shadow":
         from robots.shadow_backend import make_backend as make_shadow
 
@@ -90,7 +127,7 @@ def rig(hw: CellHardware) -> FaultRig:
 if "test_camera_frame" in CONTRACT_TESTS:
 
     def test_camera_frame(hw: CellHardware) -> None:  # type: ignore[no-redef]
-        if hw.backend_name == "ur_robotiq":
+        if isinstance(_RIGS.get(id(hw)), FakeURRig):
             pytest.skip("no RealSense here (the fake cell has hardware.camera = 'none')")
         _suite.test_camera_frame(hw)
 

@@ -2,7 +2,9 @@
 
 Backends under test: ``$CELL_CONTRACT_BACKENDS`` (comma-separated entry-point names, default
 ``pybullet``), each built from ``$CELL_CONTRACT_CONFIG`` (a TOML file) when set. On hardware the
-suite moves the last wrist joint by 0.1 rad and opens/closes the empty gripper: clear the cell first.
+suite moves the last wrist joint by up to 0.3 rad and opens/closes the empty gripper: clear the cell
+first. Each move is timed from the arm's specs (velocity and acceleration limits, so the config's
+speed_scaling): 1-3 s at full speed, longer on a cell set slower.
 """
 
 from __future__ import annotations

@@ -25,8 +25,21 @@ def _rigid(T: np.ndarray) -> bool:
     )
 
 
-def _move_by(arm: Arm, d: np.ndarray, duration: float = 1.0) -> JointTrajectory:
-    """Rest-to-rest cosine move by ``d`` rad (per joint), at the arm's control rate."""
+MARGIN = 1.2  # the test moves stay this far below the arm's velocity and acceleration limits
+
+
+def _duration(arm: Arm, d: np.ndarray, nominal: float) -> float:
+    """The time for a rest-to-rest cosine move by ``d`` rad: ``nominal``, or longer where the arm's
+    limits need it (a cell set to its first-run speeds, e.g. hardware.ur.speed_scaling = 0.1). A cosine
+    move of |d| in T s peaks at pi/2 |d|/T rad/s and pi^2/2 |d|/T^2 rad/s^2."""
+    d = np.abs(np.asarray(d, dtype=float))
+    v = float(np.max(d / np.asarray(arm.specs.velocity_limits, dtype=float)))
+    a = float(np.max(d / np.asarray(arm.specs.acceleration_limits, dtype=float)))
+    return max(nominal, MARGIN * np.pi / 2 * v, float(np.sqrt(MARGIN * np.pi**2 / 2 * a)))
+
+
+def _cosine(arm: Arm, d: np.ndarray, duration: float) -> JointTrajectory:
+    """Rest-to-rest cosine move by ``d`` rad (per joint) in ``duration`` s, at the arm's control rate."""
     q0 = arm.joint_positions()
     n = max(2, int(duration * arm.specs.control_rate_hz) + 1)
     t = np.linspace(0.0, duration, n)
@@ -36,11 +49,20 @@ def _move_by(arm: Arm, d: np.ndarray, duration: float = 1.0) -> JointTrajectory:
     return JointTrajectory(t, q0 + s[:, None] * d, sd[:, None] * d, sdd[:, None] * d, arm.specs.joint_names)
 
 
-def _small_move(arm: Arm, delta: float, duration: float = 1.0) -> JointTrajectory:
-    """Rest-to-rest cosine move of the last joint by ``delta`` rad."""
+def _move_by(arm: Arm, d: np.ndarray, nominal: float = 1.0) -> JointTrajectory:
+    """A cosine move by ``d`` rad within the arm's limits: ``nominal`` s or as long as they need."""
+    return _cosine(arm, d, _duration(arm, d, nominal))
+
+
+def _last_joint(arm: Arm, delta: float) -> np.ndarray:
     d = np.zeros(arm.specs.dof)
     d[-1] = delta
-    return _move_by(arm, d, duration)
+    return d
+
+
+def _small_move(arm: Arm, delta: float, nominal: float = 1.0) -> JointTrajectory:
+    """A move of the last joint by ``delta`` rad within the arm's limits (``nominal`` s at least)."""
+    return _move_by(arm, _last_joint(arm, delta), nominal)
 
 
 def test_devices_implement_the_interfaces(hw: CellHardware) -> None:
@@ -73,12 +95,13 @@ def test_execute_small_move_and_back(hw: CellHardware) -> None:
     arm = hw.arm
     q0 = arm.joint_positions()
     t0 = hw.clock.now()
-    res = arm.execute(_small_move(arm, 0.1))
+    move = _small_move(arm, 0.1)
+    res = arm.execute(move)
     assert isinstance(res, ExecutionResult) and res.completed
     assert 0 <= res.max_tracking_error < arm.specs.max_tracking_error
     assert res.final_positions.shape == (6,)
     np.testing.assert_allclose(arm.joint_positions()[-1], q0[-1] + 0.1, atol=5e-3)
-    assert hw.clock.now() - t0 >= 1.0 - 1e-6
+    assert hw.clock.now() - t0 >= move.times[-1] - 1e-6
     assert arm.execute(_small_move(arm, -0.1)).completed
     np.testing.assert_allclose(arm.joint_positions(), q0, atol=5e-3)
 
@@ -88,7 +111,7 @@ def test_invalid_trajectories_refused_without_motion(hw: CellHardware) -> None:
     q0 = arm.joint_positions()
     good = _small_move(arm, 0.1)
     bad_shape = JointTrajectory(good.times, good.positions[:, :5], good.velocities[:, :5])
-    too_fast = _small_move(arm, 3.0, duration=0.2)
+    too_fast = _cosine(arm, _last_joint(arm, 3.0), 0.2)  # 24 rad/s: over any arm's limit
     far_start = JointTrajectory(good.times, good.positions + 0.5, good.velocities)
     nan = JointTrajectory(good.times, np.where(good.positions > -1e9, np.nan, 0.0), good.velocities)
     for traj in (bad_shape, too_fast, far_start, nan):
@@ -102,7 +125,7 @@ def _back_to(arm: Arm, q0: np.ndarray) -> None:
     """Return to ``q0`` in joint space (a stop or a collision may have pushed any joint)."""
     d = np.asarray(q0, dtype=float) - arm.joint_positions()
     if np.max(np.abs(d)) > 1e-4:
-        assert arm.execute(_move_by(arm, d, duration=max(0.5, 4.0 * float(np.max(np.abs(d)))))).completed
+        assert arm.execute(_move_by(arm, d, nominal=max(0.5, 4.0 * float(np.max(np.abs(d)))))).completed
 
 
 def test_stop_ends_a_moving_arm(hw: CellHardware) -> None:
@@ -110,21 +133,22 @@ def test_stop_ends_a_moving_arm(hw: CellHardware) -> None:
     arm, clock = hw.arm, hw.clock
     q0 = arm.joint_positions()
     outcome: dict[str, object] = {}
+    traj = _small_move(arm, 0.3, nominal=3.0)
 
     def move() -> None:
         try:
-            outcome["result"] = arm.execute(_small_move(arm, 0.3, duration=3.0))
+            outcome["result"] = arm.execute(traj)
         except Exception as exc:  # reported below, in the test's thread
             outcome["error"] = exc
 
     t0 = clock.now()
     mover = threading.Thread(target=move, name="contract-move", daemon=True)
     mover.start()
-    deadline = time.monotonic() + 120.0
-    while clock.now() - t0 < 1.0 and mover.is_alive() and time.monotonic() < deadline:
+    deadline = time.monotonic() + 120.0 + 3.0 * float(traj.times[-1])  # wall time, for a slow cell
+    while clock.now() - t0 < traj.times[-1] / 3 and mover.is_alive() and time.monotonic() < deadline:
         time.sleep(0.002)  # until the motion is a third done, on the backend's clock
     arm.stop()
-    mover.join(timeout=120.0)
+    mover.join(timeout=120.0 + 3.0 * float(traj.times[-1]))
     assert not mover.is_alive() and "error" not in outcome, outcome.get("error")
     result = outcome["result"]
     assert isinstance(result, ExecutionResult) and not result.completed and result.stop_reason
@@ -163,7 +187,7 @@ def test_tracking_error_stops_the_motion(hw: CellHardware, rig: FaultRig) -> Non
     q0 = arm.joint_positions()
     with rig.holdback():
         with pytest.raises(TrackingError):
-            arm.execute(_small_move(arm, 0.3, duration=1.5))
+            arm.execute(_small_move(arm, 0.3, nominal=1.5))
         q = arm.joint_positions()
         hw.clock.sleep(0.2)
         np.testing.assert_allclose(arm.joint_positions(), q, atol=2e-3)  # stopped, not still streaming
