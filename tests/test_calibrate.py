@@ -68,22 +68,35 @@ def test_the_board_is_detected_in_its_own_image() -> None:
     assert det.reprojection_px < 0.5
 
 
+def _sol(px: list[float], along: list[float], across: list[float], z: float = 0.6) -> C.Solution:
+    return C.Solution(
+        np.eye(4), np.eye(4), residual_px=px, residual_mm=[abs(a) for a in along], residual_deg=[0.1] * len(px),
+        along_mm=along, across_mm=across, distance_m=[z] * len(px),
+    )  # fmt: skip
+
+
 def test_a_bad_calibration_is_refused_with_the_numbers() -> None:
     cfg = CalibrationConfig()
     with pytest.raises(UserError, match=r"detected at 5 of 12 poses \(calibration.min_poses = 8\); nothing written"):
         C.check(None, 5, 12, cfg)
-    sol = C.Solution(np.eye(4), np.eye(4), residual_px=[0.4, 2.5], residual_mm=[1.0, 2.0], residual_deg=[0.1, 0.2])
-    with pytest.raises(UserError, match=r"largest residual 2.50 px / 2.0 mm exceeds .* 0.40 px/1.0 mm, 2.50 px/2.0 mm"):
-        C.check(sol, 9, 12, cfg)
+    with pytest.raises(UserError, match=r"reprojection residual 2.50 px > calibration.max_reprojection_px = 1.5 .*"
+                       r"0.40 px/\+1.0 mm along/0.2 mm across at 0.60 m, 2.50 px/-1.0 mm along"):  # fmt: skip
+        C.check(_sol([0.4, 2.5], [1.0, -1.0], [0.2, 0.1]), 9, 12, cfg)
+    with pytest.raises(UserError, match=r"pose 1's board 6.0 mm off across the line of sight > calibration.max_res"):
+        C.check(_sol([0.4, 0.5], [1.0, -1.0], [0.2, 6.0]), 9, 12, cfg)
+    with pytest.raises(UserError, match=r"pose 0's board \+8.0 mm off along the line of sight, 0.60 m away > 7.2 mm"):
+        C.check(_sol([0.4, 0.5], [8.0, -7.0], [0.2, 0.1]), 9, 12, cfg)
+    C.check(_sol([0.4, 0.5], [8.0, -7.0], [0.2, 0.1], z=0.9), 9, 12, cfg)  # 16.2 mm at 0.9 m
     nan = float("nan")  # a NaN residual, first or not, fails the test (Python's max dropped a later one)
     for px, mm in (([0.1, nan], [1.0, 1.0]), ([nan, 0.1], [1.0, 1.0]), ([0.1, 0.1], [1.0, nan])):
-        sol = C.Solution(np.eye(4), np.eye(4), residual_px=px, residual_mm=mm, residual_deg=[0.1, 0.1])
-        with pytest.raises(UserError, match="calibration refused: largest residual"):
-            C.check(sol, 9, 12, cfg)
-    T = np.eye(4)
-    T[0, 3] = nan
-    sol = C.Solution(T, np.eye(4), residual_px=[0.1, 0.1], residual_mm=[1.0, 1.0], residual_deg=[0.1, 0.1])
-    with pytest.raises(UserError, match="calibration refused"):
+        with pytest.raises(UserError, match="calibration refused: a residual is missing or not finite"):
+            C.check(_sol(px, mm, [0.1, 0.1]), 9, 12, cfg)
+    sol = _sol([0.1, 0.1], [1.0, 1.0], [0.1, 0.1])
+    sol.T_world_camera[0, 3] = nan
+    with pytest.raises(UserError, match="calibration refused: the solution is not finite"):
+        C.check(sol, 9, 12, cfg)
+    sol = C.Solution(np.eye(4), np.eye(4), residual_px=[0.1], residual_mm=[0.1], residual_deg=[0.1])
+    with pytest.raises(UserError, match="calibration refused: a residual is missing"):
         C.check(sol, 9, 12, cfg)
 
 
@@ -198,3 +211,106 @@ def test_calibrate_runs_the_hardware_start_checks_before_moving(tmp_path: Path) 
     with pytest.raises(UserError, match=r"(?s)robot.home = .* simulated cell's default.*workspace_min = "):
         calibrate_command(load_config(cfg_file), out)
     assert not out.exists()
+
+
+_K_D435 = np.array([[617.0, 0.0, 320.0], [0.0, 617.0, 240.0], [0.0, 0.0, 1.0]])  # 640 x 480, 42.5 deg
+
+
+def _rows_seen(corners: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Which corners a view detects: 3 to all of the board's rows of them, adjacent (a tilted or
+    distant board loses a part of it: the virtual cell's views saw 11 to 24 of 24)."""
+    rows = np.unique(np.round(corners[:, 1], 6))
+    k = int(rng.integers(3, rows.size + 1))
+    start = int(rng.integers(0, rows.size - k + 1))
+    return np.isin(np.round(corners[:, 1], 6), rows[start : start + k])
+
+
+def _views(
+    distance: float, seed: int, *, printed: float = 1.0, poses: int = 12, noise_px: float = 0.3
+) -> tuple[np.ndarray, list[np.ndarray], list[C.Detection]]:
+    """A camera ``distance`` m from the board's poses (spread 8 cm, turned up to 25 deg from facing
+    it, as `cell calibrate` generates them), the default board's corners seen with ``noise_px`` of
+    noise and located by the calibration's own PnP; a board printed at ``printed`` x its configured
+    size. Returns T_world_camera and the TCP's poses and detections."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    corners = np.asarray(C.make_board(CalibrationConfig()).getChessboardCorners(), float)
+    centre = np.array([0.5, 0.0, 0.3])
+    cam = look_at(centre + distance * np.array([0.6, 0.0, 0.8]), centre)
+    Y = _random_pose(rng, 0.05)  # T_tcp_board
+    B, dets = [], []
+    while len(B) < poses:
+        turn = Rotation.from_rotvec(rng.uniform(-1, 1, 3) * np.radians([25, 25, 40])).as_matrix()
+        T_world_board = np.eye(4)
+        T_world_board[:3, :3] = cam[:3, :3] @ turn  # facing the camera, turned
+        T_world_board[:3, 3] = centre + rng.uniform(-0.08, 0.08, 3) - T_world_board[:3, :3] @ corners.mean(axis=0)
+        T = np.linalg.inv(cam) @ T_world_board
+        seen = corners[_rows_seen(corners, rng)]
+        p = (seen * printed) @ T[:3, :3].T + T[:3, 3]
+        uv = (p @ _K_D435.T)[:, :2] / (p @ _K_D435.T)[:, 2:]
+        det = C.pnp(seen, uv + rng.normal(scale=noise_px, size=uv.shape), _K_D435)
+        assert det is not None
+        B.append(T_world_board @ np.linalg.inv(Y))
+        dets.append(det)
+    return cam, B, dets
+
+
+@pytest.mark.parametrize("distance", [0.6, 0.9, 1.2])
+def test_an_accurate_calibration_is_written_at_any_distance(distance: float) -> None:
+    """A review's case: a camera 0.87 m from the board, the solution 0.33 mm from the truth, was
+    refused at 6.0 mm > max_residual_mm = 5: the residual was taken at the board's origin (its edge,
+    moved by the view's poorly seen rotation) and a single view's depth error grows with distance."""
+    cfg = CalibrationConfig()
+    for seed in range(5):
+        cam, B, dets = _views(distance, seed)
+        sol = C.solve(B, dets)
+        E = np.linalg.inv(cam) @ sol.T_world_camera
+        assert np.linalg.norm(E[:3, 3]) < 0.003 * distance and C.angle_deg(E[:3, :3]) < 0.2  # accurate
+        C.check(sol, len(B), len(B), cfg)
+
+
+def _moved(T_world_camera: np.ndarray, along: float = 0.0, across: float = 0.0, turn_deg: float = 0.0) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    D = np.eye(4)
+    D[:3, :3] = Rotation.from_rotvec([np.radians(turn_deg), 0.0, 0.0]).as_matrix()
+    D[:3, 3] = [across, 0.0, along]  # in the camera's frame: z is its axis
+    return T_world_camera @ D
+
+
+@pytest.mark.parametrize("distance", [0.6, 0.9])
+def test_a_wrong_calibration_is_refused_at_any_distance(distance: float) -> None:
+    cfg = CalibrationConfig()
+    for seed in range(3):
+        _, B, dets = _views(distance, seed)
+        good = C.solve(B, dets)
+        C.check(good, len(B), len(B), cfg)
+        wrong = {
+            "8 mm along its axis": _moved(good.T_world_camera, along=0.008),
+            "5 mm across it": _moved(good.T_world_camera, across=0.005),
+            "turned 0.5 deg": _moved(good.T_world_camera, turn_deg=0.5),
+        }
+        for what, T in wrong.items():
+            with pytest.raises(UserError, match=r"calibration refused: .*calibration\.max_") as err:
+                C.check(C.evaluate(T, good.T_tcp_board, B, dets), len(B), len(B), cfg)
+            assert "nothing written" in str(err.value), what
+        # a board printed 3% small, solved with the configured size: at 0.9 m its reprojection
+        # residual stays under 1.5 px; every view sees it farther than the solution puts it
+        _, B, dets = _views(distance, seed, printed=0.97)
+        with pytest.raises(UserError, match=r"calibration refused: .*every view off the same way"):
+            C.check(C.solve(B, dets), len(B), len(B), cfg)
+
+
+def test_a_refusal_says_what_was_compared_and_names_the_fields() -> None:
+    _, B, dets = _views(0.9, 0)
+    good = C.solve(B, dets)
+    sol = C.evaluate(_moved(good.T_world_camera, along=0.012), good.T_tcp_board, B, dets)
+    with pytest.raises(UserError) as err:
+        C.check(sol, len(B), len(B), CalibrationConfig())
+    msg = str(err.value)
+    assert "every view off the same way along its line of sight" in msg, msg
+    assert "calibration.max_depth_residual_mm_at_1m = 20.0 / sqrt(12)" in msg
+    assert "a wrong calibration.square_length" in msg
+    assert "the solution's board vs each view's own PnP board, at the centre of its detected corners" in msg
+    assert "nothing written" in msg

@@ -36,7 +36,19 @@ class CalibrationConfig(Section):
         1.5, gt=0.0, le=50.0, description="largest per-pose RMS reprojection error of the corners accepted"
     )
     max_residual_mm: float = Field(
-        5.0, gt=0.0, le=100.0, description="largest per-pose board position residual (solution vs that view) accepted"
+        5.0,
+        gt=0.0,
+        le=100.0,
+        description="mm; largest per-pose board position residual (solution vs that view, at its corners' centre)"
+        " across the line of sight accepted",
+    )
+    max_depth_residual_mm_at_1m: float = Field(
+        20.0,
+        gt=0.0,
+        le=500.0,
+        description="mm; the same along the line of sight, for a board 1 m away: a single view's depth error"
+        " grows with the square of its distance, so the limit at z m is this x z^2; the mean over n poses"
+        " (each divided by its z^2) is held to this / sqrt(n)",
     )
 
     min_rotation_spread_deg: float = Field(

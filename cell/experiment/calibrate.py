@@ -50,8 +50,9 @@ def format_solution(sol: C.Solution, out: Path) -> str:
     t = sol.T_world_camera[:3, 3]
     lines = [
         f"T_world_camera: position ({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m",
-        f"residual per pose: max {max(sol.residual_px):.2f} px / {max(sol.residual_mm):.1f} mm, "
-        f"mean {sum(sol.residual_px) / len(sol.residual_px):.2f} px over {len(sol.residual_px)} poses",
+        f"residual per pose: max {max(sol.residual_px):.2f} px / {max(map(abs, sol.along_mm)):.1f} mm along the "
+        f"line of sight ({min(sol.distance_m):.2f}-{max(sol.distance_m):.2f} m) / {max(sol.across_mm):.1f} mm "
+        f"across it, mean {sum(sol.residual_px) / len(sol.residual_px):.2f} px over {len(sol.residual_px)} poses",
         f"written to {out}; use it with: --set hardware.realsense.extrinsics_file={str(out)!r}",
     ]
     return "\n".join(lines)

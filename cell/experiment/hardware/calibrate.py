@@ -159,6 +159,9 @@ def calibrate(
                 reprojection_px=round(r.detection.reprojection_px, 3),
                 residual_px=round(sol.residual_px[k], 3),
                 residual_mm=round(sol.residual_mm[k], 3),
+                along_mm=round(sol.along_mm[k], 3),
+                across_mm=round(sol.across_mm[k], 3),
+                distance_m=round(sol.distance_m[k], 4),
                 residual_deg=round(sol.residual_deg[k], 4),
             )
         poses.append(row)

@@ -8,8 +8,15 @@ the arm reports ``B_i = T_world_tcp``. With the camera fixed and the board fixed
 ``calibrateRobotWorldHandEye`` with its "gripper" as the world frame and its "base" as the TCP.
 OpenCV's closed form starts a least-squares fit of both on the corners' reprojection error. The
 residual of a pose is the RMS reprojection error of its corners (px) under the solution, and how
-far the board is from where the solution puts it (mm; its angle is reported too, but a single
-view's rotation is too noisy to judge by).
+far the centre of its detected corners is from where the solution puts it, split along and across
+the camera's line of sight to it (mm; the angle is reported too, but a single view's rotation is
+too noisy to judge by, and so is a point away from the corners it sees: the board's origin, at
+its edge, moved with that rotation by up to 6 mm). A single view's PnP position is good across
+its line of sight (a pixel there is z/f) but poor along it: its depth comes from the board's
+apparent size, so its error grows with the square of the distance. The along-sight residual is
+held to a limit that grows so (``calibration.max_depth_residual_mm_at_1m`` x z^2), and their
+mean over the poses to that / sqrt(n): each view's depth error is its own, while a camera off
+along its axis or a wrong board size moves every view the same way.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ from __future__ import annotations
 import datetime as _dt
 import json
 from dataclasses import dataclass, field
+from itertools import zip_longest
+from math import nan
 from pathlib import Path
 from typing import Any
 
@@ -77,15 +86,21 @@ def detect(frame: CameraFrame, board: Any, min_corners: int) -> Detection | None
     if ids is None or len(ids) < min_corners:
         return None
     obj, img = board.matchImagePoints(corners, ids)
-    K, dist = _K(frame.intrinsics), np.zeros(5)
+    return pnp(obj.reshape(-1, 3), img.reshape(-1, 2), _K(frame.intrinsics))
+
+
+def pnp(object_points: FloatArray, image_points: FloatArray, K: FloatArray) -> Detection | None:
+    """The board's pose from its corners seen at ``image_points`` (px) with camera matrix ``K``, or None."""
+    cv2 = _cv2()
+    obj, img, dist = np.asarray(object_points, float), np.asarray(image_points, float), np.zeros(5)
     ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         return None
     proj, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
-    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img.reshape(-1, 2)) ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.reshape(3)
-    return Detection(T, int(len(ids)), rms, obj.reshape(-1, 3), img.reshape(-1, 2), K)
+    return Detection(T, len(obj), rms, obj, img, np.asarray(K, float))
 
 
 def angle_deg(R: FloatArray) -> float:
@@ -97,8 +112,11 @@ class Solution:
     T_world_camera: FloatArray
     T_tcp_board: FloatArray
     residual_px: list[float] = field(default_factory=list)  # per pose: RMS reprojection of its corners
-    residual_mm: list[float] = field(default_factory=list)  # per pose: board position, model vs PnP
+    residual_mm: list[float] = field(default_factory=list)  # per pose: corners' centre, model vs PnP
     residual_deg: list[float] = field(default_factory=list)  # per pose: board rotation, model vs PnP
+    along_mm: list[float] = field(default_factory=list)  # per pose: residual_mm along the line of sight (signed)
+    across_mm: list[float] = field(default_factory=list)  # per pose: residual_mm across it
+    distance_m: list[float] = field(default_factory=list)  # per pose: camera to the corners' centre (PnP)
 
 
 def _pose(x: FloatArray) -> FloatArray:
@@ -149,13 +167,30 @@ def solve(T_world_tcp: list[FloatArray], detections: list[Detection]) -> Solutio
 
     fit = least_squares(residuals, np.concatenate([_params(X0), _params(np.linalg.inv(Y_inv))]), method="lm")
     X, Y = _pose(fit.x[:6]), _pose(fit.x[6:])
-    sol = Solution(np.linalg.inv(X), Y)
-    for b, c, d in zip(B, C, detections, strict=True):
+    return evaluate(np.linalg.inv(X), Y, B, detections)
+
+
+def evaluate(
+    T_world_camera: FloatArray, T_tcp_board: FloatArray, T_world_tcp: list[FloatArray], detections: list[Detection]
+) -> Solution:
+    """A solution and its residual at every pose: the corners' reprojection, and the centre of the
+    detected corners under the solution vs in that view alone, along and across the line of sight."""
+    X, Y = np.linalg.inv(np.asarray(T_world_camera, float)), np.asarray(T_tcp_board, float)
+    sol = Solution(np.asarray(T_world_camera, float), Y)
+    for b, d in zip(T_world_tcp, detections, strict=True):
+        model, view = X @ np.asarray(b, float) @ Y, d.T_camera_board
         err = _project(X, b, Y, d) - d.image_points
         sol.residual_px.append(float(np.sqrt(np.mean(np.sum(err**2, axis=1)))))
-        E = np.linalg.inv(c) @ X @ b @ Y
-        sol.residual_mm.append(float(np.linalg.norm(E[:3, 3]) * 1000.0))
-        sol.residual_deg.append(angle_deg(E[:3, :3]))
+        centre = d.object_points.mean(axis=0)
+        seen = view[:3, :3] @ centre + view[:3, 3]
+        diff = model[:3, :3] @ centre + model[:3, 3] - seen
+        z = float(np.linalg.norm(seen))
+        along = float(diff @ seen) / z
+        sol.along_mm.append(1000.0 * along)
+        sol.across_mm.append(1000.0 * float(np.linalg.norm(diff - along * seen / z)))
+        sol.residual_mm.append(1000.0 * float(np.linalg.norm(diff)))
+        sol.distance_m.append(z)
+        sol.residual_deg.append(angle_deg(view[:3, :3].T @ model[:3, :3]))
     return sol
 
 
@@ -217,18 +252,55 @@ def check(sol: Solution | None, detected: int, shown: int, cfg: CalibrationConfi
             f"calibration refused: the board was detected at {detected} of {shown} poses "
             f"(calibration.min_poses = {cfg.min_poses}); nothing written"
         )
-    # np.max keeps a NaN (Python's max drops one that is not first); a NaN residual fails the test
-    worst_px, worst_mm = float(np.max(sol.residual_px)), float(np.max(sol.residual_mm))
-    finite = bool(np.all(np.isfinite(sol.T_world_camera)) and np.all(np.isfinite(sol.T_tcp_board)))
-    if not (finite and worst_px <= cfg.max_reprojection_px and worst_mm <= cfg.max_residual_mm):
+    problems = residual_problems(sol, cfg)
+    if problems:
         per_pose = ", ".join(
-            f"{px:.2f} px/{mm:.1f} mm" for px, mm in zip(sol.residual_px, sol.residual_mm, strict=True)
+            f"{px:.2f} px/{al:+.1f} mm along/{ac:.1f} mm across at {z:.2f} m"
+            for px, al, ac, z in zip_longest(
+                sol.residual_px, sol.along_mm, sol.across_mm, sol.distance_m, fillvalue=nan
+            )
         )
         raise UserError(
-            f"calibration refused: largest residual {worst_px:.2f} px / {worst_mm:.1f} mm exceeds "
-            f"calibration.max_reprojection_px = {cfg.max_reprojection_px} / max_residual_mm = {cfg.max_residual_mm} "
-            f"(per pose: {per_pose}); nothing written"
+            "calibration refused: " + "; ".join(problems) + " (the solution's board vs each view's own PnP "
+            f"board, at the centre of its detected corners; per pose: {per_pose}); nothing written"
         )
+
+
+def residual_problems(sol: Solution, cfg: CalibrationConfig) -> list[str]:
+    """What is wrong with a solution's residuals (see the module's docstring), each naming its limit."""
+    if not (np.all(np.isfinite(sol.T_world_camera)) and np.all(np.isfinite(sol.T_tcp_board))):
+        return ["the solution is not finite"]
+    px, across = np.asarray(sol.residual_px, float), np.asarray(sol.across_mm, float)
+    z, along = np.asarray(sol.distance_m, float), np.asarray(sol.along_mm, float)
+    values = np.concatenate([px, across, along, z])
+    if px.size == 0 or not (across.size == along.size == z.size == px.size) or not np.all(np.isfinite(values)):
+        return [f"a residual is missing or not finite (px {sol.residual_px}, mm {sol.along_mm} / {sol.across_mm})"]
+    out = []
+    if px.max() > cfg.max_reprojection_px:
+        limit = f"calibration.max_reprojection_px = {cfg.max_reprojection_px}"
+        out.append(f"largest reprojection residual {px.max():.2f} px > {limit}")
+    if across.max() > cfg.max_residual_mm:
+        i = int(across.argmax())
+        limit = f"calibration.max_residual_mm = {cfg.max_residual_mm}"
+        out.append(f"pose {i}'s board {across[i]:.1f} mm off across the line of sight > {limit}")
+    return out + _depth_problems(along, z, cfg.max_depth_residual_mm_at_1m)
+
+
+def _depth_problems(along: FloatArray, z: FloatArray, at_1m: float) -> list[str]:
+    """The along-sight residuals against a limit growing with z^2 (a view's depth error does), one by
+    one and their mean (each view's error is its own; a systematic one is every view's)."""
+    depth, field = along / z**2, f"calibration.max_depth_residual_mm_at_1m = {at_1m}"
+    out = []
+    i = int(np.abs(depth).argmax())
+    if abs(depth[i]) > at_1m:
+        where = f"pose {i}'s board {along[i]:+.1f} mm off along the line of sight, {z[i]:.2f} m away"
+        out.append(f"{where} > {at_1m * z[i] ** 2:.1f} mm ({field} x distance^2)")
+    n, mean = depth.size, float(depth.mean())
+    if abs(mean) > at_1m / np.sqrt(n):
+        what = f"every view off the same way along its line of sight: mean {mean:+.1f} mm at 1 m over {n} poses"
+        why = "a camera off along its axis, or a wrong calibration.square_length"
+        out.append(f"{what} > {at_1m / np.sqrt(n):.1f} mm ({field} / sqrt({n}); {why})")
+    return out
 
 
 def write_calibration(path: Path, sol: Solution, poses: list[dict[str, Any]], camera: str, board: str) -> None:
