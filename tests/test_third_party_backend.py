@@ -81,7 +81,7 @@ def test_cell_run_loads_the_example_by_name(site_dir: Path, tmp_path: Path) -> N
     out = _run(site_dir, "-c", "from cell.cli import main; main()", "run", "--no-rerun", "--rounds", "1",
                "--out", str(tmp_path / "run"), "--backend", "dummy_cell")  # fmt: skip
     assert out.returncode == 2, out.stderr
-    assert "cannot run on the cell" in out.stderr and "robot.home is not set" in out.stderr
+    assert "cannot run on the cell" in out.stderr and "robot.home = (0.525" in out.stderr
     assert "Traceback" not in out.stderr
 
 
