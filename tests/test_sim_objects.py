@@ -139,3 +139,12 @@ def test_a_mesh_in_millimetres_is_refused_when_loaded_naming_the_file(tmp_path: 
     spec = list_objects("ycb", tmp_path)[0]
     with SimWorld(CellSettings()) as world, pytest.raises(ObjectLibraryError, match="big.urdf.*millimetres"):
         world.add_object(spec, (0.5, 0.0, 30.0))
+
+
+def test_a_mesh_format_pybullet_does_not_read_is_refused_naming_the_file(tmp_path: Path) -> None:
+    (tmp_path / "m.ply").write_text("ply\nformat ascii 1.0\nend_header\n")
+    (tmp_path / "p.urdf").write_text(
+        "<robot><link name='a'><collision><geometry><mesh filename='m.ply'/></geometry></collision></link></robot>"
+    )
+    with pytest.raises(ObjectLibraryError, match=r"m.ply: .ply is not a mesh PyBullet reads"):
+        list_objects("ycb", tmp_path)

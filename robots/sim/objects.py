@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import hashlib
+import logging
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cache
@@ -14,6 +15,7 @@ from robots.errors import SetupError
 
 LIBRARIES = ("procedural", "primitives", "ycb")
 FOLDER_LIBRARY = "ycb"  # the set read from an objects folder (../shared/ycb, a lab's own URDFs)
+log = logging.getLogger(__name__)
 DEFAULT_FRICTION = 1.0  # field notes: 0.5 lets every YCB object slip out of the pads
 
 
@@ -48,8 +50,10 @@ def check_mesh_file(p: Path) -> None:
     elif suffix == ".obj":
         lines = p.read_bytes().split(b"\n")
         ok = sum(ln.startswith(b"v ") for ln in lines) >= 3 and any(ln.startswith(b"f ") for ln in lines)
-    else:
+    elif suffix == ".dae":
         ok = size > 0
+    else:  # PyBullet reads no other mesh format (a .ply printed its own errors, then failed to load)
+        raise ObjectLibraryError(f"mesh {p}: {suffix or 'no suffix'} is not a mesh PyBullet reads (.obj, .stl, .dae)")
     if not ok:
         raise ObjectLibraryError(f"mesh {p} is empty or not a {suffix or 'mesh'} file with triangles")
 
@@ -127,6 +131,8 @@ def _check_dynamics(path: Path, root: ET.Element, mass_given: bool) -> float | N
     for link in links:
         m = link.find("inertial/mass")
         if m is None:
+            if len(links) == 1 and not mass_given:
+                log.warning("object URDF %s has no <inertial>: PyBullet weighs it 1 kg (give it one)", path)
             if len(links) > 1:
                 raise ObjectLibraryError(
                     f"object URDF {path}: link {link.get('name')!r} has no <inertial> mass (PyBullet would weigh it"
