@@ -114,6 +114,7 @@ def test_the_python_api_names_a_bad_argument() -> None:
         (dict(points=pts, seed=1.5), "seed must be an integer >= 0"),
         (dict(points=pts, table_height=float("nan")), "table_height must be finite"),
         (dict(points=pts, table_height="low"), "table_height must be a number"),
+        (dict(points=pts, units="mm"), "looks like metres"),  # a scene in metres said to be mm: 0.5 mm across
     ]
     for kw, says in bad:
         with pytest.raises(UserError, match=says):

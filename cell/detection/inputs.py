@@ -35,6 +35,7 @@ from cell.errors import UserError
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 FRAMES = ("world", "camera")
 MAX_EXTENT_M = 10.0
+MIN_EXTENT_M = 0.01  # a scene of objects on a table spans more than a centimetre
 GRID_DECIMALS = 8  # world points are rounded to 1e-8 m
 DEFAULT_DEPTH_SCALE = 0.001
 
@@ -57,11 +58,20 @@ def unit_scale(units: str) -> float:
 
 
 def check_extent(points: np.ndarray, units: str, source: str = "the cloud") -> None:
-    """Refuse a cloud in metres that is too large to be one: the likely millimetres, said so."""
-    if units != "m" or not len(points):
+    """Refuse a cloud in metres that is too large to be one (the likely millimetres), and one said to
+    be in mm or cm that comes to under a centimetre (the likely metres), each said so."""
+    if len(points) < 2:
         return
     lo, hi = np.percentile(points, [1, 99], axis=0)
     extent = float(np.max(hi - lo))
+    if units != "m":
+        metres = extent * unit_scale(units)
+        if 0.0 < metres < MIN_EXTENT_M:
+            raise UserError(
+                f"{source} spans {extent:.3g} units read as {units}, {metres * 1000:.2g} mm: it looks like metres."
+                " Drop --units (Python: units='m'); nothing is converted silently"
+            )
+        return
     if extent > MAX_EXTENT_M:
         raise UserError(
             f"{source} spans {extent:.0f} units but is read as metres (more than {MAX_EXTENT_M:.0f} m): it looks "
