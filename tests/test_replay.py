@@ -35,6 +35,9 @@ def test_replay_errors_are_one_line(tmp_path):
     assert res.exit_code != 0 and "does not exist" in str(res.exception or res.output)
     res = r.invoke(app, ["replay", str(tmp_path), "--resim"])
     assert res.exit_code != 0 and "--attempt" in str(res.exception or res.output)
+    (tmp_path / "attempts.jsonl").write_text("")  # a run folder made with --no-rerun
+    res = r.invoke(app, ["replay", str(tmp_path), "--summary"])
+    assert res.exit_code != 0 and f"cell report {tmp_path}" in str(res.exception or res.output)
 
 
 def test_cell_fsm_prints_the_table_and_dot():

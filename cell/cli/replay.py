@@ -44,7 +44,8 @@ def register(app: typer.Typer) -> None:
             raise UserError("--rerun records a re-simulation: use it with --resim --attempt K")
         path = target / "run.rrd" if target.is_dir() else target
         if not path.exists():
-            raise UserError(f"recording {path} does not exist")
+            hint = f" (a run made with --no-rerun: `cell report {target}` gives its rates from the rows)"
+            raise UserError(f"recording {path} does not exist" + (hint if (target / "attempts.jsonl").exists() else ""))
         if summary:
             _print_summary(path)
             return

@@ -154,7 +154,11 @@ def resimulate(target: Path, round_index: int, attempt: int, rerun: Path | None 
     scene = row.get("extra", {}).get("scene_start")
     exe = row.get("extra", {}).get("execution_file")
     if scene is None or exe is None:
-        raise UserError(f"attempt {attempt} of round {round_index} has no recorded scene or execution to re-simulate")
+        if scene is None:
+            missing = "simulated scene (a hardware run has none)" if exe else "scene or execution"
+        else:
+            missing = "execution"
+        raise UserError(f"attempt {attempt} of round {round_index} has no recorded {missing} to re-simulate")
     seq, trajs = _load_execution(run_dir / exe)
     config = load_config(run_dir / CONFIG, ["sim.gui=false", *_collision_as_run(run_dir / CONFIG)])
     cell = make_backend(config)
