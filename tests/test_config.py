@@ -72,3 +72,30 @@ def test_a_number_field_refuses_a_bool_or_a_string(value: str) -> None:
     with pytest.raises(ConfigError, match=r"robot.velocity_scale = .*: a number is wanted here"):
         load_config(None, [f"robot.velocity_scale={value}"])
     assert load_config(None, ["robot.velocity_scale=1"]).robot.velocity_scale == 1.0  # an int is a number
+
+
+def test_relative_paths_in_a_config_file_are_its_folders(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Review 32a, finding 2: a relative ``extrinsics_file`` was opened against the working
+    directory, so a run started elsewhere read another cell's calibration. A path in a file is now
+    relative to the file's folder, one given with --set to the working directory; both absolute."""
+    lab, elsewhere = tmp_path / "lab", tmp_path / "elsewhere"
+    lab.mkdir()
+    elsewhere.mkdir()
+    (lab / "cell.toml").write_text(
+        '[hardware]\nshadow_log = "logs/shadow.jsonl"\n'
+        + '[hardware.realsense]\nextrinsics_file = "calib/T_world_camera.json"\n'
+        + '[scoring]\nweights = "/abs/w.pt"\n'
+        + '[scene]\nobjects_dir = "~/ycb"\n'
+    )
+    monkeypatch.chdir(elsewhere)
+    cfg = load_config(Path("../lab/cell.toml"), ['sim.collision_cache="../cache"'])
+    assert cfg.hardware.realsense.extrinsics_file == str(lab / "calib" / "T_world_camera.json")
+    assert cfg.hardware.shadow_log == str(lab / "logs" / "shadow.jsonl")
+    assert cfg.sim.collision_cache == str(tmp_path / "cache")  # --set: the working directory's
+    assert cfg.scoring.weights == "/abs/w.pt"
+    assert cfg.scene.objects_dir == str(Path("~/ycb").expanduser())
+    assert load_config().sim.collision_cache == ""  # '' is a temporary folder, not a path
+    # the dump (a run folder's config.toml) reads the same from anywhere
+    write_text_atomic(tmp_path / "run" / "config.toml", config_to_toml(cfg))
+    monkeypatch.chdir(tmp_path)
+    assert load_config(tmp_path / "run" / "config.toml") == cfg

@@ -115,3 +115,14 @@ def test_bad_resumes_are_refused_with_the_reason(tmp_path: Path) -> None:
     assert "attempts.jsonl: row 1 has no valid round_index" in _err(["run", "--resume", str(run)])
     (run / "config.toml").write_text("[supervisor]\nrounds = 'x'\n")
     assert "supervisor.rounds" in _err(["run", "--resume", str(run)])
+
+
+def test_a_run_folder_naming_a_relative_path_is_refused(tmp_path: Path) -> None:
+    """Review 32a, finding 2: a run folder written before paths were made absolute names its camera
+    calibration relative to a directory it does not record; resuming read whatever was there."""
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "config.toml").write_text('[hardware.realsense]\nextrinsics_file = "calib/T_world_camera.json"\n')
+    said = " ".join(_err(["run", "--resume", str(run)]).split())
+    assert "hardware.realsense.extrinsics_file = 'calib/T_world_camera.json'" in said
+    assert "write the absolute path into" in said and "start a new run" in said

@@ -8,6 +8,7 @@ and ``CellConfig`` assembles them.
 from __future__ import annotations
 
 import json
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -97,24 +98,67 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+# The fields that name a file or folder. A relative one in a config file is relative to that file's
+# folder (a lab's calib/ beside its config), one given with --set to the working directory; both are
+# made absolute when loaded, so a run folder's config.toml reads the same from anywhere. '' (the
+# collision cache's "a temporary folder") is not a path.
+PATH_FIELDS: tuple[tuple[str, ...], ...] = (
+    ("hardware", "realsense", "extrinsics_file"),
+    ("hardware", "shadow_log"),
+    ("sim", "collision_cache"),
+    ("scoring", "weights"),
+    ("scene", "objects_dir"),
+)
+
+
+def relative_paths(data: dict[str, Any]) -> dict[str, str]:
+    """The path fields of a config's data that hold a relative path: {"a.b.c": value}."""
+    found: dict[str, str] = {}
+    for keys in PATH_FIELDS:
+        node: Any = data
+        for k in keys:
+            node = node.get(k) if isinstance(node, dict) else None
+        if isinstance(node, str) and node and not Path(node).is_absolute():
+            found[".".join(keys)] = node
+    return found
+
+
+def resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """Make the relative path fields of ``data`` absolute against ``base`` (the same dict)."""
+    for key, value in relative_paths(data).items():
+        *sections, name = key.split(".")
+        node = data
+        for s in sections:
+            node = node[s]
+        node[name] = os.path.abspath(base / Path(value).expanduser())  # abspath: no symlinks followed
+    return data
+
+
+def read_config_file(p: Path) -> dict[str, Any]:
+    """A config file's TOML as it is written (paths not resolved); ConfigError names the file."""
+    if not p.is_file():
+        raise ConfigError(f"config file {p} does not exist")
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {p} is not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {p} is not valid TOML: {exc}") from exc
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> CellConfig:
-    """Load a config from an optional TOML file and overrides; raise ConfigError on bad input."""
+    """Load a config from an optional TOML file and overrides; raise ConfigError on bad input.
+    Relative paths are resolved: the file's against its folder, the overrides' against the cwd."""
     data: dict[str, Any] = {}
     source = "defaults"
     if path is not None:
         p = Path(path)
         source = str(p)
-        if not p.is_file():
-            raise ConfigError(f"config file {p} does not exist")
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"config file {p} is not UTF-8 text (byte {exc.start})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {p} is not valid TOML: {exc}") from exc
+        data = resolve_paths(read_config_file(p), p.absolute().parent)
     if overrides:
         data = apply_overrides(data, overrides)
         source += " + overrides"
+    data = resolve_paths(data, Path.cwd())  # what is still relative came from an override
     try:
         return CellConfig.model_validate(data)
     except ValidationError as exc:
@@ -150,4 +194,7 @@ __all__ = [
     "apply_overrides",
     "config_to_toml",
     "load_config",
+    "read_config_file",
+    "relative_paths",
+    "resolve_paths",
 ]

@@ -17,7 +17,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from cell.config import CellConfig, ConfigError, load_config
+from cell.config import CellConfig, ConfigError, load_config, read_config_file, relative_paths
 from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of
 from cell.experiment.runfolder import (
     ATTEMPTS,
@@ -59,6 +59,7 @@ def run_folders(out: Path) -> list[Path]:
 
 def load_run_config(folder: Path, rounds: int | None = None) -> CellConfig:
     try:
+        _refuse_relative_paths(folder)
         cfg = load_config(folder / CONFIG)
     except ConfigError as exc:
         raise RunFolderError(f"--resume {folder}: {exc}") from None
@@ -70,6 +71,20 @@ def load_run_config(folder: Path, rounds: int | None = None) -> CellConfig:
             )
         cfg = cfg.model_copy(update={"supervisor": cfg.supervisor.model_copy(update={"rounds": rounds})})
     return cfg
+
+
+def _refuse_relative_paths(folder: Path) -> None:
+    """A config.toml written before paths were made absolute names them relative to the directory
+    that run started in, which nothing records: reading them from here is a guess (a review's resume
+    from another directory read another cell's calibration)."""
+    rel = relative_paths(read_config_file(folder / CONFIG))
+    if rel:
+        named = ", ".join(f"{k} = {v!r}" for k, v in rel.items())
+        raise RunFolderError(
+            f"--resume {folder}: its {CONFIG} names {named} relative to the directory the run was started "
+            f"in, which the folder does not record; write the absolute path into {folder / CONFIG} to "
+            "resume it, or start a new run"
+        )
 
 
 def _own_file(folder: Path, name: object, where: str) -> Path | None:
