@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -172,6 +173,56 @@ def test_resume_a_hardware_run_interrupted_in_its_first_round(tmp_path: Path) ->
     assert "0 of 1 rounds done" in again.output
     _, rounds, _ = load_run(out)
     assert [r["round_index"] for r in rounds] == [0]
+
+
+def _calibration(path: Path, T: np.ndarray) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"T_world_camera": T.tolist()}))
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.slow
+def test_a_resume_reads_the_calibration_the_run_started_with(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Review 32a, finding 2: the run folder kept ``extrinsics_file = "calib/T_world_camera.json"``,
+    so a resume started in another directory read the calibration there (another cell's, 5 cm off:
+    every grasp missed, every start check passed). Now the path is the config file's folder's, the
+    run folder keeps it absolute with the file's SHA-256, and a file changed since is refused."""
+    from robots.realsense.frames import camera_pose
+
+    lab, other, out = tmp_path / "lab", tmp_path / "other", tmp_path / "run"
+    true_pose = camera_pose(load_config(VIRTUAL).hardware.realsense)
+    off = true_pose.copy()
+    off[:2, 3] += (0.04, 0.03)
+    lab_sha = _calibration(lab / "calib" / "T_world_camera.json", true_pose)
+    other_sha = _calibration(other / "calib" / "T_world_camera.json", off)
+    # examples/virtual_cell.toml ends in [hardware.realsense]
+    (lab / "cell.toml").write_text(VIRTUAL.read_text() + '\nextrinsics_file = "calib/T_world_camera.json"\n')
+    monkeypatch.chdir(lab)
+    argv = ["run", "--config", "cell.toml", "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:interrupted_once"', "--out", str(out)]
+    virtual_faults.INTERRUPTS.clear()
+    assert CliRunner().invoke(app, argv).exit_code != 0 and virtual_faults.INTERRUPTS  # cut in round 0
+    lab_file = str(lab / "calib" / "T_world_camera.json")
+    assert load_config(out / "config.toml").hardware.realsense.extrinsics_file == lab_file
+    record = json.loads((out / "camera.json").read_text())
+    assert record["extrinsics_file"] == lab_file and record["sha256"] == lab_sha
+    np.testing.assert_allclose(record["T_world_camera"], true_pose)
+    # recalibrated since (the camera bumped): refused, naming both files and digests; nothing dropped
+    kept = (out / "attempts.jsonl").read_bytes()
+    _calibration(lab / "calib" / "T_world_camera.json", off)
+    refused = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    assert isinstance(refused.exception, UserError), refused.output  # exit code 2, one line
+    said = str(refused.exception)
+    assert lab_sha in said and other_sha in said and "start a new run" in said, said
+    assert (out / "attempts.jsonl").read_bytes() == kept
+    # the file put back, a resume from another directory (with its own calib/) reads the lab's
+    _calibration(lab / "calib" / "T_world_camera.json", true_pose)
+    monkeypatch.chdir(other)
+    again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    assert again.exit_code == 0, again.output + repr(again.exception)
+    assert "0 of 1 rounds done" in again.output
+    assert [r["round_index"] for r in load_run(out)[1]] == [0]
+    assert json.loads((out / "camera.json").read_text()) == record
 
 
 def test_a_device_fault_before_the_round_stops_the_arm_and_keeps_the_run(

@@ -120,7 +120,8 @@ def run_one(
         from cell.experiment.hardware.checks import check_config_before_connecting
 
         check_config_before_connecting(config)
-    parts_for, close, stop_after = _rounds(config, hw or make_cell(config), yes=yes, allow_hardware=allow_hardware)
+    cell = hw or make_cell(config)
+    parts_for, close, stop_after = _rounds(config, cell, yes=yes, allow_hardware=allow_hardware)
     try:
         folder = RunFolder(out, config, resume=resume or bool(done))
     except BaseException:
@@ -128,6 +129,7 @@ def run_one(
         raise
     log = None
     try:
+        _started(config, cell, folder.path)
         rrd = folder.path / recording if recording else folder.recording_path
         rrd.parent.mkdir(parents=True, exist_ok=True)
         log = make_run_logger(config, rrd, viewer) if rerun and config.supervisor.rerun.enabled else NullLog()
@@ -146,6 +148,16 @@ def run_one(
             log.close()
         folder.close()
         close()
+
+
+def _started(config: CellConfig, cell: CellHardware, folder: Path) -> None:
+    """A hardware run keeps the camera calibration it picks with (``--resume`` checks it)."""
+    from robots.sim.backend import SimCell
+
+    if not isinstance(cell, SimCell):
+        from cell.experiment.hardware.camera_record import record_camera
+
+        record_camera(folder, config, cell.camera)
 
 
 def _run(

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cell.config import CellConfig, ConfigError, load_config, read_config_file, relative_paths
+from cell.experiment.hardware.camera_record import check_camera
 from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of
 from cell.experiment.runfolder import (
     ATTEMPTS,
@@ -102,6 +103,7 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
     """Read the folder, drop the rows of its unfinished round, say which rounds are left (holding the
     folder's lock: no other process may write it meanwhile)."""
     cfg = load_run_config(folder, rounds)
+    check_camera(folder, cfg)  # before any row is dropped: a refused resume changes nothing
     with folder_lock(folder):
         done = frozenset(int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0])
         dropped_a = _drop_unfinished_attempts(folder, done)

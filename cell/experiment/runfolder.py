@@ -10,6 +10,8 @@ being written.
     .lock              held by the one process writing the folder (its pid)
     run.rrd            the Rerun recording (cell.logging.rerun_log)
     executions/        the executed grasp stages of each attempt (npz, for `cell replay --resim`)
+    camera.json        a hardware run's camera pose and its calibration file's path and SHA-256
+                       (atomic, at the start; cell.experiment.hardware.camera_record)
 """
 
 from __future__ import annotations
