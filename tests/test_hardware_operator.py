@@ -175,6 +175,22 @@ def test_resume_a_hardware_run_interrupted_in_its_first_round(tmp_path: Path) ->
     assert [r["round_index"] for r in rounds] == [0]
 
 
+@pytest.mark.slow
+def test_a_no_rerun_run_cut_in_its_first_round_resumes_without_a_recording(tmp_path: Path) -> None:
+    """Review 32a: --no-rerun was not kept in the run folder, and a resume with no round done took
+    the missing run.rrd for a recording yet to start: it recorded (9.8 MB, 1.7x slower)."""
+    out = tmp_path / "run"
+    argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "1", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:interrupted_once"', "--out", str(out), "--no-rerun"]
+    virtual_faults.INTERRUPTS.clear()
+    assert CliRunner().invoke(app, argv).exit_code != 0 and virtual_faults.INTERRUPTS  # cut in round 0
+    again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    assert again.exit_code == 0, again.output + repr(again.exception)
+    assert [r["round_index"] for r in load_run(out)[1]] == [0]
+    assert not (out / "run.rrd").exists() and not (out / "recordings").exists()
+    assert load_config(out / "config.toml").supervisor.rerun.enabled is False  # where it is kept
+
+
 def _calibration(path: Path, T: np.ndarray) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"T_world_camera": T.tolist()}))

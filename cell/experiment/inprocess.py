@@ -131,8 +131,10 @@ def run_one(
     try:
         _started(config, cell, folder.path)
         rrd = folder.path / recording if recording else folder.recording_path
-        rrd.parent.mkdir(parents=True, exist_ok=True)
-        log = make_run_logger(config, rrd, viewer) if rerun and config.supervisor.rerun.enabled else NullLog()
+        log = NullLog()
+        if rerun and config.supervisor.rerun.enabled:  # no recording: no empty recordings/ either
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+            log = make_run_logger(config, rrd, viewer)
         summary = _run(config, parts_for, folder, log, progress, done, stop_after, first_round)
         size = log.size_bytes()
         static = getattr(log, "static_bytes", 0)

@@ -160,6 +160,8 @@ def run_command(
             object_names=object_names,
             object_set=object_set,
         )
+        if not rerun:  # kept in config.toml: a resume records nothing either
+            configs[n] = _without_recording(configs[n])
     if len(names) > 1:  # every scorer's config up front, so `--resume` can finish the comparison
         from cell.config import config_to_toml
         from cell.experiment.runfolder import CONFIG
@@ -199,6 +201,11 @@ def run_command(
         raise
     _print_results(summaries)
     _raise_if_stopped_by_fault(summaries)
+
+
+def _without_recording(cfg: CellConfig) -> CellConfig:
+    rec = cfg.supervisor.rerun.model_copy(update={"enabled": False})
+    return cfg.model_copy(update={"supervisor": cfg.supervisor.model_copy(update={"rerun": rec})})
 
 
 def _raise_if_stopped_by_fault(summaries: dict[str, dict[str, Any]]) -> None:
@@ -266,8 +273,11 @@ def resume_command(
             + f"; running {len(plan.todo)}"
         )
         name = plan.folder.name if len(plans) > 1 else plan.config.scoring.scorer
-        # a run started with --no-rerun has attempts but no recording: keep it that way
-        recorded = (plan.folder / RECORDING).exists() or (plan.folder / RECORDINGS).is_dir() or not plan.done
+        # --no-rerun is the config's supervisor.rerun.enabled = false; a folder written before that
+        # was kept has attempts but no recording
+        recorded = plan.config.supervisor.rerun.enabled and (
+            (plan.folder / RECORDING).exists() or (plan.folder / RECORDINGS).is_dir() or not plan.done
+        )
         hw = _real_cell(plan.config)
         if hw is not None:
             if workers > 1 or executor is not None:
