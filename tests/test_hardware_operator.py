@@ -191,6 +191,26 @@ def test_a_no_rerun_run_cut_in_its_first_round_resumes_without_a_recording(tmp_p
     assert load_config(out / "config.toml").supervisor.rerun.enabled is False  # where it is kept
 
 
+@pytest.mark.slow
+def test_a_resume_refused_at_its_start_logs_no_resume(tmp_path: Path) -> None:
+    """Review 32a: a resume that failed to start (its extrinsics file missing) still appended a
+    resumes.jsonl row, and the one that then ran read as a second resume."""
+    from robots.realsense.frames import camera_pose
+
+    run, calib = tmp_path / "run", tmp_path / "calib.json"
+    run.mkdir()
+    # examples/virtual_cell.toml ends in [hardware.realsense]
+    text = VIRTUAL.read_text() + f'\nextrinsics_file = "{calib}"\n[scene]\nobjects = 1\n'
+    (run / "config.toml").write_text(text + '[scoring]\nscorer = "antipodal"\n')
+    refused = CliRunner().invoke(app, ["run", "--resume", str(run), "--yes"])
+    assert refused.exit_code != 0 and "does not exist" in str(refused.exception), refused.output
+    assert not (run / "resumes.jsonl").exists()
+    _calibration(calib, camera_pose(load_config(VIRTUAL).hardware.realsense))
+    again = CliRunner().invoke(app, ["run", "--resume", str(run), "--yes"])
+    assert again.exit_code == 0, again.output + repr(again.exception)
+    assert len((run / "resumes.jsonl").read_text().splitlines()) == 1
+
+
 def _calibration(path: Path, T: np.ndarray) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"T_world_camera": T.tolist()}))

@@ -102,13 +102,15 @@ def run_one(
     first_round: int = 0,
     viewer: str | None = None,
     resume: bool = False,
+    on_start: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """All rounds of one config into run folder ``out``; returns the summary. ``hw``: a cell built
     already; ``done``: rounds already in the folder (a resumed hardware run); ``yes``: the operator
     is not asked (scripted hardware runs); ``recording``: the Rerun file's name in the folder (else
     run.rrd); ``first_round``: the run's index of the first round (a unit's one round);
     ``viewer``: a viewer's address that the recording streams to as well (``cell run --viewer``);
-    ``resume``: append to the folder's run (``--resume``, also when no round of it finished)."""
+    ``resume``: append to the folder's run (``--resume``, also when no round of it finished);
+    ``on_start``: called once the start checks passed and the folder is open (a resume's log row)."""
     from cell.experiment.runfolder import RunFolder
     from cell.logging.base import NullLog
     from cell.scoring.scorers import engine_description
@@ -130,6 +132,8 @@ def run_one(
     log = None
     try:
         _started(config, cell, folder.path)
+        if on_start is not None:
+            on_start()
         rrd = folder.path / recording if recording else folder.recording_path
         log = NullLog()
         if rerun and config.supervisor.rerun.enabled:  # no recording: no empty recordings/ either

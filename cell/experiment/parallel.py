@@ -18,6 +18,7 @@ import os
 import re
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -257,10 +258,11 @@ def run_parallel(
     progress: bool = True,
     threads_per_worker: int | None = None,
     done: frozenset[int] | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """All rounds of one config as executor units into run folder ``out``; returns the summary.
     ``done``: a resumed run (``cell.experiment.resume``): these rounds are in the folder already,
-    only the others run."""
+    only the others run; ``on_start``: called once the folder is open (a resume's log row)."""
     from tqdm import tqdm
 
     from cell.executor import ExecutorError, WorkUnit, make_executor
@@ -269,6 +271,12 @@ def run_parallel(
 
     kind = _check_executor_options(config, executor, address, workers, threads_per_worker)
     folder = RunFolder(out, config, resume=done is not None)
+    try:
+        if on_start is not None:
+            on_start()
+    except BaseException:
+        folder.close()
+        raise
     done = done or frozenset()
     n = config.supervisor.rounds
     scorer = config.scoring.scorer

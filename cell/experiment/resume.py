@@ -6,8 +6,9 @@ atomically, their execution files deleted) and that round runs again from its sc
 round counts once. The remaining rounds run as ``cell.experiment.parallel`` units: a fresh cell
 and world per round, the scene seed ``scene.seed + r``, the same as in an uninterrupted run (a
 round never depends on the rounds before it). The config is the run folder's own config.toml;
-``--rounds`` may raise the round count to extend a finished run. Every resume appends a row to
-``resumes.jsonl`` (when, rounds already done, rows dropped).
+``--rounds`` may raise the round count to extend a finished run. Every resume that starts (its
+start checks passed, the folder open) appends a row to ``resumes.jsonl`` (when, rounds already
+done, rows dropped); a refused one appends none.
 """
 
 from __future__ import annotations

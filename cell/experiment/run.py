@@ -249,6 +249,8 @@ def resume_command(
     """Finish the run(s) in ``out`` (``cell.experiment.resume``): the rounds not yet in rounds.csv.
     A simulated run's rounds run as executor units (a fresh world each); a hardware run's in this
     process, on the one cell."""
+    from functools import partial
+
     import typer
 
     from cell.experiment import resume as R
@@ -265,7 +267,7 @@ def resume_command(
     plans = [R.prepare(f, rounds) for f in folders]
     summaries: dict[str, dict[str, Any]] = {}
     for plan in plans:
-        R.record(plan)
+        started = partial(R.record, plan)  # logged once it runs: a refused start is no resume
         n = plan.config.supervisor.rounds
         typer.echo(
             f"{plan.folder}: {len(plan.done)} of {n} rounds done"
@@ -294,6 +296,7 @@ def resume_command(
                 yes=yes,
                 recording=rec,
                 resume=True,
+                on_start=started,
             )
             if rerun and recorded:  # one file per run: the resumed part merged into run.rrd
                 from cell.experiment.recording_merge import merge_round_recordings
@@ -308,6 +311,7 @@ def resume_command(
             address=address,
             rerun=rerun and recorded,
             done=plan.done,
+            on_start=started,
         )
     _print_results(summaries)
     _raise_if_stopped_by_fault(summaries)
