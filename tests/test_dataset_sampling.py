@@ -153,3 +153,21 @@ def test_depth_noise_grows_with_distance() -> None:
     assert far.std() > 5 * near.std()
     z = apply_depth_noise(np.array([[0.0, 0.5]]), CameraConfig(depth_noise=True), rng)
     assert z[0, 0] == 0.0  # no return stays no return
+
+
+FOUR = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\n"
+
+
+@pytest.mark.parametrize("text", [FOUR + "f 2 3 99", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2", FOUR + "f 2 3 -9"])
+def test_a_mesh_its_reader_cannot_read_is_rejected_naming_the_file(tmp_path, text: str) -> None:
+    """A face index past the vertices raised trimesh's IndexError through `cell dataset generate`:
+    a traceback naming neither object nor file, and a dataset that could never finish."""
+    from cell.dataset.mesh import MeshRejected, load_object_mesh
+
+    (tmp_path / "bad.obj").write_text(text + "\n")
+    urdf = tmp_path / "bad.urdf"
+    urdf.write_text(
+        "<robot><link name='a'><visual><geometry><mesh filename='bad.obj'/></geometry></visual></link></robot>"
+    )
+    with pytest.raises(MeshRejected, match="bad.obj: cannot be read as a mesh"):
+        load_object_mesh(urdf)

@@ -258,3 +258,32 @@ def test_a_misfit_quotes_the_first_three_lines_of_torchs_report(tmp_path: Path) 
     with pytest.raises(WeightsError) as info:
         load_weights(path)
     assert str(info.value).endswith("model: " + " ".join(lines[:3]))
+
+
+def test_a_file_damaged_in_a_copy_is_refused_not_scored_with(tmp_path: Path) -> None:
+    """64 bytes flipped in the middle of the largest tensor: torch.load never checks the zip's CRCs,
+    so the damaged model loaded (a review's: 40 points worse in `cell evaluate`, a normal-looking run)."""
+    import zipfile
+
+    good = W.shipped_weights(2)
+    with zipfile.ZipFile(good) as z:
+        big = max(z.infolist(), key=lambda i: i.file_size)
+    data = bytearray(good.read_bytes())
+    start = big.header_offset + 30 + len(big.filename.encode()) + len(big.extra) + big.file_size // 2
+    data[start : start + 64] = bytes(b ^ 0xFF for b in data[start : start + 64])
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(WeightsError, match=r"flipped.pt is corrupt: its member .* fails its CRC check"):
+        read_weights(bad)
+    read_weights(good)
+
+
+def test_a_batch_norm_variance_that_is_not_positive_is_refused(tmp_path: Path) -> None:
+    """Finite, so the NaN check passed: every probability then came out NaN."""
+    model, meta = load_weights(W.shipped_weights(2))
+    name, var = next((k, v) for k, v in model.state_dict().items() if k.endswith("running_var"))
+    var.fill_(-1.0)
+    path = tmp_path / "negvar.pt"
+    save_weights(path, model, meta)
+    with pytest.raises(WeightsError, match=f"{name} holds a variance <= 0"):
+        read_weights(path)

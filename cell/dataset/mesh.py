@@ -48,9 +48,15 @@ def _geometry_mesh(geom: ET.Element, urdf: Path) -> trimesh.Trimesh:
     if tag == "mesh":
         fn = child.get("filename", "")
         p = Path(fn) if Path(fn).is_absolute() else urdf.parent / fn
-        loaded = trimesh.load(p, force="mesh", process=False)
+        try:
+            loaded = trimesh.load(p, force="mesh", process=False)
+        except Exception as exc:  # a reader's own error (a face index past the vertices: IndexError)
+            raise MeshRejected(f"{p}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from None
         if not isinstance(loaded, trimesh.Trimesh):
             raise MeshRejected(f"{p}: not a triangle mesh")
+        faces = np.asarray(loaded.faces)
+        if faces.ndim != 2 or faces.shape[1] != 3:  # a face of two indices: no triangles to sample
+            raise MeshRejected(f"{p}: cannot be read as a mesh (faces of shape {faces.shape}, not N x 3)")
         scale = [float(v) for v in child.get("scale", "1 1 1").split()]
         loaded.apply_scale(scale if len(scale) == 3 else scale[0])
         return loaded

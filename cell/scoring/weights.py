@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,7 @@ def read_weights(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tens
     p = Path(path)
     if not p.is_file():
         raise WeightsError(f"weights file {p} does not exist")
+    _check_archive(p)
     try:
         blob = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # pickle/zip errors vary by corruption kind
@@ -80,7 +82,21 @@ def read_weights(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tens
             raise WeightsError(f"weights file {p}: state_dict entry {name!r} is not a tensor")
         if t.is_floating_point() and not bool(torch.isfinite(t).all()):
             raise WeightsError(f"weights file {p}: {name} holds NaN or inf values")
+        if name.endswith("running_var") and not bool((t > 0).all()):  # a variance <= 0 makes every score NaN
+            raise WeightsError(f"weights file {p}: {name} holds a variance <= 0")
     return meta, state
+
+
+def _check_archive(p: Path) -> None:
+    """A torch file is a zip whose members carry CRC-32s that torch.load never checks: a file damaged
+    in a copy loaded, and scored 40 points worse without a word."""
+    try:
+        with zipfile.ZipFile(p) as z:
+            bad = z.testzip()
+    except (zipfile.BadZipFile, OSError):
+        return  # not a zip (a legacy torch file, or not torch at all): torch.load decides
+    if bad is not None:
+        raise WeightsError(f"weights file {p} is corrupt: its member {bad} fails its CRC check")
 
 
 def _check_meta(p: Path, meta: dict[str, Any]) -> None:
