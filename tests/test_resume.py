@@ -126,3 +126,23 @@ def test_a_run_folder_naming_a_relative_path_is_refused(tmp_path: Path) -> None:
     said = " ".join(_err(["run", "--resume", str(run)]).split())
     assert "hardware.realsense.extrinsics_file = 'calib/T_world_camera.json'" in said
     assert "write the absolute path into" in said and "start a new run" in said
+
+
+def test_a_resume_with_weights_changed_since_the_run_began_is_refused(tmp_path: Path) -> None:
+    """A retrained best.pt copied over the same path between the cut and the resume: the rounds
+    before the cut were scored by the old model, so the run would measure neither."""
+    from cell.scoring.weights import shipped_weights
+
+    weights = tmp_path / "best.pt"
+    shutil.copy(shipped_weights(2), weights)
+    run = tmp_path / "run"
+    _cli(
+        [*BASE, "--rounds", "2", "--scorer", "pointnetgpd", "--set", f'scoring.weights="{weights}"', "--out", str(run)]
+    )
+    recorded = json.loads((run / "weights.json").read_text())
+    assert recorded["sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
+    shutil.copy(shipped_weights(3), weights)  # other weights at the same path
+    said = _err(["run", "--resume", str(run), "--rounds", "3"])
+    assert "the scorer's weights changed since the run started" in said and str(weights) in said, said
+    shutil.copy(shipped_weights(2), weights)  # put back: the run goes on
+    _cli(["run", "--resume", str(run), "--rounds", "3"])

@@ -32,6 +32,7 @@ from cell.experiment.runfolder import (
     read_jsonl,
     read_rounds,
 )
+from cell.experiment.weights_record import check_weights
 
 RESUMES = "resumes.jsonl"
 
@@ -105,6 +106,7 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
     folder's lock: no other process may write it meanwhile)."""
     cfg = load_run_config(folder, rounds)
     check_camera(folder, cfg)  # before any row is dropped: a refused resume changes nothing
+    check_weights(folder, cfg)
     with folder_lock(folder):
         done = frozenset(int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0])
         dropped_a = _drop_unfinished_attempts(folder, done)

@@ -12,6 +12,7 @@ with THE crop function (``cell.grasping.crop``), so scoring sees what the datase
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -218,6 +219,17 @@ def resolve_precision(cfg: ScoringConfig) -> ScoringConfig:
     """``precision = auto`` replaced by what this CPU gets, so that a run's config says it (and a
     resumed run on another machine computes the same way)."""
     return cfg.model_copy(update={"precision": choose_precision(cfg.precision, cpu_support())})
+
+
+def weights_file(cfg: ScoringConfig) -> Path | None:
+    """The weights file ``cfg.scorer`` reads (None for the scorers without a network)."""
+    from cell.scoring.weights import shipped_weights
+
+    if cfg.scorer == "pointnetgpd":
+        return Path(cfg.weights or shipped_weights(cfg.classes))
+    if cfg.scorer == "gpd":
+        return Path(cfg.weights or shipped_weights(cfg.classes, model="gpd12"))
+    return None
 
 
 def make_scorer(name: str, cfg: ScoringConfig | None = None) -> Scorer:
