@@ -146,3 +146,18 @@ def test_a_resume_with_weights_changed_since_the_run_began_is_refused(tmp_path: 
     assert "the scorer's weights changed since the run started" in said and str(weights) in said, said
     shutil.copy(shipped_weights(2), weights)  # put back: the run goes on
     _cli(["run", "--resume", str(run), "--rounds", "3"])
+
+
+def test_a_folder_changed_since_its_summary_is_refused_before_a_resume_drops_anything(tmp_path: Path) -> None:
+    """rounds.csv lost its last row (a truncated copy): the resume took that finished round for an
+    unfinished one, deleted its rows and execution files, ran it again, then refused the folder for
+    good. Now it is refused first, naming the file, and nothing in the folder changes."""
+    run = tmp_path / "run"
+    _cli([*BASE, "--rounds", "2", "--out", str(run)])
+    lines = (run / "rounds.csv").read_text().splitlines(keepends=True)
+    (run / "rounds.csv").write_text("".join(lines[:-1]))
+    before = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != ".lock"}
+    said = _err(["run", "--resume", str(run)])
+    assert "rounds.csv" in said and "not those summary.json counted" in said, said
+    after = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != ".lock"}
+    assert after == before

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from cell.config import CellConfig, ConfigError, load_config, read_config_file, relative_paths
 from cell.experiment.hardware.camera_record import check_camera
-from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of
+from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of, verify_digests
 from cell.experiment.runfolder import (
     ATTEMPTS,
     CONFIG,
@@ -108,6 +108,9 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
     check_camera(folder, cfg)  # before any row is dropped: a refused resume changes nothing
     check_weights(folder, cfg)
     with folder_lock(folder):
+        # the rows as summary.json counted them, before anything is dropped: a rounds.csv that lost
+        # a finished round's row had that round's rows deleted and run again, then the folder refused
+        verify_digests(folder)
         done = frozenset(int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0])
         dropped_a = _drop_unfinished_attempts(folder, done)
         dropped_t = _drop_unfinished_transitions(folder, done)
