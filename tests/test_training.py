@@ -239,3 +239,53 @@ def test_init_starts_from_a_weights_file_and_names_a_mismatch(dataset: Path, tmp
         train(_opts(dataset, tmp_path / "d", epochs=1, classes=3, init=src))
     with pytest.raises(UserError, match="--init .*missing.pt.*does not exist"):
         train(_opts(dataset, tmp_path / "e", epochs=1, init=str(tmp_path / "missing.pt")))
+
+
+def test_a_resume_with_another_schedule_or_relabelled_data_is_refused(dataset: Path, tmp_path: Path) -> None:
+    """--lr-step on a resume was ignored (the scheduler's saved state kept the old step, the summary
+    recorded the new one), and a dataset relabelled with other thresholds (the same shards) continued."""
+    import json
+    import shutil
+
+    from cell.errors import UserError
+
+    train(_opts(dataset, tmp_path / "r", epochs=1, max_train=64))
+    with pytest.raises(UserError, match="every 2 epochs .* these options say every 3"):
+        train(_opts(dataset, tmp_path / "r", epochs=2, lr_step=3, max_train=64))
+    other = shutil.copytree(dataset, tmp_path / "relabelled")
+    man = json.loads((other / "manifest.json").read_text())
+    man["thresholds"] = {**man.get("thresholds", {}), "two_class": 2.4}
+    (other / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(UserError, match="trained on labels with thresholds"):
+        train(_opts(other, tmp_path / "r", epochs=2, max_train=64))
+    assert train(_opts(dataset, tmp_path / "r", epochs=2, max_train=64))["epochs_done"] == 2
+
+
+def test_a_folder_with_a_trained_model_and_no_checkpoint_is_not_overwritten(dataset: Path, tmp_path: Path) -> None:
+    """Its best.pt and history (hours of CPU) were replaced by a fresh run's without a word."""
+    from cell.errors import UserError
+
+    out = tmp_path / "t"
+    train(_opts(dataset, out, epochs=1, max_train=64))
+    (out / "checkpoint.pt").unlink()  # only the model was kept
+    before = (out / "best.pt").read_bytes()
+    with pytest.raises(UserError, match="holds best.pt and history.csv of another run .* --restart"):
+        train(_opts(dataset, out, epochs=1, max_train=64))
+    assert (out / "best.pt").read_bytes() == before
+    train(_opts(dataset, out, epochs=1, max_train=64), resume=False)  # --restart replaces them
+
+
+def test_an_evaluation_against_other_labels_says_so(dataset: Path, tmp_path: Path) -> None:
+    import json
+    import shutil
+
+    from cell.training.evaluate import evaluate
+
+    train(_opts(dataset, tmp_path / "t", epochs=1, max_train=64))
+    assert "thresholds_differ" not in evaluate(dataset, [tmp_path / "t" / "best.pt"], ["single"])["models"][0]
+    other = shutil.copytree(dataset, tmp_path / "relabelled")
+    man = json.loads((other / "manifest.json").read_text())
+    man["thresholds"] = {**man.get("thresholds", {}), "two_class": 2.4}
+    (other / "manifest.json").write_text(json.dumps(man))
+    got = evaluate(other, [tmp_path / "t" / "best.pt"], ["single"])["models"][0]["thresholds_differ"]
+    assert got["dataset"]["two_class"] == 2.4 and got["trained"] != got["dataset"]

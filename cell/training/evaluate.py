@@ -4,14 +4,18 @@ single-view and full clouds, of one or more weights files, in the layout of the 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 from typing import Any
 
+from cell.dataset.store import read_manifest
 from cell.scoring.weights import load_weights
 from cell.training.data import load_split, select_points
 from cell.training.metrics import accuracy_metrics, predict
 from robots.fileio import write_text_atomic
+
+log = logging.getLogger(__name__)
 
 # The paper's Table I (accuracy %, 1-view / full).
 PAPER_TABLE_I: dict[str, dict[str, float]] = {
@@ -42,9 +46,14 @@ def column_names(meta: dict[str, Any]) -> list[tuple[str, str]]:
 def evaluate(dataset: str | Path, weights: list[str | Path], views: list[str]) -> dict[str, Any]:
     """Metrics per weights file and view kind, plus the Table I cells they fill."""
     results: dict[str, Any] = {"dataset": str(dataset), "models": [], "table": {}}
+    labels = dict(read_manifest(dataset).get("thresholds", {}))
     for w in weights:
         model, meta = load_weights(w)
         entry: dict[str, Any] = {"weights": str(w), "meta": meta, "views": {}}
+        trained = meta.get("thresholds")
+        if trained and trained != labels:  # accuracy against labels the model was not trained for
+            log.warning("%s was trained on labels with thresholds %s; %s labels with %s", w, trained, dataset, labels)
+            entry["thresholds_differ"] = {"trained": trained, "dataset": labels}
         for view in views:
             split = load_split(dataset, "test", view, int(meta["classes"]))
             crops = select_points(split.crops, int(meta["points"]), int(meta.get("seed", 0)) + 1)

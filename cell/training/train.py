@@ -194,6 +194,8 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     best: dict[str, Any] = {"epoch": 0, "test_acc": -1.0}
     start = 0
     ckpt_path = out / CHECKPOINT
+    if resume and not ckpt_path.is_file():
+        _refuse_to_overwrite(out)
     if resume and ckpt_path.is_file():
         history, best, start = _resume(ckpt_path, opts, model, optimizer, scheduler, data_key)
     elif opts.init is not None:
@@ -325,10 +327,42 @@ def _resume(
             f"checkpoint {ckpt_path} was trained on another dataset ({ck['dataset']}) than {opts.dataset} "
             f"({data_key}); use another --out folder or that dataset"
         )
+    _check_same_run(ckpt_path, ck, opts)
     model.load_state_dict(ck["model"])
     optimizer.load_state_dict(ck["optimizer"])
     scheduler.load_state_dict(ck["scheduler"])
     return list(ck["history"]), dict(ck["best"]), int(ck["epoch"])
+
+
+def _check_same_run(ckpt_path: Path, ck: dict[str, Any], opts: TrainOptions) -> None:
+    """The learning-rate schedule and the labels a checkpoint was trained with (checkpoints before
+    these were recorded have neither): the scheduler's saved state kept the old step whatever
+    --lr-step said, and a dataset relabelled with other thresholds has the same shards."""
+    sched = ck.get("schedule")
+    if isinstance(sched, dict) and (sched.get("step"), sched.get("gamma")) != (opts.step, opts.lr_gamma):
+        raise UserError(
+            f"checkpoint {ckpt_path} halves its learning rate every {sched.get('step')} epochs (x{sched.get('gamma')});"
+            f" these options say every {opts.step} (x{opts.lr_gamma}): give --lr-step {sched.get('step')} to continue"
+            " it (--epochs alone changes the default step), or another --out folder"
+        )
+    saved = ck.get("thresholds")
+    now = load_thresholds(opts.dataset)
+    if saved is not None and saved != now:
+        raise UserError(
+            f"checkpoint {ckpt_path} was trained on labels with thresholds {saved}; {opts.dataset} labels with {now}:"
+            " use another --out folder or that dataset"
+        )
+
+
+def _refuse_to_overwrite(out: Path) -> None:
+    """A folder with a trained model but no checkpoint to continue: a fresh run replaced its best.pt
+    and history (hours of CPU) without a word."""
+    held = [n for n in (BEST, HISTORY) if (out / n).exists()]
+    if held:
+        raise UserError(
+            f"{out} holds {' and '.join(held)} of another run but no {CHECKPOINT} to continue: give another --out,"
+            " or --restart to replace them"
+        )
 
 
 def _train_epoch(
@@ -407,6 +441,8 @@ def _checkpoint(
     _torch_save_atomic(
         {
             "options": {k: getattr(opts, k) for k in _RESUME_KEYS},
+            "schedule": {"step": opts.step, "gamma": opts.lr_gamma},
+            "thresholds": load_thresholds(opts.dataset),
             "dataset": data_key,
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
