@@ -111,12 +111,19 @@ def test_same_seed_same_shards_and_resume_after_interruption(
     done = json.loads(rec.read_text())
     rec.unlink()
     (out / "shards" / ".tmp-half.npz").write_bytes(b"PK\x03\x04 truncated")
+    (out / ".manifest.json.k3j2h1gf.json").write_text("{")  # write_atomic's temporary, cut short
     shutil.copy(out / done["shard"]["file"], out / "shards" / "0123456789abcdef01234567.npz")
+    # a lab's own files in the folder are not this writer's to delete (a rerun deleted every dot-file)
+    (out / ".gitignore").write_text("*.npz\n")
+    (out / "units" / ".README").write_text("notes")
+    (out / ".dvc").mkdir()
     with pytest.raises(DatasetError, match="resume"):
         load_crops(out)
     resumed = generate(_cfg(lib), out, seed=3, progress=False)
     assert [s["file"] for s in resumed["shards"]] == [s["file"] for s in man["shards"]]
     assert sorted(p.name for p in (out / "shards").iterdir()) == sorted(Path(s["file"]).name for s in man["shards"])
+    assert not (out / ".manifest.json.k3j2h1gf.json").exists()
+    assert (out / ".gitignore").is_file() and (out / "units" / ".README").is_file() and (out / ".dvc").is_dir()
     # a damaged shard is noticed and its object redone
     shard = out / man["shards"][0]["file"]
     shard.write_bytes(b"garbage")

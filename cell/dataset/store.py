@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -235,11 +236,23 @@ def clean_partial_files(dataset_dir: Path, keep_shards: set[str]) -> list[str]:
         if not d.is_dir():
             continue
         for p in d.iterdir():
-            # every temporary file here starts with a dot (TMP_PREFIX, write_atomic's ".name.")
-            if p.name.startswith(".") or (sub == SHARDS and f"{SHARDS}/{p.name}" not in keep_shards):
+            if not p.is_file():
+                continue  # a lab's .dvc/ or .git/: not this writer's (unlinking one was a traceback)
+            stray = sub == SHARDS and p.suffix == ".npz" and f"{SHARDS}/{p.name}" not in keep_shards
+            if _own_temporary(p.name, sub) or stray:
                 p.unlink()
                 removed.append(str(p.relative_to(root)))
     return removed
+
+
+def _own_temporary(name: str, sub: str) -> bool:
+    """A temporary of this writer's: TMP_PREFIX, or write_atomic's ".<target>.<random>" of a target
+    it writes there. Only those: every dot-file was taken for one (a lab's .gitignore, .keep,
+    .gitattributes were deleted by a rerun)."""
+    if name.startswith(TMP_PREFIX):
+        return True
+    targets = {SHARDS: r"[^/]+\.npz", UNITS: r"\d+\.json", ".": rf"(?:{re.escape(HEADER)}|{re.escape(MANIFEST)})"}
+    return re.fullmatch(rf"\.{targets[sub]}\.\w+(?:\.\w+)?", name) is not None
 
 
 def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
