@@ -289,3 +289,23 @@ def test_an_evaluation_against_other_labels_says_so(dataset: Path, tmp_path: Pat
     (other / "manifest.json").write_text(json.dumps(man))
     got = evaluate(other, [tmp_path / "t" / "best.pt"], ["single"])["models"][0]["thresholds_differ"]
     assert got["dataset"]["two_class"] == 2.4 and got["trained"] != got["dataset"]
+
+
+def test_a_dataset_without_test_rows_is_said_so(dataset: Path, tmp_path: Path) -> None:
+    """One skipped object can leave a small lab's test split empty: training printed nan%, wrote a
+    summary.json with bare NaN tokens, and cell evaluate wrote a table of dashes with exit 0."""
+    import json
+    import shutil
+
+    from cell.errors import UserError
+    from cell.training.evaluate import evaluate
+
+    empty = shutil.copytree(dataset, tmp_path / "no_test")
+    man = json.loads((empty / "manifest.json").read_text())
+    man["shards"] = [s for s in man["shards"] if s["split"] != "test"]
+    (empty / "manifest.json").write_text(json.dumps(man))
+    train(_opts(empty, tmp_path / "t", epochs=1, max_train=64))
+    summary = json.loads((tmp_path / "t" / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert summary["test_rows"] == 0 and summary["best"]["test_acc"] is None
+    with pytest.raises(UserError, match="has no test rows"):
+        evaluate(empty, [tmp_path / "t" / "best.pt"], ["single"])

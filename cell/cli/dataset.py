@@ -122,6 +122,15 @@ def register(app: typer.Typer) -> None:
             f"{out}: {tr['rows']} train rows ({tr['objects']} objects), {te['rows']} test rows "
             f"({te['objects']} objects), {len(man['skipped'])} objects skipped"
         )
+        for split, c in (("test", te), ("train", tr)):
+            if c["rows"] == 0 and (split == "train" or cfg.test_fraction > 0 or cfg.test_objects):
+                drawn = [f"{o['library']}/{o['name']}" for o in man["objects"] if o["split"] == split]
+                typer.echo(
+                    f"warning: the {split} split has no rows"
+                    + (f" (its objects were skipped: {', '.join(drawn)})" if drawn else "")
+                    + f"; `cell train` would have nothing to {'test' if split == 'test' else 'fit'} on",
+                    err=True,
+                )
 
     @sub.command("stats")
     def stats_cmd(

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from cell.dataset.store import read_manifest
+from cell.errors import UserError
 from cell.scoring.weights import load_weights
 from cell.training.data import load_split, select_points
 from cell.training.metrics import accuracy_metrics, predict
@@ -56,6 +57,8 @@ def evaluate(dataset: str | Path, weights: list[str | Path], views: list[str]) -
             entry["thresholds_differ"] = {"trained": trained, "dataset": labels}
         for view in views:
             split = load_split(dataset, "test", view, int(meta["classes"]))
+            if len(split.labels) == 0:
+                raise UserError(f"{dataset} has no test rows ({view} views): nothing to evaluate on")
             crops = select_points(split.crops, int(meta["points"]), int(meta.get("seed", 0)) + 1)
             probs = predict(model, crops, meta["model"])
             m = accuracy_metrics(

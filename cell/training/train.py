@@ -13,6 +13,7 @@ import csv
 import hashlib
 import io
 import json
+import logging
 import math
 import os
 import tempfile
@@ -31,6 +32,8 @@ from cell.scoring.weights import MODEL_KINDS, build_model, save_weights
 from cell.training.data import load_split, select_points
 from cell.training.metrics import accuracy_metrics, predict
 from robots.fileio import write_text_atomic
+
+log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
@@ -184,6 +187,8 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
     torch.manual_seed(opts.seed)
     precision = opts.resolved_precision()
     train_set, test_set = _load_sets(opts)
+    if len(test_set) == 0:
+        log.warning("%s has no test rows: best.pt will be the last epoch's, its accuracy NaN", opts.dataset)
     data_key = dataset_key(opts.dataset, len(train_set), len(test_set))
     out.mkdir(parents=True, exist_ok=True)  # after the dataset is read: a bad one leaves no folder
     model = build_model(opts.model, opts.classes, opts.dropout)
@@ -257,8 +262,19 @@ def train(opts: TrainOptions, resume: bool = True) -> dict[str, Any]:
         "engine": opts.engine,
         "precision": precision,
     }
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    write_text_atomic(out / "summary.json", json.dumps(_no_nan(summary), indent=1, allow_nan=False) + "\n")
     return summary
+
+
+def _no_nan(value: Any) -> Any:
+    """NaN (the accuracy of an empty test split) as null: strict JSON readers refuse a bare NaN."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_no_nan(v) for v in value]
+    return value
 
 
 def _load_sets(opts: TrainOptions) -> tuple[Any, Any]:
