@@ -83,3 +83,27 @@ def test_bad_executor_is_refused(tmp_path: Path) -> None:
     assert not (tmp_path / "x" / "attempts.jsonl").exists()
     assert "exceeds" in err(["--out", str(tmp_path / "z"), "--workers", str((os.cpu_count() or 1) + 1)])
     assert not (tmp_path / "z").exists()
+
+
+def test_the_folder_stays_locked_while_its_last_summary_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The lock was let go before the recording merge and the final summary: a second --resume got
+    in and ran, and the summary then counted 2 rounds while its digests covered 3."""
+    import cell.experiment.metrics as M
+    from cell.experiment.runfolder import RunFolderError, folder_lock
+
+    seen: list[str] = []
+    real = M.summarize_run
+
+    def summarize(out: Path) -> dict:
+        try:
+            with folder_lock(out):
+                seen.append("free")
+        except RunFolderError:
+            seen.append("locked")
+        return real(out)
+
+    monkeypatch.setattr(M, "summarize_run", summarize)
+    _run(tmp_path / "w", 2)
+    assert seen and set(seen) == {"locked"}, seen

@@ -298,26 +298,31 @@ def run_parallel(
             with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
                 ex.run(units, on_result=got.on_result, on_retry=got.on_retry)
     except ExecutorError as exc:
+        folder.close()
         raise UserError(f"{out}: {exc}") from None
+    except BaseException:
+        folder.close()
+        raise
     finally:
         bar.close()
+    try:  # still holding the lock taken at the start: a second writer got in between (a resume ran)
+        summary = summarize_run(out)
+        summary.update(
+            scorer=scorer,
+            run_folder=str(out),
+            executor=kind,
+            workers=workers,
+            retries=len(got.retries),
+            unit_wall_s=_mean_max(got.unit_s),  # per round in its worker, cell construction included
+            unit_cpu_s=_mean_max(got.unit_cpu_s),
+            rrd_bytes=None,
+            rrd_bytes_static=None,
+            rrd_bytes_per_attempt=None,
+            scoring_engine=engine_description(config.scoring),
+        )
+        if rerun:  # one file per run: the units' per-round recordings merged into run.rrd
+            summary.update(merge_round_recordings(out))
+        folder.write_summary(summary)
+    finally:
         folder.close()
-    summary = summarize_run(out)
-    summary.update(
-        scorer=scorer,
-        run_folder=str(out),
-        executor=kind,
-        workers=workers,
-        retries=len(got.retries),
-        unit_wall_s=_mean_max(got.unit_s),  # per round in its worker, cell construction included
-        unit_cpu_s=_mean_max(got.unit_cpu_s),
-        rrd_bytes=None,
-        rrd_bytes_static=None,
-        rrd_bytes_per_attempt=None,
-        scoring_engine=engine_description(config.scoring),
-    )
-    if rerun:  # one file per run: the units' per-round recordings merged into run.rrd
-        summary.update(merge_round_recordings(out))
-    with RunFolder(out, resume=True) as f:
-        f.write_summary(summary)
     return summary
