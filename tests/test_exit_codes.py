@@ -117,3 +117,20 @@ def test_an_ending_signal_raises_where_the_program_is(sig: int) -> None:
     assert done.returncode == 128 + sig, done.stdout + done.stderr
     assert "reached ['cleaned up'] restored True" in done.stdout
     assert f"terminated ({signal.Signals(sig).name})" in done.stderr
+
+
+def test_a_disk_error_is_a_named_error_not_a_traceback(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    import errno
+
+    import cell.cli.exits as X
+
+    def full(*a: object, **k: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", "/runs/x/attempts.jsonl")
+
+    monkeypatch.setattr(X, "_signals_interrupt", lambda: __import__("contextlib").nullcontext())
+    app_ = type("A", (), {"__call__": lambda self, **k: full()})()
+    assert run_cli(app_) == 2  # type: ignore[arg-type]
+    err = capsys.readouterr().err
+    assert "error: /runs/x/attempts.jsonl: No space left on device" in err and "Traceback" not in err

@@ -124,3 +124,17 @@ def test_round_endings_are_counted_by_rule_and_fault_type():
     rounds += [{"end_state": "DONE", "end_reason": "area_clear: 0", "objects_left": n} for n in (0, None)]
     text = ends_table({"a": {"per_round": rounds}}, markdown=True)
     assert "| area_clear, objects left (truth) | 1 |" in text and "| area_clear | 2 |" in text, text
+
+
+def test_three_runs_of_one_name_are_three_rows_and_a_folder_given_twice_is_refused(tmp_path):
+    """A third folder of one name took the second's label and its row: three folders, two rows."""
+    from cell.errors import UserError
+    from cell.experiment.report import find_runs
+
+    for lab in ("lab1", "lab2", "lab3"):
+        _run(tmp_path / lab / "pile", [("x", True)], 1, 1)
+    runs = find_runs([tmp_path / lab / "pile" for lab in ("lab1", "lab2", "lab3")])
+    assert len(runs) == 3 and sorted(runs.values()) == [tmp_path / lab / "pile" for lab in ("lab1", "lab2", "lab3")]
+    assert "pile" in runs and "lab2/pile" in runs and "lab3/pile" in runs
+    with pytest.raises(UserError, match="is given twice"):
+        find_runs([tmp_path / "lab1" / "pile", tmp_path / "lab1" / "pile"])

@@ -79,6 +79,10 @@ def run_cli(app: typer.Typer) -> int:
     except (UserError, ConfigError, HardwareError, SetupError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a read-only folder, a file where a folder should be
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc} (a run's rows written so far are kept)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:
         return _interrupted(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
     except Exception as exc:

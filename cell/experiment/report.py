@@ -25,11 +25,24 @@ def find_runs(paths: list[Path]) -> dict[str, Path]:
         if not found:
             raise UserError(f"{p} holds no run ({ATTEMPTS} in it or in a sub-folder)")
         for d in found:
-            label = d.name
-            if label in runs:
-                label = f"{p.name}/{d.name}"
-            runs[label] = d
+            if d.resolve() in {r.resolve() for r in runs.values()}:
+                raise UserError(f"{d} is given twice")
+            runs[_label(d, runs)] = d
     return runs
+
+
+def _label(d: Path, runs: dict[str, Path]) -> str:
+    """The folder's name, or the shortest path suffix no other run has, or that with #n: a third
+    folder of one name took the second's label and its row (three folders given, two rows)."""
+    parts = d.resolve().parts
+    for k in range(1, len(parts) + 1):
+        label = "/".join(parts[-k:])
+        if label not in runs:
+            return label
+    n = 2
+    while f"{d.name}#{n}" in runs:
+        n += 1
+    return f"{d.name}#{n}"
 
 
 def _pct(x: float | None) -> str:
