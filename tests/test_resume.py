@@ -161,3 +161,24 @@ def test_a_folder_changed_since_its_summary_is_refused_before_a_resume_drops_any
     assert "rounds.csv" in said and "not those summary.json counted" in said, said
     after = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != ".lock"}
     assert after == before
+
+
+def test_an_edited_config_is_refused_and_a_newer_versions_keys_are_recorded(tmp_path: Path) -> None:
+    """An edited seed and object count were continued silently (round 4 ran 5 objects on another
+    seed rule in the same run), and config.toml was rewritten to claim every round ran with them."""
+    run = tmp_path / "run"
+    _cli([*BASE, "--rounds", "1", "--out", str(run)])
+    text = (run / "config.toml").read_text()
+    edited = text.replace("seed = 5", "seed = 100", 1)
+    assert edited != text
+    (run / "config.toml").write_text(edited)
+    said = _err(["run", "--resume", str(run), "--rounds", "2"])
+    assert "config.toml was edited since the run started" in said and "scene.seed: 5 -> 100" in said, said
+    # a key the run's version did not have (a newer version's setting, at its default): continued, recorded
+    (run / "config.toml").write_text(text.replace("bin_padding = ", "# bin_padding = ", 1))
+    identity = json.loads((run / "identity.json").read_text())
+    identity["config"].pop("planning.bin_padding")
+    (run / "identity.json").write_text(json.dumps(identity))
+    _cli(["run", "--resume", str(run), "--rounds", "2"])
+    row = json.loads((run / RESUMES).read_text().splitlines()[-1])
+    assert row["config_keys_added"] == ["planning.bin_padding"], row

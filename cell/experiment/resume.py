@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-from dataclasses import dataclass
+import logging
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from cell.config import CellConfig, ConfigError, load_config, read_config_file, relative_paths
 from cell.experiment.hardware.camera_record import check_camera
+from cell.experiment.identity import check_identity
 from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of, verify_digests
 from cell.experiment.runfolder import (
     ATTEMPTS,
@@ -35,6 +37,7 @@ from cell.experiment.runfolder import (
 from cell.experiment.weights_record import check_weights
 
 RESUMES = "resumes.jsonl"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,7 @@ class ResumePlan:
     todo: tuple[int, ...]  # round indices still to run, in order
     dropped_attempts: int  # rows of the unfinished round that were removed
     dropped_transitions: int
+    changed: dict[str, object] = field(default_factory=dict)  # what the code changed since (identity)
 
 
 def run_folders(out: Path) -> list[Path]:
@@ -107,6 +111,9 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
     cfg = load_run_config(folder, rounds)
     check_camera(folder, cfg)  # before any row is dropped: a refused resume changes nothing
     check_weights(folder, cfg)
+    changed = check_identity(folder, cfg)
+    for what, how in changed.items():
+        log.warning("--resume %s: %s since the run started: %s", folder, what.replace("_", " "), how)
     with folder_lock(folder):
         # the rows as summary.json counted them, before anything is dropped: a rounds.csv that lost
         # a finished round's row had that round's rows deleted and run again, then the folder refused
@@ -115,7 +122,7 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
         dropped_a = _drop_unfinished_attempts(folder, done)
         dropped_t = _drop_unfinished_transitions(folder, done)
     todo = tuple(r for r in range(cfg.supervisor.rounds) if r not in done)
-    return ResumePlan(folder, cfg, done, todo, dropped_a, dropped_t)
+    return ResumePlan(folder, cfg, done, todo, dropped_a, dropped_t, changed)
 
 
 def _drop_unfinished_attempts(folder: Path, done: frozenset[int]) -> int:
@@ -155,6 +162,7 @@ def record(plan: ResumePlan) -> None:
         "dropped_attempts": plan.dropped_attempts,
         "dropped_transitions": plan.dropped_transitions,
         "rounds": plan.config.supervisor.rounds,
+        **plan.changed,
     }
     with open(plan.folder / RESUMES, "a", encoding="utf-8") as f:
         f.write(json.dumps(row, sort_keys=True) + "\n")

@@ -12,6 +12,7 @@ being written.
     executions/        the executed grasp stages of each attempt (npz, for `cell replay --resim`)
     camera.json        a hardware run's camera pose and its calibration file's path and SHA-256
     weights.json       the scorer's weights file: its path and SHA-256 (a resume refuses other weights)
+    identity.json      the config the run started with and the code's version (a resume refuses an edited config)
                        (atomic, at the start; cell.experiment.hardware.camera_record)
 """
 
@@ -123,7 +124,7 @@ class RunFolder:
         if not resume:  # a new run writes an empty folder: it would overwrite or hide what another holds
             # what a run writes before its first row may be there: its config, its resume record
             # (a comparison cut before this scorer began)
-            own = (LOCK, CONFIG, "resumes.jsonl", "retries.jsonl", "weights.json")
+            own = (LOCK, CONFIG, "resumes.jsonl", "retries.jsonl", "weights.json", "identity.json")
             others = sorted(e.name for e in self.path.iterdir() if e.name not in own)
             if others:
                 shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
@@ -132,9 +133,12 @@ class RunFolder:
             repair_tail(self.path / name)
         if config is not None:
             write_text_atomic(self.path / CONFIG, config_to_toml(config))
+            from cell.experiment.identity import record_identity
             from cell.experiment.weights_record import record_weights
 
             record_weights(self.path, config)
+            if not resume:
+                record_identity(self.path, config)
         self._attempts = open(self.path / ATTEMPTS, "a", encoding="utf-8")  # noqa: SIM115
         self._transitions = open(self.path / TRANSITIONS, "a", encoding="utf-8")  # noqa: SIM115
         new_rounds = not (self.path / ROUNDS).exists()
