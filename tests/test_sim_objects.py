@@ -148,3 +148,17 @@ def test_a_mesh_format_pybullet_does_not_read_is_refused_naming_the_file(tmp_pat
     )
     with pytest.raises(ObjectLibraryError, match=r"m.ply: .ply is not a mesh PyBullet reads"):
         list_objects("ycb", tmp_path)
+
+
+@pytest.mark.parametrize("face", ["f 2 3 99", "f 1 2", "f 2 3 -9", "f 1/1 2/2 x/3"])
+def test_an_obj_face_that_names_no_vertex_is_refused_naming_the_file(tmp_path: Path, face: str) -> None:
+    """PyBullet's reader crashed on a face index past the vertices, or hung in V-HACD (once for 13
+    minutes, deaf to SIGINT and SIGTERM); the listing's check only counted the v and f lines."""
+    (tmp_path / "m.obj").write_text(
+        "v 0 0 0\nv 0.04 0 0\nv 0 0.04 0\nv 0 0 0.04\nf 1 2 3\nf 1 2 4\nf 1//1 3 -1\n" + face + "\n"
+    )
+    (tmp_path / "m.urdf").write_text(
+        "<robot><link name='a'><collision><geometry><mesh filename='m.obj'/></geometry></collision></link></robot>"
+    )
+    with pytest.raises(ObjectLibraryError, match=r"m.obj: face 'f .*' names no vertex of its 4"):
+        list_objects("ycb", tmp_path)

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+
+import numpy as np
 
 from robots.errors import SetupError
 
@@ -36,6 +39,24 @@ class ObjectSpec:
     merge_links: bool = False  # links joined by fixed joints, loaded as one body (URDF_MERGE_FIXED_LINKS)
 
 
+def _check_faces(p: Path, faces: list[bytes], nv: int) -> None:
+    """Every OBJ face has 3 or more vertex references (``v``, ``v/t``, ``v//n``; negative counts
+    back) within the file's ``nv`` vertices: PyBullet's reader crashed on one past them, or hung in
+    V-HACD past every signal."""
+    counts = np.array([len(f.split()) for f in faces])
+    try:
+        idx = np.array(re.sub(rb"/\S*", b"", b" ".join(faces)).split()).astype(np.int64)
+    except ValueError:  # a reference that is not a number
+        idx = np.zeros(int(counts.sum()), dtype=np.int64)
+    wrong = ~(((idx >= 1) & (idx <= nv)) | ((idx <= -1) & (idx >= -nv)))
+    short = np.flatnonzero(counts < 3)
+    if not len(short) and not wrong.any():
+        return
+    k = int(short[0]) if len(short) else int(np.searchsorted(np.cumsum(counts), np.flatnonzero(wrong)[0], "right"))
+    face = faces[min(k, len(faces) - 1)].decode(errors="replace").strip()
+    raise ObjectLibraryError(f"mesh {p}: face 'f {face}' names no vertex of its {nv}, or fewer than 3")
+
+
 def check_mesh_file(p: Path) -> None:
     """A mesh the simulator can build a body from: an OBJ with vertices and faces, an STL with
     triangles (binary or ASCII). Anything else is refused naming the file: a body without geometry
@@ -49,7 +70,11 @@ def check_mesh_file(p: Path) -> None:
         ok = binary or (head.lstrip().startswith(b"solid") and p.read_bytes().count(b"vertex") >= 3)
     elif suffix == ".obj":
         lines = p.read_bytes().split(b"\n")
-        ok = sum(ln.startswith(b"v ") for ln in lines) >= 3 and any(ln.startswith(b"f ") for ln in lines)
+        nv = sum(ln.startswith(b"v ") for ln in lines)
+        faces = [ln[2:] for ln in lines if ln.startswith(b"f ")]
+        ok = nv >= 3 and bool(faces)
+        if ok:
+            _check_faces(p, faces, nv)
     elif suffix == ".dae":
         ok = size > 0
     else:  # PyBullet reads no other mesh format (a .ply printed its own errors, then failed to load)
