@@ -309,3 +309,17 @@ def test_a_dataset_without_test_rows_is_said_so(dataset: Path, tmp_path: Path) -
     assert summary["test_rows"] == 0 and summary["best"]["test_acc"] is None
     with pytest.raises(UserError, match="has no test rows"):
         evaluate(empty, [tmp_path / "t" / "best.pt"], ["single"])
+
+
+def test_two_models_of_one_kind_get_a_column_each(dataset: Path, tmp_path: Path) -> None:
+    """The second file's numbers took the first's column: the shipped model vanished from Table I."""
+    from cell.training.evaluate import evaluate, table_markdown
+
+    for run in ("a", "b"):
+        train(_opts(dataset, tmp_path / run, epochs=1, max_train=64, seed=1 if run == "a" else 2))
+    res = evaluate(dataset, [tmp_path / "a" / "best.pt", tmp_path / "b" / "best.pt"], ["single"])
+    cols = [c for c in res["table"] if c.startswith("Ours 2-class all")]
+    assert cols == ["Ours 2-class all", "Ours 2-class all (b/best.pt)"], cols
+    want = [100.0 * m["views"]["single"]["accuracy"] for m in res["models"]]
+    assert [res["table"][c]["single"] for c in cols] == want
+    assert "Ours 2-class all (b/best.pt)" in table_markdown(res)

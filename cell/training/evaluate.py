@@ -48,6 +48,7 @@ def evaluate(dataset: str | Path, weights: list[str | Path], views: list[str]) -
     """Metrics per weights file and view kind, plus the Table I cells they fill."""
     results: dict[str, Any] = {"dataset": str(dataset), "models": [], "table": {}}
     labels = dict(read_manifest(dataset).get("thresholds", {}))
+    taken: dict[str, str] = {}  # Table I column -> the weights file that fills it
     for w in weights:
         model, meta = load_weights(w)
         entry: dict[str, Any] = {"weights": str(w), "meta": meta, "views": {}}
@@ -65,7 +66,14 @@ def evaluate(dataset: str | Path, weights: list[str | Path], views: list[str]) -
                 probs.argmax(1) if len(probs) else probs.reshape(0), split.labels, int(meta["classes"])
             )
             entry["views"][view] = m
-            for col, key in column_names(meta):
+            for name, key in column_names(meta):
+                # two files of one kind and class count: the second had the first's column (and
+                # hid it); each gets its own, the later ones named by their file
+                col = (
+                    name
+                    if taken.setdefault(name, str(w)) == str(w)
+                    else f"{name} ({Path(w).parent.name}/{Path(w).name})"
+                )
                 results["table"].setdefault(col, {})[view] = 100.0 * float(m[key])
                 results["table"][col]["params"] = int(sum(p.numel() for p in model.parameters()))
         results["models"].append(entry)
