@@ -117,3 +117,27 @@ def test_labels_use_paper_thresholds() -> None:
     np.testing.assert_array_equal(labels(q, 2, custom), [1, 1, 1, 1, 0, 0, 0, 0])
     with pytest.raises(ValueError, match="classes"):
         labels(q, 4)
+
+
+def test_a_hand_edited_manifest_is_checked_against_itself_and_its_shards(tmp_path: Path) -> None:
+    """A shard listed twice was read twice, a test object's shard relabelled train trained on, a
+    wrong count trusted, and a manifest without 'shards' a KeyError traceback."""
+    _dataset(tmp_path)
+    good = json.loads((tmp_path / "manifest.json").read_text())
+
+    def refused(edit, says: str) -> None:
+        man = json.loads(json.dumps(good))
+        edit(man)
+        (tmp_path / "manifest.json").write_text(json.dumps(man))
+        with pytest.raises(DatasetError, match=says):
+            load_crops(tmp_path, "all", "all")
+
+    refused(lambda m: m["shards"].append(dict(m["shards"][0])), "listed twice")
+    refused(
+        lambda m: m["shards"][1].update(split="train", object_index=1), "in split 'train' but its object 1 is in 'test'"
+    )
+    refused(lambda m: m["shards"][0].update(count=5), "holds 9 rows, the manifest says 5")
+    refused(lambda m: m.pop("shards"), "'shards' and 'objects' must be lists")
+    refused(lambda m: m["shards"][0].pop("sha256"), r"shards\[0\] needs file, sha256")
+    (tmp_path / "manifest.json").write_text(json.dumps(good))
+    assert len(load_crops(tmp_path, "all", "all")) == 15

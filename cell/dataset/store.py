@@ -269,7 +269,39 @@ def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
         raise DatasetError(f"{root} has no {MANIFEST}: not a finished grasp dataset{hint}")
     m = _read_json(p)
     check_version(m, p)
+    _check_manifest(m, p)
     return m
+
+
+def _check_manifest(m: dict[str, Any], p: Path) -> None:
+    """The fields the readers index, one entry per shard file (and per object, where the entry
+    names it), each shard in its object's split: a hand-edited manifest read a shard twice and a
+    test object as training rows, and a missing key was a KeyError traceback."""
+    shards, objects = m.get("shards"), m.get("objects")
+    if not isinstance(shards, list) or not isinstance(objects, list):
+        raise DatasetError(f"{p}: 'shards' and 'objects' must be lists")
+    files: set[str] = set()
+    owners: set[int] = set()
+    for i, s in enumerate(shards):
+        ok = isinstance(s, dict) and all(isinstance(s.get(k), str) for k in ("file", "split", "sha256"))
+        ok = ok and _is_int(s.get("count")) and ("object_index" not in s or _is_int(s["object_index"]))
+        if not ok or s["split"] not in ("train", "test"):
+            raise DatasetError(f"{p}: shards[{i}] needs file, sha256 (text), split (train or test), count (integer)")
+        k = s.get("object_index")
+        if s["file"] in files or k in owners:
+            raise DatasetError(f"{p}: shards[{i}] ({s['file']}, object {k}) is listed twice")
+        files.add(s["file"])
+        if k is None:
+            continue
+        owners.add(k)
+        o = objects[k] if 0 <= k < len(objects) else None
+        if not isinstance(o, dict) or o.get("split") != s["split"]:
+            split = o.get("split") if isinstance(o, dict) else None
+            raise DatasetError(f"{p}: shards[{i}] is in split {s['split']!r} but its object {k} is in {split!r}")
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 # ---------------------------------------------------------------- the reader
@@ -305,6 +337,8 @@ def load_crops(
                 vk = z["view_kind"]
         except Exception as exc:
             raise DatasetError(f"shard {path} cannot be read ({type(exc).__name__}: {exc})") from None
+        if len(vk) != s["count"]:
+            raise DatasetError(f"shard {path} holds {len(vk)} rows, the manifest says {s['count']}")
         masks.append(np.ones(len(vk), bool) if view_kind == "all" else vk == kinds[view_kind])
     total = int(sum(int(m.sum()) for m in masks))
     cat: dict[str, np.ndarray] = {}
