@@ -101,3 +101,20 @@ def test_duplicate_unit_keys_are_refused_by_name() -> None:
     ex = make_executor("local", workers=1, threads_per_worker=1)
     with ex, pytest.raises(ExecutorError, match="round-0001"):
         ex.map(units)
+
+
+def test_a_ray_cluster_runs_as_many_units_at_once_as_its_cpus_hold() -> None:
+    """With --address and no --workers, a cluster ran 2 units at a time (the window was 2 x workers,
+    workers defaulting to 1); docs/scale-out.md says --workers only sizes a local Ray."""
+    from types import SimpleNamespace
+
+    from cell.executor.ray_executor import RayExecutor
+
+    ex = object.__new__(RayExecutor)
+    ex.ray = SimpleNamespace(cluster_resources=lambda: {"CPU": 16.0})
+    ex.workers, ex.threads = 1, 1
+    for address, threads, want in ((None, 1, 1), ("HEAD:6379", 1, 16), ("HEAD:6379", 2, 8)):
+        ex.address, ex.threads = address, threads
+        assert ex._slots() == want, (address, threads)
+    ex.workers = 40  # asked for more than the cluster holds now: as asked (nodes may join)
+    assert ex._slots() == 40

@@ -40,6 +40,7 @@ class RayExecutor(Executor):
     def __init__(self, workers: int, threads_per_worker: int, address: str | None, max_retries: int = 2) -> None:
         self.ray = _import_ray()
         self.workers = workers
+        self.address = address
         self.threads = threads_per_worker
         self.max_retries = max_retries
         self._started = False
@@ -63,7 +64,7 @@ class RayExecutor(Executor):
         fresh = map(KeyCheck(), iter(units))
         attempts: dict[str, int] = {}
         in_flight: dict[Any, WorkUnit] = {}
-        window = 2 * self.workers
+        window = 2 * self._slots()
         n_done = 0
 
         def submit(u: WorkUnit) -> None:
@@ -103,6 +104,15 @@ class RayExecutor(Executor):
                 on_result(UnitResult(u.key, value, attempts.pop(u.key), worker))
             fill()
         return n_done
+
+    def _slots(self) -> int:
+        """Units that may run at once: on a cluster (an address) as many as its CPUs hold, read now
+        (docs/scale-out.md says --workers only sizes a local Ray: a 256-CPU cluster ran 2 at a time),
+        but at least ``workers``; a local Ray has ``workers``."""
+        if self.address is None:
+            return self.workers
+        cpus = float(self.ray.cluster_resources().get("CPU", 0.0))
+        return max(self.workers, int(cpus // max(1, self.threads)))
 
     def close(self) -> None:
         if self._started:
