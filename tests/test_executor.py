@@ -118,3 +118,24 @@ def test_a_ray_cluster_runs_as_many_units_at_once_as_its_cpus_hold() -> None:
         assert ex._slots() == want, (address, threads)
     ex.workers = 40  # asked for more than the cluster holds now: as asked (nodes may join)
     assert ex._slots() == 40
+
+
+def test_an_interrupt_stops_the_units_in_flight_instead_of_waiting_for_them(tmp_path: Path) -> None:
+    """On SIGTERM (a service manager, docker stop) the pool waited for every running unit, whose
+    results were then not kept: a long round held the exit past any grace period."""
+    marker = tmp_path / "long.done"
+    units = [
+        WorkUnit("quick", "cell.executor.probe:seeded_value", {"seed": 1}),
+        WorkUnit("long", "cell.executor.probe:sleep_then_mark", {"seconds": 6.0, "marker": str(marker)}),
+    ]
+
+    def interrupted(result: object) -> None:
+        raise KeyboardInterrupt
+
+    ex = make_executor("local", workers=2, threads_per_worker=1)
+    with ex, pytest.raises(KeyboardInterrupt):
+        ex.run(units, on_result=interrupted)
+    import time
+
+    time.sleep(7.0)  # past the long unit's end, had it gone on
+    assert not marker.exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 from collections import deque
@@ -117,6 +118,12 @@ class LocalExecutor(Executor):
                         retry.extend(futures.values())
                         futures.clear()
                         break
+            except BaseException:
+                # an interrupt (Ctrl-C, SIGTERM from a service manager) or a failed unit: the units in
+                # flight are stopped, not waited for, since their results would not be kept (a
+                # SIGTERM waited a minute for a long round, past docker's and K8s' grace periods)
+                _stop_workers(pool)
+                raise
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
             for u in retry:
@@ -125,3 +132,10 @@ class LocalExecutor(Executor):
                 if on_retry:
                     on_retry(u.key, attempts[u.key], "worker process died")
         return n_done
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGTERM every worker process of ``pool`` (the executor keeps them in a private dict)."""
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()

@@ -60,3 +60,12 @@ def die_if_asked(key: str) -> None:
 
 def fail(message: str) -> None:
     raise ValueError(message)
+
+
+def sleep_then_mark(seconds: float, marker: str) -> float:
+    """A long unit: sleep, then leave a marker file (it ran to its end)."""
+    import time
+
+    time.sleep(seconds)
+    Path(marker).write_text("done")
+    return seconds
