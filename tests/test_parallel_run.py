@@ -107,3 +107,22 @@ def test_the_folder_stays_locked_while_its_last_summary_is_written(
     monkeypatch.setattr(M, "summarize_run", summarize)
     _run(tmp_path / "w", 2)
     assert seen and set(seen) == {"locked"}, seen
+
+
+def test_the_summary_is_not_recomputed_after_every_round(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """summary.json was recomputed from every row after every round: quadratic in the run (25 min
+    of the parent's time over 2,000 rounds). Rounds landing in a burst share one summary; the rows
+    of each are written at once."""
+    import cell.experiment.metrics as M
+    from cell.config import CellConfig
+    from cell.experiment.parallel import _OrderedWriter
+    from cell.experiment.runfolder import RunFolder
+
+    calls: list[int] = []
+    monkeypatch.setattr(M, "summarize_run", lambda out: calls.append(1) or {"rounds": len(calls)})
+    with RunFolder(tmp_path / "r", CellConfig()) as folder:
+        w = _OrderedWriter(folder, "antipodal", None)
+        for r in range(20):
+            w.add(r, {"files": {}, "transitions": [], "attempts": [], "round": {"round_index": r, "scorer": "x"}})
+    assert len(calls) == 1  # the first round's; the run's end writes the last
+    assert len((tmp_path / "r" / "rounds.csv").read_text().splitlines()) == 21  # header + every round

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import os
 import re
 import tempfile
@@ -136,6 +137,9 @@ def _append_line(f: Any, row: dict[str, Any], fsync: bool = True) -> None:
         os.fsync(f.fileno())
 
 
+SUMMARY_EVERY_S = 5.0  # s between intermediate summaries of a --workers run
+
+
 class _OrderedWriter:
     """Writes finished rounds to the run folder in round order, each as soon as its turn comes."""
 
@@ -144,6 +148,7 @@ class _OrderedWriter:
         self.pending: dict[int, dict[str, Any]] = {}
         self.written: set[int] = set(done)  # rounds already in the folder (a resumed run)
         self.next = 0
+        self._summary_at, self._summary_cost = -math.inf, 0.0
         self._skip_written()
 
     def _skip_written(self) -> None:
@@ -175,9 +180,15 @@ class _OrderedWriter:
             _append_line(folder._attempts, a)
         folder.append_round(v["round"])
         self.written.add(r)
-        summary = summarize_run(folder.path)
-        summary["scorer"] = self.scorer
-        folder.write_summary(summary)
+        # summary.json is recomputed from every row: after every round that is quadratic in the run
+        # (25 min of the parent's time over 2,000 rounds, the workers idle meanwhile). It is kept at
+        # most 10% of the parent's time (the rows are the record; the last summary is written at the end)
+        now = time.monotonic()
+        if now - self._summary_at >= max(SUMMARY_EVERY_S, 10.0 * self._summary_cost):
+            summary = summarize_run(folder.path)
+            summary["scorer"] = self.scorer
+            folder.write_summary(summary)
+            self._summary_at, self._summary_cost = time.monotonic(), time.monotonic() - now
         if self.on_round is not None:
             self.on_round(v)
 
