@@ -68,27 +68,26 @@ def _virtual_first_run() -> tuple[CellHardware, FaultRig]:
     return cell, SimRig(cell.arm.control.controller.cell.world)
 
 
+def _rigged(cell: CellHardware, rig: object) -> Iterator[CellHardware]:
+    """The cell, with its rig known to the fault tests, closed after them."""
+    _RIGS[id(cell)] = rig
+    try:
+        yield cell
+    finally:
+        _RIGS.pop(id(cell))
+        cell.close()
+
+
 @pytest.fixture(scope="module", params=["ur_robotiq", "ur_robotiq_shadow", "virtual_first_run"])
 def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
     if request.param == "virtual_first_run":
-        cell, rig = _virtual_first_run()
-        _RIGS[id(cell)] = rig
-        try:
-            yield cell
-        finally:
-            _RIGS.pop(id(cell))
-            cell.close()
+        yield from _rigged(*_virtual_first_run())
         return
     if request.param == "ur_robotiq_shadow":
         from robots.shadow_backend import make_backend as make_shadow
 
         cell = make_shadow(load_config(None, ["hardware.shadow_print=false"]))
-        _RIGS[id(cell)] = SimRig(cell.world)
-        try:
-            yield cell
-        finally:
-            _RIGS.pop(id(cell))
-            cell.close()
+        yield from _rigged(cell, SimRig(cell.world))
         return
     from robots.hardware_backend import make_backend
 
@@ -111,12 +110,7 @@ def hw(request: pytest.FixtureRequest) -> Iterator[CellHardware]:
         )
         robot.unlock_after_s = 0.2
         cell = make_backend(cfg, rtde_factory=fake_rtde_factory(robot), dashboard_factory=fake_dashboard_factory(robot))
-        _RIGS[id(cell)] = FakeURRig(robot, server)
-        try:
-            yield cell
-        finally:
-            _RIGS.pop(id(cell))
-            cell.close()
+        yield from _rigged(cell, FakeURRig(robot, server))
 
 
 @pytest.fixture

@@ -50,6 +50,14 @@ class RunFolderError(UserError, ValueError):
     """A run folder or one of its files is missing or malformed (the message names which)."""
 
 
+def file_sha256(path: Path, named: str) -> str:
+    """The SHA-256 of a file a run folder records (``named``: the config field that names it)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise RunFolderError(f"{named} {path} cannot be read: {exc.strerror or exc}") from None
+
+
 def _lines(path: Path) -> tuple[list[bytes], bool]:
     """The file's lines (without newlines) and whether its last line is torn (no final newline)."""
     if not path.is_file():

@@ -5,23 +5,15 @@ that mixes two models measures neither."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 from cell.config import CellConfig
-from cell.experiment.rows import RunFolderError
+from cell.experiment.rows import RunFolderError, file_sha256
 from cell.scoring.scorers import weights_file
 from robots.fileio import write_text_atomic
 
 WEIGHTS = "weights.json"
-
-
-def _sha256(path: Path) -> str:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as exc:
-        raise RunFolderError(f"scoring.weights {path} cannot be read: {exc.strerror or exc}") from None
 
 
 def record_weights(folder: Path, config: CellConfig) -> None:
@@ -29,7 +21,7 @@ def record_weights(folder: Path, config: CellConfig) -> None:
     path = weights_file(config.scoring)
     if path is None or (folder / WEIGHTS).exists() or not path.is_file():
         return  # a missing file is the scorer's error to raise, naming it
-    record = {"scorer": config.scoring.scorer, "weights": str(path), "sha256": _sha256(path)}
+    record = {"scorer": config.scoring.scorer, "weights": str(path), "sha256": file_sha256(path, "scoring.weights")}
     write_text_atomic(folder / WEIGHTS, json.dumps(record, indent=2, sort_keys=True) + "\n")
 
 
@@ -45,7 +37,7 @@ def check_weights(folder: Path, config: CellConfig) -> None:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
         raise RunFolderError(f"{p} cannot be read: {exc}") from None
     path = weights_file(config.scoring)
-    now = None if path is None or not path.is_file() else _sha256(path)
+    now = None if path is None or not path.is_file() else file_sha256(path, "scoring.weights")
     if now != sha:
         raise RunFolderError(
             f"--resume {folder}: the scorer's weights changed since the run started: {path} has SHA-256 {now}, but "

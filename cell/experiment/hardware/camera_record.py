@@ -6,24 +6,16 @@ read another cell's file (5 cm off; every grasp missed, every start check passed
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
 
 from cell.config import CellConfig
-from cell.experiment.rows import RunFolderError
+from cell.experiment.rows import RunFolderError, file_sha256
 from robots.fileio import write_text_atomic
 
 CAMERA = "camera.json"
 FIELD = "hardware.realsense.extrinsics_file"
-
-
-def _sha256(path: Path) -> str:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as exc:
-        raise RunFolderError(f"{FIELD} {path} cannot be read: {exc.strerror or exc}") from None
 
 
 def calibration_file(config: CellConfig) -> Path | None:
@@ -45,7 +37,7 @@ def record_camera(folder: Path, config: CellConfig, camera: object) -> None:
         record["T_world_camera"] = [[float(v) for v in row] for row in T]
     path = calibration_file(config)
     if path is not None:
-        record.update(extrinsics_file=str(path), sha256=_sha256(path))
+        record.update(extrinsics_file=str(path), sha256=file_sha256(path, FIELD))
     if record:
         write_text_atomic(folder / CAMERA, json.dumps(record, indent=2, sort_keys=True) + "\n")
 
@@ -63,7 +55,7 @@ def check_camera(folder: Path, config: CellConfig) -> None:
     path = calibration_file(config)
     if path is None or not path.is_file():
         raise RunFolderError(f"--resume {folder}: {FIELD} {path} does not exist; {was}; {how}")
-    now = _sha256(path)
+    now = file_sha256(path, FIELD)
     if now != recorded["sha256"]:
         raise RunFolderError(
             f"--resume {folder}: the camera calibration changed since the run started: {FIELD} {path} "
