@@ -242,3 +242,21 @@ def test_a_tool_pose_below_the_table_fails_with_a_nan_workspace() -> None:
         assert robot.motion_commands() == []
     finally:
         arm.disconnect()
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "world.table_top_z=-4503599627370497.0",
+        "world.work_area_center=[1e17, 0.0]",
+        "robot.base_position=[0, 0, 1e300]",
+    ],
+)
+def test_a_world_coordinate_far_beyond_any_cell_is_refused_naming_its_field(override: str) -> None:
+    """Hypothesis found it: a table top at -4.5e15 m made the crop's 5 cm and 40 cm margins round
+    away, and the error named the perception crop, not the field that was set."""
+    with pytest.raises(ConfigError) as exc:
+        load_config(overrides=[override])
+    field = override.split("=")[0]
+    section, _, name = field.rpartition(".")
+    assert section in str(exc.value) and name in str(exc.value), str(exc.value)

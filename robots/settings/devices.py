@@ -11,6 +11,10 @@ from pydantic import Field, field_validator, model_validator
 from robots.settings.base import Section
 
 Vec3 = tuple[float, float, float]
+# m, world frame: a cell's parts lie within 100 m of its origin. Unbounded, a table top at -4.5e15 m
+# made the work-area crop's 5 cm and 40 cm margins round away, refused naming the crop, not the field
+WorldCoord = Annotated[float, Field(ge=-100.0, le=100.0)]
+WorldVec3 = tuple[WorldCoord, WorldCoord, WorldCoord]
 JointAccel = Annotated[float, Field(gt=0.0, le=40.0)]  # rad/s^2; no UR joint accelerates faster
 JointAngle = Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi)]
 
@@ -19,7 +23,7 @@ class RobotConfig(Section):
     model: Literal["ur5", "ur5e"] = Field(
         "ur5", description="the arm the planner and the simulator model (robots.description: a UR5 CB3 or a UR5e)"
     )
-    base_position: Vec3 = (0.0, 0.0, 0.0)
+    base_position: WorldVec3 = (0.0, 0.0, 0.0)
     base_yaw: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi, description="rad about world z")
     pedestal_height: float = Field(0.0, ge=0.0, le=3.0, description="extra height of the robot pedestal (m)")
     home: tuple[JointAngle, JointAngle, JointAngle, JointAngle, JointAngle, JointAngle] = Field(
@@ -93,18 +97,18 @@ class WorldConfig(Section):
     planner plans against it and perception crops to the work area (on a real cell, measure them and
     set this section)."""
 
-    table_top_z: float = Field(0.0, description="m, world; the table surface the robot and objects stand on")
-    table_extent: tuple[float, float, float, float] = Field(
+    table_top_z: WorldCoord = Field(0.0, description="m, world; the table surface the robot and objects stand on")
+    table_extent: tuple[WorldCoord, WorldCoord, WorldCoord, WorldCoord] = Field(
         (0.15, 1.05, -0.6, 0.6), description="m, world; xmin, xmax, ymin, ymax of the table top (robot side first)"
     )
     floor_depth: float = Field(0.72, gt=0.0, le=5.0, description="m; the floor lies this far below the table top")
     pedestal_size: float = Field(0.2, ge=0.0, le=2.0, description="m; square pedestal under the robot base (0: none)")
-    bin_center: Vec3 = Field(
+    bin_center: WorldVec3 = Field(
         (0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside), on the table within reach"
     )
     bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin (x, y, height)")
     bin_wall: float = Field(0.01, gt=0.0, le=0.2, description="m; thickness of the bin's floor and walls")
-    work_area_center: tuple[float, float] = Field(
+    work_area_center: tuple[WorldCoord, WorldCoord] = Field(
         (0.5, 0.0), description="m, world; centre of the square on the table where objects are presented"
     )
     work_area_size: float = Field(0.30, gt=0.05, le=1.0, description="m; side of that square")
