@@ -77,6 +77,7 @@ def check_identity(folder: Path, config: CellConfig) -> dict[str, Any]:
     added = sorted(set(now) - set(was))
     if added:
         changed["config_keys_added"] = added  # a newer version's settings, at their defaults
-    if code_version() != code:
-        changed["code"] = {"started": code, "now": code_version()}
+    now_code = code_version()  # a git call: once
+    if now_code != code:
+        changed["code"] = {"started": code, "now": now_code}
     return changed
