@@ -287,3 +287,68 @@ def test_cli_refuses_bad_executor_options(lib: Path, tmp_path: Path) -> None:
         r = CliRunner().invoke(app, base + extra)
         assert r.exit_code != 0 and msg in str(r.exception or r.output)
     assert not (tmp_path / "d").exists()
+
+
+def _object(root: Path, name: str, mesh: trimesh.Trimesh, visual: str | None = None) -> None:
+    """One YCB-layout object; ``visual``: the text of a separate visual mesh file."""
+    (root / name).mkdir(parents=True, exist_ok=True)
+    mesh.export(root / name / "mesh.obj")
+    urdf = URDF.format(name=name)
+    if visual is not None:
+        (root / name / "visual.obj").write_text(visual)
+        urdf = urdf.replace(
+            f'<visual><geometry><mesh filename="{name}/mesh.obj"',
+            f'<visual><geometry><mesh filename="{name}/visual.obj"',
+        )
+    (root / f"{name}.urdf").write_text(urdf)
+
+
+def test_a_rerun_regenerates_the_objects_whose_files_changed(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A rerun into the same --out kept every unit with a record: an edited mesh's old rows, and
+    the skip of a mesh since repaired, in a manifest that called the dataset complete."""
+    root = tmp_path / "objects"
+    _object(root, "box_a", trimesh.creation.box(extents=[0.04, 0.05, 0.03]))
+    _object(root, "can_b", trimesh.creation.cylinder(radius=0.02, height=0.06, sections=32))
+    _object(
+        root, "worn_c", trimesh.creation.box(extents=[0.03, 0.04, 0.05]), visual="v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n"
+    )
+    cfg = _cfg(root, grasps_per_object=6, views=1, test_fraction=0.0)
+    out = tmp_path / "ds"
+    m1 = generate(cfg, out, seed=1, progress=False)
+    first = {o["name"]: o for o in m1["objects"]}
+    assert first["worn_c"]["status"] == "skipped" and "cannot be read" in first["worn_c"]["reason"]
+    old_shards = {s["object_index"]: s["file"] for s in m1["shards"]}
+    # the lab re-exports box_a and repairs worn_c's visual mesh; can_b is left alone
+    _object(root, "box_a", trimesh.creation.box(extents=[0.03, 0.05, 0.04]))
+    trimesh.creation.box(extents=[0.03, 0.04, 0.05]).export(root / "worn_c" / "visual.obj")
+    redone: list[str] = []
+    caplog.set_level("WARNING", logger="cell.dataset.generate")
+    m2 = generate(cfg, out, seed=1, progress=False, on_unit=lambda r: redone.append(r["name"]))
+    assert sorted(redone) == ["box_a", "worn_c"]
+    said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("regenerating")]
+    assert any("ycb/box_a: box_a/mesh.obj changed" in s for s in said), said
+    assert any("ycb/worn_c: worn_c/visual.obj changed" in s and "it was skipped" in s for s in said), said
+    assert [o["status"] for o in m2["objects"]] == ["ok", "ok", "ok"]
+    # the same shards as a fresh generation from today's files; the edited object's old one is gone
+    assert m2["shards"] == generate(cfg, tmp_path / "fresh", seed=1, progress=False)["shards"]
+    names = [o["name"] for o in m2["objects"]]
+    box = names.index("box_a")
+    assert not (out / old_shards[box]).exists() and len(list((out / "shards").iterdir())) == 3
+    assert {s["file"] for s in m2["shards"]} >= {old_shards[names.index("can_b")]}
+    load_crops(out, "all", "all")
+    # unchanged files: nothing redone; a unit that records no digest (what was it made from?) is redone
+    caplog.clear()
+    redone.clear()
+    assert generate(cfg, out, seed=1, progress=False, on_unit=lambda r: redone.append(r["name"])) == m2
+    assert redone == [] and not [r for r in caplog.records if "regenerating" in r.getMessage()]
+    rec_path = out / "units" / f"{names.index('can_b'):06d}.json"
+    rec = json.loads(rec_path.read_text())
+    assert set(rec["sources_sha256"]) == {"can_b.urdf", "can_b/mesh.obj"}
+    del rec["sources_sha256"]
+    rec_path.write_text(json.dumps(rec))
+    assert (
+        generate(cfg, out, seed=1, progress=False, on_unit=lambda r: redone.append(r["name"]))["shards"] == m2["shards"]
+    )
+    assert redone == ["can_b"] and any(
+        "ycb/can_b: its unit records no digest" in r.getMessage() for r in caplog.records
+    )

@@ -4,7 +4,8 @@ One unit of work = one object (one shard, one record). Deterministic for a seed:
 draws from its own generator seeded by (seed, library/name), so results do not depend on the
 worker count or on which objects were done before an interruption. Resume: the folder's
 header (format version, config, seed, hand, object list) must match; finished units (record +
-intact shard) are kept, temporary and orphan files are removed, the rest is redone.
+intact shard) made from the same object files (their SHA-256s) are kept, temporary and orphan
+files are removed, the rest is redone.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from cell.dataset.store import (
     VIEW_SINGLE,
     DatasetError,
     clean_partial_files,
+    file_sha256,
     read_header,
     read_unit_records,
     write_json_atomic,
@@ -338,6 +340,58 @@ def shard_task(
     return arrays, rec
 
 
+SOURCES = "sources_sha256"  # in each unit record: {file, from the URDF's folder: its SHA-256}
+
+
+def source_digests(entry: ObjectEntry) -> dict[str, str]:
+    """SHA-256 of each file that defines the object (its URDF and meshes), keyed by its path from
+    the URDF's folder: a unit holds for the bytes it was made from. A file that cannot be read is
+    recorded as such, so that its repair differs too."""
+    from cell.dataset.mesh import source_files
+
+    urdf = Path(entry.urdf)
+    out: dict[str, str] = {}
+    for p in source_files(urdf):
+        key = Path(os.path.relpath(p, urdf.parent)).as_posix()
+        try:
+            out[key] = file_sha256(p)
+        except OSError as exc:
+            out[key] = f"unreadable ({type(exc).__name__})"
+    return out
+
+
+def _stale_units(records: dict[int, dict[str, Any]], digests: list[dict[str, str]]) -> dict[int, str]:
+    """Finished units made from other object files than today's: index -> why. A unit without
+    digests (hand-written, or an older cell's with its header's code patched) is redone too: what
+    it was made from is unknown, and keeping it could mix old and new meshes."""
+    stale: dict[int, str] = {}
+    for i, rec in records.items():
+        old = rec.get(SOURCES)
+        if i >= len(digests) or old == digests[i]:
+            continue
+        if old is None:
+            why = "its unit records no digest of the object's files"
+        else:
+            changed = sorted(k for k in old.keys() | digests[i].keys() if old.get(k) != digests[i].get(k))
+            why = f"{', '.join(changed)} changed since its unit was written"
+        was = f"{rec.get('rows', 0)} rows" if rec.get("status") == "ok" else f"{rec.get('status')}: {rec.get('reason')}"
+        stale[i] = f"{why} (it was {was})"
+    return stale
+
+
+def _drop_stale(
+    out: Path, objects: list[ObjectEntry], records: dict[int, dict[str, Any]], digests: list[dict[str, str]]
+) -> None:
+    """Say which units are redone and why, and forget them (their shards then count as orphans)."""
+    stale = _stale_units(records, digests)
+    if stale:
+        # the manifest describes the old files: gone first, so that a cut rerun reads as unfinished
+        (out / MANIFEST).unlink(missing_ok=True)
+    for i, why in sorted(stale.items()):
+        log.warning("regenerating %s/%s: %s", objects[i].library, objects[i].name, why)
+        del records[i]
+
+
 def _store(out: Path, index: int, arrays: dict[str, np.ndarray] | None, rec: dict[str, Any]) -> dict[str, Any]:
     """The content-named shard (temp name, then rename), then the unit record that names it."""
     rec = {**rec, "shard": write_shard(out, arrays).as_dict() if arrays is not None else None}
@@ -519,6 +573,8 @@ def generate(
     header = _header(cfg, seed, hand, objects)
     prepare_output(out, header)
     records = read_unit_records(out)
+    digests = [source_digests(o) for o in objects]  # before any unit reads them: a later edit is redone next time
+    _drop_stale(out, objects, records, digests)
     keep = {r["shard"]["file"] for r in records.values() if r.get("shard")}
     removed = clean_partial_files(out, keep)
     if removed:
@@ -533,7 +589,7 @@ def generate(
         def done(value: tuple[dict[str, np.ndarray] | None, dict[str, Any]]) -> None:
             # in the parent, as each unit finishes: stored once, one progress bar for all workers
             arrays, rec = value
-            rec = _store(out, rec["unit"], arrays, rec)
+            rec = _store(out, rec["unit"], arrays, {**rec, SOURCES: digests[rec["unit"]]})
             records[rec["unit"]] = rec
             bar.update(1)
             if on_unit:

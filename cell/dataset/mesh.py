@@ -31,6 +31,28 @@ def _origin_matrix(el: ET.Element | None) -> FloatArray:
     return T
 
 
+def _mesh_file(filename: str, urdf: Path) -> Path:
+    """A ``<mesh filename>`` as the loader reads it: absolute, or relative to the URDF's folder."""
+    return Path(filename) if Path(filename).is_absolute() else urdf.parent / filename
+
+
+def source_files(urdf: Path) -> list[Path]:
+    """The files that define an object: its URDF, then every mesh file it names (visual and
+    collision, in document order, once each). Only the URDF when it cannot be parsed: its bytes
+    are then all there is to compare."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError):
+        return [urdf]
+    files = [urdf]
+    for el in root.iter("mesh"):
+        fn = el.get("filename", "")
+        p = _mesh_file(fn, urdf) if fn else None
+        if p is not None and p not in files:
+            files.append(p)
+    return files
+
+
 def _geometry_mesh(geom: ET.Element, urdf: Path) -> trimesh.Trimesh:
     child = next(iter(geom), None)
     if child is None:
@@ -46,8 +68,7 @@ def _geometry_mesh(geom: ET.Element, urdf: Path) -> trimesh.Trimesh:
     if tag == "sphere":
         return trimesh.creation.icosphere(subdivisions=4, radius=float(child.get("radius", "0")))
     if tag == "mesh":
-        fn = child.get("filename", "")
-        p = Path(fn) if Path(fn).is_absolute() else urdf.parent / fn
+        p = _mesh_file(child.get("filename", ""), urdf)
         try:
             loaded = trimesh.load(p, force="mesh", process=False)
         except Exception as exc:  # a reader's own error (a face index past the vertices: IndexError)

@@ -113,7 +113,8 @@ def content_hash(arrays: Mapping[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def _file_sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes, read in blocks."""
     h = hashlib.sha256()
     with path.open("rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -149,7 +150,7 @@ def read_shard(path: Path, sha256: str | None = None) -> dict[str, np.ndarray]:
     """Arrays of one shard; DatasetError when missing, corrupt or of another version."""
     if not path.is_file():
         raise DatasetError(f"shard {path} is missing")
-    if sha256 is not None and _file_sha256(path) != sha256:
+    if sha256 is not None and file_sha256(path) != sha256:
         raise DatasetError(f"shard {path} is corrupt: its sha256 differs from the manifest")
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -219,7 +220,7 @@ def read_unit_records(dataset_dir: Path) -> dict[int, dict[str, Any]]:
         shard = rec.get("shard")
         if shard is not None:
             sp = Path(dataset_dir) / shard["file"]
-            if not sp.is_file() or _file_sha256(sp) != shard["sha256"]:
+            if not sp.is_file() or file_sha256(sp) != shard["sha256"]:
                 p.unlink()  # shard lost or damaged after its record: redo the unit
                 continue
         out[int(p.stem)] = rec
@@ -330,7 +331,7 @@ def load_crops(
         path = root / s["file"]
         if not path.is_file():
             raise DatasetError(f"shard {path} is missing")
-        if verify and _file_sha256(path) != s["sha256"]:
+        if verify and file_sha256(path) != s["sha256"]:
             raise DatasetError(f"shard {path} is corrupt: its sha256 differs from the manifest")
         try:
             with np.load(path, allow_pickle=False) as z:
