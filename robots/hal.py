@@ -8,6 +8,7 @@ see these types. Specs and results are small dataclasses in ``robots.types``; er
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -112,7 +113,29 @@ class DepthCamera(abc.ABC):
     specs: CameraSpecs
 
     @abc.abstractmethod
-    def capture(self) -> CameraFrame: ...
+    def capture(self) -> CameraFrame:
+        """A frame of the scene as it is now: exposed after this call began (never one buffered from
+        before it, e.g. from before the last motion ended), ``timestamp`` its exposure on the cell's
+        ``Clock`` (the clock ``CellHardware.clock`` reads). PERCEIVE refuses a frame stamped before
+        it began or after the clock's now (``frame_stamp_problem``)."""
+
+
+# A stamp may sit this much before the call that asked for it: the RealSense maps the host's wall
+# clock onto the monotonic one, and the two can slew apart by microseconds between two readings.
+# Far below a frame period (33 ms at 30 fps) or any motion, so no frame of an earlier scene passes.
+FRAME_STAMP_SLACK_S = 1e-3
+
+
+def frame_stamp_problem(timestamp: float, since: float, now: float) -> str:
+    """Why a frame stamped ``timestamp`` does not show the scene between ``since`` (when the arm was
+    last known at rest) and ``now``, all on the cell's clock; "" when it does."""
+    if not math.isfinite(timestamp):
+        return f"stamped {timestamp} (not a time on the clock)"
+    if timestamp < since - FRAME_STAMP_SLACK_S:
+        return f"stamped {timestamp:.6f} s, {since - timestamp:.3f} s before {since:.6f} s (an older scene)"
+    if timestamp > now + FRAME_STAMP_SLACK_S:
+        return f"stamped {timestamp:.6f} s, {timestamp - now:.3f} s after the clock's now {now:.6f} s"
+    return ""
 
 
 @dataclass

@@ -540,6 +540,7 @@ SPEC: dict[tuple[State, Outcome], State] = {
     (S.PERCEIVE, O.OK): S.SAMPLE,
     (S.PERCEIVE, O.AREA_CLEAR): S.DONE,
     (S.PERCEIVE, O.PERCEPTION_FAILED): S.RECOVER,
+    (S.PERCEIVE, O.STALE_FRAME): S.FAULT,  # the camera shows only an older scene: nothing moves on it
     (S.PERCEIVE, O.MAX_ATTEMPTS): S.DONE,
     (S.PERCEIVE, O.MAX_FAILURES): S.DONE,
     (S.PERCEIVE, O.MAX_PERCEPTION_FAILURES): S.DONE,

@@ -11,19 +11,21 @@ import pytest
 from behaviours import perceive
 from cell.config import CellConfig
 from cell.supervisor.states import Outcome as O
+from robots.clocks import ManualClock
 
 
 def _ctx(points: list[int], looks: int) -> tuple[SimpleNamespace, list[int]]:
     cfg = CellConfig()
     cfg.supervisor.area_clear_looks = looks
-    frames = iter(points)
+    frames, clock = iter(points), ManualClock(3.0)
     captured: list[int] = []
 
-    def capture() -> int:
+    def capture() -> SimpleNamespace:  # a frame taken now, standing for the n object points it shows
         captured.append(len(captured))
-        return next(frames)
+        return SimpleNamespace(n=next(frames), timestamp=clock.now(), camera_name="main")
 
-    def result(n: int) -> SimpleNamespace:  # a table is found; n object points above it
+    def result(frame: SimpleNamespace) -> SimpleNamespace:  # a table is found; n object points above it
+        n = frame.n
         return SimpleNamespace(cloud=[0] * n, ok=n >= 30, plane=object(), reason="too few points")
 
     noop = lambda *a, **k: None  # noqa: E731
@@ -33,6 +35,7 @@ def _ctx(points: list[int], looks: int) -> tuple[SimpleNamespace, list[int]]:
             camera=SimpleNamespace(capture=capture),
             arm=SimpleNamespace(joint_positions=lambda: None),
             gripper=SimpleNamespace(width=lambda: 0.085),
+            clock=clock,
         ),
         stages=SimpleNamespace(perceive=result),
         log=SimpleNamespace(frame=noop, joint_state=noop, cloud=noop),
@@ -40,6 +43,7 @@ def _ctx(points: list[int], looks: int) -> tuple[SimpleNamespace, list[int]]:
         frame=None,
         perception=None,
         reason="",
+        state_started=clock.now(),
     )
     return ctx, captured
 

@@ -66,6 +66,7 @@ class Context:
     state: State | None = None
     reason: str = ""  # a behaviour writes why it returned its outcome
     deadline: float | None = None  # clock time the current state must finish by
+    state_started: float | None = None  # clock time the current state began (every motion before it had ended)
     record: AttemptRecord | None = None
 
     # counters (per round)

@@ -151,7 +151,7 @@ class Runner:
         clock = ctx.hw.clock
         t0, w0 = clock.now(), time.perf_counter()
         timeout = _timeout_for(ctx, state)
-        ctx.deadline = t0 + timeout
+        ctx.deadline, ctx.state_started = t0 + timeout, t0
         ctx.reason = ""
         error = None
         try:
@@ -169,7 +169,7 @@ class Runner:
             outcome, reason = O.FAULT, f"error in {state.value}: {type(exc).__name__}: {exc}"
             error = traceback.format_exc(limit=12)
         dt_clock, dt_wall = clock.now() - t0, time.perf_counter() - w0
-        ctx.deadline = None
+        ctx.deadline = ctx.state_started = None
         if not isinstance(outcome, Outcome):
             raise FsmError(f"behaviour for {state.value} returned {outcome!r}, not an Outcome")
         if dt_clock > timeout:

@@ -30,6 +30,7 @@ class Outcome(enum.StrEnum):
     # PERCEIVE
     AREA_CLEAR = "area_clear"
     PERCEPTION_FAILED = "perception_failed"
+    STALE_FRAME = "stale_frame"  # the camera gave only frames of an earlier scene (or unstamped ones)
     # guards evaluated by the runner on entry to PERCEIVE
     MAX_ATTEMPTS = "max_attempts"
     MAX_FAILURES = "max_consecutive_failures"
@@ -63,6 +64,7 @@ TABLE: dict[State, dict[Outcome, State]] = {
         O.OK: S.SAMPLE,
         O.AREA_CLEAR: S.DONE,
         O.PERCEPTION_FAILED: S.RECOVER,
+        O.STALE_FRAME: S.FAULT,  # a camera that cannot show the scene as it is now: no motion on it
         O.MAX_ATTEMPTS: S.DONE,
         O.MAX_FAILURES: S.DONE,
         O.MAX_PERCEPTION_FAILURES: S.DONE,
