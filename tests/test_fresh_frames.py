@@ -1,13 +1,17 @@
 """PERCEIVE uses only a frame of the scene as it is now (review 32b: the supervisor never looked at
 ``CameraFrame.timestamp``; a lab's camera backend handing back a frame buffered before the last
 motion, or before the last grasp took an object, had the cell plan on a scene that no longer
-existed). The simulated cell is real here; only the camera's misbehaviour is a fake."""
+existed). The simulated cell is real here; only the camera's misbehaviour is a fake.
+
+Also: the HAL contract suite fails such a backend, naming the camera and the stamps."""
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +23,8 @@ from cell.supervisor.context import Context
 from cell.supervisor.runner import RoundResult, Runner, default_behaviours
 from cell.supervisor.stages import RealStages
 from robots.sim.backend import SimCell, make_backend
+
+_SUITE = Path(__file__).resolve().parent / "contract" / "test_hal_contract.py"
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +94,17 @@ def test_a_camera_that_keeps_giving_unusable_stamps_is_a_fault_and_nothing_moves
     assert re.search(says, reason), reason
     assert camera.captures == 3 and not res.attempts
     np.testing.assert_allclose(cell.arm.joint_positions(), q0, atol=1e-4)  # no motion on doubt
+
+
+def test_the_contract_suite_fails_a_camera_that_hands_back_a_frame_from_before_a_motion(cell: SimCell) -> None:
+    spec = importlib.util.spec_from_file_location("hal_contract_for_fresh_frames", _SUITE)
+    assert spec is not None and spec.loader is not None
+    suite = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(suite)
+    check = suite.test_camera_frame_after_a_motion_shows_the_scene_after_it
+    check(cell)  # the simulator's own camera passes
+    q0 = cell.arm.joint_positions()
+    cell.camera = BufferedCamera(cell.camera, stale=1)
+    with pytest.raises(AssertionError, match=r"camera main: captured after a motion that ended at .* s before"):
+        check(cell)
+    np.testing.assert_allclose(cell.arm.joint_positions(), q0, atol=5e-3)  # moved back all the same

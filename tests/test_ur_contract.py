@@ -118,12 +118,23 @@ def rig(hw: CellHardware) -> FaultRig:
     return _RIGS[id(hw)]
 
 
+def _with_a_camera(hw: CellHardware) -> None:
+    if isinstance(_RIGS.get(id(hw)), FakeURRig):
+        pytest.skip("no RealSense here (the fake cell has hardware.camera = 'none')")
+
+
 if "test_camera_frame" in CONTRACT_TESTS:
 
     def test_camera_frame(hw: CellHardware) -> None:  # type: ignore[no-redef]
-        if isinstance(_RIGS.get(id(hw)), FakeURRig):
-            pytest.skip("no RealSense here (the fake cell has hardware.camera = 'none')")
+        _with_a_camera(hw)
         _suite.test_camera_frame(hw)
+
+
+if "test_camera_frame_after_a_motion_shows_the_scene_after_it" in CONTRACT_TESTS:
+
+    def test_camera_frame_after_a_motion_shows_the_scene_after_it(hw: CellHardware) -> None:  # type: ignore[no-redef]
+        _with_a_camera(hw)
+        _suite.test_camera_frame_after_a_motion_shows_the_scene_after_it(hw)
 
 
 def test_contract_suite_was_found() -> None:

@@ -12,7 +12,7 @@ import pytest
 from fakes.rigs import FaultRig
 
 from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
-from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper
+from robots.hal import Arm, CellHardware, Clock, DepthCamera, Gripper, frame_stamp_problem
 from robots.types import CameraFrame, ExecutionResult, GripperResult, JointTrajectory, SafetyState
 
 
@@ -242,6 +242,29 @@ def test_camera_frame(hw: CellHardware) -> None:
         assert valid.min() >= cam.specs.min_depth - 1e-6 and valid.max() <= cam.specs.max_depth + 1e-6
         assert _rigid(frame.T_world_camera)
         assert frame.timestamp <= hw.clock.now() + 1e-9
+
+
+def test_camera_frame_after_a_motion_shows_the_scene_after_it(hw: CellHardware) -> None:
+    """A capture after a motion is stamped, on the cell's clock, no earlier than when the arm came
+    to rest and no later than now: a frame buffered from before the motion shows a scene that is no
+    longer there (the arm in view, an object since taken), and PERCEIVE refuses it."""
+    arm, cameras = hw.arm, [hw.camera, *hw.extra_cameras.values()]
+    q0 = arm.joint_positions()
+    for cam in cameras:
+        cam.capture()  # the scene before the motion: what a camera that buffers would hand back next
+    try:
+        assert arm.execute(_small_move(arm, 0.1)).completed
+        rest = hw.clock.now()
+        for cam in cameras:
+            frame = cam.capture()
+            problem = frame_stamp_problem(frame.timestamp, rest, hw.clock.now())
+            assert not problem, (
+                f"camera {cam.specs.name}: captured after a motion that ended at {rest:.6f} s on the cell's "
+                f"clock, the frame is {problem}: a frame from before the motion (buffered?), or stamped on "
+                "another clock than CellHardware.clock"
+            )
+    finally:
+        _back_to(arm, q0)
 
 
 def test_clock_monotonic_and_sleeps(hw: CellHardware) -> None:
