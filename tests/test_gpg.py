@@ -434,3 +434,62 @@ def test_closing_spans_of_many_grasps_are_each_grasps_own() -> None:
         m &= (np.abs(p[:, 1]) <= HAND.max_width / 2) & (np.abs(p[:, 2]) <= HAND.finger_width / 2)
         assert spans[i] == (np.ptp(p[m, 1]) if m.any() else 0.0)
     assert spans[7] == 0.0 and spans.max() > 0.5 * HAND.max_width
+
+
+def dome_cloud(centre: tuple[float, float], radius: float, height: float, spacing: float = 0.003) -> tuple:
+    """A spherical cap on the table, ``height`` tall and 2 ``radius`` across: its sides slope toward
+    the palm of a grasp from above."""
+    g = np.arange(-radius, radius, spacing)
+    X, Y = np.meshgrid(g, g)
+    R = (radius**2 + height**2) / (2 * height)
+    Z = np.sqrt(np.maximum(R**2 - X**2 - Y**2, 0.0)) - (R - height)
+    m = Z > 0.001
+    P = np.column_stack([X[m] + centre[0], Y[m] + centre[1], Z[m]])
+    N = P - np.array([centre[0], centre[1], height - R])
+    return P, N / np.linalg.norm(N, axis=1, keepdims=True)
+
+
+def test_no_grasp_whose_pad_meets_the_object_with_its_tip_alone() -> None:
+    # a low dome 100 mm across: the pads, going down the linkage's arc as they close, meet its
+    # slope with their lower edges (it faces the palm): the edge presses it and holds nothing in
+    # the lift (the procedural piles' slips, docs/failures.md). Such grasps are dropped; measured
+    # without dropping, they are there
+    P, N = dome_cloud((0.5, 0.0), 0.05, 0.03)
+    stats: dict[str, int] = {}
+    need = SamplingConfig().min_pad_contact
+    grasps = grasps_on(P, N, stats=stats)
+    assert stats["tip_contact_rejected"] > 0
+    assert all(g.info["pad_contact"] >= need for g in grasps)
+    loose = grasps_on(P, N, cfg=SamplingConfig(min_pad_contact=1e-9))
+    assert sum(g.info["pad_contact"] < need for g in loose) == stats["tip_contact_rejected"]
+    assert all("pad_contact" not in g.info for g in grasps_on(P, N, cfg=SamplingConfig(min_pad_contact=0.0)))
+
+
+def test_pads_on_upright_sides_are_not_tip_contacts() -> None:
+    # a standing 50 x 20 x 20 mm bar: from above the pads meet its upright sides over their height
+    P, N = box_cloud((0.5, 0.0, 0.01), (0.05, 0.02, 0.02))
+    P, N = P[P[:, 2] > 0.0005], N[P[:, 2] > 0.0005]
+    stats: dict[str, int] = {}
+    grasps = grasps_on(P, N, stats=stats)
+    top = [g for g in grasps if g.approach[2] < -0.9]
+    assert top and stats["tip_contact_rejected"] == 0
+    assert min(g.info["pad_contact"] for g in top) > 0.01
+
+
+def test_pad_tip_reach_follows_the_pads_arc() -> None:
+    """The reach is the contact's height above the pad's lower edge at its first touch, the edge
+    there at finger_length + pad_descent(way in)."""
+    from cell.grasping.gpg import _pad_tip_reach
+
+    half, tip = HAND.max_width / 2, HAND.finger_length
+    wall = np.array([(x, half - 0.010, z) for x in np.linspace(0.010, 0.030, 11) for z in (-0.005, 0.0, 0.005)])
+    drop = float(HAND.pad_descent(np.array(0.012)))  # the left pad 12 mm in: its edge that much lower
+    edge = np.array([(tip + drop - 0.001, -half + 0.012, 0.0), (tip + drop + 0.001, -half + 0.0115, 0.0)])
+    local = np.vstack([wall, edge, wall, edge[:1] - (0.008, 0, 0)])
+    pid = np.repeat([0, 1], [len(wall) + 2, len(wall) + 1])
+    reach = _pad_tip_reach(local, pid, 3, HAND)
+    # grasp 0: the left pad's first touch is the point 1 mm above its edge (the one past it is
+    # out of its reach until later); grasp 1: 9 mm above; grasp 2 meets nothing
+    assert reach[0] == pytest.approx(0.001, abs=2e-4)
+    assert reach[1] == pytest.approx(0.009, abs=2e-4)
+    assert reach[2] == np.inf

@@ -43,3 +43,11 @@ def test_tcp_agrees_with_the_composed_robot_description() -> None:
     assert ROBOTIQ_2F85.base_to_bottom + ROBOTIQ_2F85.tcp_offset == pytest.approx(
         description.TCP_OFFSET_FROM_TOOL0, abs=5e-4
     )
+
+
+def test_pads_descent_is_the_urdfs() -> None:
+    from cell.grasping.hand import _PAD_PATH, measure_pad_path
+
+    assert np.abs(measure_pad_path() - _PAD_PATH).max() < 0.002
+    half = 0.5 * (ROBOTIQ_2F85.max_width - ROBOTIQ_2F85.min_width)
+    assert ROBOTIQ_2F85.pad_descent(np.array([0.0, half])) == pytest.approx([0.0, ROBOTIQ_2F85.closing_rise])

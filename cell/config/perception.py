@@ -130,6 +130,13 @@ class SamplingConfig(Section):
         "fingers reaches less than this far in from the fingertips (m): the pads' tips would hold an edge. "
         "0 = no check (the default: 0.025 helped heavy YCB objects and hurt light ones, docs/hand.md)",
     )
+    min_pad_contact: float = Field(
+        0.004,
+        ge=0.0,
+        description="drop a candidate where a pad, closing down the 2F-85's arc, would first meet the cloud only "
+        "within this far up from its tip (m): its edge presses on a slope and holds nothing in the lift "
+        "(0 = no check)",
+    )
     # free space: a finger may only go where the camera looked through (cell.grasping.visibility)
     min_seen_finger_face: float = Field(
         0.5,

@@ -367,8 +367,6 @@ def _push_batched(
     return out
 
 
-
-
 def _push_numpy(
     X: np.ndarray, Y: np.ndarray, az: np.ndarray, zf: np.ndarray, search: _Search, cfg: SamplingConfig
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -560,6 +558,33 @@ def _closing_extents(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeome
     return lo, hi
 
 
+PAD_PATCH_TRAVEL = 0.003  # m a pad closes past its first touch: what it meets over it is its contact
+
+
+def _pad_tip_reach(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometry) -> FloatArray:
+    """Per grasp, how far up from its tip the less covered pad meets the cloud (m; inf where a pad
+    meets nothing). Closing, each pad goes down the linkage's arc (``pad_descent``): at its way in d
+    it spans x from descent(d) to finger_length + descent(d). Its first touch is the nearest point
+    it meets, its contact what it meets over ``PAD_PATCH_TRAVEL`` more; the reach is the highest
+    point of that contact above the pad's lower edge. A pad whose contact lies all at its tip presses
+    its edge on a face turned toward the palm (the slope of a low object or of the one beside it) and
+    holds nothing in the lift."""
+    x, y, z = local[:, 0], local[:, 1], local[:, 2]
+    half, length = hand.max_width / 2, hand.finger_length
+    reach = np.full(n, np.inf)
+    for d in (y + half, half - y):  # the left pad's way in to each point, then the right's
+        drop = hand.pad_descent(d)
+        met = (np.abs(z) <= hand.finger_width / 2) & (d >= 0.0) & (x >= drop) & (x <= length + drop)
+        first = np.full(n, np.inf)
+        np.minimum.at(first, pid[met], d[met])
+        contact = met & (d <= first[pid] + PAD_PATCH_TRAVEL)
+        up = np.full(n, np.inf)
+        up[np.unique(pid[contact])] = 0.0
+        np.maximum.at(up, pid[contact], (length + drop - x)[contact])
+        reach = np.minimum(reach, up)
+    return reach
+
+
 PAST_TIPS = 0.01  # m past where the closed pads end that the depth check looks for more of the object
 
 
@@ -620,7 +645,7 @@ def _with_crops(
     crop_pts = fine_pts if crop_cloud is None else np.asarray(crop_cloud.points, dtype=float)
     crop_checker = checker if crop_cloud is None else HandCollisionChecker(crop_pts, hand, None)
     grasps: list[Grasp] = []
-    too_wide = shallow = unseen_gap = 0
+    too_wide = shallow = unseen_gap = tip_only = 0
     if kept:
         # candidate points of all grasps in one batched query (per grasp in index order, so a crop
         # is exactly grasp_crop's on the whole cloud), as far past the fingertips as the pads travel
@@ -640,6 +665,7 @@ def _with_crops(
         spans = _span(lo, hi)
         gaps = _unseen_gaps(np.stack([T for T, _ in kept]), lo, hi, views, hand, cfg)
         depths = _grasp_depths(local, pid, len(kept), hand, cfg.min_points_in_hand) if check_depth else None
+        reach = _pad_tip_reach(local, pid, len(kept), hand) if cfg.min_pad_contact > 0 else None
         taken: list[tuple[int, float | None]] = []
         for i in range(len(kept)):
             if n_inside[i] < cfg.crop_min_points:
@@ -651,6 +677,9 @@ def _with_crops(
             if depth is not None and depth < cfg.min_grasp_depth:
                 shallow += 1  # the pads' tips on an edge of something larger: it slips in the lift
                 continue
+            if reach is not None and reach[i] < cfg.min_pad_contact:
+                tip_only += 1  # a pad would press its tip edge on a slope: it holds nothing in the lift
+                continue
             if gaps is not None and gaps[i] < cfg.min_seen_closing_gap:
                 unseen_gap += 1  # more of the object may wait where no view looked
                 continue
@@ -661,13 +690,16 @@ def _with_crops(
         for (i, depth), crop in zip(taken, crops, strict=True):
             T, info = kept[i]
             info = {**info, "span": round(float(spans[i]), 5)}
+            if reach is not None and np.isfinite(reach[i]):
+                info["pad_contact"] = round(float(reach[i]), 5)
             if depth is not None:
                 info["depth"] = round(depth, 5)
             grasps.append(Grasp(T_world_grasp=T, width=hand.max_width, points_in_hand=crop, info=info))
     stats["too_wide_rejected"] = too_wide
     stats["shallow_rejected"] = shallow
     stats["unseen_gap_rejected"] = unseen_gap
-    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide - shallow - unseen_gap
+    stats["tip_contact_rejected"] = tip_only
+    stats["too_few_crop_points"] = len(kept) - len(grasps) - too_wide - shallow - unseen_gap - tip_only
     if cfg.max_candidates and len(grasps) > cfg.max_candidates:
         keep = np.sort(rng.choice(len(grasps), size=cfg.max_candidates, replace=False))
         grasps = [grasps[i] for i in keep]

@@ -40,6 +40,13 @@ class HandGeometry:
     base_to_bottom: float = 0.1116  # along x, gripper base_link origin (mounting face) -> hand bottom
     closing_rise: float = 0.0139  # pads move this far along +x from open to closed (4-bar linkage)
 
+    def pad_descent(self, inward: FloatArray) -> FloatArray:
+        """How far along +x a pad has moved when it has closed ``inward`` (m) from full opening: the
+        2F-85's linkage carries the pads down an arc as they close (``_PAD_PATH``, measured from the
+        URDF), scaled to this hand's stroke and ``closing_rise``."""
+        d = np.asarray(inward, dtype=float) / (0.5 * (self.max_width - self.min_width))
+        return np.interp(d, _PAD_PATH[:, 0], _PAD_PATH[:, 1]) * self.closing_rise
+
     @property
     def outer_width(self) -> float:
         """Width across both fingers at full opening (what must fit between obstacles)."""
@@ -58,6 +65,15 @@ class HandGeometry:
         T[0, 3] = -self.base_to_bottom
         return T
 
+
+# (pad's way in, its descent) as fractions of the half stroke and of closing_rise, finger_joint 0 to
+# 0.8 in steps of 0.05 (``measure_pad_path``; tests/test_hand.py re-measures it): down fast at first,
+# level over the last third
+_PAD_PATH = np.array(
+    [(0.0, 0.0), (0.052, 0.131), (0.106, 0.254), (0.162, 0.369), (0.22, 0.475), (0.279, 0.572), (0.341, 0.66),
+     (0.403, 0.738), (0.467, 0.807), (0.531, 0.867), (0.597, 0.916), (0.663, 0.956), (0.73, 0.985), (0.797, 1.004),
+     (0.865, 1.013), (0.933, 1.012), (1.0, 1.0)]
+)  # fmt: skip
 
 ROBOTIQ_2F85 = HandGeometry()
 
@@ -131,6 +147,19 @@ def posed_collision_meshes(q: float, urdf: Path | None = None) -> dict[str, Any]
         mesh.apply_transform(fk(link.get("name")) @ _origin(col))
         out[link.get("name")] = mesh
     return out
+
+
+def measure_pad_path(urdf: Path | None = None, steps: int = 17) -> FloatArray:
+    """(way in, descent) of the right pad's inner face and lower edge from finger_joint 0 to 0.8,
+    as fractions of the half stroke and of the descent when closed (``_PAD_PATH``)."""
+
+    def face_and_bottom(q: float) -> tuple[float, float]:
+        v = np.asarray(posed_collision_meshes(q, urdf)["right_inner_finger_pad"].vertices)
+        return float(v[:, 0].min()), float(v[:, 2].min())
+
+    (f0, b0), (f1, b1) = face_and_bottom(0.0), face_and_bottom(0.8)
+    rows = [face_and_bottom(q) for q in np.linspace(0.0, 0.8, steps)]
+    return np.array([((f0 - f) / (f0 - f1), (b - b0) / (b1 - b0)) for f, b in rows])
 
 
 def measure_robotiq_2f85(urdf: Path | None = None) -> dict[str, float]:

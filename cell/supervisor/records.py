@@ -41,7 +41,8 @@ def grasp_summary(grasp: Grasp, **extra: Any) -> dict[str, Any]:
         "width": round(float(grasp.width), 6),
         "score": None if grasp.score is None else round(float(grasp.score), 6),
     }
-    for key in ("span", "depth", "seen_finger_face"):  # what the sampler measured (m; the fraction seen free)
+    # what the sampler measured (m; seen_finger_face: the fraction seen free)
+    for key in ("span", "depth", "seen_finger_face", "pad_contact"):
         if key in grasp.info:
             out[key] = grasp.info[key]
     out.update(extra)
