@@ -126,3 +126,59 @@ def test_the_summary_is_not_recomputed_after_every_round(tmp_path: Path, monkeyp
             w.add(r, {"files": {}, "transitions": [], "attempts": [], "round": {"round_index": r, "scorer": "x"}})
     assert len(calls) == 1  # the first round's; the run's end writes the last
     assert len((tmp_path / "r" / "rounds.csv").read_text().splitlines()) == 21  # header + every round
+
+
+def _value(r: int) -> dict:
+    """A finished round as a unit returns it: rows (with a float, a nested list) and its files."""
+    attempt = {"round_index": r, "attempt_index": 0, "score": 0.1 * r, "extra": {"execution_file": f"x{r}"}}
+    return {
+        "files": {f"executions/r{r:03d}_a000.npz": bytes([r]) * 100, f"recordings/{round_key(r)}.rrd": b"rrd%d" % r},
+        "transitions": [{"round_index": r, "to": "PERCEIVE", "t": 1 / 3}],
+        "attempts": [attempt],
+        "round": {"round_index": r, "scorer": "x", "attempts": 1, "successes": r % 2},
+    }
+
+
+def test_a_round_that_waits_for_a_lower_one_waits_on_disk_and_a_kill_loses_it_not(tmp_path: Path) -> None:
+    """Rounds that finished before a slow lower one were held in the parent's memory until it
+    landed (review 33d, F5): a kill lost them all and a resume ran them again. They wait in the
+    folder's spool, whole, and land later in round order, byte for byte as if written at once."""
+    from cell.config import CellConfig
+    from cell.experiment import spool
+    from cell.experiment.parallel import _OrderedWriter
+    from cell.experiment.runfolder import RunFolder
+
+    names = ("rounds.csv", "attempts.jsonl", "transitions.jsonl")
+    with RunFolder(tmp_path / "ref", CellConfig()) as folder:
+        w = _OrderedWriter(folder, "antipodal", None)
+        for r in range(4):
+            w.add(r, _value(r))
+    with RunFolder(tmp_path / "cut", CellConfig()) as folder:
+        w = _OrderedWriter(folder, "antipodal", None)
+        for r in (3, 1, 2):  # round 0 is slow; the parent is then killed
+            w.add(r, _value(r))
+    cut = tmp_path / "cut"
+    assert len((cut / "rounds.csv").read_text().splitlines()) == 1  # header only: round 0 never came
+    assert spool.scan(cut, frozenset()) == {1, 2, 3}  # finished and kept, whole
+    assert (cut / "pending" / round_key(3) / "files" / "executions" / "r003_a000.npz").read_bytes() == bytes([3]) * 100
+    # a resume takes them in once round 0 lands (the parent holds their indices only)
+    with RunFolder(cut, CellConfig(), resume=True) as folder:
+        w = _OrderedWriter(folder, "antipodal", None, spooled=spool.scan(cut, frozenset()))
+        w.add(0, _value(0))
+    for name in names:
+        assert (cut / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+    for r in range(4):
+        assert (cut / f"recordings/{round_key(r)}.rrd").read_bytes() == b"rrd%d" % r
+    assert not (cut / "pending").exists() or not any((cut / "pending").iterdir())
+
+
+def test_a_spool_entry_left_by_a_kill_after_its_rows_were_written_is_not_taken_twice(tmp_path: Path) -> None:
+    from cell.experiment import spool
+
+    spool.put(tmp_path, 0, {"transitions": "", "attempts": "", "round": "0\r\n"}, {})
+    spool.put(tmp_path, 1, {"transitions": "", "attempts": "", "round": "1\r\n"}, {})
+    (tmp_path / "pending" / f".{round_key(2)}.tmp").mkdir()  # torn: killed while spooling
+    assert spool.scan(tmp_path, frozenset({0})) == {1}
+    assert sorted(p.name for p in (tmp_path / "pending").iterdir()) == [round_key(1)]
+    with pytest.raises(ValueError, match="not under"):
+        spool.put(tmp_path, 3, {}, {"../../elsewhere.npz": b""})

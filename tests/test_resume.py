@@ -182,3 +182,28 @@ def test_an_edited_config_is_refused_and_a_newer_versions_keys_are_recorded(tmp_
     _cli(["run", "--resume", str(run), "--rounds", "2"])
     row = json.loads((run / RESUMES).read_text().splitlines()[-1])
     assert row["config_keys_added"] == ["planning.bin_padding"], row
+
+
+@pytest.mark.slow
+def test_rounds_a_killed_parent_left_in_the_spool_are_taken_in_not_run_again(tmp_path: Path) -> None:
+    """A --workers run whose round 0 was slow: rounds 1 and 2 finished in their workers, then the
+    parent was killed. They were held in its memory and lost (review 33d, F5: the resume ran all
+    three again); they wait in the folder's spool, and the resume runs round 0 only."""
+    from cell.config import load_config
+    from cell.experiment.compare import compare_folders
+    from cell.experiment.parallel import _OrderedWriter, round_task
+    from cell.experiment.runfolder import RunFolder
+
+    args = [*BASE, "--rounds", "3", "--scorer", "antipodal", "--workers", "1", "--executor", "local"]
+    _cli([*args, "--out", str(tmp_path / "full")])
+    cfg = load_config(tmp_path / "full" / "config.toml")
+    cut = tmp_path / "cut"
+    with RunFolder(cut, cfg) as folder:  # the parent, as run_parallel opens it
+        w = _OrderedWriter(folder, "antipodal", None)
+        for r in (2, 1):  # real rounds, run as a worker runs them; round 0 never lands
+            w.add(r, round_task(cfg.model_dump_json(), r, rerun=False))
+    out = _cli(["run", "--resume", str(cut), "--workers", "2"])
+    assert "0 of 3 rounds done, 2 more finished in pending/" in out and "running 1" in out, out
+    assert compare_folders(tmp_path / "full", cut, echo=False) == []
+    assert not (cut / "pending").exists()
+    assert json.loads((cut / RESUMES).read_text().splitlines()[-1])["rounds_to_run"] == [0]

@@ -5,7 +5,8 @@ the scene seed ``scene.seed + r``, as the in-process loop (``episode.run_rounds`
 seed depends only on the run seed and r, never on the worker. Each unit builds a fresh cell and
 world in its worker, runs its one round through ``inprocess.run_one`` into a private temporary run
 folder, and returns that folder's rows (and execution files) relabelled to round r. The parent
-appends them to the run folder in round order (each flushed as it lands), records retries in
+appends them to the run folder in round order (each flushed as it lands; one that must wait for a
+lower round waits on disk, in the folder's spool: ``cell.experiment.spool``), records retries in
 ``retries.jsonl`` and recomputes summary.json from the rows, so each round counts once whatever
 the number of tries.
 """
@@ -17,14 +18,17 @@ import json
 import math
 import os
 import re
+import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from cell.config import CellConfig
 from cell.errors import UserError
+from cell.experiment import spool
 from cell.experiment.recording_merge import RECORDINGS, merge_round_recordings
 from cell.experiment.runfolder import RECORDING, TRANSITIONS, RunFolder, load_run, read_jsonl
 
@@ -76,8 +80,6 @@ TMP_PREFIX = "cell-round-"  # a unit's private run folder: cell-round-<pid>-<ran
 def sweep_stale_round_dirs(root: Path | None = None) -> list[Path]:
     """Remove the private folders that units killed with their worker left behind (the worker's
     pid, in the name, no longer runs); returns what was removed."""
-    import shutil
-
     removed = []
     for d in Path(root or tempfile.gettempdir()).glob(f"{TMP_PREFIX}*"):
         pid = d.name[len(TMP_PREFIX) :].split("-", 1)[0]
@@ -141,56 +143,96 @@ SUMMARY_EVERY_S = 5.0  # s between intermediate summaries of a --workers run
 
 
 class _OrderedWriter:
-    """Writes finished rounds to the run folder in round order, each as soon as its turn comes."""
+    """Writes finished rounds to the run folder in round order, each as soon as its turn comes; a
+    round that must wait for a lower one waits on disk (``cell.experiment.spool``), not in memory:
+    a kill loses no finished round, and a slow round holds back no memory however many finish."""
 
-    def __init__(self, folder: RunFolder, scorer: str, on_round: Any, done: frozenset[int] = frozenset()) -> None:
+    def __init__(
+        self,
+        folder: RunFolder,
+        scorer: str,
+        on_round: Any,
+        done: frozenset[int] = frozenset(),
+        spooled: frozenset[int] = frozenset(),
+    ) -> None:
         self.folder, self.scorer, self.on_round = folder, scorer, on_round
-        self.pending: dict[int, dict[str, Any]] = {}
+        self.spooled: set[int] = set(spooled)  # rounds waiting in the folder's spool (indices only)
         self.written: set[int] = set(done)  # rounds already in the folder (a resumed run)
         self.next = 0
         self._summary_at, self._summary_cost = -math.inf, 0.0
-        self._skip_written()
-
-    def _skip_written(self) -> None:
-        while self.next in self.written:
-            self.next += 1
+        self._drain()  # a resumed run's spooled rounds whose turn has come
 
     def add(self, r: int, value: dict[str, Any]) -> None:
-        if r in self.written or r in self.pending:
+        if r in self.written or r in self.spooled:
             return  # never count a round twice
-        self.pending[r] = value
-        while self.next in self.pending:
-            self._write(self.next, self.pending.pop(self.next))
-            self.next += 1
-            self._skip_written()
+        lines = self._render(value)
+        if r == self.next:
+            self._write(r, lines, partial(_place_bytes, files=value["files"]))
+        else:
+            spool.put(self.folder.path, r, lines, value["files"])
+            self.spooled.add(r)
+        if self.on_round is not None:
+            self.on_round(value)
+        self._drain()
 
-    def _write(self, r: int, v: dict[str, Any]) -> None:
+    def _drain(self) -> None:
+        while True:
+            while self.next in self.written:
+                self.next += 1
+            r = self.next
+            if r not in self.spooled:
+                return
+            files = spool.files_of(self.folder.path, r)
+            self._write(r, spool.lines_of(self.folder.path, r), partial(_place_copies, files=files))
+            spool.drop(self.folder.path, r)  # after its rows: a kill before this leaves a stale entry, not a lost round
+            self.spooled.discard(r)
+
+    def _render(self, v: dict[str, Any]) -> dict[str, str]:
+        """The round's rows as the lines the folder's files get (rendered once: the same bytes
+        whether the round is written at once or spooled first)."""
+        return {
+            "transitions": "".join(json.dumps(t, sort_keys=True) + "\n" for t in v["transitions"]),
+            "attempts": "".join(json.dumps(a, sort_keys=True) + "\n" for a in v["attempts"]),
+            "round": self.folder.round_line(v["round"]),
+        }
+
+    def _write(self, r: int, lines: dict[str, str], place_files: Callable[[Path], None]) -> None:
+        place_files(self.folder.path)
+        self.folder.append_rendered(lines["transitions"], lines["attempts"], lines["round"])
+        self.written.add(r)
+        self._maybe_summary()
+
+    def _maybe_summary(self) -> None:
         from cell.experiment.metrics import summarize_run
 
-        folder = self.folder
-        for name, data in v["files"].items():
-            target = folder.path / name
-            target.parent.mkdir(exist_ok=True)
-            tmp = target.with_name(f".{target.name}.tmp")
-            tmp.write_bytes(data)
-            os.replace(tmp, target)
-        for t in v["transitions"]:
-            _append_line(folder._transitions, t, fsync=False)
-        for a in v["attempts"]:
-            _append_line(folder._attempts, a)
-        folder.append_round(v["round"])
-        self.written.add(r)
         # summary.json is recomputed from every row: after every round that is quadratic in the run
         # (25 min of the parent's time over 2,000 rounds, the workers idle meanwhile). It is kept at
         # most 10% of the parent's time (the rows are the record; the last summary is written at the end)
         now = time.monotonic()
         if now - self._summary_at >= max(SUMMARY_EVERY_S, 10.0 * self._summary_cost):
-            summary = summarize_run(folder.path)
+            summary = summarize_run(self.folder.path)
             summary["scorer"] = self.scorer
-            folder.write_summary(summary)
+            self.folder.write_summary(summary)
             self._summary_at, self._summary_cost = time.monotonic(), time.monotonic() - now
-        if self.on_round is not None:
-            self.on_round(v)
+
+
+def _place_bytes(folder: Path, files: dict[str, bytes]) -> None:
+    for name, data in files.items():
+        target = folder / name
+        target.parent.mkdir(exist_ok=True)
+        tmp = target.with_name(f".{target.name}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, target)
+
+
+def _place_copies(folder: Path, files: list[tuple[str, Path]]) -> None:
+    """Copied, not moved: the spool keeps them until the round's rows are in (a resume may need them)."""
+    for name, src in files:
+        target = folder / name
+        target.parent.mkdir(exist_ok=True)
+        tmp = target.with_name(f".{target.name}.tmp")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, target)
 
 
 def _mean_max(xs: list[float]) -> dict[str, float] | None:
@@ -223,10 +265,10 @@ class _Collector:
     """Receives the executor's results and retries: writes rounds in order, keeps the progress bar
     and the per-unit costs, logs retries to retries.jsonl."""
 
-    def __init__(self, folder: RunFolder, scorer: str, bar: Any, done: frozenset[int]) -> None:
+    def __init__(self, folder: RunFolder, scorer: str, bar: Any, done: frozenset[int], spooled: frozenset[int]) -> None:
         self.folder, self.bar = folder, bar
         self.tally = {"attempts": 0, "successes": 0}
-        self.writer = _OrderedWriter(folder, scorer, self._on_round, done)
+        self.writer = _OrderedWriter(folder, scorer, self._on_round, done, spooled)
         self.unit_s: list[float] = []
         self.unit_cpu_s: list[float] = []
         self.retries: list[dict[str, Any]] = []
@@ -282,13 +324,15 @@ def run_parallel(
 
     kind = _check_executor_options(config, executor, address, workers, threads_per_worker)
     folder = RunFolder(out, config, resume=done is not None)
+    done = done or frozenset()
     try:
         if on_start is not None:
             on_start()
+        # rounds a killed parent left finished in the spool: taken in, not run again (read under the lock)
+        spooled = spool.scan(out, done)
     except BaseException:
         folder.close()
         raise
-    done = done or frozenset()
     n = config.supervisor.rounds
     scorer = config.scoring.scorer
     rerun = rerun and config.supervisor.rerun.enabled
@@ -300,12 +344,13 @@ def run_parallel(
             {"config_json": cfg_json, "round_index": r, "rerun": rerun},
         )
         for r in range(n)
-        if r not in done
+        if r not in done and r not in spooled
     )
-    bar = tqdm(total=n, initial=len(done), desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
-    got = _Collector(folder, scorer, bar, done)
+    finished = len(done | spooled)
+    bar = tqdm(total=n, initial=finished, desc=f"{scorer} x{workers}", unit="round", disable=not progress, leave=False)
     try:
-        if len(done) < n:  # a resumed run may have none left
+        got = _Collector(folder, scorer, bar, done, spooled)
+        if finished < n:  # a resumed run may have none left
             with make_executor(kind, workers=workers, threads_per_worker=threads_per_worker, address=address) as ex:
                 ex.run(units, on_result=got.on_result, on_retry=got.on_retry)
     except ExecutorError as exc:
@@ -317,6 +362,7 @@ def run_parallel(
     finally:
         bar.close()
     try:  # still holding the lock taken at the start: a second writer got in between (a resume ran)
+        spool.remove_if_empty(out)  # every round is in (a stopped run keeps what waits there)
         summary = summarize_run(out)
         summary.update(
             scorer=scorer,

@@ -5,10 +5,11 @@ transition rows of a round that had started but not finished are dropped (files 
 atomically, their execution files deleted) and that round runs again from its scene seed, so each
 round counts once. The remaining rounds run as ``cell.experiment.parallel`` units: a fresh cell
 and world per round, the scene seed ``scene.seed + r``, the same as in an uninterrupted run (a
-round never depends on the rounds before it). The config is the run folder's own config.toml;
-``--rounds`` may raise the round count to extend a finished run. Every resume that starts (its
-start checks passed, the folder open) appends a row to ``resumes.jsonl`` (when, rounds already
-done, rows dropped); a refused one appends none.
+round never depends on the rounds before it). Rounds that finished and waited in the folder's
+spool (``cell.experiment.spool``) for a lower round are taken in, not run again. The config is
+the run folder's own config.toml; ``--rounds`` may raise the round count to extend a finished
+run. Every resume that starts (its start checks passed, the folder open) appends a row to
+``resumes.jsonl`` (when, rounds already done, rows dropped); a refused one appends none.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cell.config import CellConfig, ConfigError, load_config, read_config_file, relative_paths
+from cell.experiment import spool
 from cell.experiment.hardware.camera_record import check_camera
 from cell.experiment.identity import check_identity
 from cell.experiment.rows import check_attempts, rewrite_jsonl, round_index_of, verify_digests
@@ -49,6 +51,7 @@ class ResumePlan:
     dropped_attempts: int  # rows of the unfinished round that were removed
     dropped_transitions: int
     changed: dict[str, object] = field(default_factory=dict)  # what the code changed since (identity)
+    spooled: frozenset[int] = frozenset()  # finished, waiting in the spool for a lower round: not run again
 
 
 def run_folders(out: Path) -> list[Path]:
@@ -121,8 +124,9 @@ def prepare(folder: Path, rounds: int | None = None) -> ResumePlan:
         done = frozenset(int(r["round_index"]) for r in read_rounds(folder / ROUNDS)[0])
         dropped_a = _drop_unfinished_attempts(folder, done)
         dropped_t = _drop_unfinished_transitions(folder, done)
-    todo = tuple(r for r in range(cfg.supervisor.rounds) if r not in done)
-    return ResumePlan(folder, cfg, done, todo, dropped_a, dropped_t, changed)
+        spooled = spool.scan(folder, done)
+    todo = tuple(r for r in range(cfg.supervisor.rounds) if r not in done and r not in spooled)
+    return ResumePlan(folder, cfg, done, todo, dropped_a, dropped_t, changed, spooled)
 
 
 def _drop_unfinished_attempts(folder: Path, done: frozenset[int]) -> int:

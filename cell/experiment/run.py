@@ -257,6 +257,7 @@ def resume_command(
     from cell.experiment.inprocess import run_one
     from cell.experiment.parallel import RECORDINGS, round_key, run_parallel
     from cell.experiment.runfolder import RECORDING
+    from cell.experiment.spool import SPOOL
 
     if conflicting:
         raise UserError(
@@ -271,6 +272,7 @@ def resume_command(
         n = plan.config.supervisor.rounds
         typer.echo(
             f"{plan.folder}: {len(plan.done)} of {n} rounds done"
+            + (f", {len(plan.spooled)} more finished in {SPOOL}/ (taken in, not run again)" * bool(plan.spooled))
             + (f", {plan.dropped_attempts} attempt rows of an unfinished round dropped" * bool(plan.dropped_attempts))
             + f"; running {len(plan.todo)}"
         )

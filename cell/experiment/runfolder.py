@@ -10,6 +10,7 @@ being written.
     .lock              held by the one process writing the folder (its pid)
     run.rrd            the Rerun recording (cell.logging.rerun_log)
     executions/        the executed grasp stages of each attempt (npz, for `cell replay --resim`)
+    pending/           a --workers run's finished rounds waiting for a lower one (cell.experiment.spool)
     camera.json        a hardware run's camera pose and its calibration file's path and SHA-256
     weights.json       the scorer's weights file: its path and SHA-256 (a resume refuses other weights)
     identity.json      the config the run started with and the code's version (a resume refuses an edited config)
@@ -169,6 +170,22 @@ class RunFolder:
 
     def append_round(self, row: dict[str, Any]) -> None:
         self._round_writer.writerow(jsonable(row))
+        self._flush(self._rounds)
+
+    def round_line(self, row: dict[str, Any]) -> str:
+        """The rounds.csv line ``append_round`` writes for ``row`` (a spooled round's, written later)."""
+        buf = io.StringIO()
+        csv.DictWriter(buf, fieldnames=ROUND_FIELDS, extrasaction="ignore").writerow(jsonable(row))
+        return buf.getvalue()
+
+    def append_rendered(self, transitions: str, attempts: str, round_line: str) -> None:
+        """A round's rows as already rendered lines: its transitions, attempts, then its round row
+        (last: a round is done when its row is in rounds.csv)."""
+        self._transitions.write(transitions)
+        self._transitions.flush()
+        self._attempts.write(attempts)
+        self._flush(self._attempts)
+        self._rounds.write(round_line)
         self._flush(self._rounds)
 
     def save_execution(self, round_index: int, attempt_index: int, execution: Any) -> str:
