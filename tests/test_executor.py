@@ -139,3 +139,34 @@ def test_an_interrupt_stops_the_units_in_flight_instead_of_waiting_for_them(tmp_
 
     time.sleep(7.0)  # past the long unit's end, had it gone on
     assert not marker.exists()
+
+
+def _blame_units(marker_dir: Path, times: int) -> list[WorkUnit]:
+    """u0 kills its worker ``times`` times; u1-u4 never do (two run beside it, two wait in the window)."""
+    units = [
+        WorkUnit(
+            "u0",
+            "cell.executor.probe:die_times",
+            {"marker_dir": str(marker_dir), "key": "u0", "times": times, "seed": 0},
+        )
+    ]
+    kw = {"marker_dir": str(marker_dir), "seconds": 1.5}
+    return units + [WorkUnit(f"u{i}", "cell.executor.probe:counted_sleep", {**kw, "key": f"u{i}"}) for i in range(1, 5)]
+
+
+def test_a_worker_death_is_charged_to_the_unit_it_ran_not_to_the_window(tmp_path: Path) -> None:
+    """A worker's death was charged to every unit in the window, queued ones included (review 33d,
+    F10): units that never started were recorded as 'worker process died', and an innocent unit
+    could run out of retries and stop the run under its own name."""
+    retries: list[tuple[str, int, str]] = []
+    with make_executor("local", workers=2, threads_per_worker=1) as ex:
+        res = ex.map(_blame_units(tmp_path, 2), on_retry=lambda k, a, why: retries.append((k, a, why)))
+    assert retries == [("u0", 1, "worker process died"), ("u0", 2, "worker process died")]
+    assert [r.attempts for r in res] == [3, 1, 1, 1, 1]
+    # one death more than its retries: the run stops naming the unit that killed its worker
+    retries.clear()
+    (tmp_path / "again").mkdir()
+    with make_executor("local", workers=2, threads_per_worker=1) as ex, pytest.raises(ExecutorError) as err:
+        ex.map(_blame_units(tmp_path / "again", 3), on_retry=lambda k, a, why: retries.append((k, a, why)))
+    assert "unit u0 lost its worker 3 times" in str(err.value)
+    assert {k for k, _, _ in retries} == {"u0"}

@@ -69,3 +69,32 @@ def sleep_then_mark(seconds: float, marker: str) -> float:
     time.sleep(seconds)
     Path(marker).write_text("done")
     return seconds
+
+
+def _count_start(marker_dir: str, key: str) -> int:
+    """Leave one marker per time ``key`` starts; returns how many times it started before."""
+    d = Path(marker_dir)
+    n = len(list(d.glob(f"{key}.start*")))
+    (d / f"{key}.start{n}").write_text(str(os.getpid()))
+    return n
+
+
+def die_times(marker_dir: str, key: str, times: int, seed: int) -> float:
+    """Kill this worker the first ``times`` runs of ``key`` (an OOM-prone round), after a moment
+    (the other units have started meanwhile)."""
+    import time
+
+    if _count_start(marker_dir, key) < times:
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return seeded_value(seed)
+
+
+def counted_sleep(marker_dir: str, key: str, seconds: float) -> float:
+    """A unit that notes each time it starts, then sleeps (whether it was charged for a death it
+    did not cause is then checked against how often it really ran)."""
+    import time
+
+    _count_start(marker_dir, key)
+    time.sleep(seconds)
+    return seconds
