@@ -161,9 +161,10 @@ class LocalExecutor(Executor):
         finally:
             procs = dict(getattr(pool, "_processes", None) or {})  # pid -> process, for its exit code
             pool.shutdown(wait=True, cancel_futures=True)
+        _read_starts(starts, running)  # what the dead worker said before it died
+        starts.close()
         if not broken:
             return n_done, None
-        _read_starts(starts, running)
         lost = list(futures.values())
         return n_done, _Death(lost, _charged(lost, running, procs))
 
