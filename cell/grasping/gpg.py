@@ -572,9 +572,12 @@ def _pad_tip_reach(local: FloatArray, pid: np.ndarray, n: int, hand: HandGeometr
     x, y, z = local[:, 0], local[:, 1], local[:, 2]
     half, length = hand.max_width / 2, hand.finger_length
     reach = np.full(n, np.inf)
+    # only points between the open pads and at most closing_rise past the tips: what every
+    # candidate query returns (a superset of it differs between the grid and the plain query)
+    between = (np.abs(z) <= hand.finger_width / 2) & (np.abs(y) <= half)
     for d in (y + half, half - y):  # the left pad's way in to each point, then the right's
-        drop = hand.pad_descent(d)
-        met = (np.abs(z) <= hand.finger_width / 2) & (d >= 0.0) & (x >= drop) & (x <= length + drop)
+        drop = np.minimum(hand.pad_descent(d), hand.closing_rise)
+        met = between & (x >= drop) & (x <= length + drop)
         first = np.full(n, np.inf)
         np.minimum.at(first, pid[met], d[met])
         contact = met & (d <= first[pid] + PAD_PATCH_TRAVEL)
