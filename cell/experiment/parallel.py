@@ -216,23 +216,24 @@ class _OrderedWriter:
             self._summary_at, self._summary_cost = time.monotonic(), time.monotonic() - now
 
 
+def _place(folder: Path, name: str, write: Callable[[Path], object]) -> None:
+    """One file of a round into the folder: written beside its place, then renamed (whole or absent)."""
+    target = folder / name
+    target.parent.mkdir(exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp")
+    write(tmp)
+    os.replace(tmp, target)
+
+
 def _place_bytes(folder: Path, files: dict[str, bytes]) -> None:
     for name, data in files.items():
-        target = folder / name
-        target.parent.mkdir(exist_ok=True)
-        tmp = target.with_name(f".{target.name}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, target)
+        _place(folder, name, partial(Path.write_bytes, data=data))
 
 
 def _place_copies(folder: Path, files: list[tuple[str, Path]]) -> None:
     """Copied, not moved: the spool keeps them until the round's rows are in (a resume may need them)."""
     for name, src in files:
-        target = folder / name
-        target.parent.mkdir(exist_ok=True)
-        tmp = target.with_name(f".{target.name}.tmp")
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, target)
+        _place(folder, name, partial(shutil.copyfile, src))
 
 
 def _mean_max(xs: list[float]) -> dict[str, float] | None:
