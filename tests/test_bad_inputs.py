@@ -140,7 +140,7 @@ def test_a_camera_depth_range_that_keeps_nothing_is_refused() -> None:
 def test_a_table_top_moved_alone_is_refused_where_the_bin_would_sink_into_it() -> None:
     """Before: `world.table_top_z = 0.3` alone left the bin's floor 30 cm inside the table; its drop
     pose was 5 cm above the table top and what was let go there landed on the table."""
-    with pytest.raises(ConfigError, match=r"bin_center \(0.32, -0.4, 0.0\) .* floor 0.300 m below table_top_z = 0.3"):
+    with pytest.raises(ConfigError, match=r"bin_center \(0.32, -0.42, 0.0\) .* floor 0.300 m below table_top_z = 0.3"):
         load_config(overrides=["world.table_top_z=0.3"])
     load_config(overrides=["world.table_top_z=0.3", "world.bin_center=[0.32,-0.4,0.3]"])  # on the table
     load_config(overrides=["world.table_top_z=0.3", "world.bin_center=[0.32,-0.9,0.0]"])  # on the floor beside it

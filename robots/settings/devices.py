@@ -104,9 +104,11 @@ class WorldConfig(Section):
     floor_depth: float = Field(0.72, gt=0.0, le=5.0, description="m; the floor lies this far below the table top")
     pedestal_size: float = Field(0.2, ge=0.0, le=2.0, description="m; square pedestal under the robot base (0: none)")
     bin_center: WorldVec3 = Field(
-        (0.32, -0.40, 0.0), description="m, world; centre of the bin's floor (underside), on the table within reach"
+        (0.32, -0.42, 0.0), description="m, world; centre of the bin's floor (underside), on the table within reach"
     )
-    bin_size: Vec3 = Field((0.22, 0.22, 0.10), description="m; outer size of the bin (x, y, height)")
+    # 30 cm: its 28 cm inside holds the longest shipped objects (the hammer 333 mm, the chain 310 mm)
+    # on its 40 cm diagonal; they could not lie in a 22 cm bin and tipped out over its walls
+    bin_size: Vec3 = Field((0.30, 0.30, 0.10), description="m; outer size of the bin (x, y, height)")
     bin_wall: float = Field(0.01, gt=0.0, le=0.2, description="m; thickness of the bin's floor and walls")
     work_area_center: tuple[WorldCoord, WorldCoord] = Field(
         (0.5, 0.0), description="m, world; centre of the square on the table where objects are presented"
