@@ -100,6 +100,24 @@ def test_repeated_points_are_computed_once_and_change_nothing() -> None:
     np.testing.assert_allclose(eng.probabilities(crops)[:, -1].numpy(), ref, atol=FP32_MAX_DP)
 
 
+def test_distinct_points_are_kept_when_their_keys_collide(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The sort key is a hash: two distinct points may share it, and only their coordinates may
+    decide that one is a repeat (a collision may keep a repeat, which the pool ignores, but never
+    drop a point). A key of x alone makes every point of a crop collide."""
+    import cell.scoring.inference as inference
+
+    rng = np.random.default_rng(2)
+    base = (rng.standard_normal((3, 30, 3)) * 0.02).astype(np.float32)
+    base[:, :, 0] = base[:, :1, 0]  # one x for all 30 points of a crop
+    crops = np.stack([b[rng.integers(0, 30, 200)] for b in base])
+    want = [len(np.unique(c, axis=0)) for c in crops]
+    monkeypatch.setattr(inference, "point_keys", lambda p: p.view(np.uint32)[..., 0].astype(np.uint64))
+    order, counts = inference.unique_rows(crops)
+    for b in range(3):
+        kept = np.unique(crops[b][order[b, : counts[b]]], axis=0)
+        assert counts[b] >= want[b] and kept.tobytes() == np.unique(crops[b], axis=0).tobytes()
+
+
 def test_precision_follows_the_cpu_and_falls_back_to_fp32() -> None:
     none, amx, avx = CpuSupport(False, False), CpuSupport(True, False), CpuSupport(False, True)
     assert choose_precision("auto", none) == "fp32"
