@@ -134,3 +134,68 @@ def test_a_disk_error_is_a_named_error_not_a_traceback(
     assert run_cli(app_) == 2  # type: ignore[arg-type]
     err = capsys.readouterr().err
     assert "error: /runs/x/attempts.jsonl: No space left on device" in err and "Traceback" not in err
+
+
+DROPPED = """
+import os, signal, sys, time
+sys.path.insert(0, sys.argv[1])
+import typer
+from cell.cli.exits import run_cli
+from cell.supervisor.runner import Runner
+from test_fsm import O, S, Script, make_ctx
+
+class Dropper:
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5.0)  # the handler raises inside this call, and Python drops what __del__ raises
+
+script = Script(perceive=[O.OK, O.AREA_CLEAR], verify=[O.HOLDING])
+behaviours = script.behaviours()
+score = behaviours[S.SCORE]
+
+def score_dropping(ctx):
+    Dropper()  # unreferenced at once: its __del__ runs here
+    return score(ctx)
+
+behaviours[S.SCORE] = score_dropping
+app = typer.Typer()
+
+@app.command()
+def work() -> None:
+    try:
+        Runner(behaviours).run_round(make_ctx())
+    finally:
+        print("states", [s.value for s in script.calls])
+
+sys.argv = ["cell"]
+sys.exit(run_cli(app))
+"""
+
+
+def test_a_stop_signal_whose_exception_was_dropped_ends_the_round_at_the_next_state() -> None:
+    """Before: a SIGTERM that arrived in a ``__del__`` (or a C extension's callback) raised where
+    Python drops exceptions; the run went on to its end and only the exit code said terminated."""
+    tests = str(Path(__file__).resolve().parent)
+    done = subprocess.run([sys.executable, "-c", DROPPED, tests], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 128 + signal.SIGTERM, done.stdout + done.stderr
+    assert "Exception ignored" in done.stderr  # the handler's raise was dropped, as in the field
+    assert "states ['PERCEIVE', 'SAMPLE', 'SCORE']" in done.stdout, done.stdout + done.stderr
+    assert "terminated (SIGTERM)" in done.stderr and "Traceback (most recent call last)" not in done.stdout
+
+
+def test_a_noted_stop_ends_with_its_command() -> None:
+    """A later run in the same process (a notebook, a test session) starts without the stop."""
+    import cell.cli.exits as X
+    from cell import stop_request
+    from cell.supervisor.runner import Runner
+    from cell.supervisor.states import Outcome
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_fsm import Script, make_ctx
+
+    with X._signals_interrupt():
+        stop_request.note(signal.SIGTERM)
+        with pytest.raises(stop_request.Terminated):
+            Runner(Script().behaviours()).run_round(make_ctx())
+    script = Script(perceive=[Outcome.AREA_CLEAR])
+    assert Runner(script.behaviours()).run_round(make_ctx()).end_state.value == "DONE"

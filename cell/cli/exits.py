@@ -12,17 +12,11 @@ from types import FrameType
 
 import typer
 
+from cell import stop_request
+from cell.stop_request import Terminated
+
 # a service manager, docker, tmux or a closed terminal end a run with these, not with Ctrl-C
 ENDING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP, raised where the program is, so that it ends as on Ctrl-C: the arm's
-    stream stopped (servoStop), the devices closed, the run's files flushed."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
 
 
 _received: list[int] = []  # the signals that ended this run (typer turns the interrupt into exit 130)
@@ -30,6 +24,7 @@ _received: list[int] = []  # the signals that ended this run (typer turns the in
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:
     _received.append(signum)
+    stop_request.note(signum)  # for the supervisor's next transition, should this raise be dropped
     if signum == signal.SIGINT:
         signal.default_int_handler(signum, frame)
     raise Terminated(signum)
@@ -48,9 +43,11 @@ def _signals_interrupt() -> Iterator[None]:
         if current in (signal.SIG_DFL, signal.default_int_handler):
             previous[s] = signal.signal(s, _on_signal)
     _received.clear()
+    stop_request.clear()
     try:
         yield
     finally:
+        stop_request.clear()  # a later run in this process starts without it
         for s, handler in previous.items():
             signal.signal(s, handler)
 

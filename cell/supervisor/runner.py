@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from cell.stop_request import raise_if_requested
 from cell.supervisor.states import (
     FAILED_DELIVERY_OUTCOMES,
     FAILED_GRASP_OUTCOMES,
@@ -192,6 +193,7 @@ class Runner:
         ctx.reset_round_counters()
         steps = 0
         while not state.terminal:
+            raise_if_requested()  # a stop signal whose exception was dropped: no further state
             if state is START:
                 self._close_cycle(ctx, result)
                 self._open_cycle(ctx)
