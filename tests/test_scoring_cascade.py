@@ -55,9 +55,11 @@ def test_two_passes_make_the_one_pass_decisions(pile, classes: int) -> None:  # 
     assert q1.std() > 0.05  # the scores spread: ranking them means something
     assert _top(q2)[0] == _top(q1)[0]
     assert len(set(_top(q2)) & set(_top(q1))) >= TOP10_SHARED
-    # the best of the first pass carry the full pass's scores; every other ranks below them
+    # the best of the first pass carry the full pass's scores; every other ranks below them. In bf16
+    # a batch of other crops picks other kernels: up to 1.3e-5 apart (fp32: 2.4e-7), where a first
+    # pass's score is a median 0.037 from the full one (measured on this pile)
     full = _top(q2, cfg.scoring.cascade_keep)
-    np.testing.assert_allclose(q2[full], q1[full], atol=1e-6)
+    np.testing.assert_allclose(q2[full], q1[full], atol=1e-6 if two.precision == "fp32" else 1e-4)
     rest = np.setdiff1d(np.arange(len(grasps)), full)
     assert q2[rest].max() < q2[full].min()
     # and less work: the engine ran fewer distinct points than the one pass
