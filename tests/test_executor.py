@@ -170,3 +170,29 @@ def test_a_worker_death_is_charged_to_the_unit_it_ran_not_to_the_window(tmp_path
         ex.map(_blame_units(tmp_path / "again", 3), on_retry=lambda k, a, why: retries.append((k, a, why)))
     assert "unit u0 lost its worker 3 times" in str(err.value)
     assert {k for k, _, _ in retries} == {"u0"}
+
+
+def test_a_noted_stop_ends_the_run_once_the_finished_units_are_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGTERM whose raise was dropped (in a callback) let a parallel run's parent wait on to the
+    end. The executor looks once every unit that finished together is handed over: none of them is
+    lost (a resume would run it again), and no further unit is taken."""
+    import signal
+    from concurrent.futures import ALL_COMPLETED
+
+    import cell.executor.local as L
+    from cell import stop_request
+
+    real_wait = L.wait
+    monkeypatch.setattr(L, "wait", lambda fs, return_when: real_wait(fs, return_when=ALL_COMPLETED))  # whole windows
+    got: list[str] = []
+
+    def on_result(res) -> None:  # type: ignore[no-untyped-def]
+        got.append(res.key)
+        stop_request.note(signal.SIGTERM)  # as the handler does, its raise lost
+
+    try:
+        with make_executor("local", workers=1, threads_per_worker=1) as ex, pytest.raises(stop_request.Terminated):
+            ex.run(_units(8, 3), on_result=on_result)
+    finally:
+        stop_request.clear()
+    assert sorted(got) == ["round-0000", "round-0001"]  # the first window (2 x 1 worker), both kept

@@ -199,3 +199,39 @@ def test_a_noted_stop_ends_with_its_command() -> None:
             Runner(Script().behaviours()).run_round(make_ctx())
     script = Script(perceive=[Outcome.AREA_CLEAR])
     assert Runner(script.behaviours()).run_round(make_ctx()).end_state.value == "DONE"
+
+
+def test_a_stop_noted_in_the_last_state_of_an_attempt_keeps_its_row() -> None:
+    """The supervisor looked for a noted stop before closing the attempt at START: one that came in
+    DROP ended the round with that finished attempt's row never written."""
+    from cell import stop_request
+    from cell.supervisor.runner import Runner
+    from cell.supervisor.states import Outcome, State
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_fsm import Script, make_ctx
+
+    script = Script(verify=[Outcome.HOLDING])
+    behaviours = script.behaviours()
+    drop = behaviours[State.DROP]
+
+    def drop_then_stop(ctx):  # type: ignore[no-untyped-def]
+        stop_request.note(signal.SIGTERM)  # as the handler does, its raise lost
+        return drop(ctx)
+
+    behaviours[State.DROP] = drop_then_stop
+    rows: list[object] = []
+
+    class Rows:
+        def on_transition(self, ctx, t) -> None:  # type: ignore[no-untyped-def]
+            pass
+
+        def on_attempt(self, ctx, rec) -> None:  # type: ignore[no-untyped-def]
+            rows.append(rec)
+
+    try:
+        with pytest.raises(stop_request.Terminated):
+            Runner(behaviours, observers=[Rows()]).run_round(make_ctx())
+    finally:
+        stop_request.clear()
+    assert len(rows) == 1 and script.calls[-1] is State.DROP

@@ -183,27 +183,3 @@ def test_a_spool_entry_left_by_a_kill_after_its_rows_were_written_is_not_taken_t
     with pytest.raises(ValueError, match="not under"):
         spool.put(tmp_path, 3, {}, {"../../elsewhere.npz": b""})
 
-
-def test_a_noted_stop_ends_a_parallel_run_after_the_round_in_hand_is_written(tmp_path: Path) -> None:
-    """A SIGTERM whose raise was dropped (inside an executor's callback) let the parent wait on to
-    the run's end. The parent looks after each round it writes: that round is in, then the run stops."""
-    import signal
-    from types import SimpleNamespace
-
-    from cell import stop_request
-    from cell.config import CellConfig
-    from cell.experiment.parallel import _Collector
-    from cell.experiment.runfolder import RunFolder
-
-    bar = SimpleNamespace(update=lambda n: None, set_postfix=lambda **k: None)
-    with RunFolder(tmp_path / "r", CellConfig()) as folder:
-        got = _Collector(folder, "antipodal", bar, frozenset(), frozenset())
-        value = {**_value(0), "unit_s": 1.0, "unit_cpu_s": 1.0}
-        got.on_result(SimpleNamespace(key=round_key(0), value=value))  # no stop noted: goes on
-        stop_request.note(signal.SIGTERM)
-        try:
-            with pytest.raises(stop_request.Terminated):
-                got.on_result(SimpleNamespace(key=round_key(1), value={**_value(1), "unit_s": 1.0, "unit_cpu_s": 1.0}))
-        finally:
-            stop_request.clear()
-    assert len((tmp_path / "r" / "rounds.csv").read_text().splitlines()) == 3  # header + both rounds

@@ -37,19 +37,19 @@ def _signals_interrupt() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():  # handlers live in the main thread
         yield
         return
-    previous = {}
-    for s in (signal.SIGINT, *ENDING_SIGNALS):
-        current = signal.getsignal(s)
-        if current in (signal.SIG_DFL, signal.default_int_handler):
-            previous[s] = signal.signal(s, _on_signal)
-    _received.clear()
+    _received.clear()  # before the handlers: a signal at once is this run's
     stop_request.clear()
+    previous = {}
     try:
+        for s in (signal.SIGINT, *ENDING_SIGNALS):
+            current = signal.getsignal(s)
+            if current in (signal.SIG_DFL, signal.default_int_handler):
+                previous[s] = signal.signal(s, _on_signal)
         yield
     finally:
-        stop_request.clear()  # a later run in this process starts without it
         for s, handler in previous.items():
             signal.signal(s, handler)
+        stop_request.clear()  # after the handlers are gone: a later run in this process starts without it
 
 
 def _interrupted(signum: int) -> int:

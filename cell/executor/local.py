@@ -26,6 +26,7 @@ from cell.executor.base import (
     resolve,
 )
 from cell.executor.orphans import watch_parent
+from cell.stop_request import raise_if_requested
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -152,6 +153,8 @@ class LocalExecutor(Executor):
                     n_done += 1
                     if on_result:
                         on_result(UnitResult(u.key, value, failures.pop(u.key, 0) + 1, worker))
+                # once every finished unit's result is in: a stop whose raise was dropped ends the run here
+                raise_if_requested()
         except BaseException:
             # an interrupt (Ctrl-C, SIGTERM from a service manager) or a failed unit: the units in
             # flight are stopped, not waited for, since their results would not be kept (a

@@ -16,6 +16,7 @@ from cell.executor.base import (
     limit_threads,
     resolve,
 )
+from cell.stop_request import raise_if_requested
 
 
 def _import_ray() -> Any:
@@ -102,6 +103,7 @@ class RayExecutor(Executor):
             n_done += 1
             if on_result:
                 on_result(UnitResult(u.key, value, attempts.pop(u.key), worker))
+            raise_if_requested()  # a stop whose raise was dropped ends the run once this result is in
             fill()
         return n_done
 

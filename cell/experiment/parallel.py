@@ -26,7 +26,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from cell import stop_request
 from cell.config import CellConfig
 from cell.errors import UserError
 from cell.experiment import spool
@@ -288,8 +287,6 @@ class _Collector:
         self.unit_s.append(float(res.value["unit_s"]))
         self.unit_cpu_s.append(float(res.value["unit_cpu_s"]))
         self.writer.add(int(res.key.rsplit("-", 1)[1]), res.value)
-        # after the round is in: a stop whose raise was dropped (in an executor's callback) ends the run here
-        stop_request.raise_if_requested()
 
     def on_retry(self, key: str, attempt: int, reason: str) -> None:
         row = {

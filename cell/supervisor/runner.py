@@ -193,10 +193,12 @@ class Runner:
         ctx.reset_round_counters()
         steps = 0
         while not state.terminal:
-            raise_if_requested()  # a stop signal whose exception was dropped: no further state
             if state is START:
-                self._close_cycle(ctx, result)
+                self._close_cycle(ctx, result)  # a finished attempt's row is in before a stop
+                raise_if_requested()
                 self._open_cycle(ctx)
+            else:
+                raise_if_requested()  # a stop signal whose exception was dropped: no further state
             ctx.state = state
             ctx.log.state(ctx, state.value)
             guard = _guard(ctx) if state is START else None
