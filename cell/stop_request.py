@@ -3,8 +3,9 @@
 
 That exception can be lost: raised inside code whose caller prints and drops what it raises (a
 ``__del__``, a weakref or garbage-collector callback, a C extension's callback), the run would go
-on to its end. The supervisor looks here before each state (``raise_if_requested``), so a noted
-stop ends the round at its next transition at the latest, as the signal would have."""
+on to its end. The supervisor looks here before each state (``raise_if_requested``) and the
+executors once the units that finished together are handed over, so a noted stop ends the round at
+its next transition at the latest, as the signal would have."""
 
 from __future__ import annotations
 
