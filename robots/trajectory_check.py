@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from robots.errors import InvalidTrajectoryError
-from robots.types import ArmSpecs, FloatArray, JointTrajectory
+from robots.types import ArmSpecs, ContactGuard, FloatArray, JointTrajectory
 
 
 def check_trajectory(
@@ -92,3 +92,17 @@ def require_finite_specs(specs: ArmSpecs) -> None:
         raise InvalidTrajectoryError(
             f"arm specs: max_tracking_error = {specs.max_tracking_error} is not finite and > 0: refusing to move"
         )
+
+
+def check_guard(guard: ContactGuard) -> None:
+    """Refuse a guard that could not stop anything: a force that is not finite and > 0, a direction
+    that is not three finite numbers of non-zero length (a UR's contact detection given NaN is off
+    without a word), a ``max_force`` that is not finite and > 0."""
+    if not (np.isfinite(guard.force) and guard.force > 0):
+        raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+    if guard.max_force is not None and not (np.isfinite(guard.max_force) and guard.max_force > 0):
+        raise InvalidTrajectoryError(f"guard max_force {guard.max_force} N is not finite and > 0")
+    if guard.direction is not None:
+        d = np.asarray(guard.direction, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or not (np.linalg.norm(d) > 1e-9):
+            raise InvalidTrajectoryError(f"guard direction {list(guard.direction)} is not a finite, non-zero 3-vector")

@@ -68,6 +68,14 @@ class Operator:
         return objects
 
 
+def _rest_to_rest(q0: np.ndarray, q1: np.ndarray, duration: float = 1.0) -> JointTrajectory:
+    """A cosine move from rest to rest (the arm's stream refuses one that starts or ends at speed)."""
+    t = np.linspace(0.0, duration, 30)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / duration)
+    sd = 0.5 * np.pi / duration * np.sin(np.pi * t / duration)
+    return JointTrajectory(t, q0 + np.outer(s, q1 - q0), np.outer(sd, q1 - q0))
+
+
 @pytest.fixture
 def virtual() -> Iterator[tuple[CellHardware, CellConfig]]:
     cfg = load_config(VIRTUAL, ["supervisor.max_recovers=1", "scoring.scorer=antipodal"])
@@ -83,8 +91,7 @@ def test_reset_none_asks_once_and_the_arm_goes_home_first(virtual: tuple[CellHar
     scene, _, _ = hardware_parts(hw, cfg, op)
     q = hw.arm.joint_positions()
     away = q + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
-    t = np.linspace(0, 1.0, 30)
-    hw.arm.execute(JointTrajectory(t, q + np.outer(t, away - q), np.tile(away - q, (30, 1))))
+    hw.arm.execute(_rest_to_rest(q, away))
     assert scene.reset(cfg.scene.seed) == 3 and op.asked == [0]
     np.testing.assert_allclose(hw.arm.joint_positions(), cfg.robot.home, atol=2e-3)  # planned home first
     assert scene.reset(cfg.scene.seed + 1) == 0 and op.asked == [0]  # nothing new placed, nobody asked
@@ -105,8 +112,7 @@ def test_a_home_move_that_cannot_be_planned_ends_in_fault(virtual: tuple[CellHar
     assert stages.unplanned_home is None
     q = hw.arm.joint_positions()
     away = q + np.array([0.0, 0.25, -0.25, 0.0, 0.0, 0.0])
-    t = np.linspace(0, 1.0, 30)
-    hw.arm.execute(JointTrajectory(t, q + np.outer(t, away - q), np.tile(away - q, (30, 1))))
+    hw.arm.execute(_rest_to_rest(q, away))
     tcp = hw.arm.tcp_pose()[:3, 3]
     # the last perceived scene has points all around the gripper: no checked path leaves it
     rng = np.random.default_rng(0)
@@ -155,6 +161,28 @@ def test_resume_a_hardware_run(tmp_path: Path) -> None:
     assert [r["round_index"] for r in read_recording(out / "run.rrd").rounds] == [0, 1]
     assert len(json.loads((out / "resumes.jsonl").read_text().splitlines()[0])["rounds_to_run"]) == 1
     assert virtual_faults.CLOSED[-1]["servo_count"] == virtual_faults.FAULT_AT + 1
+
+
+@pytest.mark.slow
+def test_resuming_a_hardware_run_whose_rounds_are_all_done_prints_its_results(tmp_path: Path) -> None:
+    """Review: the last round ended in FAULT and the message said ``cell run --resume DIR``; with
+    no round left to run the resume wrote a summary.json without metrics and printing the results
+    raised KeyError 'rounds' (a traceback). Now it prints the folder's results, as a simulated
+    run's resume does, and summary.json keeps them."""
+    out = tmp_path / "run"
+    argv = ["run", "--config", str(VIRTUAL), "--yes", "--scorer", "antipodal", "--objects", "2", "--rounds", "1"]
+    argv += ["--set", 'hardware.drivers="fakes.virtual_faults:emergency_stop"', "--out", str(out)]
+    first = CliRunner().invoke(app, argv)
+    assert first.exit_code != 0 and "round 0 ended in FAULT" in str(first.exception), first.output
+    before = json.loads((out / "summary.json").read_text())
+    rrd = (out / "run.rrd").read_bytes()
+    again = CliRunner().invoke(app, ["run", "--resume", str(out), "--yes"])
+    assert again.exit_code == 0, again.output + repr(again.exception)
+    assert "1 of 1 rounds done" in again.output and "antipodal" in again.output
+    after = json.loads((out / "summary.json").read_text())
+    assert after["rounds"] == before["rounds"] == 1 and after["gsr"] == before["gsr"]
+    assert after["attempts"] == before["attempts"] and load_run(out)[1][0]["end_state"] == "FAULT"
+    assert (out / "run.rrd").read_bytes() == rrd  # the recording of the run is kept as it was
 
 
 @pytest.mark.slow

@@ -205,13 +205,14 @@ def test_the_stream_check_fails_on_non_finite_bounds(value: float) -> None:
         lower=_specs().lower_limits,
         upper=_specs().upper_limits,
         velocity_limits=_specs().velocity_limits,
+        acceleration_limits=_specs().acceleration_limits,
         workspace_min=np.array([-0.85, -0.85, 0.02]),
         workspace_max=np.array([0.85, 0.85, 1.0]),
         model="ur5e",
         tcp_offset=0.1503,
     )
     check_stream(s, **ok)  # type: ignore[arg-type]
-    for key in ("lower", "upper", "velocity_limits", "workspace_min", "workspace_max"):
+    for key in ("lower", "upper", "velocity_limits", "acceleration_limits", "workspace_min", "workspace_max"):
         arr = np.array(ok[key], dtype=float)
         arr[0] = value
         with pytest.raises(InvalidTrajectoryError):

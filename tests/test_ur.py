@@ -66,9 +66,14 @@ def robot() -> FakeController:
     return FakeController(q=HOME.copy())
 
 
+# the short cosine moves below peak at 12-25 rad/s^2: planned at a UR's joint maximum (40), not the
+# cell's default 5, so that the stream's acceleration check passes them and they stay short
+QUICK_ARM = RobotConfig(acceleration_limits=(40.0,) * 6)
+
+
 @pytest.fixture
 def arm(robot: FakeController) -> Iterator[URArm]:
-    a = URArm(URConfig(host="ur-fake", control_rate_hz=500.0), RobotConfig(), rtde_factory=fake_rtde_factory(robot))
+    a = URArm(URConfig(host="ur-fake", control_rate_hz=500.0), QUICK_ARM, rtde_factory=fake_rtde_factory(robot))
     yield a
     a.disconnect()
 
@@ -320,7 +325,7 @@ def test_a_bad_speed_reading_stops_the_stream(arm: URArm, robot: FakeController,
 
 
 def test_a_paused_slider_times_out(robot: FakeController) -> None:
-    arm = URArm(URConfig(host="ur-fake", speed_pause_timeout_s=0.05), rtde_factory=fake_rtde_factory(robot))
+    arm = URArm(URConfig(host="ur-fake", speed_pause_timeout_s=0.05), QUICK_ARM, rtde_factory=fake_rtde_factory(robot))
     robot.target_speed_fraction = 0.0
     with pytest.raises(DeviceTimeoutError, match="paused .*speed_pause_timeout_s"):
         arm.execute(line_trajectory(HOME, HOME + 0.1, 0.2))

@@ -23,7 +23,7 @@ from cell.supervisor.runner import Runner
 from cell.supervisor.states import Outcome as O
 from cell.supervisor.states import State as S
 from cell.types import Grasp
-from robots.errors import SafetyStopError
+from robots.errors import InvalidTrajectoryError, SafetyStopError
 from robots.hardware_backend import make_backend
 from robots.types import ContactGuard, JointTrajectory, SafetyState
 
@@ -38,9 +38,10 @@ def _move(q0: np.ndarray, dq: np.ndarray, duration: float) -> JointTrajectory:
 
 
 def _plan() -> GraspPlan:
-    pre = _move(HOME, np.array([0.1, 0.05, -0.05, 0, 0, 0]), 0.2)
-    approach = _move(pre.positions[-1], np.array([0, 0.08, -0.04, 0, 0, 0]), 0.2)
-    lift = _move(approach.positions[-1], np.array([0, -0.08, 0.04, 0, 0, 0]), 0.2)
+    # 0.4 s each: a cosine move of 0.1 rad peaks at 3.1 rad/s^2, under the arm's 5 (the stream's check)
+    pre = _move(HOME, np.array([0.1, 0.05, -0.05, 0, 0, 0]), 0.4)
+    approach = _move(pre.positions[-1], np.array([0, 0.08, -0.04, 0, 0, 0]), 0.4)
+    lift = _move(approach.positions[-1], np.array([0, -0.08, 0.04, 0, 0, 0]), 0.4)
     return GraspPlan(
         grasp=Grasp(T_world_grasp=np.eye(4), width=0.05),
         stages=[
@@ -267,6 +268,14 @@ def test_the_guarded_approach_stops_at_the_controllers_contact_detection() -> No
             robot.safety_mode = 1
             with pytest.raises(Exception, match="guard force"):
                 hw.arm.execute_guarded(plan.stage("approach").trajectory, ContactGuard(float("nan")))
+            n_sent = len(robot.commands)
+            for bad in (ContactGuard(10.0, (float("nan"),) * 3), ContactGuard(10.0, (0.0, 0.0, 0.0))):
+                # the controller's contact detection given NaN is off without a word: refused first
+                with pytest.raises(InvalidTrajectoryError, match="guard direction"):
+                    hw.arm.execute_guarded(plan.stage("approach").trajectory, bad)
+            with pytest.raises(InvalidTrajectoryError, match="guard max_force"):
+                hw.arm.execute_guarded(plan.stage("approach").trajectory, ContactGuard(10.0, (0, 0, -1), float("inf")))
+            assert not [c.name for c in robot.commands[n_sent:] if c.name in ("startContactDetection", "servoJ")]
         finally:
             hw.close()
 

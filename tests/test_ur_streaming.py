@@ -84,6 +84,7 @@ def test_another_rate_gives_its_own_period() -> None:
 # --- check_stream: what is refused before a target is sent ----------------------------------------
 NAMES = tuple(f"j{i}" for i in range(6))
 LO, HI, VEL = np.full(6, -3.0), np.full(6, 3.0), np.full(6, 1.0)
+ACC = np.full(6, 1e9)  # the acceleration check has its own tests below
 TOL = 1e-3
 Q0 = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])  # TCP at (-0.487, -0.109, 0.282), flange 15 cm above
 BOX = (np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 1.0]))
@@ -94,8 +95,8 @@ def _stream(*targets: np.ndarray, dt: float = 0.01) -> ServoStream:
 
 
 def _check(stream: ServoStream, **kw) -> None:  # type: ignore[no-untyped-def]
-    args = dict(joint_names=NAMES, lower=LO, upper=HI, velocity_limits=VEL, workspace_min=BOX[0],
-                workspace_max=BOX[1], model="ur5", tcp_offset=0.15)  # fmt: skip
+    args = dict(joint_names=NAMES, lower=LO, upper=HI, velocity_limits=VEL, acceleration_limits=ACC,
+                workspace_min=BOX[0], workspace_max=BOX[1], model="ur5", tcp_offset=0.15)  # fmt: skip
     check_stream(stream, **{**args, **kw})
 
 
@@ -118,10 +119,12 @@ def test_a_stream_inside_every_bound_passes() -> None:
 @pytest.mark.parametrize(
     ("name", "key"),
     [("joint lower limits", "lower"), ("joint upper limits", "upper"), ("velocity limits", "velocity_limits"),
+     ("acceleration limits", "acceleration_limits"),
      ("workspace_min", "workspace_min"), ("workspace_max", "workspace_max")],
 )  # fmt: skip
 def test_non_finite_bounds_are_named_and_refused(name: str, key: str) -> None:
-    bad = {"lower": LO, "upper": HI, "velocity_limits": VEL, "workspace_min": BOX[0], "workspace_max": BOX[1]}[key]
+    bad = {"lower": LO, "upper": HI, "velocity_limits": VEL, "acceleration_limits": ACC, "workspace_min": BOX[0],
+           "workspace_max": BOX[1]}[key]  # fmt: skip
     bad = np.array(bad, dtype=float)
     bad[1] = np.nan
     _refused(_stream(Q0), rf"^{name} \[.*nan.*\] are not finite: refusing to stream$", **{key: bad})
@@ -235,3 +238,39 @@ def test_the_box_holds_its_own_faces_and_names_each_bound() -> None:
     lo, hi = np.array([-1.1, -1.3, 0.3]), np.array([1.2, 1.4, 1.5])
     _refused(_stream(Q0), r"box \[-1\.100, 1\.200\] x \[-1\.300, 1\.400\] x \[0\.300, 1\.500\] m", workspace_min=lo,
              workspace_max=hi)  # fmt: skip
+
+
+# --- acceleration: the arm at rest before the first target and after the last ----------------------
+def _joint0(x: np.ndarray) -> np.ndarray:
+    return np.array([_at(0, Q0[0] + v) for v in x])
+
+
+def test_a_stream_that_jumps_to_speed_or_ends_at_speed_is_refused() -> None:
+    """A trajectory from rest to 99% of the velocity limit in 2 ms passed every check (accelerations
+    not given, or given as zeros: they were trusted) and went out, 777 rad/s^2 against 5; one that
+    ends at speed leaves servoStop to coast the arm past the last checked target."""
+    acc, dt = np.full(6, 5.0), 0.002
+    at_once = ServoStream(dt, _joint0(0.0018 * np.arange(50)))  # 0.9 rad/s from the first target
+    first = r"^servo target 0 of 50 \(t=0\.000s\): joint j0 would accelerate at 450\.00"
+    _refused(at_once, first, acceleration_limits=acc)
+    t = np.arange(100) * dt
+    speeding_up = 0.5 * 4.0 * t**2  # 4 rad/s^2 from rest, 0.8 rad/s at the end
+    _refused(ServoStream(dt, _joint0(speeding_up)), r"^servo target 99 of 100 .*ends at rest", acceleration_limits=acc)
+    braked = np.concatenate([speeding_up, 2 * speeding_up[-1] - speeding_up[::-1][1:]])  # back to rest, as fast
+    _check(ServoStream(dt, _joint0(braked)), acceleration_limits=acc)
+    _refused(ServoStream(dt, _joint0(braked)), "would accelerate at 4\\.00", acceleration_limits=np.full(6, 3.0))
+
+
+def test_planned_motions_pass_the_acceleration_check_at_the_servo_rate() -> None:
+    """TOPP-RA's output (cell.planning.timing) at the arm's own rate and resampled from another:
+    the margin covers what resampling adds (measured at most 1.09x), nothing a planner makes is refused."""
+    from cell.planning.timing import Limits, time_path
+
+    acc, vel = np.full(6, 5.0), np.full(6, 1.57)
+    rng = np.random.default_rng(0)
+    for plan_hz, stream_hz in ((500.0, 500.0), (125.0, 125.0), (125.0, 500.0), (240.0, 500.0)):
+        for trial in range(12):
+            path = Q0 + np.cumsum(rng.normal(0.0, [0.01, 0.1, 0.4][trial % 3], (2 + trial % 4, 6)), axis=0)
+            traj = time_path(path, Limits(vel, acc, plan_hz), smooth=bool(trial % 2))
+            wide = dict(lower=LO * 9, upper=HI * 9, workspace_min=np.full(3, -9.0), workspace_max=np.full(3, 9.0))
+            _check(resample(traj, stream_hz), acceleration_limits=acc, velocity_limits=vel * 1.01, **wide)

@@ -23,6 +23,7 @@ from robots.errors import InvalidTrajectoryError, SafetyStopError, TrackingError
 from robots.hal import Arm
 from robots.settings import CellSettings
 from robots.sim.world import ARM_EFFORTS, ARM_KD, ARM_KP, SimWorld
+from robots.trajectory_check import check_guard
 from robots.types import (
     ArmSpecs,
     ContactEvent,
@@ -231,8 +232,7 @@ class SimArm(Arm):
         return self._track(trajectory, None)
 
     def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
-        if not (np.isfinite(guard.force) and guard.force > 0):
-            raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+        check_guard(guard)
         return self._track(trajectory, guard)
 
     def _track(self, trajectory: JointTrajectory, guard: ContactGuard | None) -> ExecutionResult:

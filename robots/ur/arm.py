@@ -22,7 +22,6 @@ import numpy as np
 from robots.errors import (
     DeviceTimeoutError,
     HardwareError,
-    InvalidTrajectoryError,
     NotConnectedError,
     SafetyStopError,
     SensorError,
@@ -32,6 +31,7 @@ from robots.errors import (
 from robots.hal import Arm
 from robots.settings.devices import RobotConfig
 from robots.settings.hardware import URConfig
+from robots.trajectory_check import check_guard
 from robots.types import ContactEvent, ContactGuard, ExecutionResult, FloatArray, JointTrajectory, SafetyState
 from robots.ur.checks import check_planned, prepare_stream, ur_specs
 from robots.ur.freshness import RTDEFreshness
@@ -235,8 +235,7 @@ class URArm(Arm):
     def execute_guarded(self, trajectory: JointTrajectory, guard: ContactGuard) -> ExecutionResult:
         """Stream with the controller's contact detection on (in the motion's direction, in the base
         frame) and the TCP force watched: the first contact stops the stream there."""
-        if not (np.isfinite(guard.force) and guard.force > 0):
-            raise InvalidTrajectoryError(f"guard force {guard.force} N is not finite and > 0")
+        check_guard(guard)
         return self._execute(trajectory, guard)
 
     def _ensure_fresh(self) -> None:

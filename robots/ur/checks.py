@@ -46,6 +46,7 @@ def prepare_stream(trajectory: JointTrajectory, current: FloatArray, cfg: URConf
         lower=specs.lower_limits,
         upper=specs.upper_limits,
         velocity_limits=specs.velocity_limits,
+        acceleration_limits=specs.acceleration_limits,
         workspace_min=np.asarray(cfg.workspace_min),
         workspace_max=np.asarray(cfg.workspace_max),
         model=cfg.model,

@@ -1,8 +1,9 @@
 """Resampling a JointTrajectory at the arm's servo rate, and the checks run on what will be sent.
 
 The stream is what the robot receives, so the limits are checked on it (not only on the planner's
-samples): positions, the velocity implied by consecutive targets, and the workspace box for the
-TCP and the flange at every target.
+samples): positions, the velocity implied by consecutive targets, the acceleration implied by three
+(the arm at rest before the first target and after the last), and the workspace box for the TCP
+and the flange at every target.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def check_stream(
     lower: FloatArray,
     upper: FloatArray,
     velocity_limits: FloatArray,
+    acceleration_limits: FloatArray,
     workspace_min: FloatArray,
     workspace_max: FloatArray,
     model: str,
@@ -63,6 +65,7 @@ def check_stream(
         ("joint lower limits", lower),
         ("joint upper limits", upper),
         ("velocity limits", velocity_limits),
+        ("acceleration limits", acceleration_limits),
         ("workspace_min", workspace_min),
         ("workspace_max", workspace_max),
     ):
@@ -85,6 +88,7 @@ def check_stream(
             f"servo targets {k}->{k + 1} (t={k * stream.dt:.3f}s): joint {joint_names[j]} would move at "
             f"{vel[k, j]:.3f} rad/s, limit {velocity_limits[j]:.3f} rad/s"
         )
+    _check_acceleration(q, stream.dt, joint_names, np.asarray(acceleration_limits, dtype=float))
     lo, hi = np.asarray(workspace_min, dtype=float), np.asarray(workspace_max, dtype=float)
     for what, poses in (
         ("TCP", tcp_poses(q, model, tcp_offset)),
@@ -100,3 +104,24 @@ def check_stream(
                 f"[{lo[0]:.3f}, {hi[0]:.3f}] x [{lo[1]:.3f}, {hi[1]:.3f}] x [{lo[2]:.3f}, {hi[2]:.3f}] m "
                 "(robot base frame)"
             )
+
+
+# Resampling a planned motion at another rate overshoots its acceleration a little (cubic Hermite
+# between samples): measured at most 1.09x the limit (planned at 125 Hz, streamed at 500 Hz; 0.99x
+# at the same rate). What this catches is orders of magnitude above: a jump to speed in one period
+ACCELERATION_MARGIN = 1.25
+
+
+def _check_acceleration(q: FloatArray, dt: float, names: tuple[str, ...], limits: FloatArray) -> None:
+    """The acceleration the targets ask for, the arm at rest at the first target before the stream
+    and at the last after it: a stream that starts or ends at speed is refused (at its end servoStop
+    would coast the arm past the last checked target)."""
+    padded = np.vstack([q[:1], q, q[-1:]])
+    acc = np.abs(np.diff(padded, n=2, axis=0)) / dt**2
+    bad = ~(acc <= limits * ACCELERATION_MARGIN)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]  # acc[k] is at target k
+        raise InvalidTrajectoryError(
+            f"servo target {k} of {len(q)} (t={k * dt:.3f}s): joint {names[j]} would accelerate at "
+            f"{acc[k, j]:.2f} rad/s^2, limit {limits[j]:.2f} rad/s^2 (a stream starts and ends at rest)"
+        )
