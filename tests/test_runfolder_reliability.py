@@ -240,3 +240,80 @@ def test_readers_survive_any_truncation_or_corruption(  # type: ignore[no-untype
     keys = ("attempts", "successes", "rounds", "objects_placed", "objects_removed", "gsr", "dr")
     if any(got[k] != full[k] for k in keys):
         assert got.get("warnings"), {k: (full[k], got[k]) for k in keys}
+
+
+# --- review: a round's end_reason may hold line breaks (an exception's message) ----------------
+def _append_broken_round(run: Path, r: int) -> bytes:
+    """Round ``r``'s row, its end_reason over two lines, appended by the real writer; its bytes."""
+    before = (run / ROUNDS).read_bytes()
+    with RunFolder(run, resume=True) as rf:
+        rf.append_round({"round_index": r, "scene_seed": r, "end_state": "FAULT", "end_reason": "fault: a\nb\r\nc"})
+    return (run / ROUNDS).read_bytes()[len(before) :]
+
+
+def test_a_round_row_is_one_line_whatever_its_end_reason(tmp_path: Path) -> None:
+    """Before: the row spanned lines, and a kill mid-row left a folder no reader could read."""
+    run = _folder(tmp_path / "run", cut=False)
+    row = _append_broken_round(run, 1)
+    assert row.count(b"\n") == 1 and row.endswith(b"\n")
+    with RunFolder(run, resume=True) as rf:  # a spooled round's line (--workers) is the same one
+        assert rf.round_line({"round_index": 1, "scene_seed": 1, "end_reason": "x\ny"}).count("\n") == 1
+    _, rounds, warnings = load_run(run)
+    assert rounds[1]["end_reason"] == "fault: a b c" and not warnings
+
+
+def test_a_round_row_torn_anywhere_is_skipped_and_the_run_resumes(tmp_path: Path) -> None:
+    run = _folder(tmp_path / "run", cut=False)
+    counted = (run / ROUNDS).read_bytes()
+    row = _append_broken_round(run, 1)
+    for cut in range(1, len(row)):  # killed while writing the row: any prefix of it
+        (run / ROUNDS).write_bytes(counted + row[:cut])
+        _, rounds, warnings = load_run(run)
+        assert [r["round_index"] for r in rounds] == [0] and "incomplete" in warnings[-1], cut
+        assert R.prepare(run).done == frozenset({0}), cut
+    with RunFolder(run, resume=True) as rf:  # the torn row is cut before the next one
+        rf.append_round({"round_index": 1, "scene_seed": 1, "objects_placed": 2, "objects_removed": 2})
+    assert [r["round_index"] for r in load_run(run)[1]] == [0, 1]
+
+
+def test_an_older_versions_row_over_two_lines_torn_in_its_quote_is_skipped(tmp_path: Path) -> None:
+    """A folder written before rows were kept on one line: the torn part ends in a newline
+    inside the quoted end_reason, which a line-by-line reader took for a whole (broken) row."""
+    run = _folder(tmp_path / "run", cut=False)
+    with open(run / ROUNDS, "a", newline="") as f:
+        f.write('1,1,antipodal,0,0,0,0,0,0,FAULT,"fault: a\n')
+    _, rounds, warnings = load_run(run)
+    assert [r["round_index"] for r in rounds] == [0] and "incomplete" in warnings[-1]
+    assert R.prepare(run).done == frozenset({0})
+    with RunFolder(run, resume=True) as rf:
+        rf.append_round({"round_index": 1, "scene_seed": 1, "objects_placed": 2, "objects_removed": 2})
+    _, rounds, warnings = load_run(run)
+    assert [r["round_index"] for r in rounds] == [0, 1] and not warnings
+
+
+# --- review: summary.json counts only bytes that are on disk ------------------------------------
+def test_the_row_files_are_fsynced_before_summary_json_counts_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Before: transitions.jsonl was only flushed, so after a power loss summary.json (fsynced)
+    could count bytes that were never on disk, and every reader refused the folder."""
+    run = _folder(tmp_path / "run", cut=False)
+    events: list[str] = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd: int) -> None:
+        events.append("fsync " + Path(os.readlink(f"/proc/self/fd/{fd}")).name)
+        real_fsync(fd)
+
+    def replace(src: object, dst: object) -> None:
+        events.append("replace " + Path(str(dst)).name)
+        real_replace(src, dst)  # type: ignore[arg-type]
+
+    with RunFolder(run, resume=True) as rf:
+        rf.append_transition({"round_index": 1, "source": "PERCEIVE"})
+        monkeypatch.setattr(os, "fsync", fsync)
+        monkeypatch.setattr(os, "replace", replace)
+        rf.write_summary(summarize_run(run))
+    written = events.index("replace summary.json")
+    for name in (ATTEMPTS, TRANSITIONS, ROUNDS):
+        assert f"fsync {name}" in events[:written], events

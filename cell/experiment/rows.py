@@ -1,10 +1,11 @@
 """Reading a run folder's rows back: every row checked, every problem named by file and line.
 
 What is tolerated is what a crash leaves: the last line of an append-only file cut mid-write (no
-newline at its end) is skipped with a warning, and repaired (``repair_tail``) before anything is
-appended after it. Everything else is an error naming the file, the line and what is wrong: a
-line that is not UTF-8 or not a JSON object, a missing or non-integer index, a value of the wrong
-type, a row that is there twice. And the rows a finished round summarised must still be the rows
+newline at its end; of rounds.csv, the last row, which an older version could write over several
+lines) is skipped with a warning, and repaired (``repair_tail``) before anything is appended after it.
+Everything else is an error naming the file, the line and what is wrong: a line that is not UTF-8
+or not a JSON object, a missing or non-integer index, a value of the wrong type, a row that is
+there twice. And the rows a finished round summarised must still be the rows
 it summarised: ``summary.json`` keeps each file's length and SHA-256 at that moment, and a file
 whose first bytes no longer match (changed, truncated, corrupted) is refused.
 """
@@ -145,13 +146,13 @@ def read_rounds(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
     row is skipped with a warning; each round once."""
     if not path.is_file():
         return [], []
-    lines, torn = _lines(path)
+    data = path.read_bytes()
+    whole = whole_rows_length(data)
     warnings = []
-    if torn:
+    if data[whole:].strip():
         warnings.append(f"{path.name}: the last row is incomplete (the run stopped mid-write); skipped")
-        lines = lines[:-1]
     try:
-        text = b"\n".join(lines).decode("utf-8")
+        text = data[:whole].decode("utf-8")
     except UnicodeDecodeError:
         raise RunFolderError(f"{path}: not UTF-8 text") from None
     reader = csv.DictReader(io.StringIO(text))
@@ -236,15 +237,28 @@ def load_run(path: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any
     return attempts, rounds, warnings + w
 
 
+def whole_rows_length(data: bytes) -> int:
+    """The length of ``data``'s leading whole csv rows: up to the last newline outside quotes (a
+    quoted field may hold newlines: rows.csv of a version that wrote them, so a row torn by a kill
+    can span lines)."""
+    end = pos = quotes = 0
+    for line in data.split(b"\n")[:-1]:
+        pos += len(line) + 1
+        quotes += line.count(b'"')  # csv doubles a quote inside a field: an even count closes it
+        if quotes % 2 == 0:
+            end = pos
+    return end
+
+
 def repair_tail(path: Path) -> bool:
-    """Cut a torn last line (no final newline) off an append-only file, so that the next row
-    starts on a line of its own; True when something was cut."""
+    """Cut a torn last row (no final newline; for a csv file, one in an open quote) off an
+    append-only file, so that the next row starts on a line of its own; True when something was cut."""
     if not path.is_file():
         return False
     data = path.read_bytes()
-    if not data or data.endswith(b"\n"):
+    keep = whole_rows_length(data) if path.suffix == ".csv" else data.rfind(b"\n") + 1
+    if keep == len(data):
         return False
-    keep = data[: data.rfind(b"\n") + 1]
     with open(path, "r+b") as f:
-        f.truncate(len(keep))
+        f.truncate(keep)
     return True

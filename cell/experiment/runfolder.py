@@ -3,7 +3,7 @@ being written.
 
     config.toml        the resolved config (atomic)
     attempts.jsonl     one AttemptRecord per grasp attempt, appended, flushed and fsynced each
-    transitions.jsonl  every FSM transition with its reason, appended and flushed
+    transitions.jsonl  every FSM transition with its reason, appended and flushed (fsynced before a summary)
     rounds.csv         one row per finished round, appended and flushed
     summary.json       metrics computed from the rows above (atomic, rewritten after each round), and
                        each file's length and SHA-256 at that moment (readers check them)
@@ -25,6 +25,7 @@ import fcntl
 import io
 import json
 import os
+import re
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
@@ -105,6 +106,11 @@ def folder_lock(path: Path) -> Iterator[IO[str]]:
         f.close()  # releases the lock
 
 
+def _one_line(row: dict[str, Any]) -> dict[str, Any]:
+    """``row`` with each CR/LF run in its text fields made one space."""
+    return {k: re.sub(r"[\r\n]+", " ", v) if isinstance(v, str) else v for k, v in row.items()}
+
+
 class RunFolder:
     """The writer of one run folder; holds its lock while open. ``resume``: append to a folder that
     holds rows already (torn last lines are cut first)."""
@@ -169,13 +175,15 @@ class RunFolder:
         self._transitions.flush()  # no fsync: many per attempt, and the attempt row carries them too
 
     def append_round(self, row: dict[str, Any]) -> None:
-        self._round_writer.writerow(jsonable(row))
+        self._rounds.write(self.round_line(row))
         self._flush(self._rounds)
 
     def round_line(self, row: dict[str, Any]) -> str:
-        """The rounds.csv line ``append_round`` writes for ``row`` (a spooled round's, written later)."""
+        """The rounds.csv line ``append_round`` writes for ``row`` (a spooled round's, written later):
+        one line, its text fields' line breaks made spaces (an ``end_reason`` may hold an
+        exception's message; a row over several lines, torn by a kill, read as a broken row)."""
         buf = io.StringIO()
-        csv.DictWriter(buf, fieldnames=ROUND_FIELDS, extrasaction="ignore").writerow(jsonable(row))
+        csv.DictWriter(buf, fieldnames=ROUND_FIELDS, extrasaction="ignore").writerow(_one_line(jsonable(row)))
         return buf.getvalue()
 
     def append_rendered(self, transitions: str, attempts: str, round_line: str) -> None:
@@ -207,7 +215,9 @@ class RunFolder:
         (readers refuse a file whose first bytes changed since)."""
         for f in (self._attempts, self._transitions, self._rounds):
             if not f.closed:
-                f.flush()
+                # fsynced (transitions are only flushed as written): summary.json, itself fsynced,
+                # must count no byte that a power loss takes back, or readers refuse the folder
+                self._flush(f)
         summary = {**summary, "file_digests": file_digests(self.path)}
         write_text_atomic(self.path / SUMMARY, json.dumps(jsonable(summary), indent=2, sort_keys=True) + "\n")
 
