@@ -60,3 +60,31 @@ def test_an_unknown_failure_class_is_refused(tmp_path) -> None:  # type: ignore[
     (tmp_path / "run" / "summary.json").unlink(missing_ok=True)  # only the rows to check
     with pytest.raises(RunFolderError, match=r"attempts\.jsonl: row 2: 'failure.class' is 'bad_luck'"):
         report([tmp_path / "run"], failures=True)
+
+
+def test_the_report_tables_count_the_attempts_the_main_table_counts(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Review: --failures, --footprints and --plots read every attempt row, so the attempts of a
+    round cut by a kill (no rounds.csv row: run again on resume) were counted there ("2/3") and
+    not in the main table (1 attempt)."""
+    from cell.experiment.footprints import footprint_counts
+    from cell.experiment.metrics import summarize_run
+    from cell.experiment.plots import decision_times
+    from robots.sim.objects import find_object, list_objects
+
+    box = find_object(list_objects("primitives"), "box_30x50x80")
+    obj = {"name": "box", "urdf": str(box.urdf), "scale": 1.0, "quaternion_xyzw": [0, 0, 0, 1]}
+    run = tmp_path / "run"
+    with RunFolder(run, CellConfig()) as rf:
+        for r, a, ok in [(0, 1, True), (1, 1, False), (1, 2, False)]:  # round 1 was cut
+            rec = AttemptRecord(round_index=r, attempt_index=a, scene_seed=r, ground_truth_success=ok)
+            rec.verify_success = ok
+            rec.extra.update(object="box", scene_start={"gripper_width": 0.085, "objects": [obj]})
+            rec.timings["decision_wall_s"] = 0.5
+            rf.append_attempt(rec)
+            if r == 0:
+                rf.append_round({"round_index": 0, "scene_seed": 0, "objects_placed": 1, "objects_removed": 1})
+    assert summarize_run(run)["attempts"] == 1
+    assert failure_counts(run)[2] == 1
+    assert "| failed attempts / attempts | 0/1 |" in report([run], failures=True, markdown=True)
+    assert footprint_counts(run) == {"box": {"within": [1, 1], "wider": [0, 0]}}
+    assert decision_times(run) == [0.5]

@@ -11,8 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from cell.experiment.failure_classes import CLASSES, FAILURE_KEY
-from cell.experiment.metrics import attempt_success
-from cell.experiment.runfolder import load_run
+from cell.experiment.metrics import attempt_success, countable_attempts
 
 UNCLASSIFIED = "(unclassified)"  # a failed attempt without a class (no probe: hardware, floating hand)
 
@@ -46,7 +45,7 @@ def failure_of(row: dict[str, Any]) -> str | None:
 
 def failure_counts(folder: Path) -> tuple[Counter[str], dict[str, Counter[str]], int]:
     """(class -> count, object -> class -> count, attempts) of one run folder."""
-    attempts, _, _ = load_run(folder)
+    attempts = countable_attempts(folder)  # those the main table counts (finished rounds, labelled)
     total: Counter[str] = Counter()
     per_object: dict[str, Counter[str]] = {}
     for row in attempts:

@@ -19,8 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.experiment.metrics import attempt_success
-from cell.experiment.runfolder import load_run
+from cell.experiment.metrics import attempt_success, countable_attempts
 
 OPENING = 0.085  # m: a 2F-85's stroke, for rows that do not say what the gripper opened to
 
@@ -149,7 +148,7 @@ def footprint_counts(folder: Path, opening: float = OPENING) -> dict[str, dict[s
     """object -> {"within", "wider"} -> [successes, attempts] of one run folder: each attempt by
     its target's footprint at the attempt's start against the gripper's opening then (the scene
     row's ``gripper_width``; ``opening`` where a row has none)."""
-    attempts, _, _ = load_run(folder)
+    attempts = countable_attempts(folder)  # those the main table counts (finished rounds, labelled)
     out: dict[str, dict[str, list[int]]] = defaultdict(lambda: {"within": [0, 0], "wider": [0, 0]})
     for row in attempts:
         extra = row.get("extra", {})

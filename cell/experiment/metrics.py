@@ -107,7 +107,7 @@ def has_label(row: dict[str, Any]) -> bool:
     )
 
 
-def _countable(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[str]]:
+def countable(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[str]]:
     """The attempts the rates count, and why any are left out: those of a round that did not finish
     (no row in rounds.csv: an interrupted run; their objects are in no DR) and rows with no label
     at all (another version's): counted, they were failures (GSR 0% beside DR 100%)."""
@@ -131,8 +131,15 @@ def _countable(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> 
     return kept, warnings
 
 
+def countable_attempts(path: str | Path) -> list[dict[str, Any]]:
+    """The attempt rows of a run folder that its rates count (``countable``): every table of
+    ``cell report`` counts these, so that they agree with the main table."""
+    attempts, rounds, _ = load_run(path)
+    return countable(attempts, rounds)[0]
+
+
 def compute_summary(attempts: list[dict[str, Any]], rounds: list[dict[str, Any]]) -> dict[str, Any]:
-    attempts, left_out = _countable(attempts, rounds)
+    attempts, left_out = countable(attempts, rounds)
     by_round = round_rows_from_attempts(attempts)
     per_round = []
     placed_total = removed_total = 0

@@ -13,8 +13,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from cell.experiment.metrics import end_kind
-from cell.experiment.runfolder import load_run
+from cell.experiment.metrics import countable_attempts, end_kind
 from robots.fileio import atomic_path
 
 COLORS = ("#4C72B0", "#DD8452", "#55A868", "#C44E52", "#8172B3", "#937860", "#DA8BC3", "#8C8C8C")
@@ -127,7 +126,7 @@ def round_ends_figure(summaries: dict[str, dict[str, Any]]) -> Any:
 
 
 def decision_times(run: Path) -> list[float]:
-    attempts, _, _ = load_run(run)
+    attempts = countable_attempts(run)  # those the main table counts
     return [float(a["timings"]["decision_wall_s"]) for a in attempts if "decision_wall_s" in a.get("timings", {})]
 
 
