@@ -235,6 +235,8 @@ def run_rounds(
                 break
     finally:
         log.flush()
+    if not summary and folder is not None:  # no round ran (a resume of a run whose rounds are all done)
+        summary = _folder_summary(folder, scorer)
     return summary
 
 
@@ -330,9 +332,15 @@ def _record_round(
 ) -> dict[str, Any]:
     if folder is not None:
         folder.append_round(row)
-        summary = summarize_run(folder.path)
-        summary["scorer"] = row["scorer"]
+        summary = _folder_summary(folder, row["scorer"])
         folder.write_summary(summary)
     if on_round is not None:
         on_round(row)
+    return summary
+
+
+def _folder_summary(folder: RunFolder, scorer: str) -> dict[str, Any]:
+    """The summary of the folder's rows: every round in it, this process's or an earlier one's."""
+    summary = summarize_run(folder.path)
+    summary["scorer"] = scorer
     return summary

@@ -287,12 +287,14 @@ def resume_command(
             if workers > 1 or executor is not None:
                 hw.close()
                 raise UserError(f"{plan.folder} ran on a real cell: resume it without --workers / --executor")
-            # run.rrd holds the rounds before the cut: the resumed ones get their own recording
+            # run.rrd holds the rounds before the cut: the resumed ones get their own recording;
+            # none when no round is left (a recording on run.rrd would replace the run's)
+            record = rerun and recorded and bool(plan.todo)
             rec = f"{RECORDINGS}/from-{round_key(plan.todo[0])}.rrd" if plan.todo else None
             summaries[name] = run_one(
                 plan.config,
                 plan.folder,
-                rerun=rerun and recorded,
+                rerun=record,
                 hw=hw,
                 done=plan.done,
                 yes=yes,
@@ -300,7 +302,7 @@ def resume_command(
                 resume=True,
                 on_start=started,
             )
-            if rerun and recorded:  # one file per run: the resumed part merged into run.rrd
+            if record:  # one file per run: the resumed part merged into run.rrd
                 from cell.experiment.recording_merge import merge_round_recordings
 
                 summaries[name].update(merge_round_recordings(plan.folder))
