@@ -182,4 +182,3 @@ def test_a_spool_entry_left_by_a_kill_after_its_rows_were_written_is_not_taken_t
     assert sorted(p.name for p in (tmp_path / "pending").iterdir()) == [round_key(1)]
     with pytest.raises(ValueError, match="not under"):
         spool.put(tmp_path, 3, {}, {"../../elsewhere.npz": b""})
-

@@ -150,9 +150,8 @@ class RunFolder:
         self._transitions = open(self.path / TRANSITIONS, "a", encoding="utf-8")  # noqa: SIM115
         new_rounds = not (self.path / ROUNDS).exists()
         self._rounds = open(self.path / ROUNDS, "a", encoding="utf-8", newline="")  # noqa: SIM115
-        self._round_writer = csv.DictWriter(self._rounds, fieldnames=ROUND_FIELDS, extrasaction="ignore")
         if new_rounds:
-            self._round_writer.writeheader()
+            csv.DictWriter(self._rounds, fieldnames=ROUND_FIELDS).writeheader()  # rows: round_line
             self._flush(self._rounds)
 
     @property
